@@ -1,0 +1,149 @@
+"""Time for the fleet: real time or simulated time through one code path, and a drift-free ticker.
+
+All flight code reads time as ``now()`` (the running event loop's clock) and waits with ``asyncio.sleep`` /
+``asyncio.timeout`` / :class:`Ticker`. What that time *is* is decided once, by :func:`run`:
+
+- ``speed=1``: the ordinary asyncio loop, real monotonic time.
+- ``speed=k`` (k > 1) or ``speed=inf`` ("max"): a :class:`VirtualTimeLoop`, whose clock jumps forward whenever
+  every task is waiting for a timer, instead of sleeping. At ``inf`` the loop runs as fast as the CPU allows; at
+  finite k it really sleeps 1/k of each wait. Only in-process backends (the mock swarm) can be flown faster than
+  real time: a network peer would still live in real time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import selectors
+import time
+from collections.abc import Coroutine
+from typing import Any, TypeVar
+
+__all__ = ["now", "Ticker", "VirtualTimeLoop", "run", "parse_speed"]
+
+T = TypeVar("T")
+
+
+def now() -> float:
+    """Seconds on the running loop's clock (real monotonic, or simulated)."""
+    return asyncio.get_running_loop().time()
+
+
+class _VirtualTimeSelector(selectors.BaseSelector):
+    """Wraps the real selector: a wait for a timer becomes a jump of the virtual clock."""
+
+    def __init__(self, real: selectors.BaseSelector, loop: VirtualTimeLoop) -> None:
+        self._real = real
+        self._loop = loop
+
+    def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
+        return self._real.register(fileobj, events, data)
+
+    def unregister(self, fileobj: Any) -> selectors.SelectorKey:
+        return self._real.unregister(fileobj)
+
+    def modify(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
+        return self._real.modify(fileobj, events, data)
+
+    def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+        ready = self._real.select(0)
+        if ready or timeout == 0:
+            return ready
+        if timeout is None:
+            # Nothing is scheduled: only I/O (a signal, a thread finishing) can wake us, so wait for it.
+            return self._real.select(None)
+        speed = self._loop.speed
+        if math.isinf(speed):
+            self._loop.advance(timeout)
+            return []
+        started = time.perf_counter()
+        ready = self._real.select(timeout / speed)
+        self._loop.advance(min(timeout, (time.perf_counter() - started) * speed))
+        return ready
+
+    def close(self) -> None:
+        self._real.close()
+
+    def get_key(self, fileobj: Any) -> selectors.SelectorKey:
+        return self._real.get_key(fileobj)
+
+    def get_map(self) -> Any:
+        return self._real.get_map()
+
+
+class VirtualTimeLoop(asyncio.SelectorEventLoop):
+    """An event loop whose clock is simulated; it runs ``speed`` times faster than real time (inf = max)."""
+
+    def __init__(self, speed: float = math.inf, start_time: float = 0.0) -> None:
+        if not speed > 0:
+            raise ValueError(f"speed must be > 0, got {speed!r}")
+        self.speed = speed
+        self._virtual_now = start_time
+        super().__init__(_VirtualTimeSelector(selectors.DefaultSelector(), self))
+
+    def time(self) -> float:
+        return self._virtual_now
+
+    def advance(self, seconds: float) -> None:
+        if seconds > 0:
+            self._virtual_now += seconds
+
+
+def parse_speed(text: str) -> float:
+    """``"max"`` -> inf, ``"1"`` -> 1.0, ``"10"`` -> 10.0; ValueError with the allowed forms otherwise."""
+    if text.strip().lower() in ("max", "inf"):
+        return math.inf
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"speed {text!r} is not allowed; use a number >= 1 or 'max'") from None
+    if not (value >= 1.0 and math.isfinite(value)):
+        raise ValueError(f"speed {text!r} is not allowed; use a number >= 1 or 'max'")
+    return value
+
+
+def run(main: Coroutine[Any, Any, T], speed: float = 1.0) -> T:
+    """Run ``main`` to completion in real time (speed 1) or simulated time (speed > 1, inf = max)."""
+    if speed == 1.0:
+        return asyncio.run(main)
+    with asyncio.Runner(loop_factory=lambda: VirtualTimeLoop(speed)) as runner:
+        return runner.run(main)
+
+
+class Ticker:
+    """Ticks on absolute deadlines ``t0 + k * period``: no drift, and missed deadlines are counted.
+
+    ``await tick()`` returns the deadline it woke for. A tick awaited after its deadline has passed runs at
+    once, for the latest deadline already passed: older missed deadlines are skipped (no catch-up burst), and
+    every deadline that had passed counts as an overrun.
+    """
+
+    def __init__(self, period_s: float, start_s: float | None = None) -> None:
+        if not period_s > 0:
+            raise ValueError(f"period must be > 0, got {period_s!r}")
+        self.period_s = period_s
+        self._t0 = now() if start_s is None else start_s
+        self._k = 0
+        self.overruns = 0
+        self.ticks = 0
+        self.last_lateness_s = 0.0
+
+    @property
+    def next_deadline(self) -> float:
+        return self._t0 + self._k * self.period_s
+
+    async def tick(self) -> float:
+        self._k += 1
+        deadline = self.next_deadline
+        current = now()
+        if current > deadline:
+            # The previous iteration ran past this deadline: run now, for the latest deadline already passed.
+            missed = int((current - deadline) // self.period_s)
+            self.overruns += missed + 1
+            self._k += missed
+            deadline = self.next_deadline
+        if deadline > current:
+            await asyncio.sleep(deadline - current)
+        self.last_lateness_s = max(0.0, now() - deadline)
+        self.ticks += 1
+        return deadline

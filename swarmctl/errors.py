@@ -1,0 +1,48 @@
+"""The one exception tree of swarmctl.
+
+Everything the CLI can report to a user derives from :class:`SwarmError`; the CLI prints ``str(exc)`` as one
+line and exits with ``exc.exit_code``. Errors of dependencies (MAVSDK, pymavlink, YAML) are mapped into these
+in exactly one place each, with ``raise ... from exc``.
+"""
+
+from __future__ import annotations
+
+
+class SwarmError(Exception):
+    """Base of every error swarmctl reports to a user."""
+
+    exit_code = 1
+
+
+class ConfigError(SwarmError, ValueError):
+    """A parameter, option or argument that is not allowed (bad input: exit code 2)."""
+
+    exit_code = 2
+
+
+class MissionError(ConfigError):
+    """A mission file that cannot be flown; the message names the file, the line and what is allowed."""
+
+
+class BackendError(SwarmError):
+    """A vehicle backend failed: connection, command refused, timeout. ``vehicle`` names the vehicle."""
+
+    def __init__(self, message: str, vehicle: str | None = None) -> None:
+        super().__init__(f"{vehicle}: {message}" if vehicle else message)
+        self.vehicle = vehicle
+
+
+class ConnectError(BackendError):
+    """A vehicle did not come up (no heartbeat, not ready) within its timeout."""
+
+
+class CommandRefused(BackendError):
+    """A vehicle refused a command (arm, takeoff, offboard start, ...)."""
+
+
+class CommandTimeout(BackendError):
+    """A vehicle did not answer a command within its timeout."""
+
+
+class SafetyAbort(SwarmError):
+    """The flight was aborted by the safety policy; every vehicle was sent to a safe state."""

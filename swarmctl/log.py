@@ -1,0 +1,97 @@
+"""The flight log: a per-tick CSV table (pandas and PlotJuggler read it) and an event log.
+
+``<dir>/ticks.csv`` has one row per vehicle per control tick::
+
+    t_s, vehicle, step, x, y, z, vx, vy, vz, xd, yd, zd, cmd_x, cmd_y, cmd_z, dist_x, dist_y, dist_z,
+    rep_x, rep_y, rep_z
+
+in the swarm's common NED frame (metres, m/s): position and velocity from telemetry, the desired slot position,
+the velocity command sent, the ESO's disturbance estimate and the repulsive velocity. ``<dir>/events.csv`` has
+``t_s, kind, vehicles, text``: step starts, formation changes, settling, collisions, faults, errors. Rows are
+buffered and flushed at least once a second of wall time and when the log closes, so an aborted flight keeps
+everything up to its last tick.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+__all__ = ["FlightLog", "TICK_COLUMNS", "EVENT_COLUMNS"]
+
+TICK_COLUMNS = (
+    "t_s vehicle step x y z vx vy vz xd yd zd cmd_x cmd_y cmd_z dist_x dist_y dist_z rep_x rep_y rep_z".split()
+)
+EVENT_COLUMNS = ["t_s", "kind", "vehicles", "text"]
+
+
+class FlightLog:
+    """Writes the tick table and the events; ``FlightLog(None, ...)`` records events in memory only."""
+
+    def __init__(self, directory: Path | str | None, names: list[str]) -> None:
+        self.names = names
+        self.directory = Path(directory) if directory is not None else None
+        self.events: list[dict[str, object]] = []
+        self.enabled = True
+        self.rows_written = 0
+        self._ticks: TextIO | None = None
+        self._events: TextIO | None = None
+        self._last_flush = time.monotonic()
+        if self.directory is not None:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            self._ticks = open(self.directory / "ticks.csv", "w", newline="", buffering=1 << 16)
+            self._events = open(self.directory / "events.csv", "w", newline="", buffering=1 << 14)
+            self._tick_writer = csv.writer(self._ticks)
+            self._event_writer = csv.writer(self._events)
+            self._tick_writer.writerow(TICK_COLUMNS)
+            self._event_writer.writerow(EVENT_COLUMNS)
+
+    def tick(
+        self,
+        t: float,
+        step: int,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        desired: np.ndarray,
+        command: np.ndarray,
+        disturbance: np.ndarray,
+        repulsion: np.ndarray,
+    ) -> None:
+        if self._ticks is None or not self.enabled:
+            return
+        table = np.round(np.hstack([position, velocity, desired, command, disturbance, repulsion]), 4)
+        ts = f"{t:.3f}"
+        self._tick_writer.writerows(
+            [ts, name, step, *row] for name, row in zip(self.names, table.tolist())
+        )
+        self.rows_written += len(self.names)
+        self._maybe_flush()
+
+    def event(self, t: float, kind: str, text: str, vehicles: list[str] | tuple[str, ...] = ()) -> None:
+        record = {"t_s": round(t, 3), "kind": kind, "vehicles": list(vehicles), "text": text}
+        self.events.append(record)
+        if self._events is not None:
+            self._event_writer.writerow([f"{t:.3f}", kind, " ".join(vehicles), text])
+            self._maybe_flush()
+
+    def _maybe_flush(self) -> None:
+        wall = time.monotonic()
+        if wall - self._last_flush >= 1.0:
+            self.flush()
+            self._last_flush = wall
+
+    def flush(self) -> None:
+        for f in (self._ticks, self._events):
+            if f is not None:
+                f.flush()
+
+    def close(self) -> None:
+        for f in (self._ticks, self._events):
+            if f is not None:
+                f.flush()
+                f.close()
+        self._ticks = self._events = None

@@ -1,0 +1,189 @@
+"""Flight metrics, computed online tick by tick (no need to keep the whole flight in memory).
+
+- per step: when it started, when the formation settled (every vehicle within ``tolerance`` of its slot for
+  ``dwell`` seconds; the time reported is when that window began), the RMS slot error after settling, the
+  maximum slot error, and the overshoot (how far any vehicle went past its slot along its approach direction);
+- for the flight: minimum separation while airborne, and collisions: each time a pair comes closer than the
+  collision distance counts once (until that pair is apart again);
+- for the loop: period and compute-time percentiles, ticks and overruns.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["StepMetrics", "SettleTracker", "SeparationTracker", "LoopStats", "percentile"]
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(np.asarray(values), q)) if values else None
+
+
+@dataclass
+class SettleTracker:
+    """Is the formation settled? Every vehicle within ``tolerance_m`` of its slot for ``dwell_s``."""
+
+    tolerance_m: float
+    dwell_s: float
+    inside_since: float | None = None
+    settled: bool = False
+
+    def reset(self) -> None:
+        self.inside_since = None
+        self.settled = False
+
+    def update(self, t: float, errors: np.ndarray) -> None:
+        inside = bool(errors.size) and bool(np.all(errors <= self.tolerance_m))
+        if not inside:
+            self.inside_since = None
+            self.settled = False
+            return
+        if self.inside_since is None:
+            self.inside_since = t
+        self.settled = t - self.inside_since >= self.dwell_s - 1e-9
+
+
+@dataclass
+class StepMetrics:
+    """Metrics of one mission step, fed every tick from its start until the next step that moves the target."""
+
+    name: str
+    kind: str
+    formation: str | None
+    t_start_s: float
+    tolerance_m: float
+    dwell_s: float
+    measure: bool = True
+    """False for steps whose slot error means nothing (takeoff, land)."""
+    t_settled_s: float | None = None
+    max_error_m: float = 0.0
+    overshoot_m: float = 0.0
+    _tracker: SettleTracker = field(init=False)
+    _sq_sum: float = 0.0
+    _count: int = 0
+    _approach: np.ndarray | None = None
+    _desired: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self._tracker = SettleTracker(self.tolerance_m, self.dwell_s)
+
+    def update(self, t: float, positions: np.ndarray, desired: np.ndarray) -> None:
+        if not self.measure:
+            return
+        delta = desired - positions
+        errors = np.linalg.norm(delta, axis=1)
+        finite = np.isfinite(errors)
+        if not finite.any():
+            return
+        if self._desired is None or not np.array_equal(desired, self._desired):
+            # A new target (or a moving leader): approach directions are taken from where each vehicle is now.
+            norms = np.where(errors > self.tolerance_m, errors, np.inf)
+            self._approach = delta / norms[:, None]
+            self._desired = desired.copy()
+        self.max_error_m = max(self.max_error_m, float(np.nanmax(errors)))
+        assert self._approach is not None
+        past = -np.einsum("ij,ij->i", delta, self._approach)  # > 0 once a vehicle is beyond its slot
+        past = past[np.isfinite(past)]
+        if past.size:
+            self.overshoot_m = max(self.overshoot_m, float(past.max()))
+        self._tracker.update(t, errors)
+        if self._tracker.settled and self.t_settled_s is None:
+            self.t_settled_s = self._tracker.inside_since
+        if self.t_settled_s is not None:
+            self._sq_sum += float(np.sum(errors[finite] ** 2))
+            self._count += int(finite.sum())
+
+    @property
+    def rms_error_m(self) -> float | None:
+        return math.sqrt(self._sq_sum / self._count) if self._count else None
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "formation": self.formation,
+            "t_start_s": round(self.t_start_s, 3),
+            "t_settled_s": None if self.t_settled_s is None else round(self.t_settled_s, 3),
+            "settle_time_s": None if self.t_settled_s is None else round(self.t_settled_s - self.t_start_s, 3),
+            "rms_error_m": None if self.rms_error_m is None else round(self.rms_error_m, 4),
+            "max_error_m": round(self.max_error_m, 4) if self.measure else None,
+            "overshoot_m": round(self.overshoot_m, 4) if self.measure else None,
+        }
+
+
+@dataclass
+class SeparationTracker:
+    """Minimum pairwise distance and collision events (a pair closer than ``collision_distance_m``)."""
+
+    collision_distance_m: float
+    names: list[str]
+    min_separation_m: float = math.inf
+    min_pair: tuple[int, int] | None = None
+    events: list[dict[str, object]] = field(default_factory=list)
+    _close: set[tuple[int, int]] = field(default_factory=set)
+
+    def update(self, t: float, positions: np.ndarray) -> list[tuple[int, int]]:
+        """Record this tick; returns the pairs that just came closer than the collision distance."""
+        n = positions.shape[0]
+        if n < 2:
+            return []
+        i, j = np.triu_indices(n, 1)
+        d = np.linalg.norm(positions[i] - positions[j], axis=1)
+        ok = np.isfinite(d)
+        if not ok.any():
+            return []
+        k = int(np.argmin(np.where(ok, d, np.inf)))
+        if d[k] < self.min_separation_m:
+            self.min_separation_m = float(d[k])
+            self.min_pair = (int(i[k]), int(j[k]))
+        close = np.nonzero(d < self.collision_distance_m)[0]
+        close_now = {(int(i[c]), int(j[c])) for c in close}
+        new = sorted(close_now - self._close)
+        for a, b in new:
+            dist = float(np.linalg.norm(positions[a] - positions[b]))
+            self.events.append(
+                {"t_s": round(t, 3), "vehicles": [self.names[a], self.names[b]], "distance_m": round(dist, 3)}
+            )
+        self._close = close_now
+        return new
+
+
+@dataclass
+class LoopStats:
+    rate_hz: float
+    ticks: int = 0
+    overruns: int = 0
+    stalls: int = 0
+    periods_s: list[float] = field(default_factory=list)
+    compute_s: list[float] = field(default_factory=list)
+    _last: float | None = None
+
+    def record(self, t: float, compute_s: float) -> None:
+        if self._last is not None:
+            self.periods_s.append(t - self._last)
+        self._last = t
+        self.compute_s.append(compute_s)
+        self.ticks += 1
+
+    def as_dict(self) -> dict[str, object]:
+        def ms(q: float) -> float | None:
+            v = percentile(self.periods_s, q)
+            return None if v is None else round(v * 1e3, 3)
+
+        def us(q: float) -> float | None:
+            v = percentile(self.compute_s, q)
+            return None if v is None else round(v * 1e6, 1)
+
+        return {
+            "rate_hz": self.rate_hz,
+            "ticks": self.ticks,
+            "overruns": self.overruns,
+            "stalls": self.stalls,
+            "period_p50_ms": ms(50),
+            "period_p99_ms": ms(99),
+            "compute_p50_us": us(50),
+            "compute_p99_us": us(99),
+        }

@@ -1,0 +1,71 @@
+import asyncio
+import math
+import time
+
+import pytest
+
+from swarmctl import clock
+
+
+def test_virtual_time_runs_faster_than_real_time_and_keeps_order():
+    order = []
+
+    async def sleeper(name, delay):
+        await asyncio.sleep(delay)
+        order.append((name, clock.now()))
+
+    async def main():
+        start = clock.now()
+        await asyncio.gather(sleeper("b", 20.0), sleeper("a", 10.0), sleeper("c", 30.0))
+        return clock.now() - start
+
+    wall = time.perf_counter()
+    elapsed = clock.run(main(), math.inf)
+    assert time.perf_counter() - wall < 2.0  # 30 simulated seconds must not be slept for real
+    assert elapsed == pytest.approx(30.0)
+    assert [name for name, _ in order] == ["a", "b", "c"]
+    assert [t for _, t in order] == pytest.approx([10.0, 20.0, 30.0])
+
+
+def test_timeouts_fire_in_virtual_time():
+    async def main():
+        start = clock.now()
+        with pytest.raises(TimeoutError):
+            async with asyncio.timeout(2.5):
+                await asyncio.sleep(100.0)
+        return clock.now() - start
+
+    assert clock.run(main(), math.inf) == pytest.approx(2.5)
+
+
+def test_ticker_has_no_drift_and_counts_overruns():
+    async def main():
+        ticker = clock.Ticker(0.05)
+        deadlines = []
+        for k in range(100):
+            deadlines.append(await ticker.tick())
+            if k == 50:
+                time_before = clock.now()
+                # Block past several deadlines: simulate a stalled loop iteration.
+                clock_loop = asyncio.get_running_loop()
+                clock_loop.advance(0.23)
+                assert clock.now() == pytest.approx(time_before + 0.23)
+        return ticker, deadlines
+
+    ticker, deadlines = clock.run(main(), math.inf)
+    gaps = [b - a for a, b in zip(deadlines, deadlines[1:])]
+    # every deadline is on the grid t0 + k * period
+    t0 = deadlines[0] - 0.05
+    assert all(abs(((d - t0) / 0.05) - round((d - t0) / 0.05)) < 1e-6 for d in deadlines)
+    # 0.23 s of blocking passes 4 deadlines: all count, the tick runs at once for the 4th, none is replayed
+    assert ticker.overruns == 4
+    assert max(gaps) == pytest.approx(0.05 * 4)
+    assert ticker.ticks == 100
+
+
+def test_parse_speed():
+    assert clock.parse_speed("max") == math.inf
+    assert clock.parse_speed("10") == 10.0
+    for bad in ("0.5", "fast", "-1", "nan"):
+        with pytest.raises(ValueError, match="number >= 1 or 'max'"):
+            clock.parse_speed(bad)
