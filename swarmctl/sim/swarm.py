@@ -1,0 +1,350 @@
+"""N simulated PX4 vehicles in one asyncio process: the clock, the physics loop, sockets and faults.
+
+One :class:`~swarmctl.control.dynamics.PointMassDynamics` holds all N vehicles (each in its own local NED frame,
+origin = its spawn point, ground at z = 0). Every physics step reads one snapshot, lets each vehicle's autopilot
+choose its guidance, turns all guidance into velocity setpoints at once (a P position controller with per-vehicle
+speed limits, vectorised over (N, 3)) and steps the dynamics. After the physics of a tick each vehicle sends the
+MAVLink streams that are due.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import math
+import random
+import socket
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import TracebackType
+
+import numpy as np
+
+from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindParams
+from swarmctl.errors import ConfigError
+from swarmctl.sim.autopilot import POSITION_GAIN, SimAutopilot, validate_params
+from swarmctl.sim.geo import ned_to_geodetic
+from swarmctl.sim.vehicle import SimVehicle
+
+__all__ = ["DEFAULT_HOME", "SimClock", "SimConfig", "SimSwarm", "free_udp_port_block", "spawn_offsets"]
+
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+"""PX4 SITL's default home (Zurich), as PX4_HOME_LAT/LON/ALT."""
+MAX_SUBSTEPS_PER_TICK = 50
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything that defines a simulated swarm. Validated on construction (raises ConfigError)."""
+
+    n: int
+    base_port: int = 14540
+    home: tuple[float, float, float] = DEFAULT_HOME
+    spacing_m: float = 5.0
+    speed_factor: float = 1.0
+    wind: WindParams = field(default_factory=WindParams)
+    seed: int = 0
+    params: Mapping[str, float] = field(default_factory=dict)
+    boot_delay_s: float = 1.5
+    physics_rate_hz: float = 100.0
+    local_base_port: int | None = None
+    """First local UDP port (vehicle K binds local_base_port + K); None = base_port + 40 like PX4 (14580+K);
+    0 = any free port."""
+    host: str = "127.0.0.1"
+    position_noise_m: float = 0.0
+    velocity_noise_mps: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n, int) and 1 <= self.n <= 250):
+            raise ConfigError(f"--vehicles must be an integer from 1 to 250, got {self.n!r}")
+        if not 1 <= self.base_port <= 65535 - self.n + 1:
+            raise ConfigError(
+                f"--base-port must leave room for {self.n} ports below 65536, got {self.base_port}"
+            )
+        lat, lon, _alt = self.home
+        if not (-90 < lat < 90 and -180 <= lon <= 180 and all(map(math.isfinite, self.home))):
+            raise ConfigError(
+                f"--home must be LAT,LON,ALT with |LAT| < 90 and |LON| <= 180, got {self.home!r}"
+            )
+        for name in ("spacing_m", "speed_factor", "physics_rate_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                flag = {"spacing_m": "--spacing", "speed_factor": "--speed-factor"}.get(name, name)
+                raise ConfigError(f"{flag} must be a finite number > 0, got {value!r}")
+        if not (math.isfinite(self.boot_delay_s) and self.boot_delay_s >= 0):
+            raise ConfigError(f"boot_delay_s must be >= 0, got {self.boot_delay_s!r}")
+        if self.local_base_port is not None and not 0 <= self.local_base_port <= 65535 - self.n + 1:
+            raise ConfigError(
+                f"local_base_port must be 0 or leave room for {self.n} ports, got {self.local_base_port}"
+            )
+        object.__setattr__(self, "params", validate_params(self.params))
+
+    def local_port(self, index: int) -> int:
+        if self.local_base_port == 0:
+            return 0
+        base = self.base_port + 40 if self.local_base_port is None else self.local_base_port
+        return base + index
+
+
+def spawn_offsets(n: int, spacing_m: float) -> np.ndarray:
+    """Spawn points (N, 3) in the first vehicle's local NED: a grid filled north first, like the recorded SITL
+    (instance 1 north of 0, instance 2 east of 0, instance 3 north-east)."""
+    rows = max(1, math.ceil(math.sqrt(n)))
+    k = np.arange(n)
+    return np.stack([(k % rows) * spacing_m, (k // rows) * spacing_m, np.zeros(n)], axis=1).astype(float)
+
+
+class SimClock:
+    """Simulated seconds since start: wall monotonic time times the speed factor (like PX4_SIM_SPEED_FACTOR)."""
+
+    def __init__(self, speed_factor: float, wall: Callable[[], float] = time.monotonic) -> None:
+        self.speed_factor = speed_factor
+        self._wall = wall
+        self._start = wall()
+
+    def now(self) -> float:
+        return (self._wall() - self._start) * self.speed_factor
+
+
+def free_udp_port_block(n: int, host: str = "127.0.0.1", attempts: int = 200) -> int:
+    """A base port B such that UDP ports B .. B+n-1 can be bound on ``host`` right now (for tests)."""
+    rng = random.Random()
+    for _ in range(attempts):
+        base = rng.randrange(20000, 60000 - n)
+        sockets: list[socket.socket] = []
+        try:
+            for port in range(base, base + n):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sockets.append(sock)
+                sock.bind((host, port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for sock in sockets:
+                sock.close()
+    raise OSError(f"no block of {n} free UDP ports found on {host}")
+
+
+class SimSwarm:
+    """N PX4-like vehicles; use as ``async with SimSwarm(4, base_port=...) as swarm:``.
+
+    ``vehicles[k]`` is a :class:`~swarmctl.sim.vehicle.SimVehicle` (sysid k+1) with state and fault hooks.
+    Statistics for measurements: :attr:`ticks`, :attr:`overruns`, each vehicle's ``sent_counts``.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        base_port: int = 14540,
+        home: tuple[float, float, float] = DEFAULT_HOME,
+        *,
+        spacing_m: float = 5.0,
+        speed_factor: float = 1.0,
+        wind: WindParams | None = None,
+        seed: int = 0,
+        params: Mapping[str, float] | None = None,
+        boot_delay_s: float = 1.5,
+        physics_rate_hz: float = 100.0,
+        local_base_port: int | None = 0,
+        position_noise_m: float = 0.0,
+        velocity_noise_mps: float = 0.0,
+        config: SimConfig | None = None,
+    ) -> None:
+        self.config = config or SimConfig(
+            n=n,
+            base_port=base_port,
+            home=tuple(home),
+            spacing_m=spacing_m,  # type: ignore[arg-type]
+            speed_factor=speed_factor,
+            wind=wind or WindParams(),
+            seed=seed,
+            params=params or {},
+            boot_delay_s=boot_delay_s,
+            physics_rate_hz=physics_rate_hz,
+            local_base_port=local_base_port,
+            position_noise_m=position_noise_m,
+            velocity_noise_mps=velocity_noise_mps,
+        )
+        cfg = self.config
+        self.clock = SimClock(cfg.speed_factor)
+        self.origins = [
+            tuple(map(float, lla)) for lla in ned_to_geodetic(cfg.home, spawn_offsets(cfg.n, cfg.spacing_m))
+        ]
+        # Speed limits above PX4's defaults come only from --param; per-vehicle limits are applied in guidance.
+        p = {"MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5, **cfg.params}
+        self.dynamics = PointMassDynamics(
+            position=np.zeros((cfg.n, 3)),
+            params=DynamicsParams(
+                max_speed_xy=max(p["MPC_XY_VEL_MAX"], 12.0),
+                max_speed_up=max(p["MPC_Z_VEL_MAX_UP"], 3.0),
+                max_speed_down=max(p["MPC_Z_VEL_MAX_DN"], 10.0),  # room for a vehicle falling after a kill
+                position_noise_std_m=cfg.position_noise_m,
+                velocity_noise_std_mps=cfg.velocity_noise_mps,
+            ),
+            wind=cfg.wind,
+            rng=np.random.default_rng(cfg.seed),
+        )
+        self.vehicles: list[SimVehicle] = [
+            SimVehicle(
+                index=k,
+                origin=self.origins[k],  # type: ignore[arg-type]
+                target=(cfg.host, cfg.base_port + k),
+                autopilot=SimAutopilot(k + 1, cfg.params, cfg.boot_delay_s, self.origins[k][2]),
+                clock=self.now,
+                on_gust=self._set_gust,
+            )
+            for k in range(cfg.n)
+        ]
+        self.ticks = 0
+        self.overruns = 0
+        self.physics_time = 0.0
+        self._acceleration = np.zeros((cfg.n, 3))
+        self._scheduled: list[tuple[float, Callable[[], None]]] = []
+        self._task: asyncio.Task[None] | None = None
+        self._started = False
+        self._manual_now: float | None = None
+
+    def now(self) -> float:
+        """Simulated seconds since start (of the real-time loop, or as advanced by :meth:`advance`)."""
+        return self._manual_now if self._manual_now is not None else self.clock.now()
+
+    def advance(self, seconds: float) -> None:
+        """Run ``seconds`` of simulated time at once, tick by tick, without the real-time loop or sockets.
+
+        Deterministic: for tests of the flight logic that feed messages to ``vehicle.handle()`` directly."""
+        if self._task is not None:
+            raise RuntimeError("advance() is for a swarm whose real-time loop is not running")
+        tick = 1.0 / self.config.physics_rate_hz
+        end = (self._manual_now or 0.0) + seconds
+        while (self._manual_now or 0.0) + tick <= end + 1e-9:
+            self._manual_now = (self._manual_now or 0.0) + tick
+            self.step_to(self._manual_now)
+
+    # ----------------------------------------------------------------- lifecycle
+    async def __aenter__(self) -> SimSwarm:
+        await self.start()
+        return self
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        await self.stop()
+
+    async def start(self) -> None:
+        """Bind every vehicle's socket (ConfigError naming the port if one is in use) and start the loop."""
+        if self._started:
+            return
+        loop = asyncio.get_running_loop()
+        cfg = self.config
+        try:
+            for k, vehicle in enumerate(self.vehicles):
+                port = cfg.local_port(k)
+                try:
+                    await loop.create_datagram_endpoint(lambda v=vehicle: v, local_addr=(cfg.host, port))
+                except OSError as exc:
+                    if exc.errno == errno.EADDRINUSE:
+                        raise ConfigError(
+                            f"UDP port {port} for simulated vehicle sysid {k + 1} is already in use "
+                            f"(another simulator or PX4 SITL running?)"
+                        ) from exc
+                    raise ConfigError(f"cannot bind UDP {cfg.host}:{port} for sysid {k + 1}: {exc}") from exc
+        except BaseException:
+            for vehicle in self.vehicles:
+                vehicle.close()
+            raise
+        self.clock = SimClock(cfg.speed_factor)
+        self._started = True
+        self._task = asyncio.create_task(self._run(), name="swarmctl-sim")
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+            self._task = None
+        for vehicle in self.vehicles:
+            vehicle.close()
+        self._started = False
+
+    def schedule(self, at_s: float, action: Callable[[], None]) -> None:
+        """Run ``action`` once the simulated clock reaches ``at_s`` (used for ``--fault``)."""
+        self._scheduled.append((at_s, action))
+        self._scheduled.sort(key=lambda item: item[0])
+
+    def _set_gust(self, index: int, velocity: np.ndarray) -> None:
+        self.dynamics.extra_disturbance[index] = velocity
+
+    # ----------------------------------------------------------------- the loop
+    async def _run(self) -> None:
+        cfg = self.config
+        period = 1.0 / cfg.physics_rate_hz  # wall seconds per tick
+        start = time.monotonic()
+        tick = 0
+        while True:
+            tick += 1
+            deadline = start + tick * period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            elif delay < -period:
+                # Late by more than a tick: count it and skip ahead instead of bursting to catch up.
+                self.overruns += 1
+                tick = int((time.monotonic() - start) / period)
+            self.step_to(self.clock.now())
+
+    def step_to(self, now: float) -> None:
+        """Advance physics in fixed steps up to ``now`` (simulated seconds), then send the due messages."""
+        dt = 1.0 / self.config.physics_rate_hz
+        steps = 0
+        while self.physics_time + dt <= now and steps < MAX_SUBSTEPS_PER_TICK:
+            self._physics_step(self.physics_time + dt, dt)
+            self.physics_time += dt
+            steps += 1
+        if steps == MAX_SUBSTEPS_PER_TICK:
+            self.physics_time = now
+        while self._scheduled and self._scheduled[0][0] <= now:
+            _, action = self._scheduled.pop(0)
+            action()
+        position, velocity = self.dynamics.measure()
+        for k, vehicle in enumerate(self.vehicles):
+            vehicle.set_motion(position[k], velocity[k], self._acceleration[k])
+            vehicle.send_due(now)
+        self.ticks += 1
+
+    def _physics_step(self, now: float, dt: float) -> None:
+        dyn = self.dynamics
+        n = dyn.n
+        target = np.empty((n, 3))
+        feed_forward = np.empty((n, 3))
+        limits = np.empty((n, 3))
+        on_ground = dyn.on_ground
+        for k, vehicle in enumerate(self.vehicles):
+            g = vehicle.autopilot.update(now, dt, dyn.position[k], dyn.velocity[k], bool(on_ground[k]))
+            target[k] = g.position
+            feed_forward[k] = g.velocity
+            limits[k] = (g.max_speed_xy, g.max_speed_up, g.max_speed_down)
+        setpoint = self.position_control(dyn.position, target, feed_forward, limits)
+        before = dyn.velocity.copy()
+        dyn.step(setpoint, dt)
+        # A light low-pass on the acceleration keeps the reported attitude free of step-to-step chatter.
+        self._acceleration += 0.2 * ((dyn.velocity - before) / dt - self._acceleration)
+
+    @staticmethod
+    def position_control(
+        position: np.ndarray, target: np.ndarray, feed_forward: np.ndarray, limits: np.ndarray
+    ) -> np.ndarray:
+        """Velocity setpoints (N, 3): feed-forward plus P on the position-controlled axes, speed-limited.
+
+        ``target`` NaN = axis not position-controlled; ``feed_forward`` NaN = 0; ``limits`` columns are
+        (max horizontal speed, max up speed, max down speed)."""
+        error = np.where(np.isfinite(target), target - position, 0.0)
+        setpoint = np.where(np.isfinite(feed_forward), feed_forward, 0.0) + POSITION_GAIN * error
+        horizontal = np.hypot(setpoint[:, 0], setpoint[:, 1])
+        scale = np.minimum(1.0, limits[:, 0] / np.maximum(horizontal, 1e-12))
+        setpoint[:, :2] *= scale[:, None]
+        setpoint[:, 2] = np.clip(setpoint[:, 2], -limits[:, 1], limits[:, 2])
+        return setpoint
