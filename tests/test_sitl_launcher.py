@@ -1,0 +1,259 @@
+"""sitl/px4_sitl.py: command construction, spawn grid, and start/status/stop with a fake px4 binary."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import stat
+import sys
+import time
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load_launcher() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("px4_sitl", ROOT / "sitl" / "px4_sitl.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["px4_sitl"] = module  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    return module
+
+
+px4_sitl = _load_launcher()
+
+FAKE_PX4 = f"""#!{sys.executable}
+# Stands in for PX4: records how it was started, then waits to be stopped.
+import json, os, signal, sys, time
+if os.environ.get("FAKE_PX4_IGNORE_TERM"):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+with open("fake_px4.json", "w") as f:
+    json.dump({{"argv": sys.argv, "cwd": os.getcwd(),
+               "env": {{k: v for k, v in os.environ.items() if k.startswith("PX4_")}}}}, f)
+while True:
+    time.sleep(0.05)
+"""
+
+
+@pytest.fixture()
+def px4_dir(tmp_path: Path) -> Path:
+    build = tmp_path / "PX4-Autopilot" / "build" / "px4_sitl_default"
+    (build / "bin").mkdir(parents=True)
+    (build / "etc").mkdir()
+    binary = build / "bin" / "px4"
+    binary.write_text(FAKE_PX4)
+    binary.chmod(binary.stat().st_mode | stat.S_IXUSR)
+    return tmp_path / "PX4-Autopilot"
+
+
+def _wait_for(path: Path, timeout_s: float = 10.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists():
+            try:
+                return json.loads(path.read_text())
+            except ValueError:
+                pass  # written but not complete yet
+        time.sleep(0.02)
+    raise AssertionError(f"{path} never appeared")
+
+
+def test_plan_matches_px4_multi_instance_invocation(tmp_path: Path) -> None:
+    px4 = Path("/opt/PX4")
+    plans = px4_sitl.plan_instances(3, px4, tmp_path, home=(47.0, 8.0, 400.0), spacing_m=10.0)
+    assert [p.sysid for p in plans] == [1, 2, 3]
+    assert [p.api_port for p in plans] == [14540, 14541, 14542]
+    for k, plan in enumerate(plans):
+        assert plan.argv == [
+            "/opt/PX4/build/px4_sitl_default/bin/px4",
+            "-i",
+            str(k),
+            "-d",
+            "/opt/PX4/build/px4_sitl_default/etc",
+        ]
+        assert plan.cwd == str(tmp_path / f"instance_{k}")
+        assert plan.env["PX4_SYS_AUTOSTART"] == "10040"
+        assert plan.env["PX4_SIMULATOR"] == "sihsim"
+        assert plan.env["PX4_SIM_MODEL"] == "sihsim_quadx"
+        assert plan.env["PX4_PARAM_COM_OBL_RC_ACT"] == "5"
+        assert plan.env["PX4_PARAM_COM_RC_IN_MODE"] == "4"
+        assert plan.env["PX4_PARAM_NAV_RCL_ACT"] == "0"
+        assert plan.env["PX4_PARAM_NAV_DLL_ACT"] == "0"
+        assert "PX4_GZ_STANDALONE" not in plan.env
+    # 3 vehicles -> 2x2 grid, north varying fastest: (0,0), (10,0), (0,10).
+    assert [p.offset_ne_m for p in plans] == [(0.0, 0.0), (10.0, 0.0), (0.0, 10.0)]
+    assert plans[0].env["PX4_HOME_LAT"] == "47.0000000"
+    assert plans[0].env["PX4_HOME_ALT"] == "400.00"
+    # 10 m north = 10 / 111195 deg of latitude; 10 m east = that / cos(47 deg) of longitude.
+    deg_per_m = 360.0 / (2 * math.pi * px4_sitl.EARTH_RADIUS_M)
+    assert float(plans[1].env["PX4_HOME_LAT"]) == pytest.approx(47.0 + 10 * deg_per_m, abs=2e-7)
+    assert float(plans[1].env["PX4_HOME_LON"]) == pytest.approx(8.0, abs=1e-7)
+    assert float(plans[2].env["PX4_HOME_LON"]) == pytest.approx(
+        8.0 + 10 * deg_per_m / math.cos(math.radians(47.0)), abs=2e-7
+    )
+
+
+def test_user_params_override_defaults_and_are_validated(tmp_path: Path) -> None:
+    params = px4_sitl.parse_params(["com_obl_rc_act=1", "MPC_XY_VEL_MAX=5.0"])
+    plans = px4_sitl.plan_instances(1, Path("/p"), tmp_path, params=params)
+    assert plans[0].env["PX4_PARAM_COM_OBL_RC_ACT"] == "1"
+    assert plans[0].env["PX4_PARAM_MPC_XY_VEL_MAX"] == "5.0"
+    for bad in ("NOVALUE", "=3", "BAD NAME=1"):
+        with pytest.raises(px4_sitl.LauncherError, match="NAME=VALUE"):
+            px4_sitl.parse_params([bad])
+
+
+def test_gazebo_plan(tmp_path: Path) -> None:
+    plans = px4_sitl.plan_instances(2, Path("/p"), tmp_path, spacing_m=5.0, gazebo=True)
+    assert plans[0].env["PX4_SIM_MODEL"] == "gz_x500"
+    assert plans[0].env["PX4_SYS_AUTOSTART"] == "4001"
+    assert "PX4_GZ_STANDALONE" not in plans[0].env
+    assert plans[1].env["PX4_GZ_STANDALONE"] == "1"
+    assert plans[1].env["PX4_GZ_MODEL_POSE"] == "0,5"  # ENU: x east 0, y north 5
+    assert "PX4_SIMULATOR" not in plans[1].env
+
+
+@pytest.mark.parametrize("count", [0, 11])
+def test_instance_count_limited_by_px4_ports(tmp_path: Path, count: int) -> None:
+    with pytest.raises(px4_sitl.LauncherError, match="14540"):
+        px4_sitl.plan_instances(count, Path("/p"), tmp_path)
+
+
+def test_bad_home_and_spacing(tmp_path: Path) -> None:
+    with pytest.raises(px4_sitl.LauncherError, match="LAT,LON,ALT"):
+        px4_sitl.parse_home("47,8")
+    with pytest.raises(px4_sitl.LauncherError, match="latitude"):
+        px4_sitl.parse_home("95,8,0")
+    with pytest.raises(px4_sitl.LauncherError, match="spacing"):
+        px4_sitl.plan_instances(2, Path("/p"), tmp_path, spacing_m=0.0)
+
+
+def test_start_status_stop_with_fake_px4(px4_dir: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    plans = px4_sitl.plan_instances(2, px4_dir, run_dir, params={"MIS_TAKEOFF_ALT": "5"})
+    state = px4_sitl.start(plans, run_dir, px4_dir)
+    try:
+        assert len(state.instances) == 2
+        for k, plan in enumerate(plans):
+            record = _wait_for(Path(plan.cwd) / "fake_px4.json")
+            assert record["argv"][1:] == [
+                "-i",
+                str(k),
+                "-d",
+                str(px4_dir / "build" / "px4_sitl_default" / "etc"),
+            ]
+            assert Path(record["cwd"]) == run_dir / f"instance_{k}"
+            assert record["env"]["PX4_PARAM_MIS_TAKEOFF_ALT"] == "5"
+            assert record["env"]["PX4_HOME_LAT"] == plan.env["PX4_HOME_LAT"]
+        saved = json.loads((run_dir / px4_sitl.STATE_FILE).read_text())
+        assert [i["pid"] for i in saved["instances"]] == [i.pid for i in state.instances]
+        assert [alive for _, alive in px4_sitl.status(run_dir)] == [True, True]
+        # A second start while they run is refused.
+        with pytest.raises(px4_sitl.LauncherError, match="still running"):
+            px4_sitl.start(plans, run_dir, px4_dir)
+    finally:
+        results = px4_sitl.stop(run_dir, timeout_s=5.0)
+    assert results == [(0, "terminated"), (1, "terminated")]
+    assert not (run_dir / px4_sitl.STATE_FILE).exists()
+    assert px4_sitl.status(run_dir) == []
+    for instance in state.instances:
+        with pytest.raises(ProcessLookupError):
+            os.kill(instance.pid, 0)
+
+
+def test_stop_escalates_to_sigkill(px4_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FAKE_PX4_IGNORE_TERM", "1")
+    run_dir = tmp_path / "run"
+    plans = px4_sitl.plan_instances(1, px4_dir, run_dir)
+    px4_sitl.start(plans, run_dir, px4_dir)
+    _wait_for(Path(plans[0].cwd) / "fake_px4.json")  # the SIGTERM handler is installed before this is written
+    assert px4_sitl.stop(run_dir, timeout_s=0.5) == [(0, "killed")]
+
+
+def test_restart_gets_fresh_working_directories(px4_dir: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    plans = px4_sitl.plan_instances(1, px4_dir, run_dir)
+    px4_sitl.start(plans, run_dir, px4_dir)
+    _wait_for(Path(plans[0].cwd) / "fake_px4.json")
+    px4_sitl.stop(run_dir, timeout_s=5.0)
+    stale = Path(plans[0].cwd) / "parameters.bson"
+    stale.write_text("saved by an earlier run")
+    px4_sitl.start(plans, run_dir, px4_dir)
+    try:
+        assert not stale.exists()
+    finally:
+        px4_sitl.stop(run_dir, timeout_s=5.0)
+
+
+def test_foreign_directory_is_not_deleted(px4_dir: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    (run_dir / "instance_0").mkdir(parents=True)
+    (run_dir / "instance_0" / "precious.txt").write_text("keep me")
+    plans = px4_sitl.plan_instances(1, px4_dir, run_dir)
+    with pytest.raises(px4_sitl.LauncherError, match="not made by this launcher"):
+        px4_sitl.start(plans, run_dir, px4_dir)
+    assert (run_dir / "instance_0" / "precious.txt").read_text() == "keep me"
+
+
+def test_missing_build_is_a_clear_error(tmp_path: Path) -> None:
+    plans = px4_sitl.plan_instances(1, tmp_path, tmp_path / "run")
+    with pytest.raises(px4_sitl.LauncherError, match="make px4_sitl"):
+        px4_sitl.start(plans, tmp_path / "run", tmp_path)
+
+
+def test_stale_state_with_dead_pids_is_not_running(px4_dir: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    dead = px4_sitl.InstanceState(
+        index=0,
+        pid=2**22 + 12345,
+        start_ticks=1,
+        sysid=1,
+        api_port=14540,
+        home=[0.0, 0.0, 0.0],
+        cwd="x",
+        log="y",
+    )
+    px4_sitl.save_state(run_dir, px4_sitl.RunState(px4_dir=str(px4_dir), gazebo=False, instances=[dead]))
+    assert px4_sitl.status(run_dir) == [(dead, False)]
+    assert px4_sitl.stop(run_dir, timeout_s=0.1) == [(0, "not running")]
+
+
+def test_cli_start_status_stop(px4_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run_dir = tmp_path / "run"
+    assert (
+        px4_sitl.main(
+            [
+                "start",
+                "--vehicles",
+                "2",
+                "--px4-dir",
+                str(px4_dir),
+                "--run-dir",
+                str(run_dir),
+                "--home",
+                "47.0,8.0,400",
+                "--param",
+                "COM_OF_LOSS_T=1.0",
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "sysid 1  udpin://0.0.0.0:14540" in out and "sysid 2  udpin://0.0.0.0:14541" in out
+    _wait_for(run_dir / "instance_1" / "fake_px4.json")
+    assert px4_sitl.main(["status", "--run-dir", str(run_dir)]) == 0
+    assert capsys.readouterr().out.count("running") == 2
+    assert px4_sitl.main(["stop", "--run-dir", str(run_dir), "--timeout", "5"]) == 0
+    assert capsys.readouterr().out.splitlines() == ["instance 0: terminated", "instance 1: terminated"]
+    assert (
+        px4_sitl.main(["start", "--vehicles", "12", "--px4-dir", str(px4_dir), "--run-dir", str(run_dir)])
+        == 2
+    )
+    assert "1..10" in capsys.readouterr().err

@@ -1,0 +1,254 @@
+"""The MAVSDK backend end to end: real MAVSDK (one shared core) against the PX4-like simulator over UDP.
+
+Every await is bounded (the backend's own timeouts, plus ``asyncio.timeout`` around the waits here), and no
+assertion is about speed: a hang fails as a timeout, a wrong behaviour fails its assertion.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from swarmctl.errors import CommandRefused, ConfigError, ConnectError
+from swarmctl.frames import GeoPoint, geodetic_to_ned
+from swarmctl.sim.px4 import MAV
+from swarmctl.sim.swarm import SimSwarm, free_udp_port_block
+from swarmctl.vehicles.base import FlightMode, LandedState
+from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkVehicle, px4_sitl_urls
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(90)]
+
+HOME = (47.397742, 8.545594, 488.0)
+MISSION_ORIGIN = GeoPoint(*HOME)
+SPACING_M = 6.0
+ALTITUDE_M = 3.0
+
+
+async def wait_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+    try:
+        async with asyncio.timeout(timeout_s):
+            while not condition():
+                await asyncio.sleep(0.05)
+    except TimeoutError:
+        raise AssertionError(f"not within {timeout_s} s: {what}") from None
+
+
+async def stream(vehicles: list[MavsdkVehicle], velocity: tuple[float, float, float], seconds: float) -> None:
+    """Send a velocity setpoint to every vehicle at 20 Hz for ``seconds``, as the fleet loop would."""
+    for _ in range(round(seconds * 20)):
+        await asyncio.gather(*(v.set_velocity_ned(velocity, 0.0) for v in vehicles))
+        await asyncio.sleep(0.05)
+
+
+def truth_in_common_frame(sim: SimSwarm, origin: GeoPoint) -> np.ndarray:
+    return geodetic_to_ned([GeoPoint(*v.global_position) for v in sim.vehicles], origin)
+
+
+def telemetry_positions(vehicles: list[MavsdkVehicle]) -> np.ndarray:
+    return np.array([v.telemetry.position_ned for v in vehicles])
+
+
+async def test_swarm_flies_in_the_common_frame() -> None:
+    n = 3
+    base = free_udp_port_block(n, host="0.0.0.0")
+    async with (
+        SimSwarm(n, base_port=base, home=HOME, spacing_m=SPACING_M) as sim,
+        MavsdkSwarm(px4_sitl_urls(n, base), origin=MISSION_ORIGIN) as swarm,
+    ):
+        vehicles = swarm.vehicles
+        await asyncio.gather(*(v.connect(timeout_s=15.0) for v in vehicles))
+        assert [v.sysid for v in vehicles] == [1, 2, 3]
+        assert swarm.origin == MISSION_ORIGIN
+        for v in vehicles:
+            t = v.telemetry
+            assert t.connected and not t.armed and t.landed
+            assert t.flight_mode is FlightMode.HOLD and t.landed_state is LandedState.ON_GROUND
+            assert t.timestamp_s <= asyncio.get_running_loop().time()
+        # Spawned on a 2x2 grid filled north first, each in its own local frame: in the common frame the
+        # positions are the spawn offsets (to the 1e-7 degree resolution of GLOBAL_POSITION_INT, ~1 cm).
+        spawn = np.array([[0.0, 0.0, 0.0], [SPACING_M, 0.0, 0.0], [0.0, SPACING_M, 0.0]])
+        np.testing.assert_allclose(telemetry_positions(vehicles), spawn, atol=0.03)
+
+        # Offboard without a setpoint stream is refused, by us as by PX4, and nothing is sent.
+        with pytest.raises(CommandRefused, match="uav1: offboard start refused: no velocity setpoint"):
+            await vehicles[0].start_offboard()
+        assert sim.vehicles[0].mode.name != "OFFBOARD"
+
+        await asyncio.gather(*(v.arm() for v in vehicles))
+        await asyncio.gather(*(v.takeoff(ALTITUDE_M) for v in vehicles))
+        for v in vehicles:
+            # takeoff returns only once AUTO.TAKEOFF has ended in HOLD at altitude.
+            assert v.telemetry.flight_mode is FlightMode.HOLD and v.telemetry.in_air
+            assert v.relative_altitude_m >= ALTITUDE_M - 0.5
+
+        await stream(vehicles, (0.0, 0.0, 0.0), 0.2)
+        await asyncio.gather(*(v.start_offboard() for v in vehicles))
+        assert all(v.telemetry.flight_mode is FlightMode.OFFBOARD for v in vehicles)
+        assert all(s.mode.name == "OFFBOARD" for s in sim.vehicles)
+
+        before = telemetry_positions(vehicles)
+        await stream(vehicles, (1.0, -0.5, 0.0), 3.0)
+        # While moving: our positions agree with the simulator's truth in the common frame.
+        np.testing.assert_allclose(
+            telemetry_positions(vehicles), truth_in_common_frame(sim, swarm.origin), atol=0.5
+        )
+        velocities = np.array([v.telemetry.velocity_ned for v in vehicles])
+        np.testing.assert_allclose(velocities, np.tile([1.0, -0.5, 0.0], (n, 1)), atol=0.15)
+        moved = telemetry_positions(vehicles) - before
+        # Everyone moved the same way, north-west-ish, by about 3 s x (1, -0.5) minus the velocity lag.
+        np.testing.assert_allclose(moved - moved.mean(axis=0), 0.0, atol=0.1)
+        assert 2.0 < moved[0, 0] < 3.1 and -1.6 < moved[0, 1] < -1.0
+
+        await stream(vehicles, (0.0, 0.0, 0.0), 1.0)
+        await vehicles[2].stop_offboard()
+        assert vehicles[2].telemetry.flight_mode is FlightMode.HOLD
+        await asyncio.gather(*(v.hold() for v in vehicles[:2]))
+        await wait_until(
+            lambda: all(v.telemetry.flight_mode is FlightMode.HOLD for v in vehicles), 3.0, "all in HOLD"
+        )
+        held = telemetry_positions(vehicles)
+        await asyncio.sleep(1.0)
+        np.testing.assert_allclose(telemetry_positions(vehicles), held, atol=0.3)  # hold means holding
+
+        await asyncio.gather(*(v.land() for v in vehicles))
+        await wait_until(lambda: all(v.telemetry.landed for v in vehicles), 20.0, "all landed")
+        await wait_until(lambda: not any(v.telemetry.armed for v in vehicles), 6.0, "auto-disarm")
+        np.testing.assert_allclose(
+            telemetry_positions(vehicles), truth_in_common_frame(sim, swarm.origin), atol=0.5
+        )
+        assert np.all(np.abs(telemetry_positions(vehicles)[:, 2]) < 0.3)  # back on the ground
+
+
+async def test_origin_defaults_to_first_connected_vehicle_and_sysid_none_adopts() -> None:
+    base = free_udp_port_block(2, host="0.0.0.0")
+    async with SimSwarm(2, base_port=base, home=HOME, spacing_m=SPACING_M) as sim:
+        urls = px4_sitl_urls(2, base)
+        async with MavsdkSwarm(urls, sysids=[1, None]) as swarm:
+            first, second = swarm.vehicles
+            await second.connect(timeout_s=15.0)  # sysid=None: adopts the autopilot nobody else expects
+            assert second.sysid == 2
+            assert swarm.origin is not None
+            np.testing.assert_allclose(
+                geodetic_to_ned(swarm.origin, GeoPoint(*sim.origins[1])), [0.0, 0.0, 0.0], atol=0.02
+            )
+            await first.connect(timeout_s=15.0)
+            # The origin stays at the vehicle that connected first: the other is SPACING_M south of it.
+            np.testing.assert_allclose(first.telemetry.position_ned, [-SPACING_M, 0.0, 0.0], atol=0.03)
+            np.testing.assert_allclose(second.telemetry.position_ned, [0.0, 0.0, 0.0], atol=0.03)
+
+
+async def test_vehicle_that_never_appears_is_named_and_the_others_fly() -> None:
+    base = free_udp_port_block(3, host="0.0.0.0")
+    async with (
+        SimSwarm(2, base_port=base, home=HOME) as sim,
+        MavsdkSwarm(px4_sitl_urls(3, base), origin=MISSION_ORIGIN) as swarm,
+    ):
+        results = await asyncio.gather(
+            *(v.connect(timeout_s=6.0) for v in swarm.vehicles), return_exceptions=True
+        )
+        assert results[:2] == [None, None]
+        assert isinstance(results[2], ConnectError)
+        assert results[2].vehicle == "uav3"
+        assert f"heartbeat from sysid 3 on udpin://0.0.0.0:{base + 2}" in str(results[2])
+        assert swarm.vehicles[0].telemetry.connected and not swarm.vehicles[2].telemetry.connected
+        assert sim.vehicles[0].armed is False
+
+
+async def test_refused_command_keeps_the_result_name() -> None:
+    base = free_udp_port_block(1, host="0.0.0.0")
+    async with (
+        SimSwarm(1, base_port=base, home=HOME) as sim,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
+    ):
+        (vehicle,) = swarm.vehicles
+        await vehicle.connect(timeout_s=15.0)
+        sim.vehicles[0].refuse_command(
+            MAV.MAV_CMD_COMPONENT_ARM_DISARM, times=1, result=MAV.MAV_RESULT_DENIED
+        )
+        with pytest.raises(CommandRefused, match=r"uav1: arm refused: COMMAND_DENIED"):
+            await vehicle.arm()
+        assert not sim.vehicles[0].armed
+        await vehicle.arm()  # the refusal was one-off
+        await wait_until(lambda: vehicle.telemetry.armed, 3.0, "armed in telemetry")
+
+
+async def test_offboard_lost_at_the_end_of_takeoff_is_confirmed_and_retried(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # PX4 acknowledged an OFFBOARD request sent during the last part of the climb, then switched to HOLD anyway.
+    base = free_udp_port_block(1, host="0.0.0.0")
+    async with (
+        SimSwarm(1, base_port=base, home=HOME) as sim,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
+    ):
+        (vehicle,) = swarm.vehicles
+        await vehicle.connect(timeout_s=15.0)
+        await vehicle.arm()
+        # Take off around the backend's wait, to ask for offboard in the race window on purpose.
+        action = vehicle._action
+        assert action is not None
+        await action.set_takeoff_altitude(ALTITUDE_M)
+        await action.takeoff()
+        await wait_until(lambda: vehicle.relative_altitude_m >= ALTITUDE_M - 0.22, 15.0, "end of the climb")
+        await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
+        with caplog.at_level(logging.WARNING, logger="swarmctl.vehicles.mavsdk"):
+            await vehicle.start_offboard()
+        assert vehicle.telemetry.flight_mode is FlightMode.OFFBOARD
+        assert sim.vehicles[0].mode.name == "OFFBOARD"
+        assert any("attempt 1" in r.getMessage() for r in caplog.records), "the first request should be lost"
+
+
+async def test_link_loss_shows_as_disconnected_and_offboard_resumes() -> None:
+    base = free_udp_port_block(1, host="0.0.0.0")
+    async with (
+        SimSwarm(1, base_port=base, home=HOME, params={"COM_OBL_RC_ACT": 5}) as sim,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
+    ):
+        (vehicle,) = swarm.vehicles
+        await vehicle.connect(timeout_s=15.0)
+        await vehicle.arm()
+        await vehicle.takeoff(2.0)
+        await stream([vehicle], (0.0, 0.0, 0.0), 0.2)
+        await vehicle.start_offboard()
+        sim.vehicles[0].drop_link()
+        # Setpoint calls keep "succeeding" on a dead link; only the connection state tells.
+        sender = asyncio.create_task(stream([vehicle], (0.0, 0.0, 0.0), 8.0))
+        try:
+            await wait_until(lambda: not vehicle.telemetry.connected, 6.0, "link loss seen")
+            # Offboard loss with COM_OBL_RC_ACT=5: PX4 holds (this is the simulator's truth, we cannot see it).
+            await wait_until(lambda: sim.vehicles[0].mode.name == "HOLD", 3.0, "offboard-loss hold")
+            sim.vehicles[0].restore_link()
+            await wait_until(lambda: vehicle.telemetry.connected, 5.0, "link restored")
+            # Setpoints never stopped: PX4 re-enters OFFBOARD by itself.
+            await wait_until(
+                lambda: vehicle.telemetry.flight_mode is FlightMode.OFFBOARD, 5.0, "offboard resumed"
+            )
+        finally:
+            sender.cancel()
+            await asyncio.gather(sender, return_exceptions=True)
+
+
+async def test_duplicate_url_and_port_in_use_are_config_errors() -> None:
+    base = free_udp_port_block(1, host="0.0.0.0")
+    url = px4_sitl_urls(1, base)[0]
+    with pytest.raises(ConfigError, match="one per vehicle"):
+        MavsdkSwarm([url, url])
+    async with (
+        SimSwarm(1, base_port=base, home=HOME),
+        MavsdkSwarm([url]) as late,
+        MavsdkSwarm([url]) as first,
+    ):
+        await first.vehicles[0].connect(timeout_s=15.0)
+        # The port is ours now: a swarm opened later fails at once, one opened earlier when it connects.
+        with pytest.raises(ConfigError, match=f"UDP port {base} is already in use"):
+            async with MavsdkSwarm([url]):
+                pass
+        with pytest.raises(
+            ConfigError, match=f"uav1: cannot listen on {url}: UDP port {base} is already in use"
+        ):
+            await late.vehicles[0].connect(timeout_s=5.0)
+        assert first.vehicles[0].telemetry.connected
