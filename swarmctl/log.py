@@ -38,6 +38,8 @@ class FlightLog:
         self.events: list[dict[str, object]] = []
         self.enabled = True
         self.rows_written = 0
+        self.t0 = 0.0
+        """Times are written relative to this (the mission's start)."""
         self._ticks: TextIO | None = None
         self._events: TextIO | None = None
         self._last_flush = time.monotonic()
@@ -64,7 +66,7 @@ class FlightLog:
         if self._ticks is None or not self.enabled:
             return
         table = np.round(np.hstack([position, velocity, desired, command, disturbance, repulsion]), 4)
-        ts = f"{t:.3f}"
+        ts = f"{t - self.t0:.3f}"
         self._tick_writer.writerows(
             [ts, name, step, *row] for name, row in zip(self.names, table.tolist())
         )
@@ -72,6 +74,7 @@ class FlightLog:
         self._maybe_flush()
 
     def event(self, t: float, kind: str, text: str, vehicles: list[str] | tuple[str, ...] = ()) -> None:
+        t -= self.t0
         record = {"t_s": round(t, 3), "kind": kind, "vehicles": list(vehicles), "text": text}
         self.events.append(record)
         if self._events is not None:

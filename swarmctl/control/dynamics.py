@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swarmctl.errors import ConfigError
+
 __all__ = ["DynamicsParams", "WindParams", "PointMassDynamics"]
 
 
@@ -48,11 +50,11 @@ class DynamicsParams:
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"DynamicsParams.{name} must be a finite number > 0, got {value!r}")
+                raise ConfigError(f"DynamicsParams.{name} must be a finite number > 0, got {value!r}")
         for name in ("position_noise_std_m", "velocity_noise_std_mps"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"DynamicsParams.{name} must be a finite number >= 0, got {value!r}")
+                raise ConfigError(f"DynamicsParams.{name} must be a finite number >= 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -67,11 +69,11 @@ class WindParams:
 
     def __post_init__(self) -> None:
         if len(self.mean) != 3 or not all(np.isfinite(self.mean)):
-            raise ValueError(f"WindParams.mean must be three finite numbers (north, east, down), got {self.mean!r}")
+            raise ConfigError(f"WindParams.mean must be three finite numbers (north, east, down), got {self.mean!r}")
         if not (np.isfinite(self.gust_std) and self.gust_std >= 0):
-            raise ValueError(f"WindParams.gust_std must be >= 0, got {self.gust_std!r}")
+            raise ConfigError(f"WindParams.gust_std must be >= 0, got {self.gust_std!r}")
         if not (np.isfinite(self.gust_tau_s) and self.gust_tau_s > 0):
-            raise ValueError(f"WindParams.gust_tau_s must be > 0, got {self.gust_tau_s!r}")
+            raise ConfigError(f"WindParams.gust_tau_s must be > 0, got {self.gust_tau_s!r}")
 
 
 @dataclass
@@ -96,7 +98,7 @@ class PointMassDynamics:
     def __post_init__(self) -> None:
         self.position = np.array(self.position, dtype=float, copy=True)
         if self.position.ndim != 2 or self.position.shape[1] != 3:
-            raise ValueError(f"position must have shape (N, 3), got {self.position.shape}")
+            raise ConfigError(f"position must have shape (N, 3), got {self.position.shape}")
         n = self.position.shape[0]
         self.velocity = np.zeros((n, 3))
         # A vehicle starting above z = 0 has its ground at 0; one starting below it stands on its own ground.
@@ -131,8 +133,10 @@ class PointMassDynamics:
     def step(self, velocity_setpoint: np.ndarray, dt: float) -> None:
         """Advance all vehicles by ``dt`` seconds under the given NED velocity setpoints, (N, 3)."""
         if not dt > 0:
-            raise ValueError(f"dt must be > 0, got {dt!r}")
+            raise ConfigError(f"dt must be > 0, got {dt!r}")
         p = self.params
+        if np.shape(velocity_setpoint) != (self.n, 3):
+            raise ConfigError(f"velocity_setpoint must have shape ({self.n}, 3), got {np.shape(velocity_setpoint)}")
         target = self.limit_setpoint(velocity_setpoint)
         # Exact discretisation of the first-order lag, then the acceleration limit on the change.
         lagged = target + (self.velocity - target) * np.exp(-dt / p.velocity_tau_s)

@@ -1,0 +1,130 @@
+"""``swarmctl bench``: what the swarm costs, printed as a table (and optionally JSON).
+
+- the pure control step (ADRC + repulsion) for several N (from :mod:`swarmctl.control.bench`);
+- a mock mission flown at ``--speed max`` for N = 4, 10, 50, 100: simulated seconds per wall second (the
+  real-time factor) and the loop's compute time per tick (p50/p99) at 20 Hz;
+- the loop's period jitter in real time for N = 4 and 10 at 20 and 50 Hz.
+
+Figures are measurements of this machine at this moment, not assertions: nothing here fails on a slow machine.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from typing import Any
+
+from swarmctl import clock
+
+__all__ = ["main", "mission_for", "fly_benchmark"]
+
+
+def mission_for(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Any:
+    from swarmctl.mission import parse_mission
+
+    spacing = 3.0
+    text = f"""
+name: bench-{n}
+vehicles: {n}
+rate_hz: {rate_hz:g}
+altitude_m: 5
+spawn: {{layout: grid, spacing_m: {spacing}}}
+steps:
+  - takeoff
+  - formation: {{shape: grid, spacing_m: {spacing}}}
+  - hold: {{duration_s: {hold_s:g}}}
+  - move: {{to: [10, 0], speed_mps: 1.0}}
+  - formation: {{shape: circle, spacing_m: {spacing}}}
+  - hold: {{duration_s: {hold_s:g}}}
+  - land
+"""
+    return parse_mission(text, source=f"<bench {n}>")
+
+
+async def _fly(mission: Any) -> dict[str, Any]:
+    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.vehicles.mock import mock_swarm_for
+
+    async with mock_swarm_for(mission) as swarm:
+        fleet = build_fleet(mission, swarm.vehicles)
+        run = MissionRun(mission, fleet, "mock")
+        await fly_mission(run, handle_signals=False)
+        return run.summary()
+
+
+def fly_benchmark(n: int, speed: float = math.inf, rate_hz: float = 20.0, hold_s: float = 20.0) -> dict[str, Any]:
+    mission = mission_for(n, rate_hz, hold_s)
+    started = time.perf_counter()
+    summary = clock.run(_fly(mission), speed)
+    wall = time.perf_counter() - started
+    loop = summary["loop"]
+    return {
+        "vehicles": n,
+        "rate_hz": rate_hz,
+        "speed": "max" if math.isinf(speed) else speed,
+        "outcome": summary["outcome"],
+        "sim_s": summary["duration_s"],
+        "wall_s": round(wall, 3),
+        "realtime_factor": round(summary["duration_s"] / wall, 1),
+        **{k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")},
+    }
+
+
+def main(json_path: str | None = None, quick: bool = False) -> int:
+    results: dict[str, Any] = {
+        "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpu": platform.processor()},
+    }
+    try:
+        from swarmctl.control import bench as control_bench
+
+        results["control"] = control_bench.measure(quick=quick)
+        print(control_bench.format_table(results["control"]))
+        print()
+    except (ImportError, AttributeError):
+        pass
+
+    print("mock mission at --speed max (20 Hz loop)")
+    print(f"{'N':>5} {'sim s':>7} {'wall s':>7} {'x real time':>11} {'compute p50 us':>15} {'p99 us':>8}")
+    fly_rows = []
+    for n in (4, 10, 50) if quick else (4, 10, 50, 100):
+        row = fly_benchmark(n, hold_s=5.0 if quick else 20.0)
+        fly_rows.append(row)
+        print(
+            f"{n:>5} {row['sim_s']:>7.1f} {row['wall_s']:>7.2f} {row['realtime_factor']:>11.1f} "
+            f"{row['compute_p50_us']:>15.1f} {row['compute_p99_us']:>8.1f}"
+        )
+    results["mock_speed_max"] = fly_rows
+
+    print("\nloop period in real time (mock swarm)")
+    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'compute p99 us':>15}")
+    jitter_rows = []
+    for n, rate in ((4, 20.0), (4, 50.0), (10, 20.0), (10, 50.0)):
+        row = _jitter(n, rate, seconds=3.0 if quick else 10.0)
+        jitter_rows.append(row)
+        print(
+            f"{n:>5} {rate:>4.0f} {row['period_p50_ms']:>14.3f} {row['period_p99_ms']:>8.3f} "
+            f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f}"
+        )
+    results["mock_realtime_jitter"] = jitter_rows
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(results, f, indent=2)
+            f.write("\n")
+    return 0
+
+
+def _jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
+    """Fly a short hold in real time and report the loop's period distribution."""
+    from swarmctl.mission import parse_mission
+
+    mission = parse_mission(
+        f"name: jitter\nvehicles: {n}\nrate_hz: {rate_hz:g}\naltitude_m: 3\n"
+        f"steps:\n  - takeoff\n  - formation: {{shape: grid, spacing_m: 3}}\n"
+        f"  - hold: {{duration_s: {seconds:g}}}\n  - land\n",
+        source="<jitter>",
+    )
+    summary = clock.run(_fly(mission), 1.0)
+    loop = summary["loop"]
+    return {k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")}

@@ -1,0 +1,384 @@
+"""First-order active disturbance rejection control (ADRC), vectorised over vehicles and axes.
+
+Each axis of each vehicle is the first-order plant of eq. 3, ``x' = f(t) + b*u``: ``x`` is the position, ``u``
+the velocity command and ``f`` the total disturbance (wind, model error). The controller is the composition of
+the paper's section 2.2:
+
+- tracking differentiator (TD, eq. 15): ``v1`` follows the reference without overshoot, ``v2 ~ dv1/dt``;
+- linear extended state observer (ESO, eq. 5): ``z1 ~ x``, ``z2 ~ f``, with ``beta1 = 2*w0``,
+  ``beta2 = w0**2`` (both observer poles at ``-w0``; ``beta1 < beta2`` as the paper asks whenever ``w0 > 2``);
+- nonlinear state error feedback (NLSEF, eq. 12/14): ``u = (v2 + m*fal(v1 - z1, alpha, delta) - z2) / b``;
+- output limit (eq. 16): ``u`` clipped per axis to ``[-u_max, u_max]``.
+
+The ESO is fed the command that was actually applied (after repulsion was added and the limit and any safety
+override applied), through :meth:`AdrcController.commit`. Fed with the ADRC's own output instead, the observer
+would read the repulsion as a disturbance and cancel it.
+
+Where the paper is silent: a PX4 vehicle in velocity offboard does not fly its setpoint at once; it follows
+it with a first-order lag (time constant ~0.3 s). Left inside ``f``, that lag makes the observer fight the
+vehicle's own velocity loop (steps of a few metres then overshoot by 15-30 % whatever the gains). So the ESO
+models it: its input is the applied command passed through a first-order lag of ``velocity_lag_s`` (the
+velocity the vehicle is expected to fly), and the NLSEF adds the matching feed-forward ``velocity_lag_s * fh``
+(the TD's acceleration), so that the vehicle's velocity, not only the command, follows ``v2``. With
+``velocity_lag_s = 0`` the controller is exactly the paper's.
+
+Discretisation (fixed step ``dt``, one :meth:`AdrcController.step` per sample ``k``), in Han's usual order:
+
+1. modelled velocity ``w += (1 - exp(-dt/velocity_lag_s)) * (u(k-1) - w)`` (``w = u(k-1)`` without lag);
+2. ESO, explicit Euler with the measurement ``y(k)``: ``e = z1 - y; z1 += dt*(z2 - beta1*e + b*w);
+   z2 += -dt*beta2*e``;
+3. TD (eq. 15) with the reference ``v(k)``: ``fh = fhan(v1 - v, v2, r, h0); v1 += dt*v2; v2 += dt*fh``;
+4. NLSEF and limit from the updated states:
+   ``u(k) = limit((v2 + velocity_lag_s*fh + m*fal(v1 - z1, alpha, delta) - z2) / b)``.
+
+The observer's error dynamics are ``[[1 - dt*beta1, dt], [-dt*beta2, 1]]``, a double eigenvalue at
+``1 - w0*dt``: the discrete ESO is stable only for ``0 < w0*dt < 2``; :meth:`AdrcParams.validate_for` checks
+the eigenvalues and rejects gains outside the unit circle.
+
+Defaults (:class:`AdrcParams`), tuned on :class:`~swarmctl.control.dynamics.PointMassDynamics` with its PX4
+defaults (velocity lag 0.3 s, 3 m/s^2 horizontal acceleration limit) at 10, 20 and 50 Hz: a 5 m horizontal
+step settles to 2 % in ~3 s with about 1 % overshoot (steps from 0.2 m to 50 m all stay under 2 %), a 2 m
+vertical step likewise, and a constant 1 m/s wind leaves no steady-state error. With the real lag anywhere
+between 0.15 s and 0.5 s the overshoot stays under 3 %.
+
+==============  =========  ===========================================================================
+parameter       default    why
+==============  =========  ===========================================================================
+r               2.0 m/s^2  TD acceleration: below PX4's MPC_ACC_HOR (3 m/s^2), so the vehicle can follow v1
+h0              0.1 s      TD filter step; >= dt at every rate from 10 Hz up (the paper's h0 > h)
+w0              5.0 rad/s  ESO bandwidth: rejects wind within ~1 s; w0*dt = 0.25 at 20 Hz, 0.1 at 50 Hz,
+                           far inside the stability bound w0*dt < 2, and little noise amplification
+b               1.0        a velocity setpoint moves the position at that velocity (eq. 1)
+m               1.0        NLSEF gain; in the linear zone the gain is m/delta**(1-alpha) = 1.8 1/s
+alpha           0.75       fal exponent: a higher gain for small errors, a lower one for large errors
+delta           0.1 m      fal linear zone, so the gain stays finite at zero error
+velocity_lag_s  0.3 s      the lag of PX4's velocity loop (DynamicsParams.velocity_tau_s); 0 = the paper
+u_max_xy        3.0 m/s    horizontal command limit
+u_max_z         1.0 m/s    vertical command limit (PX4 climbs and sinks slower than it flies)
+==============  =========  ===========================================================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
+
+from swarmctl.errors import ConfigError
+
+__all__ = ["fhan", "fal", "AdrcParams", "AdrcController", "Gain", "axis_values", "check_states"]
+
+Gain = Union[float, tuple[float, float, float]]
+"""A gain for all three axes, or one per axis (north, east, down)."""
+
+
+def fhan(x1: np.ndarray | float, x2: np.ndarray | float, r: np.ndarray | float, h0: np.ndarray | float) -> np.ndarray:
+    """Han's discrete time-optimal synthesis function, elementwise (broadcasting) on arrays.
+
+    ``x1`` is the position error of the tracked signal, ``x2`` its rate, ``r`` the acceleration bound (the "fast
+    factor") and ``h0`` the filter step. Far from the origin it is bang-bang (``-r*sign``); near it, linear.
+    """
+    x1 = np.asarray(x1, dtype=float)
+    x2 = np.asarray(x2, dtype=float)
+    r = np.asarray(r, dtype=float)
+    h0 = np.asarray(h0, dtype=float)
+    shape = np.broadcast_shapes(x1.shape, x2.shape, r.shape, h0.shape)
+    # The standard formula, written with in-place updates: this runs on (N, 3) arrays every tick.
+    d = r * h0 * h0
+    a0 = np.array(h0 * x2, ndmin=1)
+    y = x1 + a0
+    a2 = np.abs(y)  # becomes a1 = sqrt(d*(d + 8|y|)), then a2 = a0 + sign(y)*(a1 - d)/2
+    a2 *= 8.0
+    a2 += d
+    a2 *= d
+    np.sqrt(a2, out=a2)
+    a2 -= d
+    a2 *= 0.5
+    a2 *= np.sign(y)
+    a2 += a0
+    sy = np.sign(y + d)
+    sy -= np.sign(y - d)
+    sy *= 0.5
+    a = a0 + y  # a = (a0 + y - a2)*sy + a2
+    a -= a2
+    a *= sy
+    a += a2
+    sa = np.sign(a + d)
+    sa -= np.sign(a - d)
+    sa *= 0.5
+    sign_a = np.sign(a)
+    out = a / d  # -r*(a/d - sign(a))*sa - r*sign(a)
+    out -= sign_a
+    out *= sa
+    out += sign_a
+    out *= -r
+    return out.reshape(shape)
+
+
+def fal(e: np.ndarray | float, alpha: np.ndarray | float, delta: np.ndarray | float) -> np.ndarray:
+    """Eq. 13 with its conditions: ``e / delta**(1-alpha)`` if ``|e| <= delta``, else ``|e|**alpha * sign(e)``.
+
+    Continuous at ``|e| = delta``; elementwise (broadcasting) on arrays.
+    """
+    e = np.asarray(e, dtype=float)
+    alpha_b, delta_b, abs_e = np.broadcast_arrays(
+        np.asarray(alpha, dtype=float), np.asarray(delta, dtype=float), np.abs(e)
+    )
+    outside = abs_e > delta_b
+    # Inside the linear zone (the usual case once in formation) the power is not needed: compute it only outside.
+    out = np.array(e / np.power(delta_b, 1.0 - alpha_b), dtype=float, ndmin=0)
+    np.power(abs_e, alpha_b, out=out, where=outside)
+    np.copysign(out, e, out=out, where=outside)
+    return out
+
+
+def axis_values(value: Gain, name: str, owner: str) -> np.ndarray:
+    """A gain given for all axes or per axis, as a (3,) float array; ConfigError naming the field if malformed."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{owner}.{name} must be a number or a 3-tuple (north, east, down), got {value!r}") from exc
+    if array.ndim == 0:
+        return np.full(3, float(array))
+    if array.shape != (3,):
+        raise ConfigError(f"{owner}.{name} must be a number or a 3-tuple (north, east, down), got {value!r}")
+    return array
+
+
+def _check_positive(value: Gain, name: str, owner: str, allow_zero: bool = False) -> np.ndarray:
+    array = axis_values(value, name, owner)
+    ok = np.isfinite(array) & ((array >= 0) if allow_zero else (array > 0))
+    if not ok.all():
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{owner}.{name} must be finite and {bound} on every axis, got {value!r}")
+    return array
+
+
+def _check_limit(value: float, name: str, owner: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ConfigError(f"{owner}.{name} must be a number (m/s), got {value!r}")
+    if not (np.isfinite(value) and value > 0):
+        raise ConfigError(f"{owner}.{name} must be a finite speed > 0 m/s, got {value!r}")
+
+
+def check_dt(dt: float) -> float:
+    """``dt`` as a float; ConfigError unless it is finite and > 0."""
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating, np.integer)) or not (
+        np.isfinite(dt) and dt > 0
+    ):
+        raise ConfigError(f"dt must be a finite number of seconds > 0, got {dt!r}")
+    return float(dt)
+
+
+def check_count(n: int) -> int:
+    """``n`` (number of vehicles) as an int; ConfigError unless it is an integer >= 1."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ConfigError(f"n (number of vehicles) must be an integer >= 1, got {n!r}")
+    return int(n)
+
+
+def check_states(array: np.ndarray, n: int, name: str) -> np.ndarray:
+    """``array`` as a finite float (n, 3) array; ConfigError naming the argument otherwise."""
+    out = np.asarray(array, dtype=float)
+    if out.shape != (n, 3):
+        raise ConfigError(f"{name} must have shape ({n}, 3), got {out.shape}")
+    if not np.isfinite(out).all():
+        bad = np.flatnonzero(~np.isfinite(out).all(axis=1)).tolist()
+        raise ConfigError(f"{name} must be finite; non-finite rows (vehicles): {bad[:10]}")
+    return out
+
+
+def limit(command: np.ndarray, u_max: np.ndarray) -> np.ndarray:
+    """Eq. 16, per axis: ``u`` if ``|u| < u_max`` else ``u_max*sign(u)``."""
+    return np.minimum(np.maximum(command, -u_max), u_max)
+
+
+@dataclass(frozen=True)
+class AdrcParams:
+    """Gains of the first-order ADRC. Every gain is one float for all axes or a 3-tuple (north, east, down).
+
+    See the module docstring for the defaults and why. ``__post_init__`` checks the ranges the paper gives
+    (``0 < alpha < 1``, ``delta > 0``, ...); :meth:`validate_for` checks what depends on the sample time.
+    """
+
+    r: Gain = 2.0
+    """TD fast factor: the largest acceleration of ``v1`` (m/s^2)."""
+    h0: Gain = 0.1
+    """TD filter step (s); must be >= dt."""
+    w0: Gain = 5.0
+    """ESO bandwidth (rad/s): beta1 = 2*w0, beta2 = w0**2."""
+    b: Gain = 1.0
+    """Control gain of the plant x' = f + b*u."""
+    m: Gain = 1.0
+    """NLSEF gain (1/s in the linear zone, scaled by delta**(alpha-1))."""
+    alpha: Gain = 0.75
+    """fal exponent, 0 < alpha < 1."""
+    delta: Gain = 0.1
+    """fal linear zone (m), > 0."""
+    velocity_lag_s: Gain = 0.3
+    """Time constant (s) of the vehicle's velocity loop as the ESO and the feed-forward model it; 0 = the paper."""
+    u_max_xy: float = 3.0
+    """Command limit on the north and east axes (m/s)."""
+    u_max_z: float = 1.0
+    """Command limit on the down axis (m/s)."""
+
+    def __post_init__(self) -> None:
+        owner = "AdrcParams"
+        for name in ("r", "h0", "w0", "b", "m", "delta"):
+            _check_positive(getattr(self, name), name, owner)
+        _check_positive(self.velocity_lag_s, "velocity_lag_s", owner, allow_zero=True)
+        alpha = axis_values(self.alpha, "alpha", owner)
+        if not (np.isfinite(alpha).all() and (alpha > 0).all() and (alpha < 1).all()):
+            raise ConfigError(f"{owner}.alpha must be strictly between 0 and 1 on every axis, got {self.alpha!r}")
+        _check_limit(self.u_max_xy, "u_max_xy", owner)
+        _check_limit(self.u_max_z, "u_max_z", owner)
+
+    def axis(self, name: str) -> np.ndarray:
+        """The named gain as a (3,) array (north, east, down)."""
+        return axis_values(getattr(self, name), name, "AdrcParams")
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """(3,) per-axis output limit (north, east, down)."""
+        return np.array([self.u_max_xy, self.u_max_xy, self.u_max_z], dtype=float)
+
+    @property
+    def beta1(self) -> np.ndarray:
+        return 2.0 * self.axis("w0")
+
+    @property
+    def beta2(self) -> np.ndarray:
+        return self.axis("w0") ** 2
+
+    def eso_eigenvalues(self, dt: float) -> np.ndarray:
+        """(3, 2) eigenvalues of the Euler-discretised observer error dynamics per axis at step ``dt``."""
+        dt = check_dt(dt)
+        out = np.empty((3, 2), dtype=complex)
+        for axis, (beta1, beta2) in enumerate(zip(self.beta1, self.beta2)):
+            matrix = np.array([[1.0 - dt * beta1, dt], [-dt * beta2, 1.0]])
+            out[axis] = np.linalg.eigvals(matrix)
+        return out
+
+    def validate_for(self, dt: float) -> None:
+        """ConfigError unless these gains work at sample time ``dt``: h0 >= dt and the discrete ESO is stable."""
+        dt = check_dt(dt)
+        h0 = self.axis("h0")
+        # A relative tolerance so that h0 = dt computed as 1/rate is not rejected by rounding.
+        if (h0 < dt * (1.0 - 1e-9)).any():
+            raise ConfigError(f"AdrcParams.h0 must be >= dt = {dt:g} s (the TD filter step), got {self.h0!r}")
+        radius = np.abs(self.eso_eigenvalues(dt)).max(axis=1)
+        if (radius >= 1.0).any():
+            axis = int(np.argmax(radius))
+            w0_max = 2.0 / dt
+            raise ConfigError(
+                f"AdrcParams.w0 = {self.w0!r} makes the discrete ESO unstable at dt = {dt:g} s "
+                f"(axis {'NED'[axis]}: eigenvalue radius {radius[axis]:.3g} >= 1); "
+                f"w0 must be < {w0_max:g} rad/s at this rate (w0*dt < 2), and well below that in practice"
+            )
+
+
+class AdrcController:
+    """First-order ADRC for ``n`` vehicles x 3 axes, stepped as (n, 3) arrays at a fixed ``dt``.
+
+    Usage per sample: ``u = step(reference, measured)``; build the command actually sent from ``u`` (add
+    repulsion, limit, safety override); ``commit(applied)``. If ``commit`` is not called, the ESO assumes the
+    limited output of ``step`` was applied. The first ``step`` without a ``reset`` resets at the measurement.
+    """
+
+    def __init__(self, params: AdrcParams, dt: float, n: int) -> None:
+        if not isinstance(params, AdrcParams):
+            raise ConfigError(f"params must be AdrcParams, got {type(params).__name__}")
+        self.params = params
+        self.dt = check_dt(dt)
+        self.n = check_count(n)
+        params.validate_for(self.dt)
+        self._r = params.axis("r")
+        self._h0 = params.axis("h0")
+        self._beta1 = params.beta1
+        self._beta2 = params.beta2
+        self._b = params.axis("b")
+        self._m = params.axis("m")
+        self._alpha = params.axis("alpha")
+        self._delta = params.axis("delta")
+        self._u_max = params.u_max
+        # Exact discretisation of the modelled velocity lag: the velocity moves this fraction towards the command.
+        lag = params.axis("velocity_lag_s")
+        self._lag = lag
+        self._lag_gain = np.where(lag > 0, -np.expm1(-self.dt / np.where(lag > 0, lag, 1.0)), 1.0)
+        zeros = np.zeros((self.n, 3))
+        self._v1 = zeros.copy()
+        self._v2 = zeros.copy()
+        self._z1 = zeros.copy()
+        self._z2 = zeros.copy()
+        self._applied = zeros.copy()
+        self._velocity = zeros.copy()
+        self._initialised = False
+
+    def reset(
+        self, measured: np.ndarray, reference: np.ndarray | None = None, velocity: np.ndarray | None = None
+    ) -> None:
+        """Start TD and ESO at the current state: v1 = z1 = measured, v2 = z2 = 0, last command 0.
+
+        The first command after a reset is then zero (no bump) and the TD shapes the approach to whatever
+        reference follows. ``reference`` is accepted for interface symmetry and shape-checked only: the TD
+        deliberately does not start at the reference, which would turn a distant reference into a step.
+        """
+        y = check_states(measured, self.n, "measured")
+        if reference is not None:
+            check_states(reference, self.n, "reference")
+        self._v1 = y.copy()
+        self._v2 = np.zeros_like(y)
+        self._z1 = y.copy()
+        self._z2 = np.zeros_like(y)
+        self._applied = np.zeros_like(y)
+        self._velocity = np.zeros_like(y) if velocity is None else check_states(velocity, self.n, "velocity").copy()
+        self._initialised = True
+
+    def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """One sample: update the ESO (with the last committed command) and the TD, return the limited command."""
+        v = check_states(reference, self.n, "reference")
+        y = check_states(measured, self.n, "measured")
+        if not self._initialised:
+            self.reset(y)
+        dt = self.dt
+
+        self._velocity = self._velocity + self._lag_gain * (self._applied - self._velocity)
+        error = self._z1 - y
+        self._z1 = self._z1 + dt * (self._z2 - self._beta1 * error + self._b * self._velocity)
+        self._z2 = self._z2 - dt * self._beta2 * error
+
+        fh = fhan(self._v1 - v, self._v2, self._r, self._h0)
+        self._v1 = self._v1 + dt * self._v2
+        self._v2 = self._v2 + dt * fh
+
+        # The lag feed-forward makes the modelled velocity, not just the command, follow v2: without it the
+        # vehicle trails the TD by lag*acceleration and coasts past the target (the zero of (s + k)/(tau s^2 + s + k)).
+        u0 = self._v2 + self._lag * fh + self._m * fal(self._v1 - self._z1, self._alpha, self._delta)
+        command = limit((u0 - self._z2) / self._b, self._u_max)
+        self._applied = command
+        return command.copy()
+
+    def commit(self, applied: np.ndarray) -> None:
+        """Record the command actually sent; the ESO's next update uses it instead of ``step``'s output."""
+        self._applied = check_states(applied, self.n, "applied").copy()
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """(n, 3) z2: the ESO's estimate of the total disturbance f (m/s)."""
+        return self._z2.copy()
+
+    @property
+    def tracked_reference(self) -> np.ndarray:
+        """(n, 3) v1: the TD's smoothed reference."""
+        return self._v1.copy()
+
+    @property
+    def reference_rate(self) -> np.ndarray:
+        """(n, 3) v2: the TD's estimate of the reference's rate."""
+        return self._v2.copy()
+
+    @property
+    def estimated_position(self) -> np.ndarray:
+        """(n, 3) z1: the ESO's estimate of the position."""
+        return self._z1.copy()

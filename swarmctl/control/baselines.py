@@ -1,0 +1,185 @@
+"""P and PID position controllers behind the ADRC's interface, so every experiment can compare the three.
+
+Both map the position error of each axis to a velocity command, limited per axis like eq. 16, and share the
+methods of :class:`~swarmctl.control.adrc.AdrcController`: ``reset``, ``step``, ``commit`` and
+``disturbance``.
+
+- :class:`PController`: ``u = kp*(reference - measured)``. Against a constant drift ``d`` it settles with the
+  error ``d/kp`` (the vehicle stops where ``kp*error`` cancels the drift), which is what ADRC's observer removes.
+- :class:`PidController`: ``u = kp*e + I - kd*dy/dt`` with ``I`` the integral term (in m/s) and the derivative
+  taken on the measurement, so a reference step does not kick the command. Anti-windup by back-calculation with
+  the command actually applied (``commit``): ``I += dt*(ki*e + (applied - unlimited)/tracking_time_s)``, so
+  saturation from the limit, from repulsion or from a safety override all bleed the integral instead of
+  winding it up.
+
+Defaults, for the same PX4-like vehicle as the ADRC defaults (velocity lag 0.3 s): ``kp = 1.0 1/s`` (damping
+ratio ~0.9 with the lag), PID ``kp = 1.0 1/s, ki = 0.2 1/s^2, kd = 0.1, tracking_time_s = 0.3 s`` (a 5 m step
+settles to 0.1 m in ~5 s; a 1 m/s wind is rejected in ~10 s); limits 3 m/s horizontal, 1 m/s vertical.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmctl.control.adrc import Gain, _check_limit, _check_positive, check_count, check_dt, check_states, limit
+from swarmctl.errors import ConfigError
+
+__all__ = ["PParams", "PidParams", "PController", "PidController"]
+
+
+def _u_max(u_max_xy: float, u_max_z: float) -> np.ndarray:
+    return np.array([u_max_xy, u_max_xy, u_max_z], dtype=float)
+
+
+@dataclass(frozen=True)
+class PParams:
+    """Gain of the proportional controller (per axis or shared) and the output limits (m/s)."""
+
+    kp: Gain = 1.0
+    u_max_xy: float = 3.0
+    u_max_z: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check_positive(self.kp, "kp", "PParams")
+        _check_limit(self.u_max_xy, "u_max_xy", "PParams")
+        _check_limit(self.u_max_z, "u_max_z", "PParams")
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """(3,) per-axis output limit (north, east, down)."""
+        return _u_max(self.u_max_xy, self.u_max_z)
+
+
+@dataclass(frozen=True)
+class PidParams:
+    """Gains of the PID controller (per axis or shared), its anti-windup tracking time and the output limits."""
+
+    kp: Gain = 1.0
+    ki: Gain = 0.2
+    kd: Gain = 0.1
+    u_max_xy: float = 3.0
+    u_max_z: float = 1.0
+    tracking_time_s: float = 0.3
+    """Back-calculation time constant: how fast the integral follows a saturated command."""
+
+    def __post_init__(self) -> None:
+        _check_positive(self.kp, "kp", "PidParams")
+        _check_positive(self.ki, "ki", "PidParams", allow_zero=True)
+        _check_positive(self.kd, "kd", "PidParams", allow_zero=True)
+        _check_limit(self.u_max_xy, "u_max_xy", "PidParams")
+        _check_limit(self.u_max_z, "u_max_z", "PidParams")
+        _check_limit(self.tracking_time_s, "tracking_time_s", "PidParams")
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """(3,) per-axis output limit (north, east, down)."""
+        return _u_max(self.u_max_xy, self.u_max_z)
+
+
+class PController:
+    """``u = limit(kp*(reference - measured))`` for ``n`` vehicles x 3 axes. Stateless apart from shape checks."""
+
+    def __init__(self, params: PParams, dt: float, n: int) -> None:
+        if not isinstance(params, PParams):
+            raise ConfigError(f"params must be PParams, got {type(params).__name__}")
+        self.params = params
+        self.dt = check_dt(dt)
+        self.n = check_count(n)
+        self._kp = np.broadcast_to(np.asarray(params.kp, dtype=float), (3,)).copy()
+        self._u_max = params.u_max
+
+    def reset(self, measured: np.ndarray, reference: np.ndarray | None = None) -> None:
+        """Nothing to reset; checks the shapes."""
+        check_states(measured, self.n, "measured")
+        if reference is not None:
+            check_states(reference, self.n, "reference")
+
+    def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        v = check_states(reference, self.n, "reference")
+        y = check_states(measured, self.n, "measured")
+        return limit(self._kp * (v - y), self._u_max)
+
+    def commit(self, applied: np.ndarray) -> None:
+        """A P controller has no state the applied command could correct; checks the shape."""
+        check_states(applied, self.n, "applied")
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """(n, 3) zeros: a P controller estimates no disturbance."""
+        return np.zeros((self.n, 3))
+
+
+class PidController:
+    """PID with derivative on measurement and back-calculation anti-windup, ``n`` vehicles x 3 axes.
+
+    Per sample: ``u = step(reference, measured)``, then ``commit(applied)`` with the command actually sent. The
+    integral is updated at the start of the next ``step`` from the previous error and the committed command.
+    """
+
+    def __init__(self, params: PidParams, dt: float, n: int) -> None:
+        if not isinstance(params, PidParams):
+            raise ConfigError(f"params must be PidParams, got {type(params).__name__}")
+        self.params = params
+        self.dt = check_dt(dt)
+        self.n = check_count(n)
+        self._kp = np.broadcast_to(np.asarray(params.kp, dtype=float), (3,)).copy()
+        self._ki = np.broadcast_to(np.asarray(params.ki, dtype=float), (3,)).copy()
+        self._kd = np.broadcast_to(np.asarray(params.kd, dtype=float), (3,)).copy()
+        self._u_max = params.u_max
+        self._integral = np.zeros((self.n, 3))
+        self._last_error = np.zeros((self.n, 3))
+        self._last_measured = np.zeros((self.n, 3))
+        self._unlimited = np.zeros((self.n, 3))
+        self._applied = np.zeros((self.n, 3))
+        self._pending = False
+        self._initialised = False
+
+    def reset(self, measured: np.ndarray, reference: np.ndarray | None = None) -> None:
+        """Zero the integral and start the derivative at the current measurement (no kick, no bump)."""
+        y = check_states(measured, self.n, "measured")
+        v = y if reference is None else check_states(reference, self.n, "reference")
+        self._integral = np.zeros_like(y)
+        self._last_measured = y.copy()
+        self._last_error = v - y
+        # The integral advances only once a step has produced an error and a command to account for.
+        self._unlimited = np.zeros_like(y)
+        self._applied = np.zeros_like(y)
+        self._pending = False
+        self._initialised = True
+
+    def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        v = check_states(reference, self.n, "reference")
+        y = check_states(measured, self.n, "measured")
+        if not self._initialised:
+            self.reset(y, v)
+        dt = self.dt
+        if self._pending:
+            self._integral = self._integral + dt * (
+                self._ki * self._last_error + (self._applied - self._unlimited) / self.params.tracking_time_s
+            )
+        error = v - y
+        rate = (y - self._last_measured) / dt
+        unlimited = self._kp * error + self._integral - self._kd * rate
+        command = limit(unlimited, self._u_max)
+        self._last_error = error
+        self._last_measured = y
+        self._unlimited = unlimited
+        self._applied = command
+        self._pending = True
+        return command.copy()
+
+    def commit(self, applied: np.ndarray) -> None:
+        """Record the command actually sent; the back-calculation uses it at the next step."""
+        self._applied = check_states(applied, self.n, "applied").copy()
+
+    @property
+    def integral(self) -> np.ndarray:
+        """(n, 3) the integral term's contribution to the command (m/s)."""
+        return self._integral.copy()
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """(n, 3) the disturbance the integral term is cancelling: ``-integral``, comparable to ADRC's z2."""
+        return -self._integral

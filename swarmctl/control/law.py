@@ -1,0 +1,129 @@
+"""The formation control law of one tick: position controller + repulsion + limit (eq. 19, then eq. 16).
+
+    v_pos     = controller.step(desired, measured)          ADRC (or P / PID) per axis
+    v_rep     = repulsion_velocity(measured, ...)            eq. 17-18
+    command   = clip(v_pos + v_rep, -u_max, u_max)           eq. 19, then the limit of eq. 16
+    controller.commit(command)                               the ESO learns what was actually applied
+
+Committing the final command matters for ADRC: its observer then attributes the repulsion to the input, not
+to the disturbance, and does not cancel it. Inactive vehicles (landed, lost, held by the safety policy) get a
+zero command but remain obstacles in the repulsion of the others.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Union, runtime_checkable
+
+import numpy as np
+
+from swarmctl.control.adrc import AdrcController, AdrcParams, check_states
+from swarmctl.control.baselines import PController, PidController, PidParams, PParams
+from swarmctl.control.repulsion import RepulsionParams, repulsion_velocity
+from swarmctl.errors import ConfigError
+
+__all__ = [
+    "CONTROLLER_KINDS",
+    "Controller",
+    "ControllerParams",
+    "LawOutput",
+    "FormationLaw",
+    "default_params",
+    "make_controller",
+]
+
+CONTROLLER_KINDS = ("adrc", "p", "pid")
+
+ControllerParams = Union[AdrcParams, PParams, PidParams]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A position controller stepping (N, 3) arrays: reference and measured position -> velocity command."""
+
+    def reset(self, measured: np.ndarray, reference: np.ndarray | None = None) -> None: ...
+
+    def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray: ...
+
+    def commit(self, applied: np.ndarray) -> None: ...
+
+    @property
+    def disturbance(self) -> np.ndarray: ...
+
+
+_PARAMS = {"adrc": AdrcParams, "p": PParams, "pid": PidParams}
+_CONTROLLERS = {"adrc": AdrcController, "p": PController, "pid": PidController}
+
+
+def _check_kind(kind: str) -> str:
+    if kind not in CONTROLLER_KINDS:
+        raise ConfigError(f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {kind!r}")
+    return kind
+
+
+def default_params(kind: str) -> ControllerParams:
+    """The documented default parameters of a controller kind."""
+    return _PARAMS[_check_kind(kind)]()
+
+
+def make_controller(kind: str, params: ControllerParams | None, dt: float, n: int) -> Controller:
+    """A controller of ``kind`` for ``n`` vehicles at step ``dt``; ``params`` None means the defaults."""
+    kind = _check_kind(kind)
+    if params is None:
+        params = default_params(kind)
+    if not isinstance(params, _PARAMS[kind]):
+        raise ConfigError(f"controller {kind!r} needs {_PARAMS[kind].__name__}, got {type(params).__name__}")
+    return _CONTROLLERS[kind](params, dt, n)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class LawOutput:
+    """What one tick of the law produced, all (N, 3) m/s."""
+
+    command: np.ndarray
+    """The velocity command to send (after repulsion, limit and the inactive mask)."""
+    position_command: np.ndarray
+    """The position controller's own output, v_pos."""
+    repulsion: np.ndarray
+    """The repulsive velocity, v_repulsion."""
+    disturbance: np.ndarray
+    """The controller's estimate of the disturbance (ADRC: z2; PID: -integral; P: zeros)."""
+
+
+class FormationLaw:
+    """Eq. 19 + eq. 16 over all vehicles at once; one ``step`` per tick from one snapshot of positions."""
+
+    def __init__(self, controller: Controller, repulsion: RepulsionParams, u_max: np.ndarray) -> None:
+        if not isinstance(repulsion, RepulsionParams):
+            raise ConfigError(f"repulsion must be RepulsionParams, got {type(repulsion).__name__}")
+        limit = np.asarray(u_max, dtype=float)
+        if limit.shape not in ((3,), ()) or not (np.isfinite(limit).all() and (limit > 0).all()):
+            raise ConfigError(f"u_max must be one or three finite speeds > 0 (north, east, down), got {u_max!r}")
+        self.controller = controller
+        self.repulsion = repulsion
+        self.u_max = np.broadcast_to(limit, (3,)).copy()
+
+    def step(self, desired: np.ndarray, measured: np.ndarray, active: np.ndarray | None = None) -> LawOutput:
+        """One tick: desired slot positions and measured positions (N, 3) -> :class:`LawOutput`."""
+        measured = np.asarray(measured, dtype=float)
+        if measured.ndim != 2:
+            raise ConfigError(f"measured must have shape (N, 3), got {measured.shape}")
+        n = measured.shape[0]
+        measured = check_states(measured, n, "measured")
+        mask = None
+        if active is not None:
+            mask = np.asarray(active, dtype=bool)
+            if mask.shape != (n,):
+                raise ConfigError(f"active must have shape ({n},), got {mask.shape}")
+        v_pos = self.controller.step(desired, measured)
+        v_rep = repulsion_velocity(measured, self.repulsion, mask)
+        command = np.clip(v_pos + v_rep, -self.u_max, self.u_max)
+        if mask is not None:
+            command[~mask] = 0.0
+        self.controller.commit(command)
+        return LawOutput(
+            command=command,
+            position_command=v_pos,
+            repulsion=v_rep,
+            disturbance=self.controller.disturbance,
+        )

@@ -1,0 +1,209 @@
+"""Virtual repulsion between vehicles (eq. 17-18), vectorised, antisymmetric, zero at and beyond L_safe.
+
+For every pair closer than the safe distance ``L = safe_distance_m``, with ``l_ij = x_j - x_i`` pointing from
+vehicle i to vehicle j (the sign that makes eq. 17 repel):
+
+    f_ij = (|l_ij| - L) * l_ij / |l_ij|        if |l_ij| < L, else 0          (eq. 17)
+    v_repulsion_i = G * sum_j f_ij                                              (eq. 18)
+
+``|l_ij| - L < 0``, so ``f_ij`` points from j to i: away from j, with a speed growing linearly from 0 at ``L``
+to ``G*L`` at contact; ``f_ji = -f_ij``. Where the paper is silent:
+
+- ``horizontal_only`` (default, as in the paper's section 3.2 where all vehicles fly at one altitude): the
+  distance is the full 3-D distance (vehicles stacked far apart vertically do not interact), but the push is
+  horizontal, along the horizontal part of ``l_ij``: a velocity setpoint never climbs or sinks to avoid.
+- Coincident pair (horizontal distance below 1 mm): the direction is undefined, so the pair gets a
+  deterministic direction from its indices, still antisymmetric (i is pushed one way, j the other).
+- ``max_speed_mps``: an optional cap on the norm of each vehicle's summed repulsive speed.
+- Inactive vehicles (``active`` False) are still obstacles for the others but get no repulsion themselves.
+
+Pairs are found by all-pairs distances for small N and with ``scipy.spatial.cKDTree.query_pairs`` for large
+N; both lists are sorted and summed in the same order, so the two give identical results. The threshold
+:data:`KDTREE_MIN_VEHICLES` was chosen from ``python -m swarmctl.control.bench``.
+
+Defaults (:class:`RepulsionParams`): ``safe_distance_m = 2.0`` (with formation spacing 2.5 m, neighbours at their
+slots feel nothing), ``gain = 1.5 1/s`` (up to 3 m/s at contact, the horizontal command limit). The collision
+distance used by the experiments and tests is :data:`COLLISION_DISTANCE_M` = 1.0 m (two quadrotors of ~0.5 m
+span whose centres are closer than 1 m touch, allowing for position error).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from swarmctl.errors import ConfigError
+
+__all__ = [
+    "COLLISION_DISTANCE_M",
+    "KDTREE_MIN_VEHICLES",
+    "RepulsionParams",
+    "repulsion_velocity",
+    "repulsion_pairs",
+    "separations",
+    "pairs_closer_than",
+]
+
+COLLISION_DISTANCE_M = 1.0
+"""Centre distance below which two vehicles count as collided (experiments, tests, safety default)."""
+
+KDTREE_MIN_VEHICLES = 40
+"""From this many vehicles on, pairs are found with a KD-tree instead of all-pairs distances."""
+
+_COINCIDENT_M = 1e-3
+_GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+_METHODS = ("auto", "all_pairs", "kdtree")
+
+
+@dataclass(frozen=True)
+class RepulsionParams:
+    """Parameters of eq. 17-18: gain G (1/s), safe distance L_safe (m), optional speed cap (m/s)."""
+
+    enabled: bool = True
+    gain: float = 3.0
+    safe_distance_m: float = 2.2
+    max_speed_mps: float | None = None
+    horizontal_only: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("gain", "safe_distance_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                math.isfinite(value) and value > 0
+            ):
+                raise ConfigError(f"RepulsionParams.{name} must be a finite number > 0, got {value!r}")
+        cap = self.max_speed_mps
+        if cap is not None and (
+            isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (math.isfinite(cap) and cap > 0)
+        ):
+            raise ConfigError(f"RepulsionParams.max_speed_mps must be None or a finite speed > 0, got {cap!r}")
+        for name in ("enabled", "horizontal_only"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"RepulsionParams.{name} must be true or false, got {getattr(self, name)!r}")
+
+
+def _positions(positions: np.ndarray) -> np.ndarray:
+    p = np.asarray(positions, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ConfigError(f"positions must have shape (N, 3), got {p.shape}")
+    if not np.isfinite(p).all():
+        raise ConfigError("positions must be finite")
+    return p
+
+
+@functools.lru_cache(maxsize=16)
+def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """All index pairs i < j of n vehicles, in lexicographic order (cached: formations keep their size)."""
+    i, j = np.triu_indices(n, k=1)
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i.astype(np.intp), j.astype(np.intp)
+
+
+def _sorted_pairs(pairs: np.ndarray) -> np.ndarray:
+    if len(pairs) == 0:
+        return np.empty((0, 2), dtype=np.intp)
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return pairs[order].astype(np.intp, copy=False)
+
+
+def repulsion_pairs(positions: np.ndarray, distance: float, method: str = "auto") -> np.ndarray:
+    """(P, 2) index pairs ``i < j`` whose 3-D distance is strictly below ``distance``, sorted."""
+    p = _positions(positions)
+    if method not in _METHODS:
+        raise ConfigError(f"method must be one of {', '.join(_METHODS)}, got {method!r}")
+    n = p.shape[0]
+    if n < 2:
+        return np.empty((0, 2), dtype=np.intp)
+    use_tree = method == "kdtree" or (method == "auto" and n >= KDTREE_MIN_VEHICLES)
+    if use_tree:
+        # query_pairs keeps d <= r; the strict inequality of eq. 17 is applied below.
+        # An unbalanced tree without compacted nodes builds ~3x faster and queries as fast for formations.
+        tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
+        candidates = tree.query_pairs(distance, output_type="ndarray")
+        if len(candidates):
+            d = np.linalg.norm(p[candidates[:, 1]] - p[candidates[:, 0]], axis=1)
+            candidates = candidates[d < distance]
+        return _sorted_pairs(candidates)
+    i, j = _upper_pairs(n)
+    diff = p[j] - p[i]
+    close = np.einsum("ij,ij->i", diff, diff) < distance * distance
+    return np.stack([i[close], j[close]], axis=1)
+
+
+def repulsion_velocity(
+    positions: np.ndarray,
+    params: RepulsionParams,
+    active: np.ndarray | None = None,
+    method: str = "auto",
+) -> np.ndarray:
+    """(N, 3) repulsive velocity of every vehicle (eq. 17-18). ``method``: "auto", "all_pairs" or "kdtree"."""
+    p = _positions(positions)
+    n = p.shape[0]
+    out = np.zeros((n, 3))
+    if active is not None:
+        active = np.asarray(active, dtype=bool)
+        if active.shape != (n,):
+            raise ConfigError(f"active must have shape ({n},), got {active.shape}")
+    if not params.enabled or n < 2:
+        return out
+    safe = float(params.safe_distance_m)
+    pairs = repulsion_pairs(p, safe, method)
+    if len(pairs) == 0:
+        return out
+    i, j = pairs[:, 0], pairs[:, 1]
+    l_ij = p[j] - p[i]
+    distance = np.linalg.norm(l_ij, axis=1)
+    direction = l_ij.copy()
+    if params.horizontal_only:
+        direction[:, 2] = 0.0
+    norm = np.linalg.norm(direction, axis=1)
+    coincident = norm < _COINCIDENT_M
+    if coincident.any():
+        # A pair-specific fixed direction: deterministic, and opposite for i and j like any other pair.
+        angle = _GOLDEN_ANGLE * (i[coincident] * 7919 + j[coincident])
+        direction[coincident] = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
+        norm[coincident] = 1.0
+    # f_ij = (|l_ij| - L) * unit(l_ij): negative along l_ij, i.e. away from j.
+    f_ij = ((distance - safe) / norm)[:, None] * direction
+    for axis in range(3):
+        out[:, axis] = np.bincount(i, weights=f_ij[:, axis], minlength=n) - np.bincount(
+            j, weights=f_ij[:, axis], minlength=n
+        )
+    out *= params.gain
+    if params.max_speed_mps is not None:
+        speed = np.linalg.norm(out, axis=1)
+        out *= np.minimum(1.0, params.max_speed_mps / np.maximum(speed, 1e-12))[:, None]
+    if active is not None:
+        out[~active] = 0.0
+    return out
+
+
+def separations(positions: np.ndarray) -> tuple[float, tuple[int, int]]:
+    """The minimum pairwise 3-D distance and the pair ``(i, j)``, ``i < j``; ``(inf, (-1, -1))`` for N < 2."""
+    p = _positions(positions)
+    n = p.shape[0]
+    if n < 2:
+        return math.inf, (-1, -1)
+    if n < KDTREE_MIN_VEHICLES:
+        i, j = np.triu_indices(n, k=1)
+        d = np.linalg.norm(p[j] - p[i], axis=1)
+        k = int(np.argmin(d))
+        return float(d[k]), (int(i[k]), int(j[k]))
+    d, idx = cKDTree(p).query(p, k=2)
+    k = int(np.argmin(d[:, 1]))
+    # With coincident points the query may list the other point first and k itself second.
+    other = int(idx[k, 1]) if int(idx[k, 1]) != k else int(idx[k, 0])
+    a, b = sorted((k, other))
+    return float(d[k, 1]), (a, b)
+
+
+def pairs_closer_than(positions: np.ndarray, distance: float) -> list[tuple[int, int]]:
+    """Sorted pairs ``(i, j)``, ``i < j``, whose 3-D distance is strictly below ``distance``."""
+    if not (math.isfinite(distance) and distance > 0):
+        raise ConfigError(f"distance must be a finite number > 0, got {distance!r}")
+    return [(int(a), int(b)) for a, b in repulsion_pairs(positions, distance)]

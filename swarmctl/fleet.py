@@ -1,0 +1,423 @@
+"""The fleet: the swarm's lifecycle and its fixed-rate formation loop, over any vehicle backend.
+
+Lifecycle (all or nothing): connect every vehicle concurrently with a timeout (if one does not come up, the error
+names it and nothing takes off); arm and take off together; start the control loop, which streams setpoints,
+and only then start offboard (with bounded retries, confirmed from telemetry); fly; land together. Whatever
+happens (an error, a refused command, cancellation by Ctrl-C or SIGTERM), :meth:`Fleet.secure` ends with every
+vehicle holding or landing, and the setpoint stream keeps running until each vehicle has left offboard.
+
+The loop ticks on absolute deadlines (:class:`~swarmctl.clock.Ticker`). Each tick takes the latest telemetry
+snapshot of every vehicle (never awaiting a vehicle), computes desired slot positions from the
+:class:`FormationTarget`, runs the pure :class:`~swarmctl.control.law.FormationLaw` (ADRC + repulsion + limit),
+and hands each command to that vehicle's sender task, so a slow link delays only its own vehicle. A tick that
+starts more than two periods late sends zero velocity instead (MAVSDK would otherwise keep resending a stale
+command), and the stall is counted. A non-finite number never reaches a vehicle.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarmctl.clock import Ticker, now
+from swarmctl.control.formation import desired_positions
+from swarmctl.control.law import FormationLaw
+from swarmctl.errors import BackendError, CommandRefused, ConnectError, SwarmError
+from swarmctl.log import FlightLog
+from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
+from swarmctl.vehicles.base import FlightMode, Vehicle
+
+__all__ = ["FormationTarget", "Fleet", "FleetSettings", "VehicleResult"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class FormationTarget:
+    """Where the swarm should be: the virtual leader, slot offsets, heading, altitude and slot assignment.
+
+    Desired position of vehicle i = leader + R(heading) * offsets[assignment[i]] (eq. 2), at ``-altitude_m``.
+    A moving leader follows ``path`` (NED points) at ``speed_mps``; the loop advances it every tick.
+    """
+
+    leader: np.ndarray
+    offsets: np.ndarray
+    assignment: np.ndarray
+    heading_deg: float = 0.0
+    altitude_m: float = 5.0
+    shape: str = "hold"
+    path: list[np.ndarray] = field(default_factory=list)
+    speed_mps: float = 0.0
+    fixed_positions: np.ndarray | None = None
+    """When set, each vehicle keeps this position instead of a slot (station keeping before a formation)."""
+
+    def desired(self) -> np.ndarray:
+        if self.fixed_positions is not None:
+            return self.fixed_positions
+        slots = self.offsets[self.assignment]
+        return desired_positions(self.leader, slots, self.heading_deg, self.altitude_m)
+
+    def advance_leader(self, dt: float) -> None:
+        travel = self.speed_mps * dt
+        while self.path and travel > 0:
+            to_go = self.path[0][:2] - self.leader[:2]
+            dist = float(np.hypot(*to_go))
+            if dist <= travel:
+                self.leader[:2] = self.path[0][:2]
+                self.path.pop(0)
+                travel -= dist
+            else:
+                self.leader[:2] += to_go / dist * travel
+                travel = 0.0
+
+    @property
+    def moving(self) -> bool:
+        return bool(self.path)
+
+
+@dataclass(frozen=True)
+class FleetSettings:
+    rate_hz: float = 20.0
+    collision_distance_m: float = 1.0
+    settle_tolerance_m: float = 0.3
+    settle_dwell_s: float = 1.0
+    command_retries: int = 3
+    retry_backoff_s: float = 0.5
+    offboard_confirm_s: float = 3.0
+    send_timeout_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.rate_hz <= 50.0:
+            raise ValueError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
+
+
+@dataclass(frozen=True)
+class VehicleResult:
+    """The outcome of a plural operation for one vehicle (None = ok)."""
+
+    name: str
+    error: BaseException | None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+class Fleet:
+    """Drives a list of vehicles as one swarm. Create, then ``connect``, ``takeoff``, ``start_formation_control``."""
+
+    def __init__(
+        self,
+        vehicles: Sequence[Vehicle],
+        law: FormationLaw,
+        settings: FleetSettings | None = None,
+        log: FlightLog | None = None,
+        on_tick: Callable[[Fleet], None] | None = None,
+    ) -> None:
+        if not vehicles:
+            raise ValueError("a fleet needs at least one vehicle")
+        self.vehicles = list(vehicles)
+        self.names = [v.name for v in self.vehicles]
+        self.law = law
+        self.settings = settings or FleetSettings()
+        self.log = log or FlightLog(None, self.names)
+        self.on_tick = on_tick
+        n = len(self.vehicles)
+        self.target: FormationTarget | None = None
+        self.step_index = 0
+        self.stats = LoopStats(self.settings.rate_hz)
+        self.separation = SeparationTracker(self.settings.collision_distance_m, self.names)
+        self.settle = SettleTracker(self.settings.settle_tolerance_m, self.settings.settle_dwell_s)
+        self.errors = np.full(n, np.nan)
+        self.positions = np.full((n, 3), np.nan)
+        self.last_command = np.zeros((n, 3))
+        self.nonfinite_blocked = 0
+        self.t0 = 0.0
+        self.observers: list[Callable[[float, np.ndarray, np.ndarray], None]] = []
+        self._commands = np.zeros((n, 3))
+        self._command_ready = [asyncio.Event() for _ in range(n)]
+        self._tasks: list[asyncio.Task[None]] = []
+        self._streaming = asyncio.Event()
+        self._airborne = False
+        self._loop_error: BaseException | None = None
+
+    def mark_start(self, t0: float) -> None:
+        """Times in the log, the events and the collision records are counted from ``t0`` (mission start)."""
+        self.t0 = t0
+        self.log.t0 = t0
+
+    # -- plural operations ----------------------------------------------------------------------------
+
+    async def each(
+        self, operation: Callable[[Vehicle], Awaitable[object]], vehicles: Sequence[Vehicle] | None = None
+    ) -> list[VehicleResult]:
+        """Run ``operation`` on every vehicle concurrently; one result per vehicle, never raising."""
+        chosen = list(vehicles) if vehicles is not None else self.vehicles
+        outcomes = await asyncio.gather(*(operation(v) for v in chosen), return_exceptions=True)
+        results = []
+        for v, out in zip(chosen, outcomes):
+            if isinstance(out, BaseException) and not isinstance(out, Exception):
+                raise out  # CancelledError, KeyboardInterrupt: not a vehicle's failure
+            results.append(VehicleResult(v.name, out if isinstance(out, BaseException) else None))
+        return results
+
+    async def each_or_raise(
+        self, what: str, operation: Callable[[Vehicle], Awaitable[object]], retries: int = 0
+    ) -> None:
+        """Run on every vehicle, retrying refusals with backoff; raise naming every vehicle that still failed."""
+        pending = list(self.vehicles)
+        for attempt in range(retries + 1):
+            results = await self.each(operation, pending)
+            failed = [r for r in results if not r.ok]
+            if not failed:
+                return
+            by_name = {v.name: v for v in pending}
+            retryable = [r for r in failed if isinstance(r.error, CommandRefused)]
+            if attempt == retries or len(retryable) < len(failed):
+                break
+            for r in failed:
+                self.log.event(now(), "retry", f"{what}: {r.error}; retrying", [r.name])
+            pending = [by_name[r.name] for r in failed]
+            await asyncio.sleep(self.settings.retry_backoff_s * (2**attempt))
+        detail = "; ".join(str(r.error) for r in failed)
+        error_type = ConnectError if what == "connect" else BackendError
+        raise error_type(f"{what} failed for {', '.join(r.name for r in failed)}: {detail}")
+
+    async def connect(self, timeout_s: float) -> None:
+        """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies)."""
+        try:
+            await self.each_or_raise("connect", lambda v: v.connect(timeout_s))
+        except SwarmError:
+            await self.each(lambda v: v.disconnect())
+            raise
+        self.log.event(now(), "connected", f"{len(self.vehicles)} vehicles ready", self.names)
+
+    async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
+        """Arm and take off together; returns when every vehicle holds at the altitude."""
+        retries = self.settings.command_retries
+        await self.each_or_raise("arm", lambda v: v.arm(), retries)
+        self._airborne = True
+        self.log.event(now(), "armed", "all vehicles armed", self.names)
+
+        async def climb(v: Vehicle) -> None:
+            async with asyncio.timeout(timeout_s):
+                await v.takeoff(altitude_m)
+
+        await self.each_or_raise("takeoff", climb, retries)
+        self.log.event(now(), "takeoff", f"all vehicles holding at {altitude_m:g} m", self.names)
+
+    async def start_formation_control(self, target: FormationTarget) -> None:
+        """Start the loop (setpoints streaming), then switch every vehicle to offboard, confirmed."""
+        self.target = target
+        if not self._tasks:
+            self.law.controller.reset(self._snapshot()[0])
+            self._tasks = [asyncio.create_task(self._control_loop(), name="control-loop")]
+            self._tasks += [
+                asyncio.create_task(self._sender(k), name=f"setpoints-{v.name}") for k, v in enumerate(self.vehicles)
+            ]
+        # PX4 refuses offboard without a setpoint stream: wait until a few setpoints have gone out.
+        async with asyncio.timeout(5.0):
+            await self._streaming.wait()
+        await asyncio.sleep(3.0 / self.settings.rate_hz)
+        await self.each_or_raise("offboard start", lambda v: v.start_offboard(), self.settings.command_retries)
+        await self._confirm_mode(FlightMode.OFFBOARD, self.settings.offboard_confirm_s)
+        self.log.event(now(), "offboard", "all vehicles in offboard", self.names)
+
+    async def _confirm_mode(self, mode: FlightMode, timeout_s: float) -> None:
+        deadline = now() + timeout_s
+        while True:
+            wrong = [v.name for v in self.vehicles if v.telemetry.flight_mode is not mode]
+            if not wrong:
+                return
+            if now() >= deadline:
+                raise BackendError(f"{', '.join(wrong)} not in {mode.value} after {timeout_s:g} s")
+            await asyncio.sleep(0.05)
+
+    def set_target(self, target: FormationTarget) -> None:
+        self.target = target
+        self.settle.reset()
+
+    async def wait_settled(self, timeout_s: float) -> bool:
+        """Wait until the formation has settled; False on timeout (the swarm keeps flying)."""
+        self.settle.reset()
+        deadline = now() + timeout_s
+        while now() < deadline:
+            self._raise_if_loop_died()
+            if self.settle.settled and not (self.target and self.target.moving):
+                return True
+            await asyncio.sleep(1.0 / self.settings.rate_hz)
+        return False
+
+    async def wait_leader_arrived(self, timeout_s: float) -> bool:
+        deadline = now() + timeout_s
+        while self.target is not None and self.target.moving:
+            self._raise_if_loop_died()
+            if now() >= deadline:
+                return False
+            await asyncio.sleep(1.0 / self.settings.rate_hz)
+        return True
+
+    async def sleep(self, seconds: float) -> None:
+        deadline = now() + seconds
+        while now() < deadline:
+            self._raise_if_loop_died()
+            await asyncio.sleep(min(0.25, deadline - now()))
+
+    async def land(self, timeout_s: float) -> None:
+        """Land every vehicle (setpoints keep streaming until each left offboard) and wait for touchdown."""
+        await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
+        self.log.event(now(), "land", "all vehicles landing", self.names)
+        await self._wait_landed(timeout_s)
+        await self.stop_loop()
+        self._airborne = False
+        self.log.event(now(), "landed", "all vehicles landed", self.names)
+
+    async def _wait_landed(self, timeout_s: float) -> None:
+        deadline = now() + timeout_s
+        while True:
+            flying = [v.name for v in self.vehicles if v.telemetry.armed or not v.telemetry.landed]
+            if not flying:
+                return
+            if now() >= deadline:
+                raise BackendError(f"{', '.join(flying)} not landed after {timeout_s:g} s")
+            await asyncio.sleep(0.1)
+
+    async def secure(self, action: str = "land", timeout_s: float = 90.0) -> list[VehicleResult]:
+        """Bring every vehicle to a safe state after a fault or interruption: land (or hold), never raising."""
+        if not self._airborne and not any(v.telemetry.armed for v in self.vehicles):
+            await self.stop_loop()
+            return []
+        self.log.event(now(), "secure", f"{action} every vehicle", self.names)
+        if self.target is not None:
+            # Keep streaming, but only to stop: nothing should chase a formation while we bring them down.
+            self.target = FormationTarget(
+                leader=np.zeros(3), offsets=np.zeros((len(self.vehicles), 3)), assignment=np.arange(len(self.vehicles)),
+                fixed_positions=self._hold_positions(),
+            )
+        operation = (lambda v: v.land()) if action == "land" else (lambda v: v.hold())
+        results = await self.each(operation)
+        for r in results:
+            if not r.ok:
+                self.log.event(now(), "error", f"{action} failed: {r.error}", [r.name])
+        if action == "land":
+            try:
+                await self._wait_landed(timeout_s)
+                self._airborne = False
+            except BackendError as exc:
+                self.log.event(now(), "error", str(exc))
+        else:
+            await asyncio.sleep(3.0 / self.settings.rate_hz)
+        await self.stop_loop()
+        return results
+
+    def _hold_positions(self) -> np.ndarray:
+        positions, _ = self._snapshot()
+        fallback = self.target.desired() if self.target is not None else np.zeros_like(positions)
+        return np.where(np.isfinite(positions), positions, fallback)
+
+    async def stop_loop(self) -> None:
+        tasks, self._tasks = self._tasks, []
+        for task in tasks:
+            task.cancel()
+        for task in tasks:
+            try:
+                await task
+            except asyncio.CancelledError:
+                pass
+            except Exception as exc:  # a loop that died has already been reported
+                logger.debug("loop task ended with %r", exc)
+
+    def _raise_if_loop_died(self) -> None:
+        if self._loop_error is not None:
+            raise SwarmError(f"control loop failed: {self._loop_error}") from self._loop_error
+
+    # -- the loop -------------------------------------------------------------------------------------
+
+    def _snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        telemetry = [v.telemetry for v in self.vehicles]
+        positions = np.array([t.position_ned for t in telemetry], dtype=float)
+        velocities = np.array([t.velocity_ned for t in telemetry], dtype=float)
+        return positions, velocities
+
+    async def _control_loop(self) -> None:
+        period = 1.0 / self.settings.rate_hz
+        ticker = Ticker(period)
+        try:
+            while True:
+                deadline = await ticker.tick()
+                self.stats.overruns = ticker.overruns
+                started = time.perf_counter()
+                late = now() - deadline > 2 * period
+                self._tick(now(), period, stalled=late)
+                self.stats.record(now(), time.perf_counter() - started)
+                self._streaming.set()
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:
+            self._loop_error = exc
+            logger.exception("control loop failed")
+            self._commands[:] = 0.0
+            for event in self._command_ready:
+                event.set()
+            raise
+
+    def _tick(self, t: float, dt: float, stalled: bool) -> None:
+        target = self.target
+        assert target is not None
+        positions, velocities = self._snapshot()
+        target.advance_leader(dt)
+        desired = target.desired()
+        out = self.law.step(desired, np.where(np.isfinite(positions), positions, desired))
+        command = out.command
+        finite = np.all(np.isfinite(command), axis=1) & np.all(np.isfinite(positions), axis=1)
+        if not finite.all():
+            self.nonfinite_blocked += int((~finite).sum())
+            command = np.where(finite[:, None], command, 0.0)
+        if stalled:
+            self.stats.stalls += 1
+            command = np.zeros_like(command)
+            self.log.event(t, "stall", "control tick late by more than two periods: zero velocity sent")
+        self._commands = command
+        self.last_command = command
+        for event in self._command_ready:
+            event.set()
+
+        self.positions = positions
+        self.errors = np.linalg.norm(desired - positions, axis=1)
+        self.settle.update(t, self.errors)
+        for pair in self.separation.update(t - self.t0, positions):
+            a, b = self.names[pair[0]], self.names[pair[1]]
+            dist = float(np.linalg.norm(positions[pair[0]] - positions[pair[1]]))
+            self.log.event(t, "collision", f"{a} and {b} {dist:.2f} m apart", [a, b])
+        for observer in self.observers:
+            observer(t, positions, desired)
+        self.log.tick(t, self.step_index, positions, velocities, desired, command, out.disturbance, out.repulsion)
+        if self.on_tick is not None:
+            self.on_tick(self)
+
+    async def _sender(self, k: int) -> None:
+        vehicle = self.vehicles[k]
+        ready = self._command_ready[k]
+        while True:
+            await ready.wait()
+            ready.clear()
+            v = self._commands[k]
+            try:
+                async with asyncio.timeout(self.settings.send_timeout_s):
+                    await vehicle.set_velocity_ned((float(v[0]), float(v[1]), float(v[2])), 0.0)
+            except (TimeoutError, BackendError) as exc:
+                logger.debug("%s: setpoint not sent: %r", vehicle.name, exc)
+
+    @property
+    def min_separation_m(self) -> float:
+        return self.separation.min_separation_m
+
+    @property
+    def formation_error_m(self) -> float:
+        return float(np.nanmax(self.errors)) if np.isfinite(self.errors).any() else math.nan

@@ -1,0 +1,292 @@
+"""Fly a mission: replay its steps on a fleet, measure each step, always end safe, and build the summary.
+
+The backend is chosen by the caller (the CLI) and handed in as a list of vehicles; nothing here can tell a mock
+vehicle from a PX4. Step semantics:
+
+- ``takeoff``: arm and take off together, start the formation loop holding every vehicle where it is, then
+  offboard;
+- ``formation``: new slots (shape or custom), heading, spacing, assignment (``fixed``: slot k to vehicle k as in
+  the paper; ``optimal``: minimum total squared travel); returns at once, the next steps watch it settle;
+- ``hold``: a duration, or until settled (with a timeout: on timeout the mission goes on and the step is
+  reported unsettled);
+- ``move``: the virtual leader travels the waypoints at the given speed, the formation follows; returns on
+  arrival;
+- ``altitude``: change the common altitude;
+- ``land``: land together and wait for touchdown and disarm.
+
+Each step is measured from its start until the next step that changes the target (``formation``, ``move``,
+``altitude``, ``land``), so a formation step's settling is seen through the holds that follow it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import signal
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from swarmctl.clock import now
+from swarmctl.control import formation as formations
+from swarmctl.control.assignment import assign_slots
+from swarmctl.control.law import FormationLaw, make_controller
+from swarmctl.errors import SwarmError
+from swarmctl.fleet import Fleet, FleetSettings, FormationTarget
+from swarmctl.log import FlightLog
+from swarmctl.mission import Mission
+from swarmctl.report import StepMetrics
+from swarmctl.vehicles.base import Telemetry, Vehicle
+
+__all__ = ["MissionRun", "fly_mission", "build_fleet"]
+
+logger = logging.getLogger(__name__)
+
+_TARGET_CHANGING = ("formation", "move", "altitude", "land")
+
+
+def build_fleet(mission: Mission, vehicles: list[Vehicle], log: FlightLog | None = None) -> Fleet:
+    dt = 1.0 / mission.rate_hz
+    n = len(vehicles)
+    controller = make_controller(mission.controller_kind, mission.controller_params, dt, n)
+    u_max = np.asarray(mission.controller_params.u_max, dtype=float)
+    law = FormationLaw(controller, mission.repulsion, u_max)
+    settings = FleetSettings(
+        rate_hz=mission.rate_hz,
+        collision_distance_m=mission.collision_distance_m,
+        settle_tolerance_m=mission.settle_tolerance_m,
+        settle_dwell_s=mission.settle_dwell_s,
+    )
+    return Fleet(vehicles, law, settings, log)
+
+
+@dataclass
+class MissionRun:
+    """The state of one flight of a mission; ``summary()`` is the JSON the CLI writes."""
+
+    mission: Mission
+    fleet: Fleet
+    backend: str
+    on_event: Callable[[str], None] | None = None
+    steps: list[StepMetrics] = field(default_factory=list)
+    current: str = "connecting"
+    outcome: str = "not started"
+    error: str | None = None
+    t0: float = 0.0
+    t_end: float = 0.0
+    final_telemetry: list[Telemetry] | None = None
+    _open: list[StepMetrics] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.fleet.observers.append(self._observe)
+
+    def _observe(self, t: float, positions: np.ndarray, desired: np.ndarray) -> None:
+        for metrics in self._open:
+            metrics.update(t - self.t0, positions, desired)
+
+    def event(self, kind: str, text: str) -> None:
+        self.fleet.log.event(now(), kind, text)
+        if self.on_event is not None:
+            self.on_event(f"[{now() - self.t0:7.2f} s] {text}")
+
+    def _begin_step(self, index: int, step: Any) -> None:
+        kind = step.kind
+        if kind in _TARGET_CHANGING:
+            self._open.clear()
+        shape = getattr(step, "shape", None) if kind == "formation" else self._formation_name()
+        metrics = StepMetrics(
+            name=f"{index + 1}:{step.describe()}",
+            kind=kind,
+            formation=shape,
+            t_start_s=now() - self.t0,
+            tolerance_m=self.mission.settle_tolerance_m,
+            dwell_s=self.mission.settle_dwell_s,
+            measure=kind not in ("takeoff", "land"),
+        )
+        self.steps.append(metrics)
+        self._open.append(metrics)
+        self.fleet.step_index = index + 1
+        self.current = f"step {index + 1}/{len(self.mission.steps)} {step.describe()}"
+        self.event("step", self.current)
+
+    def _formation_name(self) -> str | None:
+        target = self.fleet.target
+        return None if target is None or target.shape == "hold" else target.shape
+
+    async def run(self) -> None:
+        mission, fleet = self.mission, self.fleet
+        self.t0 = now()
+        fleet.mark_start(self.t0)
+        await fleet.connect(mission.connect_timeout_s)
+        for index, step in enumerate(mission.steps):
+            self._begin_step(index, step)
+            await self._run_step(step)
+        self._open.clear()
+
+    async def _run_step(self, step: Any) -> None:
+        mission, fleet = self.mission, self.fleet
+        kind = step.kind
+        if kind == "takeoff":
+            await fleet.takeoff(step.altitude_m, mission.takeoff_timeout_s)
+            positions, _ = fleet._snapshot()
+            n = len(fleet.vehicles)
+            leader = np.array([mission.leader[0], mission.leader[1], -step.altitude_m])
+            target = FormationTarget(
+                leader=leader, offsets=np.zeros((n, 3)), assignment=np.arange(n), altitude_m=step.altitude_m,
+                fixed_positions=positions,
+            )
+            await fleet.start_formation_control(target)
+        elif kind == "formation":
+            self._apply_formation(step)
+        elif kind == "hold":
+            if step.until_settled:
+                timeout = step.timeout_s if step.timeout_s is not None else 60.0
+                if await fleet.wait_settled(timeout):
+                    self.event("settled", f"settled ({self.mission.settle_tolerance_m:g} m)")
+                else:
+                    self.event("unsettled", f"not settled within {timeout:g} s; going on")
+            else:
+                await fleet.sleep(step.duration_s)
+        elif kind == "move":
+            target = self._require_target()
+            target.path = [np.array([p[0], p[1]], dtype=float) for p in step.waypoints]
+            target.speed_mps = step.speed_mps
+            fleet.settle.reset()
+            length = _path_length(target.leader[:2], target.path)
+            timeout = length / step.speed_mps * 1.5 + 10.0
+            if not await fleet.wait_leader_arrived(timeout):
+                raise SwarmError(f"the virtual leader did not arrive within {timeout:.0f} s")
+        elif kind == "altitude":
+            target = self._require_target()
+            target.altitude_m = step.altitude_m
+            target.leader[2] = -step.altitude_m
+            fleet.settle.reset()
+        elif kind == "land":
+            await fleet.land(mission.land_timeout_s)
+        else:  # pragma: no cover - the mission loader admits only the kinds above
+            raise SwarmError(f"unknown step kind {kind!r}")
+
+    def _require_target(self) -> FormationTarget:
+        if self.fleet.target is None:
+            raise SwarmError("no formation target: the mission has not taken off")
+        return self.fleet.target
+
+    def _apply_formation(self, step: Any) -> None:
+        fleet = self.fleet
+        target = self._require_target()
+        n = len(fleet.vehicles)
+        if step.offsets is not None:
+            offsets = np.array([[o[0], o[1], 0.0] for o in step.offsets], dtype=float)
+        else:
+            offsets = formations.formation_offsets(step.shape, n, step.spacing_m)
+        new = FormationTarget(
+            leader=target.leader.copy(),
+            offsets=offsets,
+            assignment=np.arange(n),
+            heading_deg=step.heading_deg,
+            altitude_m=target.altitude_m,
+            shape=step.shape,
+            path=list(target.path),
+            speed_mps=target.speed_mps,
+        )
+        if step.assignment == "optimal":
+            positions, _ = fleet._snapshot()
+            slots = formations.desired_positions(new.leader, offsets, new.heading_deg, new.altitude_m)
+            new.assignment = assign_slots(np.where(np.isfinite(positions), positions, slots), slots, "optimal")
+        fleet.set_target(new)
+
+    def summary(self) -> dict[str, object]:
+        fleet = self.fleet
+        tel = self.final_telemetry or [v.telemetry for v in fleet.vehicles]
+        min_sep = fleet.min_separation_m
+        return {
+            "mission": self.mission.name,
+            "source": self.mission.source,
+            "backend": self.backend,
+            "vehicles": len(fleet.vehicles),
+            "controller": self.mission.controller_kind,
+            "repulsion": bool(self.mission.repulsion.enabled),
+            "outcome": self.outcome,
+            "error": self.error,
+            "duration_s": round(self.t_end - self.t0, 3),
+            "loop": fleet.stats.as_dict(),
+            "min_separation_m": None if math.isinf(min_sep) else round(min_sep, 4),
+            "collision_distance_m": self.mission.collision_distance_m,
+            "collisions": len(fleet.separation.events),
+            "collision_events": fleet.separation.events,
+            "nonfinite_commands_blocked": fleet.nonfinite_blocked,
+            "steps": [m.as_dict() for m in self.steps],
+            "all_landed": all(t.landed and not t.armed for t in tel),
+            "final": {
+                v.name: {"mode": t.flight_mode.value, "armed": t.armed, "landed": t.landed}
+                for v, t in zip(fleet.vehicles, tel)
+            },
+            "events": fleet.log.events[-200:],
+        }
+
+
+def _path_length(start: np.ndarray, path: list[np.ndarray]) -> float:
+    points = [start[:2], *[p[:2] for p in path]]
+    return float(sum(np.hypot(*(b - a)) for a, b in zip(points, points[1:])))
+
+
+EXIT_CODES = {"completed": 0, "aborted": 1, "SIGINT": 130, "SIGTERM": 143}
+
+
+async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_action: str = "land") -> int:
+    """Fly ``run`` to the end and return the exit code (0 completed, 1 aborted, 130/143 interrupted).
+
+    Whatever ends the flight (an error, SIGINT, SIGTERM), every vehicle is landed (or held, by
+    ``interrupt_action``) before this returns, and the log is flushed. Cancelling the caller still secures the
+    swarm first.
+    """
+    loop = asyncio.get_running_loop()
+    task = asyncio.create_task(run.run(), name="mission")
+    interrupted: list[str] = []
+
+    def interrupt(name: str) -> None:
+        if not interrupted:
+            interrupted.append(name)
+            task.cancel()
+
+    installed = []
+    if handle_signals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, interrupt, sig.name)
+                installed.append(sig)
+    code = 1
+    try:
+        try:
+            await task
+            run.outcome = "completed"
+            code = 0
+        except asyncio.CancelledError:
+            if not interrupted:
+                interrupted.append("cancelled")
+            run.outcome = "interrupted"
+            run.error = f"interrupted by {interrupted[0]}"
+            run.event("abort", f"{run.error}: {interrupt_action} every vehicle")
+            await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)
+            code = EXIT_CODES.get(interrupted[0], 130)
+            if interrupted[0] == "cancelled":
+                raise
+        except Exception as exc:
+            run.outcome = "aborted"
+            run.error = str(exc)
+            run.event("abort", f"aborted: {exc}")
+            await run.fleet.secure("land", run.mission.land_timeout_s)
+            code = 1
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+        run.t_end = now()
+        await run.fleet.stop_loop()
+        run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]  # before disconnect forgets it
+        await run.fleet.each(lambda v: v.disconnect())
+        run.fleet.log.flush()
+    return code

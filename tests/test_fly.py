@@ -1,0 +1,148 @@
+"""End to end on the mock swarm: every shipped mission flies, with the verdicts the paper shows."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from swarmctl.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
+COLLIDING = {"fig11-wedge-to-column.yaml"}
+
+
+def fly(tmp_path: Path, mission: Path, *extra: str) -> tuple[int, dict]:
+    summary = tmp_path / "summary.json"
+    code = main(["fly", str(mission), "--speed", "max", "--quiet", "--summary", str(summary), *extra])
+    return code, json.loads(summary.read_text())
+
+
+def test_there_are_missions():
+    assert len(MISSIONS) >= 5
+
+
+@pytest.mark.parametrize("mission", MISSIONS, ids=lambda p: p.stem)
+def test_every_mission_flies_on_the_mock_swarm(tmp_path, mission):
+    code, summary = fly(tmp_path, mission, "--log", str(tmp_path / "log"))
+    assert code == 0, summary.get("error")
+    assert summary["outcome"] == "completed"
+    assert summary["all_landed"] is True
+    formation_steps = [s for s in summary["steps"] if s["kind"] == "formation"]
+    assert formation_steps, "a mission without a formation step tests nothing"
+    for step in formation_steps:
+        assert step["t_settled_s"] is not None, f"{step['name']} never settled"
+    if mission.name in COLLIDING:
+        assert summary["collisions"] >= 1  # the paper's Fig. 11 crash
+        assert summary["min_separation_m"] < summary["collision_distance_m"]
+    else:
+        assert summary["collisions"] == 0
+        assert summary["min_separation_m"] >= summary["collision_distance_m"]
+    loop = summary["loop"]
+    assert loop["ticks"] > 100 and loop["overruns"] == 0
+    assert loop["period_p50_ms"] == pytest.approx(1000.0 / loop["rate_hz"], rel=1e-6)
+    # the log has a row per vehicle per tick, with the columns the README promises
+    with open(tmp_path / "log" / "ticks.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == loop["ticks"] * summary["vehicles"]
+    assert {"t_s", "vehicle", "x", "xd", "cmd_x", "dist_x", "rep_x"} <= set(rows[0])
+
+
+def test_fig12_repulsion_prevents_the_fig11_collision(tmp_path):
+    _, without = fly(tmp_path, ROOT / "missions" / "fig11-wedge-to-column.yaml")
+    _, with_rep = fly(tmp_path, ROOT / "missions" / "fig12-wedge-to-column-repulsion.yaml")
+    assert without["collisions"] >= 1 and with_rep["collisions"] == 0
+    assert with_rep["min_separation_m"] > without["min_separation_m"]
+
+
+def test_invalid_mission_exits_2_with_one_line_and_never_flies(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nvehicles: 4\nsteps:\n  - takeoff\n  - formation: {shape: wege}\n  - land\n")
+    code = main(["fly", str(bad), "--speed", "max", "--summary", str(tmp_path / "s.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and "bad.yaml:5" in err[0] and "wedge" in err[0]
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_bad_speed_is_a_clear_error(capsys):
+    code = main(["fly", str(MISSIONS[0]), "--speed", "slow"])
+    assert code == 2
+    assert "--speed" in capsys.readouterr().err
+
+
+def test_vehicle_that_never_comes_up_aborts_before_takeoff(tmp_path, monkeypatch):
+    from swarmctl.vehicles import mock
+
+    original = mock.mock_swarm_for
+
+    def failing(mission, settings=None):
+        swarm = original(mission, settings)
+        swarm.vehicles[2].inject("never_connect")
+        return swarm
+
+    monkeypatch.setattr(mock, "mock_swarm_for", failing)
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml")
+    assert code == 1
+    assert "uav3" in summary["error"]
+    assert all(not v["armed"] for v in summary["final"].values())
+    assert summary["loop"]["ticks"] == 0  # nothing took off
+
+
+def test_offboard_refused_leaves_every_vehicle_landed(tmp_path, monkeypatch):
+    from swarmctl.vehicles import mock
+
+    original = mock.mock_swarm_for
+
+    def refusing(mission, settings=None):
+        swarm = original(mission, settings)
+        swarm.vehicles[1].inject("refuse", command="start_offboard")
+        return swarm
+
+    monkeypatch.setattr(mock, "mock_swarm_for", refusing)
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml")
+    assert code == 1
+    assert "uav2" in summary["error"] and "offboard" in summary["error"]
+    assert summary["all_landed"] is True
+
+
+@pytest.mark.parametrize("sig, expected", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_in_flight_lands_the_swarm_and_keeps_the_log(tmp_path, sig, expected):
+    log = tmp_path / "log"
+    summary = tmp_path / "summary.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarmctl", "fly", str(ROOT / "missions" / "tour.yaml"), "--speed", "4",
+         "--log", str(log), "--summary", str(summary)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    # wait until the swarm is flying in formation (the event log says so), then interrupt
+    deadline = time.monotonic() + 60
+    events = log / "events.csv"
+    while time.monotonic() < deadline:
+        if events.exists() and "offboard" in events.read_text():
+            break
+        time.sleep(0.2)
+    else:
+        proc.kill()
+        pytest.fail("the mission never reached offboard")
+    time.sleep(1.0)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == expected, err
+    data = json.loads(summary.read_text())
+    assert data["outcome"] == "interrupted"
+    assert data["all_landed"] is True
+    text = (log / "ticks.csv").read_text()
+    assert text.endswith("\n")
+    rows = text.strip().splitlines()
+    assert len(rows) - 1 == data["loop"]["ticks"] * data["vehicles"]
+    assert "abort" in events.read_text()
