@@ -93,7 +93,8 @@ class MissionRun:
         if self.on_event is not None:
             self.on_event(f"[{now() - self.t0:7.2f} s] {text}")
 
-    def _begin_step(self, index: int, step: Any) -> None:
+    def begin_step(self, index: int, step: Any) -> None:
+        """Open the metrics of a step (and close those of the steps before it whose target it changes)."""
         kind = step.kind
         if kind in _TARGET_CHANGING:
             self._open.clear()
@@ -117,17 +118,22 @@ class MissionRun:
         target = self.fleet.target
         return None if target is None or target.shape == "hold" else target.shape
 
-    async def run(self) -> None:
-        mission, fleet = self.mission, self.fleet
+    async def start(self) -> None:
+        """Mark the start of the flight and connect every vehicle (all or nothing)."""
         self.t0 = now()
-        fleet.mark_start(self.t0)
-        await fleet.connect(mission.connect_timeout_s)
+        self.fleet.mark_start(self.t0)
+        await self.fleet.connect(self.mission.connect_timeout_s)
+
+    async def run(self) -> None:
+        mission = self.mission
+        await self.start()
         for index, step in enumerate(mission.steps):
-            self._begin_step(index, step)
-            await self._run_step(step)
+            self.begin_step(index, step)
+            await self.execute(step)
         self._open.clear()
 
-    async def _run_step(self, step: Any) -> None:
+    async def execute(self, step: Any) -> None:
+        """Carry out one step (a mission's, or a command typed in the shell) on the fleet."""
         mission, fleet = self.mission, self.fleet
         kind = step.kind
         if kind == "takeoff":

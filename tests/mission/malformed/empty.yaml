@@ -1,0 +1,1 @@
+# expect: 1: the mission is empty

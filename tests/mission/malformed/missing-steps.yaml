@@ -1,0 +1,3 @@
+# expect: 2: missing required key 'steps'
+name: corpus
+vehicles: 4

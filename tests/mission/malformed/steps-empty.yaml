@@ -1,0 +1,4 @@
+# expect: 4: steps: the list is empty
+name: corpus
+vehicles: 4
+steps: []

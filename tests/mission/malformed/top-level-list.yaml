@@ -1,0 +1,3 @@
+# expect: 2: expected a mapping
+- takeoff
+- land

@@ -1,0 +1,4 @@
+# expect: 3: got the boolean true
+name: corpus
+vehicles: yes
+steps: [takeoff, land]

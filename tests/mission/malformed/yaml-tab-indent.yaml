@@ -1,0 +1,6 @@
+# expect: 5: invalid YAML
+name: corpus
+vehicles: 4
+steps:
+	- takeoff
+	- land

@@ -1,0 +1,4 @@
+# expect: 2: invalid YAML
+name: "corpus
+vehicles: 4
+steps: [takeoff, land]

@@ -1,0 +1,471 @@
+"""Mission parsing: the shipped missions, defaults, every step form, line numbers, and robustness to any input."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from swarmctl.control.dynamics import WindParams
+from swarmctl.errors import MissionError
+from swarmctl.mission import (
+    AltitudeStep,
+    FormationStep,
+    GeoOrigin,
+    HoldStep,
+    LandStep,
+    Mission,
+    MoveStep,
+    TakeoffStep,
+    load_mission,
+    parse_mission,
+    validate_command,
+)
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+SHIPPED = sorted(MISSIONS.glob("*.yaml"))
+PAPER_SHAPES = {"row", "column", "triangle", "wedge"}
+
+MINIMAL = """\
+name: minimal
+vehicles: 4
+steps:
+  - takeoff
+  - land
+"""
+
+
+def parse(body: str, vehicles_available: int | None = None) -> Mission:
+    return parse_mission(body, source="m.yaml", vehicles_available=vehicles_available)
+
+
+def error_of(body: str, vehicles_available: int | None = None) -> str:
+    with pytest.raises(MissionError) as caught:
+        parse(body, vehicles_available)
+    return str(caught.value)
+
+
+def with_steps(*steps: str, header: str = "name: t\nvehicles: 4\n") -> str:
+    return header + "steps:\n" + "".join(f"  - {s}\n" for s in steps)
+
+
+# ---------------------------------------------------------------------------------------------- shipped missions
+
+
+def test_the_paper_experiments_and_the_tour_are_shipped() -> None:
+    names = {p.stem for p in SHIPPED}
+    assert {
+        "fig09-row-keeping",
+        "fig10-triangle-to-wedge",
+        "fig11-wedge-to-column",
+        "fig12-wedge-to-column-repulsion",
+        "tour",
+        "wind-gusts",
+    } <= names
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_shipped_mission_parses_and_has_the_standard_shape(path: Path) -> None:
+    mission = load_mission(path, vehicles_available=4)
+    assert mission.name == path.stem
+    assert mission.source == str(path)
+    assert mission.vehicles == 4
+    kinds = [step.kind for step in mission.steps]
+    assert kinds[0] == "takeoff" and kinds[-1] == "land"
+    assert kinds[1] == "formation"
+    # Every formation step is followed at once by a hold until settled (with a timeout).
+    for index, step in enumerate(mission.steps):
+        if isinstance(step, FormationStep):
+            following = mission.steps[index + 1]
+            assert isinstance(following, HoldStep) and following.until_settled and following.timeout_s > 0
+            assert 2.0 <= step.spacing_m <= 3.0
+    # Lines point into the file: the step's line holds the step's name.
+    lines = path.read_text().splitlines()
+    for step in mission.steps:
+        assert step.kind in lines[step.line - 1]
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_validate_command_accepts_shipped_missions(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert validate_command(str(path)) == 0
+    out, err = capsys.readouterr()
+    mission = load_mission(path)
+    assert out == f"{path}: ok ({mission.name}, 4 vehicles, {len(mission.steps)} steps)\n"
+    assert err == ""
+
+
+def formations(mission: Mission) -> list[FormationStep]:
+    return [s for s in mission.steps if isinstance(s, FormationStep)]
+
+
+def test_fig09_keeps_a_row_around_a_fixed_leader() -> None:
+    mission = load_mission(MISSIONS / "fig09-row-keeping.yaml")
+    assert [f.shape for f in formations(mission)] == ["row"]
+    assert mission.leader == (0.0, 0.0)
+    assert not any(isinstance(s, MoveStep) for s in mission.steps)
+
+
+@pytest.mark.parametrize(
+    ("stem", "shapes", "repulsion"),
+    [
+        ("fig10-triangle-to-wedge", ["triangle", "wedge"], False),
+        ("fig11-wedge-to-column", ["wedge", "column"], False),
+        ("fig12-wedge-to-column-repulsion", ["wedge", "column"], True),
+    ],
+)
+def test_transformation_missions_match_the_paper(stem: str, shapes: list[str], repulsion: bool) -> None:
+    mission = load_mission(MISSIONS / f"{stem}.yaml")
+    assert [f.shape for f in formations(mission)] == shapes
+    assert all(f.assignment == "fixed" for f in formations(mission))
+    assert mission.repulsion.enabled is repulsion
+    assert mission.leader == (0.0, 0.0)
+    assert not any(isinstance(s, MoveStep) for s in mission.steps)
+
+
+def test_fig11_and_fig12_differ_only_in_repulsion_and_timing() -> None:
+    fig11 = load_mission(MISSIONS / "fig11-wedge-to-column.yaml")
+    fig12 = load_mission(MISSIONS / "fig12-wedge-to-column-repulsion.yaml")
+
+    def geometry(f: FormationStep) -> tuple[str, float, float, str]:
+        return (f.shape, f.spacing_m, f.heading_deg, f.assignment)
+
+    assert [geometry(f) for f in formations(fig11)] == [geometry(f) for f in formations(fig12)]
+    # Repulsion acts before two vehicles get within the collision distance, and not between settled slots.
+    assert fig12.collision_distance_m < fig12.repulsion.safe_distance_m < formations(fig12)[0].spacing_m
+    assert fig12.repulsion.gain > 0
+
+
+def test_tour_flies_all_four_formations_with_a_moving_leader() -> None:
+    mission = load_mission(MISSIONS / "tour.yaml")
+    assert {f.shape for f in formations(mission)} == PAPER_SHAPES
+    assert all(f.assignment == "optimal" for f in formations(mission))
+    assert mission.repulsion.enabled
+    moves = [s for s in mission.steps if isinstance(s, MoveStep)]
+    assert len(moves) >= 3
+    assert moves[-1].waypoints[-1] == mission.leader  # back home before landing
+
+
+def test_wind_gusts_flies_in_1_mps_wind_with_gusts() -> None:
+    mission = load_mission(MISSIONS / "wind-gusts.yaml")
+    assert math.hypot(*mission.wind.mean[:2]) == pytest.approx(1.0)
+    assert mission.wind.gust_std > 0
+    assert [f.shape for f in formations(mission)] == ["row"]
+
+
+# ---------------------------------------------------------------------------------------------- defaults, values
+
+
+def test_minimal_mission_gets_every_default() -> None:
+    from swarmctl.control import law
+    from swarmctl.control.repulsion import RepulsionParams
+
+    mission = parse(MINIMAL)
+    assert mission.name == "minimal" and mission.description == "" and mission.source == "m.yaml"
+    assert mission.rate_hz == 20.0 and mission.period_s == pytest.approx(0.05)
+    assert mission.altitude_m == 5.0
+    assert mission.origin is None
+    assert mission.leader == (0.0, 0.0)
+    assert mission.controller_kind == "adrc"
+    assert mission.controller_params == law.default_params("adrc")
+    assert isinstance(mission.repulsion, RepulsionParams)
+    assert mission.collision_distance_m == 1.0
+    assert (mission.settle_tolerance_m, mission.settle_dwell_s) == (0.3, 1.0)
+    assert mission.wind == WindParams()
+    assert mission.position_noise_std_m == 0.0
+    assert (mission.spawn_layout, mission.spawn_spacing_m) == ("grid", 3.0)
+    assert mission.seed == 0
+    assert (mission.connect_timeout_s, mission.takeoff_timeout_s, mission.land_timeout_s) == (
+        30.0,
+        60.0,
+        90.0,
+    )
+    assert mission.steps == (TakeoffStep(line=4, altitude_m=5.0), LandStep(line=5))
+
+
+def test_every_section_is_read() -> None:
+    mission = parse(
+        "name: '  full  '\n"
+        "description: a test\n"
+        "vehicles: 3\n"
+        "rate_hz: 25\n"
+        "altitude_m: 7.5\n"
+        "origin: {lat: 47.397742, lon: 8.545594, alt: 488.0}\n"
+        "leader: [1, -2]\n"
+        "repulsion: {enabled: false, gain: 0.5, safe_distance_m: 1.8, max_speed_mps: null, horizontal_only: false}\n"
+        "collision_distance_m: 0.8\n"
+        "settle: {tolerance_m: 0.2, dwell_s: 2}\n"
+        "wind: {mean: [1.0, -0.5, 0.1], gust_std: 0.4, gust_tau_s: 3}\n"
+        "noise: {position_std_m: 0.05}\n"
+        "spawn: {layout: column, spacing_m: 2.5}\n"
+        "seed: 123\n"
+        "timeouts: {connect_s: 1e2, takeoff_s: 45, land_s: 120}\n"
+        "steps: [takeoff, land]\n"
+    )
+    assert mission.name == "full" and mission.description == "a test" and mission.vehicles == 3
+    assert mission.rate_hz == 25.0 and mission.altitude_m == 7.5
+    assert mission.origin == GeoOrigin(lat=47.397742, lon=8.545594, alt=488.0)
+    assert mission.leader == (1.0, -2.0)
+    r = mission.repulsion
+    assert (r.enabled, r.gain, r.safe_distance_m, r.max_speed_mps, r.horizontal_only) == (
+        False,
+        0.5,
+        1.8,
+        None,
+        False,
+    )
+    assert mission.collision_distance_m == 0.8
+    assert (mission.settle_tolerance_m, mission.settle_dwell_s) == (0.2, 2.0)
+    assert mission.wind == WindParams(mean=(1.0, -0.5, 0.1), gust_std=0.4, gust_tau_s=3.0)
+    assert mission.position_noise_std_m == 0.05
+    assert (mission.spawn_layout, mission.spawn_spacing_m) == ("column", 2.5)
+    assert mission.seed == 123
+    # 1e2 (no dot) is a string to YAML 1.1; the format reads it as the number a user means.
+    assert (mission.connect_timeout_s, mission.takeoff_timeout_s, mission.land_timeout_s) == (
+        100.0,
+        45.0,
+        120.0,
+    )
+
+
+def test_repulsion_keys_left_out_keep_their_defaults() -> None:
+    default = parse(MINIMAL).repulsion
+    mission = parse(MINIMAL.replace("steps:", "repulsion: {gain: 2.5}\nsteps:"))
+    assert mission.repulsion == dataclasses.replace(default, gain=2.5)
+
+
+def test_controller_overrides_go_through_the_params_dataclass() -> None:
+    from swarmctl.control import law
+
+    mission = parse(MINIMAL.replace("steps:", "controller: {kind: adrc, m: 2.0, w0: [10, 10, 5]}\nsteps:"))
+    expected = dataclasses.replace(law.default_params("adrc"), m=2.0, w0=(10.0, 10.0, 5.0))
+    assert mission.controller_params == expected
+
+
+@pytest.mark.parametrize("kind", ["p", "pid"])
+def test_baseline_controllers(kind: str) -> None:
+    from swarmctl.control import law
+
+    mission = parse(MINIMAL.replace("steps:", f"controller: {{kind: {kind}, kp: 0.7}}\nsteps:"))
+    assert mission.controller_kind == kind
+    assert mission.controller_params == dataclasses.replace(law.default_params(kind), kp=0.7)
+
+
+def test_controller_value_refused_by_the_params_class_is_reported_at_its_line() -> None:
+    message = error_of("name: t\nvehicles: 4\ncontroller:\n  kind: adrc\n  m: -1\nsteps: [takeoff, land]\n")
+    assert message.startswith("m.yaml:5: controller.m: ")
+
+
+def test_mission_is_frozen() -> None:
+    mission = parse(MINIMAL)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        mission.vehicles = 5  # type: ignore[misc]
+
+
+# ---------------------------------------------------------------------------------------------- steps
+
+
+def test_every_step_form_with_lines_and_descriptions() -> None:
+    mission = parse(
+        with_steps(
+            "takeoff: {altitude_m: 8}",  # line 4
+            "formation: {shape: wedge, spacing_m: 2.5, heading_deg: 45, assignment: optimal}",
+            "hold: {until: settled}",
+            "hold: {duration_s: 5}",
+            "move: {to: [10, 0], speed_mps: 1.5}",
+            "move: {waypoints: [[10, 10], [0, 10]], speed_mps: 2}",
+            "altitude: {altitude_m: 9}",
+            "hold: {until: settled, timeout_s: 12}",
+            "land:",
+        )
+    )
+    assert mission.steps == (
+        TakeoffStep(4, 8.0),
+        FormationStep(5, "wedge", 2.5, 45.0, "optimal", None),
+        HoldStep(6, None, True, 60.0),
+        HoldStep(7, 5.0, False, None),
+        MoveStep(8, ((10.0, 0.0),), 1.5),
+        MoveStep(9, ((10.0, 10.0), (0.0, 10.0)), 2.0),
+        AltitudeStep(10, 9.0),
+        HoldStep(11, None, True, 12.0),
+        LandStep(12),
+    )
+    assert [s.kind for s in mission.steps] == [
+        "takeoff",
+        "formation",
+        "hold",
+        "hold",
+        "move",
+        "move",
+        "altitude",
+        "hold",
+        "land",
+    ]
+    assert [s.describe() for s in mission.steps] == [
+        "takeoff to 8 m",
+        "wedge formation, spacing 2.5 m, heading 45 deg, optimal assignment",
+        "hold until settled (timeout 60 s)",
+        "hold 5 s",
+        "move leader to (10, 0) at 1.5 m/s",
+        "move leader along 2 waypoints to (0, 10) at 2 m/s",
+        "altitude 9 m",
+        "hold until settled (timeout 12 s)",
+        "land",
+    ]
+
+
+def test_named_formation_defaults() -> None:
+    step = parse(with_steps("takeoff", "formation: {shape: circle}", "land")).steps[1]
+    assert step == FormationStep(5, "circle", 3.0, 0.0, "fixed", None)
+
+
+def test_polar_slots_follow_eq_2() -> None:
+    step = parse(
+        with_steps("takeoff", "formation: {polar: [[3, 0], [3, 90], [3, 180], [2, -90]]}", "land")
+    ).steps[1]
+    assert isinstance(step, FormationStep) and step.shape == "custom" and step.offsets is not None
+    expected = [(3.0, 0.0), (0.0, 3.0), (-3.0, 0.0), (0.0, -2.0)]
+    for (north, east), (want_n, want_e) in zip(step.offsets, expected):
+        assert north == pytest.approx(want_n, abs=1e-12) and east == pytest.approx(want_e, abs=1e-12)
+    # The closest pair: (0, 3) and (3, 0) or (-3, 0), 3 * sqrt(2) apart; (0, -2) to (±3, 0) is sqrt(13).
+    assert step.spacing_m == pytest.approx(math.sqrt(13.0))
+    assert step.describe() == "custom formation of 4 slots, heading 0 deg, fixed assignment"
+
+
+def test_cartesian_slots_are_kept_as_given() -> None:
+    step = parse(
+        with_steps(
+            "takeoff", "formation: {slots: [[3, 0], [0, 3], [-3, 0], [0, -3]], heading_deg: 90}", "land"
+        )
+    ).steps[1]
+    assert step == FormationStep(
+        5,
+        "custom",
+        pytest.approx(3 * math.sqrt(2)),
+        90.0,
+        "fixed",
+        ((3.0, 0.0), (0.0, 3.0), (-3.0, 0.0), (0.0, -3.0)),
+    )
+
+
+def test_a_mission_may_end_with_a_hold() -> None:
+    mission = parse(with_steps("takeoff", "formation: {shape: row}", "hold: {duration_s: 3}"))
+    assert mission.steps[-1] == HoldStep(6, 3.0, False, None)
+
+
+def test_hold_duration_without_a_formation_is_allowed_after_takeoff() -> None:
+    assert parse(with_steps("takeoff", "hold: {duration_s: 2}", "land")).steps[1].kind == "hold"
+
+
+@pytest.mark.parametrize(
+    ("typo", "meant"),
+    [("wege", "wedge"), ("colum", "column"), ("triangel", "triangle"), ("rows", "row"), ("circel", "circle")],
+)
+def test_shape_typos_get_a_suggestion(typo: str, meant: str) -> None:
+    message = error_of(with_steps("takeoff", f"formation: {{shape: {typo}}}", "land"))
+    assert message.startswith("m.yaml:5: steps[1].formation.shape: ")
+    assert f"did you mean '{meant}'?" in message
+    assert message.endswith("allowed: row, column, triangle, wedge, circle, grid")
+
+
+# ---------------------------------------------------------------------------------------------- connections, files
+
+
+def test_vehicles_against_connections() -> None:
+    assert parse(MINIMAL, vehicles_available=4).vehicles == 4
+    assert parse(MINIMAL, vehicles_available=6).vehicles == 4
+    message = error_of(MINIMAL, vehicles_available=3)
+    assert (
+        message.startswith("m.yaml:2: vehicles: ") and "needs 4 vehicles" in message and "only 3" in message
+    )
+
+
+def test_unreadable_file_is_one_line(tmp_path: Path) -> None:
+    missing = tmp_path / "nope.yaml"
+    with pytest.raises(MissionError) as caught:
+        load_mission(missing)
+    message = str(caught.value)
+    assert message.startswith(f"{missing}: cannot read mission file") and "\n" not in message
+
+
+def test_validate_command_on_a_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert validate_command(str(tmp_path / "nope.yaml")) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+# ---------------------------------------------------------------------------------------------- any input
+
+VALID = """\
+name: fuzz
+vehicles: 4
+rate_hz: 20
+altitude_m: 5.0
+leader: [0.0, 0.0]
+repulsion: {enabled: true, gain: 1.0, safe_distance_m: 2.0}
+settle: {tolerance_m: 0.3, dwell_s: 1.0}
+wind: {mean: [1.0, 0.0, 0.0], gust_std: 0.2, gust_tau_s: 2.0}
+steps:
+  - takeoff
+  - formation: {shape: wedge, spacing_m: 3.0, heading_deg: 0, assignment: fixed}
+  - hold: {until: settled, timeout_s: 30}
+  - formation: {slots: [[3, 0], [0, 3], [-3, 0], [0, -3]]}
+  - move: {waypoints: [[10, 0], [10, 10]], speed_mps: 1.0}
+  - hold: {duration_s: 5}
+  - land
+"""
+TOKEN = r"[A-Za-z_0-9.\-]+"
+REPLACEMENTS = st.one_of(
+    st.sampled_from(
+        [
+            "",
+            "-1",
+            "0",
+            "1e9",
+            ".nan",
+            "null",
+            "true",
+            "[]",
+            "{}",
+            "[1, 2]",
+            "'x'",
+            ":",
+            "- a",
+            "{a: 1}",
+            "!!python/none ''",
+            "&a 1",
+            "*a",
+            "\t",
+            "'",
+            "[",
+            "{shape: row}",
+            "2.5",
+        ]
+    ),
+    st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=6),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_any_mutation_gives_a_mission_or_one_line_error(data: st.DataObject) -> None:
+    import re
+
+    tokens = list(re.finditer(TOKEN, VALID))
+    text = VALID
+    for _ in range(data.draw(st.integers(1, 3))):
+        tokens = list(re.finditer(TOKEN, text)) or tokens
+        match = data.draw(st.sampled_from(tokens))
+        text = text[: match.start()] + data.draw(REPLACEMENTS) + text[match.end() :]
+    try:
+        parse_mission(text, source="fuzz.yaml")
+    except MissionError as exc:
+        message = str(exc)
+        assert "\n" not in message and "\r" not in message
+        found = re.match(r"fuzz\.yaml:(\d+): .+; allowed: .+", message)
+        assert found, message
+        # Lines as YAML counts them: \r, \x85, \u2028 and \u2029 break lines too.
+        lines = len(re.split("\r\n|[\r\n\x85\u2028\u2029]", text))
+        assert 1 <= int(found[1]) <= lines + 1
