@@ -111,7 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--vehicles", type=int, required=True, help="number of vehicles N")
     parser.add_argument("--base-port", type=int, default=14540, help="vehicle K sends to 127.0.0.1:BASE+K")
     parser.add_argument("--home", default=",".join(map(str, DEFAULT_HOME)), help="LAT,LON,ALT of vehicle 1")
-    parser.add_argument("--spacing", type=float, default=5.0, help="spawn grid spacing, metres")
+    parser.add_argument("--spacing", type=float, default=5.0, help="spawn spacing, metres")
+    parser.add_argument(
+        "--layout", default="grid", help="spawn layout: grid (north first, like PX4 SITL), row (east) or column"
+    )
     parser.add_argument("--speed-factor", type=float, default=1.0, help="simulated seconds per wall second")
     parser.add_argument("--wind", default="0,0,0", help="mean wind N,E,D in m/s")
     parser.add_argument("--gust-std", type=float, default=0.0, help="standard deviation of gusts, m/s")
@@ -149,6 +152,7 @@ def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec]]:
         base_port=args.base_port,
         home=home,
         spacing_m=args.spacing,  # type: ignore[arg-type]
+        layout=args.layout,
         speed_factor=args.speed_factor,
         wind=wind,
         seed=args.seed,

@@ -42,6 +42,8 @@ class SimConfig:
     base_port: int = 14540
     home: tuple[float, float, float] = DEFAULT_HOME
     spacing_m: float = 5.0
+    layout: str = "grid"
+    """Spawn layout: grid (filled north first, like the recorded SITL), row (a line east) or column (south)."""
     speed_factor: float = 1.0
     wind: WindParams = field(default_factory=WindParams)
     seed: int = 0
@@ -72,6 +74,8 @@ class SimConfig:
             if not (math.isfinite(value) and value > 0):
                 flag = {"spacing_m": "--spacing", "speed_factor": "--speed-factor"}.get(name, name)
                 raise ConfigError(f"{flag} must be a finite number > 0, got {value!r}")
+        if self.layout not in SPAWN_LAYOUTS:
+            raise ConfigError(f"--layout {self.layout!r} is not allowed; use one of {', '.join(SPAWN_LAYOUTS)}")
         if not (math.isfinite(self.boot_delay_s) and self.boot_delay_s >= 0):
             raise ConfigError(f"boot_delay_s must be >= 0, got {self.boot_delay_s!r}")
         if self.local_base_port is not None and not 0 <= self.local_base_port <= 65535 - self.n + 1:
@@ -87,11 +91,19 @@ class SimConfig:
         return base + index
 
 
-def spawn_offsets(n: int, spacing_m: float) -> np.ndarray:
-    """Spawn points (N, 3) in the first vehicle's local NED: a grid filled north first, like the recorded SITL
-    (instance 1 north of 0, instance 2 east of 0, instance 3 north-east)."""
-    rows = max(1, math.ceil(math.sqrt(n)))
+SPAWN_LAYOUTS = ("grid", "row", "column")
+
+
+def spawn_offsets(n: int, spacing_m: float, layout: str = "grid") -> np.ndarray:
+    """Spawn points (N, 3) in the first vehicle's local NED: by default a grid filled north first, like the
+    recorded SITL (instance 1 north of 0, instance 2 east of 0, instance 3 north-east); ``row`` is a line to
+    the east, ``column`` a line to the south (behind the first vehicle)."""
     k = np.arange(n)
+    if layout == "row":
+        return np.stack([np.zeros(n), k * spacing_m, np.zeros(n)], axis=1).astype(float)
+    if layout == "column":
+        return np.stack([-k * spacing_m, np.zeros(n), np.zeros(n)], axis=1).astype(float)
+    rows = max(1, math.ceil(math.sqrt(n)))
     return np.stack([(k % rows) * spacing_m, (k // rows) * spacing_m, np.zeros(n)], axis=1).astype(float)
 
 
@@ -141,6 +153,7 @@ class SimSwarm:
         home: tuple[float, float, float] = DEFAULT_HOME,
         *,
         spacing_m: float = 5.0,
+        layout: str = "grid",
         speed_factor: float = 1.0,
         wind: WindParams | None = None,
         seed: int = 0,
@@ -157,6 +170,7 @@ class SimSwarm:
             base_port=base_port,
             home=tuple(home),
             spacing_m=spacing_m,  # type: ignore[arg-type]
+            layout=layout,
             speed_factor=speed_factor,
             wind=wind or WindParams(),
             seed=seed,
@@ -170,7 +184,7 @@ class SimSwarm:
         cfg = self.config
         self.clock = SimClock(cfg.speed_factor)
         self.origins = [
-            tuple(map(float, lla)) for lla in ned_to_geodetic(cfg.home, spawn_offsets(cfg.n, cfg.spacing_m))
+            tuple(map(float, lla)) for lla in ned_to_geodetic(cfg.home, spawn_offsets(cfg.n, cfg.spacing_m, cfg.layout))
         ]
         # Speed limits above PX4's defaults come only from --param; per-vehicle limits are applied in guidance.
         p = {"MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5, **cfg.params}
