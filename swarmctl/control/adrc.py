@@ -61,23 +61,38 @@ u_max_z         1.0 m/s    vertical command limit (PX4 climbs and sinks slower t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 
 from swarmctl.errors import ConfigError
 
-__all__ = ["fhan", "fal", "AdrcParams", "AdrcController", "Gain", "axis_values", "check_states"]
+__all__ = [
+    "AdrcController",
+    "AdrcParams",
+    "Gain",
+    "axis_values",
+    "check_count",
+    "check_dt",
+    "check_positive_gain",
+    "check_speed_limit",
+    "check_states",
+    "fal",
+    "fhan",
+    "limit",
+]
 
-Gain = Union[float, tuple[float, float, float]]
+Gain = float | tuple[float, float, float]
 """A gain for all three axes, or one per axis (north, east, down)."""
 
 
-def fhan(x1: np.ndarray | float, x2: np.ndarray | float, r: np.ndarray | float, h0: np.ndarray | float) -> np.ndarray:
+def fhan(
+    x1: np.ndarray | float, x2: np.ndarray | float, r: np.ndarray | float, h0: np.ndarray | float
+) -> np.ndarray:
     """Han's discrete time-optimal synthesis function, elementwise (broadcasting) on arrays.
 
-    ``x1`` is the position error of the tracked signal, ``x2`` its rate, ``r`` the acceleration bound (the "fast
-    factor") and ``h0`` the filter step. Far from the origin it is bang-bang (``-r*sign``); near it, linear.
+    ``x1`` is the position error of the tracked signal, ``x2`` its rate, ``r`` the acceleration bound
+    (the "fast factor") and ``h0`` the filter step. Far from the origin it is bang-bang (``-r*sign``);
+    near it, linear.
     """
     x1 = np.asarray(x1, dtype=float)
     x2 = np.asarray(x2, dtype=float)
@@ -117,7 +132,7 @@ def fhan(x1: np.ndarray | float, x2: np.ndarray | float, r: np.ndarray | float, 
 
 
 def fal(e: np.ndarray | float, alpha: np.ndarray | float, delta: np.ndarray | float) -> np.ndarray:
-    """Eq. 13 with its conditions: ``e / delta**(1-alpha)`` if ``|e| <= delta``, else ``|e|**alpha * sign(e)``.
+    """Eq. 13 with its conditions: ``e / delta**(1-alpha)`` if ``|e| <= delta``, else ``|e|**alpha*sign(e)``.
 
     Continuous at ``|e| = delta``; elementwise (broadcasting) on arrays.
     """
@@ -126,7 +141,7 @@ def fal(e: np.ndarray | float, alpha: np.ndarray | float, delta: np.ndarray | fl
         np.asarray(alpha, dtype=float), np.asarray(delta, dtype=float), np.abs(e)
     )
     outside = abs_e > delta_b
-    # Inside the linear zone (the usual case once in formation) the power is not needed: compute it only outside.
+    # Inside the linear zone (usual in formation) the power is not needed: only compute it outside.
     out = np.array(e / np.power(delta_b, 1.0 - alpha_b), dtype=float, ndmin=0)
     np.power(abs_e, alpha_b, out=out, where=outside)
     np.copysign(out, e, out=out, where=outside)
@@ -134,11 +149,13 @@ def fal(e: np.ndarray | float, alpha: np.ndarray | float, delta: np.ndarray | fl
 
 
 def axis_values(value: Gain, name: str, owner: str) -> np.ndarray:
-    """A gain given for all axes or per axis, as a (3,) float array; ConfigError naming the field if malformed."""
+    """A gain for all axes or per axis, as a (3,) float array; ConfigError naming the field otherwise."""
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{owner}.{name} must be a number or a 3-tuple (north, east, down), got {value!r}") from exc
+        raise ConfigError(
+            f"{owner}.{name} must be a number or a 3-tuple (north, east, down), got {value!r}"
+        ) from exc
     if array.ndim == 0:
         return np.full(3, float(array))
     if array.shape != (3,):
@@ -146,7 +163,7 @@ def axis_values(value: Gain, name: str, owner: str) -> np.ndarray:
     return array
 
 
-def _check_positive(value: Gain, name: str, owner: str, allow_zero: bool = False) -> np.ndarray:
+def check_positive_gain(value: Gain, name: str, owner: str, allow_zero: bool = False) -> np.ndarray:
     array = axis_values(value, name, owner)
     ok = np.isfinite(array) & ((array >= 0) if allow_zero else (array > 0))
     if not ok.all():
@@ -155,7 +172,7 @@ def _check_positive(value: Gain, name: str, owner: str, allow_zero: bool = False
     return array
 
 
-def _check_limit(value: float, name: str, owner: str) -> None:
+def check_speed_limit(value: float, name: str, owner: str) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ConfigError(f"{owner}.{name} must be a number (m/s), got {value!r}")
     if not (np.isfinite(value) and value > 0):
@@ -164,8 +181,10 @@ def _check_limit(value: float, name: str, owner: str) -> None:
 
 def check_dt(dt: float) -> float:
     """``dt`` as a float; ConfigError unless it is finite and > 0."""
-    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating, np.integer)) or not (
-        np.isfinite(dt) and dt > 0
+    if (
+        isinstance(dt, bool)
+        or not isinstance(dt, (int, float, np.floating, np.integer))
+        or not (np.isfinite(dt) and dt > 0)
     ):
         raise ConfigError(f"dt must be a finite number of seconds > 0, got {dt!r}")
     return float(dt)
@@ -216,23 +235,25 @@ class AdrcParams:
     """fal exponent, 0 < alpha < 1."""
     delta: Gain = 0.1
     """fal linear zone (m), > 0."""
-    velocity_lag_s: Gain = 0.3
-    """Time constant (s) of the vehicle's velocity loop as the ESO and the feed-forward model it; 0 = the paper."""
     u_max_xy: float = 3.0
     """Command limit on the north and east axes (m/s)."""
     u_max_z: float = 1.0
     """Command limit on the down axis (m/s)."""
+    velocity_lag_s: Gain = 0.3
+    """Time constant (s) of the vehicle's velocity loop as the ESO and feed-forward model it; 0 = paper."""
 
     def __post_init__(self) -> None:
         owner = "AdrcParams"
         for name in ("r", "h0", "w0", "b", "m", "delta"):
-            _check_positive(getattr(self, name), name, owner)
-        _check_positive(self.velocity_lag_s, "velocity_lag_s", owner, allow_zero=True)
+            check_positive_gain(getattr(self, name), name, owner)
+        check_positive_gain(self.velocity_lag_s, "velocity_lag_s", owner, allow_zero=True)
         alpha = axis_values(self.alpha, "alpha", owner)
         if not (np.isfinite(alpha).all() and (alpha > 0).all() and (alpha < 1).all()):
-            raise ConfigError(f"{owner}.alpha must be strictly between 0 and 1 on every axis, got {self.alpha!r}")
-        _check_limit(self.u_max_xy, "u_max_xy", owner)
-        _check_limit(self.u_max_z, "u_max_z", owner)
+            raise ConfigError(
+                f"{owner}.alpha must be strictly between 0 and 1 on every axis, got {self.alpha!r}"
+            )
+        check_speed_limit(self.u_max_xy, "u_max_xy", owner)
+        check_speed_limit(self.u_max_z, "u_max_z", owner)
 
     def axis(self, name: str) -> np.ndarray:
         """The named gain as a (3,) array (north, east, down)."""
@@ -261,7 +282,7 @@ class AdrcParams:
         return out
 
     def validate_for(self, dt: float) -> None:
-        """ConfigError unless these gains work at sample time ``dt``: h0 >= dt and the discrete ESO is stable."""
+        """ConfigError unless they work at sample time ``dt``: h0 >= dt and the discrete ESO is stable."""
         dt = check_dt(dt)
         h0 = self.axis("h0")
         # A relative tolerance so that h0 = dt computed as 1/rate is not rejected by rounding.
@@ -302,7 +323,7 @@ class AdrcController:
         self._alpha = params.axis("alpha")
         self._delta = params.axis("delta")
         self._u_max = params.u_max
-        # Exact discretisation of the modelled velocity lag: the velocity moves this fraction towards the command.
+        # Exact discretisation of the modelled lag: the velocity moves this fraction towards the command.
         lag = params.axis("velocity_lag_s")
         self._lag = lag
         self._lag_gain = np.where(lag > 0, -np.expm1(-self.dt / np.where(lag > 0, lag, 1.0)), 1.0)
@@ -320,9 +341,11 @@ class AdrcController:
     ) -> None:
         """Start TD and ESO at the current state: v1 = z1 = measured, v2 = z2 = 0, last command 0.
 
-        The first command after a reset is then zero (no bump) and the TD shapes the approach to whatever
-        reference follows. ``reference`` is accepted for interface symmetry and shape-checked only: the TD
-        deliberately does not start at the reference, which would turn a distant reference into a step.
+        No bump: the position error starts at zero, so the first command is only the TD's first acceleration
+        (at most ``r*(dt + velocity_lag_s)``), and the TD shapes the approach to whatever reference follows.
+        ``velocity`` (N, 3), if known, starts the modelled velocity there instead of at rest. ``reference`` is
+        accepted for interface symmetry and shape-checked only: starting the TD at a distant reference would
+        turn it into a step.
         """
         y = check_states(measured, self.n, "measured")
         if reference is not None:
@@ -332,11 +355,13 @@ class AdrcController:
         self._z1 = y.copy()
         self._z2 = np.zeros_like(y)
         self._applied = np.zeros_like(y)
-        self._velocity = np.zeros_like(y) if velocity is None else check_states(velocity, self.n, "velocity").copy()
+        self._velocity = (
+            np.zeros_like(y) if velocity is None else check_states(velocity, self.n, "velocity").copy()
+        )
         self._initialised = True
 
     def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """One sample: update the ESO (with the last committed command) and the TD, return the limited command."""
+        """One sample: update the ESO (with the last committed command) and the TD; the limited command."""
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
         if not self._initialised:
@@ -353,7 +378,8 @@ class AdrcController:
         self._v2 = self._v2 + dt * fh
 
         # The lag feed-forward makes the modelled velocity, not just the command, follow v2: without it the
-        # vehicle trails the TD by lag*acceleration and coasts past the target (the zero of (s + k)/(tau s^2 + s + k)).
+        # vehicle trails the TD by lag*acceleration and coasts past the target: the zero of
+        # (s + k)/(tau s^2 + s + k).
         u0 = self._v2 + self._lag * fh + self._m * fal(self._v1 - self._z1, self._alpha, self._delta)
         command = limit((u0 - self._z2) / self._b, self._u_max)
         self._applied = command

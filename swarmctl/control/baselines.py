@@ -4,13 +4,13 @@ Both map the position error of each axis to a velocity command, limited per axis
 methods of :class:`~swarmctl.control.adrc.AdrcController`: ``reset``, ``step``, ``commit`` and
 ``disturbance``.
 
-- :class:`PController`: ``u = kp*(reference - measured)``. Against a constant drift ``d`` it settles with the
-  error ``d/kp`` (the vehicle stops where ``kp*error`` cancels the drift), which is what ADRC's observer removes.
-- :class:`PidController`: ``u = kp*e + I - kd*dy/dt`` with ``I`` the integral term (in m/s) and the derivative
-  taken on the measurement, so a reference step does not kick the command. Anti-windup by back-calculation with
-  the command actually applied (``commit``): ``I += dt*(ki*e + (applied - unlimited)/tracking_time_s)``, so
-  saturation from the limit, from repulsion or from a safety override all bleed the integral instead of
-  winding it up.
+- :class:`PController`: ``u = kp*(reference - measured)``. Against a constant drift ``d`` it settles with
+  the error ``d/kp`` (the vehicle stops where ``kp*error`` cancels the drift), which ADRC's observer removes.
+- :class:`PidController`: ``u = kp*e + I - kd*dy/dt`` with ``I`` the integral term (in m/s) and the
+  derivative taken on the measurement, so a reference step does not kick the command. Anti-windup by
+  back-calculation with the command actually applied (``commit``):
+  ``I += dt*(ki*e + (applied - unlimited)/tracking_time_s)``, so saturation from the limit, from repulsion or
+  from a safety override all bleed the integral instead of winding it up.
 
 Defaults, for the same PX4-like vehicle as the ADRC defaults (velocity lag 0.3 s): ``kp = 1.0 1/s`` (damping
 ratio ~0.9 with the lag), PID ``kp = 1.0 1/s, ki = 0.2 1/s^2, kd = 0.1, tracking_time_s = 0.3 s`` (a 5 m step
@@ -23,10 +23,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmctl.control.adrc import Gain, _check_limit, _check_positive, check_count, check_dt, check_states, limit
+from swarmctl.control.adrc import (
+    Gain,
+    check_count,
+    check_dt,
+    check_positive_gain,
+    check_speed_limit,
+    check_states,
+    limit,
+)
 from swarmctl.errors import ConfigError
 
-__all__ = ["PParams", "PidParams", "PController", "PidController"]
+__all__ = ["PController", "PParams", "PidController", "PidParams"]
 
 
 def _u_max(u_max_xy: float, u_max_z: float) -> np.ndarray:
@@ -42,9 +50,9 @@ class PParams:
     u_max_z: float = 1.0
 
     def __post_init__(self) -> None:
-        _check_positive(self.kp, "kp", "PParams")
-        _check_limit(self.u_max_xy, "u_max_xy", "PParams")
-        _check_limit(self.u_max_z, "u_max_z", "PParams")
+        check_positive_gain(self.kp, "kp", "PParams")
+        check_speed_limit(self.u_max_xy, "u_max_xy", "PParams")
+        check_speed_limit(self.u_max_z, "u_max_z", "PParams")
 
     @property
     def u_max(self) -> np.ndarray:
@@ -54,7 +62,7 @@ class PParams:
 
 @dataclass(frozen=True)
 class PidParams:
-    """Gains of the PID controller (per axis or shared), its anti-windup tracking time and the output limits."""
+    """Gains of the PID controller (per axis or shared), its anti-windup tracking time, the output limits."""
 
     kp: Gain = 1.0
     ki: Gain = 0.2
@@ -65,12 +73,12 @@ class PidParams:
     """Back-calculation time constant: how fast the integral follows a saturated command."""
 
     def __post_init__(self) -> None:
-        _check_positive(self.kp, "kp", "PidParams")
-        _check_positive(self.ki, "ki", "PidParams", allow_zero=True)
-        _check_positive(self.kd, "kd", "PidParams", allow_zero=True)
-        _check_limit(self.u_max_xy, "u_max_xy", "PidParams")
-        _check_limit(self.u_max_z, "u_max_z", "PidParams")
-        _check_limit(self.tracking_time_s, "tracking_time_s", "PidParams")
+        check_positive_gain(self.kp, "kp", "PidParams")
+        check_positive_gain(self.ki, "ki", "PidParams", allow_zero=True)
+        check_positive_gain(self.kd, "kd", "PidParams", allow_zero=True)
+        check_speed_limit(self.u_max_xy, "u_max_xy", "PidParams")
+        check_speed_limit(self.u_max_z, "u_max_z", "PidParams")
+        check_speed_limit(self.tracking_time_s, "tracking_time_s", "PidParams")
 
     @property
     def u_max(self) -> np.ndarray:
@@ -79,7 +87,7 @@ class PidParams:
 
 
 class PController:
-    """``u = limit(kp*(reference - measured))`` for ``n`` vehicles x 3 axes. Stateless apart from shape checks."""
+    """``u = limit(kp*(reference - measured))`` for ``n`` vehicles x 3 axes; stateless."""
 
     def __init__(self, params: PParams, dt: float, n: int) -> None:
         if not isinstance(params, PParams):
@@ -114,8 +122,8 @@ class PController:
 class PidController:
     """PID with derivative on measurement and back-calculation anti-windup, ``n`` vehicles x 3 axes.
 
-    Per sample: ``u = step(reference, measured)``, then ``commit(applied)`` with the command actually sent. The
-    integral is updated at the start of the next ``step`` from the previous error and the committed command.
+    Per sample: ``u = step(reference, measured)``, then ``commit(applied)`` with the command actually sent.
+    The integral is updated at the start of the next ``step`` from the previous error and committed command.
     """
 
     def __init__(self, params: PidParams, dt: float, n: int) -> None:

@@ -22,7 +22,7 @@ from swarmctl.control.formation import desired_positions, formation_offsets
 from swarmctl.control.law import FormationLaw
 from swarmctl.control.repulsion import KDTREE_MIN_VEHICLES, RepulsionParams, repulsion_velocity
 
-__all__ = ["SIZES", "percentiles_us", "bench_size", "main"]
+__all__ = ["SIZES", "bench_size", "main", "percentiles_us"]
 
 SIZES = (4, 10, 100, 1000, 10000)
 ALL_PAIRS_MAX_N = 1000  # beyond this the all-pairs pair list alone takes hundreds of MB
@@ -64,12 +64,16 @@ def bench_size(n: int, repeats: int, rng: np.random.Generator) -> dict[str, tupl
         "kdtree": percentiles_us(lambda: repulsion_velocity(measured, repulsion, method="kdtree"), reps),
     }
     if n <= ALL_PAIRS_MAX_N:
-        out["all_pairs"] = percentiles_us(lambda: repulsion_velocity(measured, repulsion, method="all_pairs"), reps)
+        out["all_pairs"] = percentiles_us(
+            lambda: repulsion_velocity(measured, repulsion, method="all_pairs"), reps
+        )
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.control.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m swarmctl.control.bench", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--repeats", type=int, default=500, help="timed calls per figure (fewer for large N)")
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
     args = parser.parse_args(argv)

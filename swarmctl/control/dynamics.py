@@ -19,7 +19,7 @@ import numpy as np
 
 from swarmctl.errors import ConfigError
 
-__all__ = ["DynamicsParams", "WindParams", "PointMassDynamics"]
+__all__ = ["DynamicsParams", "PointMassDynamics", "WindParams"]
 
 
 @dataclass(frozen=True)
@@ -135,8 +135,9 @@ class PointMassDynamics:
         if not dt > 0:
             raise ConfigError(f"dt must be > 0, got {dt!r}")
         p = self.params
-        if np.shape(velocity_setpoint) != (self.n, 3):
-            raise ConfigError(f"velocity_setpoint must have shape ({self.n}, 3), got {np.shape(velocity_setpoint)}")
+        shape = np.shape(velocity_setpoint)
+        if shape != (self.n, 3):
+            raise ConfigError(f"velocity_setpoint must have shape ({self.n}, 3), got {shape}")
         target = self.limit_setpoint(velocity_setpoint)
         # Exact discretisation of the first-order lag, then the acceleration limit on the change.
         lagged = target + (self.velocity - target) * np.exp(-dt / p.velocity_tau_s)

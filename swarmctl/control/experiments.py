@@ -1,7 +1,8 @@
 """The paper's experiments in closed loop, without asyncio: FormationLaw + PointMassDynamics at a fixed dt.
 
-``python -m swarmctl.control.experiments [--controller adrc|p|pid] [--rate HZ] [--seed N]`` runs every scenario
-and prints one table row each. ``run_scenario`` returns the metrics and the time series for tests and plots.
+``python -m swarmctl.control.experiments [--controller adrc|p|pid] [--rate HZ] [--seed N]`` runs every
+scenario and prints one table row each. ``run_scenario`` returns the metrics and the time series for tests
+and plots.
 
 All scenarios fly 4 UAVs at 10 m altitude with the virtual leader fixed at (0, 0), formation spacing
 :data:`SPACING_M` = 2.5 m, heading 0, fixed slot assignment:
@@ -20,9 +21,10 @@ scenario                               what
 
 Metrics (over all UAVs): minimum pairwise 3-D separation and the collisions (pairs that came closer than
 :data:`~swarmctl.control.repulsion.COLLISION_DISTANCE_M` = 1.0 m); settling time (after which every UAV stays
-within :data:`SETTLE_TOLERANCE_M` of its slot); overshoot (largest overshoot of any axis whose step is at least
-:data:`OVERSHOOT_MIN_STEP_M`, as a fraction of that step; NaN if no axis made such a step); RMS of the position
-error over the run; final error; and whether every UAV ended within :data:`SETTLE_TOLERANCE_M` of its slot.
+within :data:`SETTLE_TOLERANCE_M` of its slot); overshoot (largest overshoot of any axis whose step is at
+least :data:`OVERSHOOT_MIN_STEP_M`, as a fraction of that step; NaN if no axis made such a step); RMS of the
+position error over the run; final error; and whether every UAV ended within :data:`SETTLE_TOLERANCE_M` of
+its slot.
 """
 
 from __future__ import annotations
@@ -40,14 +42,14 @@ from swarmctl.control.repulsion import COLLISION_DISTANCE_M, RepulsionParams
 from swarmctl.errors import ConfigError
 
 __all__ = [
-    "SCENARIOS",
-    "SPACING_M",
     "ALTITUDE_M",
-    "SETTLE_TOLERANCE_M",
     "OVERSHOOT_MIN_STEP_M",
+    "SCENARIOS",
+    "SETTLE_TOLERANCE_M",
+    "SPACING_M",
     "ScenarioResult",
-    "run_scenario",
     "main",
+    "run_scenario",
 ]
 
 SCENARIOS = (
@@ -155,7 +157,9 @@ def _overshoot(start: np.ndarray, target: np.ndarray, positions: np.ndarray) -> 
     return float(fraction[stepped].max())
 
 
-def run_scenario(name: str, controller_kind: str = "adrc", rate_hz: float = 20.0, seed: int = 0) -> ScenarioResult:
+def run_scenario(
+    name: str, controller_kind: str = "adrc", rate_hz: float = 20.0, seed: int = 0
+) -> ScenarioResult:
     """Run one scenario in closed loop (see the module docstring) and measure it."""
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ConfigError(f"rate_hz must be a finite rate > 0, got {rate_hz!r}")
@@ -167,7 +171,7 @@ def run_scenario(name: str, controller_kind: str = "adrc", rate_hz: float = 20.0
     repulsion = RepulsionParams() if setup.repulsion else RepulsionParams(enabled=False)
     law = FormationLaw(controller, repulsion, params.u_max)
     dynamics = PointMassDynamics(setup.start, wind=setup.wind, rng=rng)
-    steps = int(round(setup.duration_s * rate_hz))
+    steps = round(setup.duration_s * rate_hz)
 
     positions = np.empty((steps, N_VEHICLES, 3))
     commands = np.empty((steps, N_VEHICLES, 3))
@@ -220,7 +224,8 @@ def format_table(results: list[ScenarioResult]) -> str:
         pairs = " ".join(f"{a}-{b}" for a, b in r.collided_pairs)
         collisions = f"{r.collisions}" + (f" ({pairs})" if pairs else "")
         lines.append(
-            f"{r.name:34s} {r.min_separation_m:9.2f} {collisions:>10s} {r.settling_time_s:8.2f} {overshoot:>9s} "
+            f"{r.name:34s} {r.min_separation_m:9.2f} {collisions:>10s} {r.settling_time_s:8.2f} "
+            f"{overshoot:>9s} "
             f"{r.rms_error_m:9.3f} {r.final_error_m:8.3f} {'yes' if r.reached else 'no':>7s}"
         )
     return "\n".join(lines)
@@ -234,7 +239,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controller", choices=CONTROLLER_KINDS, default="adrc")
     parser.add_argument("--rate", type=float, default=20.0, help="control rate in Hz (default 20)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--scenario", choices=SCENARIOS, action="append", help="run only this one (repeatable)")
+    parser.add_argument(
+        "--scenario", choices=SCENARIOS, action="append", help="run only this one (repeatable)"
+    )
     args = parser.parse_args(argv)
     names = args.scenario or list(SCENARIOS)
     try:

@@ -8,9 +8,9 @@ Shapes (``s`` = spacing; the nearest pair of slots is exactly ``s`` apart in eve
 
 - ``row``: side by side along y, ``s`` apart.
 - ``column``: one behind another along x, ``s`` apart.
-- ``triangle``: one slot in front, the other N-1 in a row behind it (``s`` apart). The front slot is ``s`` ahead
-  of the row's middle slot when N-1 is odd; when N-1 is even it sits ``s*sqrt(3)/2`` ahead of the gap between
-  the two middle slots, making an equilateral triangle with them.
+- ``triangle``: one slot in front, the other N-1 in a row behind it (``s`` apart). The front slot is ``s``
+  ahead of the row's middle slot when N-1 is odd; when N-1 is even it sits ``s*sqrt(3)/2`` ahead of the gap
+  between the two middle slots, making an equilateral triangle with them.
 - ``wedge``: a V opening backwards with its tip at the front; each arm makes 30 degrees with the backward axis
   (60-degree opening), so the slots form equilateral triangles of side ``s``. Rank k (k = 1, 2, ...) has one
   slot on each arm at distance ``k*s`` from the tip. For odd N a slot sits at the tip; for even N the tip is
@@ -46,10 +46,10 @@ from swarmctl.errors import ConfigError
 __all__ = [
     "SHAPES",
     "WEDGE_HALF_ANGLE_DEG",
-    "formation_offsets",
-    "polar_offsets",
     "custom_offsets",
     "desired_positions",
+    "formation_offsets",
+    "polar_offsets",
     "rotation_about_down",
 ]
 
@@ -128,8 +128,10 @@ def formation_offsets(shape: str, n: int, spacing: float) -> np.ndarray:
         raise ConfigError(f"formation shape must be one of {', '.join(SHAPES)}, got {shape!r}")
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
         raise ConfigError(f"a formation needs an integer number of vehicles >= 2, got {n!r}")
-    if isinstance(spacing, bool) or not isinstance(spacing, (int, float, np.floating, np.integer)) or not (
-        math.isfinite(spacing) and spacing > 0
+    if (
+        isinstance(spacing, bool)
+        or not isinstance(spacing, (int, float, np.floating, np.integer))
+        or not (math.isfinite(spacing) and spacing > 0)
     ):
         raise ConfigError(f"formation spacing must be a finite distance > 0 m, got {spacing!r}")
     return _number_left_to_right(_BUILDERS[shape](int(n), float(spacing)))
@@ -142,8 +144,8 @@ def polar_offsets(distances: np.ndarray | list[float], angles_deg: np.ndarray | 
     a = np.asarray(angles_deg, dtype=float)
     if d.ndim != 1 or a.shape != d.shape or len(d) == 0:
         raise ConfigError(
-            f"distances and angles_deg must be two non-empty lists of the same length, got shapes {d.shape} and "
-            f"{a.shape}"
+            "distances and angles_deg must be two non-empty lists of the same length, "
+            f"got shapes {d.shape} and {a.shape}"
         )
     if not (np.isfinite(d).all() and np.isfinite(a).all()) or (d < 0).any():
         raise ConfigError("distances must be finite and >= 0 m, angles_deg finite")
@@ -188,7 +190,7 @@ def desired_positions(
 ) -> np.ndarray:
     """(N, 3) NED slot positions: leader + offsets turned by ``heading_deg`` about the down axis (eq. 2).
 
-    ``altitude_m`` (positive up): one altitude for all slots (section 3.2) or one per slot; it sets z = -altitude.
+    ``altitude_m`` (positive up): one altitude for all slots (section 3.2) or one per slot; z = -altitude.
     ``None`` keeps z = leader z + offset z.
     """
     lead = np.asarray(leader, dtype=float)

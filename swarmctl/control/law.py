@@ -13,7 +13,7 @@ zero command but remain obstacles in the repulsion of the others.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, Union, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,15 +26,15 @@ __all__ = [
     "CONTROLLER_KINDS",
     "Controller",
     "ControllerParams",
-    "LawOutput",
     "FormationLaw",
+    "LawOutput",
     "default_params",
     "make_controller",
 ]
 
 CONTROLLER_KINDS = ("adrc", "p", "pid")
 
-ControllerParams = Union[AdrcParams, PParams, PidParams]
+ControllerParams = AdrcParams | PParams | PidParams
 
 
 @runtime_checkable
@@ -98,7 +98,9 @@ class FormationLaw:
             raise ConfigError(f"repulsion must be RepulsionParams, got {type(repulsion).__name__}")
         limit = np.asarray(u_max, dtype=float)
         if limit.shape not in ((3,), ()) or not (np.isfinite(limit).all() and (limit > 0).all()):
-            raise ConfigError(f"u_max must be one or three finite speeds > 0 (north, east, down), got {u_max!r}")
+            raise ConfigError(
+                f"u_max must be one or three finite speeds > 0 (north, east, down), got {u_max!r}"
+            )
         self.controller = controller
         self.repulsion = repulsion
         self.u_max = np.broadcast_to(limit, (3,)).copy()

@@ -19,12 +19,17 @@ to ``G*L`` at contact; ``f_ji = -f_ij``. Where the paper is silent:
 
 Pairs are found by all-pairs distances for small N and with ``scipy.spatial.cKDTree.query_pairs`` for large
 N; both lists are sorted and summed in the same order, so the two give identical results. The threshold
-:data:`KDTREE_MIN_VEHICLES` was chosen from ``python -m swarmctl.control.bench``.
+:data:`KDTREE_MIN_VEHICLES` = 40 comes from ``python -m swarmctl.control.bench``: all-pairs is cheaper up to
+~30 vehicles (11 us against 12 us at N = 4), the tree from ~50 on (60 us against 150 us at N = 100,
+0.34 ms against 16 ms at N = 1000).
 
-Defaults (:class:`RepulsionParams`): ``safe_distance_m = 2.0`` (with formation spacing 2.5 m, neighbours at their
-slots feel nothing), ``gain = 1.5 1/s`` (up to 3 m/s at contact, the horizontal command limit). The collision
-distance used by the experiments and tests is :data:`COLLISION_DISTANCE_M` = 1.0 m (two quadrotors of ~0.5 m
-span whose centres are closer than 1 m touch, allowing for position error).
+Defaults (:class:`RepulsionParams`): ``safe_distance_m = 2.2`` and ``gain = 3.0 1/s`` (3.6 m/s at the
+collision distance, more than the 3 m/s command limit, so near contact repulsion dominates). They suit
+formation spacings of 2.5-3 m: the safe distance must stay below the spacing, or neighbours at their slots
+push each other off them.
+The paper's wedge -> column transformation (Fig. 12) then keeps every pair at least ~1.5 m apart. The
+collision distance used by the experiments and tests is :data:`COLLISION_DISTANCE_M` = 1.0 m (two
+quadrotors of ~0.5 m span whose centres are closer than 1 m touch, allowing for position error).
 """
 
 from __future__ import annotations
@@ -42,10 +47,10 @@ __all__ = [
     "COLLISION_DISTANCE_M",
     "KDTREE_MIN_VEHICLES",
     "RepulsionParams",
-    "repulsion_velocity",
-    "repulsion_pairs",
-    "separations",
     "pairs_closer_than",
+    "repulsion_pairs",
+    "repulsion_velocity",
+    "separations",
 ]
 
 COLLISION_DISTANCE_M = 1.0
@@ -72,18 +77,24 @@ class RepulsionParams:
     def __post_init__(self) -> None:
         for name in ("gain", "safe_distance_m"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                math.isfinite(value) and value > 0
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not (math.isfinite(value) and value > 0)
             ):
                 raise ConfigError(f"RepulsionParams.{name} must be a finite number > 0, got {value!r}")
         cap = self.max_speed_mps
         if cap is not None and (
             isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (math.isfinite(cap) and cap > 0)
         ):
-            raise ConfigError(f"RepulsionParams.max_speed_mps must be None or a finite speed > 0, got {cap!r}")
+            raise ConfigError(
+                f"RepulsionParams.max_speed_mps must be None or a finite speed > 0, got {cap!r}"
+            )
         for name in ("enabled", "horizontal_only"):
             if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"RepulsionParams.{name} must be true or false, got {getattr(self, name)!r}")
+                raise ConfigError(
+                    f"RepulsionParams.{name} must be true or false, got {getattr(self, name)!r}"
+                )
 
 
 def _positions(positions: np.ndarray) -> np.ndarray:
