@@ -1,4 +1,4 @@
-"""The ``swarmctl`` command line: fly, validate, sim, experiments, bench.
+"""The ``swarmctl`` command line: fly, validate, sim, experiments, bench, plot, compare.
 
 Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 bad input (nothing flew),
 130 interrupted by Ctrl-C, 143 by SIGTERM. Errors are one line on stderr, never a traceback.
@@ -95,6 +95,39 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--summary", metavar="FILE", help="write the flight summary as JSON to FILE")
     fly.add_argument("--seed", type=int, help="override the mission's seed (simulated backends)")
     fly.add_argument("--quiet", action="store_true", help="no progress output")
+    fly.add_argument(
+        "--interactive", action="store_true",
+        help="fly the mission with the shell's prompt: pause, resume, or take over with any command",
+    )
+
+    shell = sub.add_parser(
+        "shell", help="fly the swarm by hand: an interactive command shell (or a script on stdin)",
+        description="Fly the swarm by hand, one command at a time; `help` lists the commands. From a pipe or a "
+        "file, commands run line by line. End of input lands the swarm and exits 0; Ctrl-C lands and exits 130.",
+    )
+    shell.add_argument(
+        "--backend", choices=BACKENDS, help="vehicle backend (default: mock; mavsdk with --connect or --px4)"
+    )
+    shell.add_argument(
+        "--connect", action="append", metavar="URL", default=[],
+        help="MAVSDK connection URL of one vehicle, e.g. udpin://0.0.0.0:14540 (repeat per vehicle)",
+    )
+    shell.add_argument(
+        "--px4", type=int, metavar="N",
+        help="N local PX4 SITL (or `swarmctl sim`) vehicles on udp 14540..14540+N-1, sysid K+1",
+    )
+    shell.add_argument(
+        "--vehicles", type=int, metavar="N", help="number of vehicles (default: one per connection, mock: 4)"
+    )
+    shell.add_argument("--log", metavar="DIR", help="write the flight log (ticks.csv, events.csv) to DIR")
+    shell.add_argument("--summary", metavar="FILE", help="write the session summary as JSON to FILE")
+    shell.add_argument(
+        "--speed", default="1",
+        help="simulated time factor for the mock backend with scripted input: a number >= 1, or 'max'",
+    )
+    fly.add_argument(
+        "--plot", action="store_true", help="at the end of the flight, draw the figures into the --log DIR"
+    )
 
     validate = sub.add_parser("validate", help="check a mission file without flying")
     validate.add_argument("mission", nargs="+")
@@ -109,6 +142,22 @@ def _parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks: control step, mock mission real-time factor")
     bench.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
+
+    from swarmctl.plot import add_arguments as add_plot_arguments
+
+    plot = sub.add_parser(
+        "plot", help="figures (PNG and SVG) from a flight log",
+        description="Trajectories, per-axis response, formation error and disturbance estimate of a flight log.",
+    )
+    add_plot_arguments(plot)
+
+    from swarmctl.compare import add_arguments as add_compare_arguments
+
+    compare = sub.add_parser(
+        "compare", help="ADRC against P and PID under wind, gusts and noise (markdown table, figures)",
+        description="Fly missions with ADRC, P and PID under wind, gusts and noise; print a markdown table.",
+    )
+    add_compare_arguments(compare)
     return parser
 
 
@@ -123,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "fly":
             return _fly(args)
+        if args.command == "shell":
+            return _shell(args)
         if args.command == "validate":
             from swarmctl.mission import validate_command
 
@@ -139,6 +190,15 @@ def main(argv: list[str] | None = None) -> int:
             from swarmctl.bench import main as bench_main
 
             return bench_main(json_path=args.json, quick=args.quick)
+        if args.command == "plot":
+            from swarmctl.plot import describe, plot_log
+
+            print(describe(plot_log(args.logdir, args.out, args.vehicle)))
+            return 0
+        if args.command == "compare":
+            from swarmctl.compare import run as compare_run
+
+            return compare_run(args)
     except ConfigError as exc:
         print(f"swarmctl: {exc}", file=sys.stderr)
         return 2
@@ -175,6 +235,8 @@ def _fly(args: argparse.Namespace) -> int:
     from swarmctl import clock
     from swarmctl.mission import load_mission
 
+    if args.plot and not args.log:
+        raise ConfigError("--plot draws the figures from the flight log: give --log DIR too")
     backend, urls = _backend_choice(args)
     try:
         speed = clock.parse_speed(args.speed)
@@ -183,10 +245,19 @@ def _fly(args: argparse.Namespace) -> int:
     if backend != "mock" and speed != 1.0:
         raise ConfigError("--speed: only the mock backend can fly faster than real time; use --speed 1")
     mission = load_mission(args.mission, vehicles_available=len(urls) if urls else None)
+    if backend != "mock" and mission.faults:
+        raise ConfigError(
+            f"{mission.source}:{mission.faults[0].line}: faults: can only be injected into the mock swarm; "
+            "allowed: drop the faults section, or give `swarmctl sim` its --fault options"
+        )
     if args.seed is not None:
         from dataclasses import replace
 
         mission = replace(mission, seed=args.seed)
+    if args.interactive:
+        from swarmctl.shell import shell_main
+
+        return shell_main(args, backend, urls, speed, mission)
     progress = Progress(sys.stderr, live=None if not args.quiet else False)
     if args.quiet:
         progress.event = lambda text: None  # type: ignore[method-assign]
@@ -200,7 +271,37 @@ def _fly(args: argparse.Namespace) -> int:
             Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
     if not args.quiet:
         _print_result(summary, sys.stderr)
+    if args.plot:
+        _plot_flight(args, mission)
     return code
+
+
+def _plot_flight(args: argparse.Namespace, mission: Any) -> None:
+    """``fly --plot``: record what the figures need to know about the mission, then draw them into the log."""
+    from swarmctl.plot import describe, plot_log, write_mission_info
+
+    write_mission_info(args.log, mission)
+    try:
+        report = plot_log(args.log)
+    except ConfigError as exc:  # e.g. aborted before the formation loop ran: the flight's exit code stands
+        print(f"swarmctl: no figures: {exc}", file=sys.stderr)
+        return
+    if not args.quiet:
+        print(describe(report), file=sys.stderr)
+
+
+def _shell(args: argparse.Namespace) -> int:
+    from swarmctl import clock
+    from swarmctl.shell import shell_main
+
+    backend, urls = _backend_choice(args)
+    try:
+        speed = clock.parse_speed(args.speed)
+    except ValueError as exc:
+        raise ConfigError(f"--speed: {exc}") from None
+    if backend != "mock" and speed != 1.0:
+        raise ConfigError("--speed: only the mock backend can fly faster than real time; use --speed 1")
+    return shell_main(args, backend, urls, speed)
 
 
 def open_backend(backend: str, urls: list[str], mission: Any) -> Any:

@@ -45,4 +45,8 @@ class CommandTimeout(BackendError):
 
 
 class SafetyAbort(SwarmError):
-    """The flight was aborted by the safety policy; every vehicle was sent to a safe state."""
+    """The safety policy stopped the mission; ``action`` (hold or land) is what every vehicle is told to do."""
+
+    def __init__(self, message: str, action: str = "land") -> None:
+        super().__init__(message)
+        self.action = action

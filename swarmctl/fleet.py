@@ -28,9 +28,12 @@ import numpy as np
 from swarmctl.clock import Ticker, now
 from swarmctl.control.formation import desired_positions
 from swarmctl.control.law import FormationLaw
-from swarmctl.errors import BackendError, CommandRefused, ConnectError, SwarmError
+from swarmctl.control.assignment import assign_slots
+from swarmctl.control.formation import SHAPES, formation_offsets
+from swarmctl.errors import BackendError, CommandRefused, ConnectError, SafetyAbort, SwarmError
 from swarmctl.log import FlightLog
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
+from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.vehicles.base import FlightMode, Vehicle
 
 __all__ = ["FormationTarget", "Fleet", "FleetSettings", "VehicleResult"]
@@ -56,12 +59,19 @@ class FormationTarget:
     speed_mps: float = 0.0
     fixed_positions: np.ndarray | None = None
     """When set, each vehicle keeps this position instead of a slot (station keeping before a formation)."""
+    spacing_m: float | None = None
+    """The spacing of a named shape (to rebuild it for fewer vehicles when one is lost)."""
+    stations: np.ndarray | None = None
+    """(N, 3), NaN where unused: a vehicle with a finite row keeps that point instead of a slot (a lost one)."""
 
     def desired(self) -> np.ndarray:
         if self.fixed_positions is not None:
             return self.fixed_positions
         slots = self.offsets[self.assignment]
-        return desired_positions(self.leader, slots, self.heading_deg, self.altitude_m)
+        desired = desired_positions(self.leader, slots, self.heading_deg, self.altitude_m)
+        if self.stations is not None:
+            desired = np.where(np.isfinite(self.stations), self.stations, desired)
+        return desired
 
     def advance_leader(self, dt: float) -> None:
         travel = self.speed_mps * dt
@@ -119,6 +129,7 @@ class Fleet:
         settings: FleetSettings | None = None,
         log: FlightLog | None = None,
         on_tick: Callable[[Fleet], None] | None = None,
+        safety: SafetyPolicy | None = None,
     ) -> None:
         if not vehicles:
             raise ValueError("a fleet needs at least one vehicle")
@@ -146,6 +157,12 @@ class Fleet:
         self._streaming = asyncio.Event()
         self._airborne = False
         self._loop_error: BaseException | None = None
+        self.safety = SafetyMonitor(safety or SafetyPolicy(), self.names)
+        self._abort: SafetyAbort | None = None
+        self._background: set[asyncio.Task[None]] = set()
+        self._in_offboard = False
+        self._outside = np.zeros(len(self.vehicles), dtype=bool)
+        self.geofence_clamps = 0
 
     def mark_start(self, t0: float) -> None:
         """Times in the log, the events and the collision records are counted from ``t0`` (mission start)."""
@@ -186,8 +203,14 @@ class Fleet:
             pending = [by_name[r.name] for r in failed]
             await asyncio.sleep(self.settings.retry_backoff_s * (2**attempt))
         detail = "; ".join(str(r.error) for r in failed)
-        error_type = ConnectError if what == "connect" else BackendError
-        raise error_type(f"{what} failed for {', '.join(r.name for r in failed)}: {detail}")
+        if what == "connect":
+            error_type: type[BackendError] = ConnectError
+        elif all(isinstance(r.error, CommandRefused) for r in failed):
+            error_type = CommandRefused
+        else:
+            error_type = BackendError
+        attempts = f" after {retries + 1} attempts" if retries else ""
+        raise error_type(f"{what} failed{attempts} for {', '.join(r.name for r in failed)}: {detail}")
 
     async def connect(self, timeout_s: float) -> None:
         """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies)."""
@@ -227,6 +250,7 @@ class Fleet:
         await asyncio.sleep(3.0 / self.settings.rate_hz)
         await self.each_or_raise("offboard start", lambda v: v.start_offboard(), self.settings.command_retries)
         await self._confirm_mode(FlightMode.OFFBOARD, self.settings.offboard_confirm_s)
+        self._in_offboard = True
         self.log.event(now(), "offboard", "all vehicles in offboard", self.names)
 
     async def _confirm_mode(self, mode: FlightMode, timeout_s: float) -> None:
@@ -248,7 +272,7 @@ class Fleet:
         self.settle.reset()
         deadline = now() + timeout_s
         while now() < deadline:
-            self._raise_if_loop_died()
+            self.check()
             if self.settle.settled and not (self.target and self.target.moving):
                 return True
             await asyncio.sleep(1.0 / self.settings.rate_hz)
@@ -257,7 +281,7 @@ class Fleet:
     async def wait_leader_arrived(self, timeout_s: float) -> bool:
         deadline = now() + timeout_s
         while self.target is not None and self.target.moving:
-            self._raise_if_loop_died()
+            self.check()
             if now() >= deadline:
                 return False
             await asyncio.sleep(1.0 / self.settings.rate_hz)
@@ -266,7 +290,7 @@ class Fleet:
     async def sleep(self, seconds: float) -> None:
         deadline = now() + seconds
         while now() < deadline:
-            self._raise_if_loop_died()
+            self.check()
             await asyncio.sleep(min(0.25, deadline - now()))
 
     async def land(self, timeout_s: float) -> None:
@@ -281,15 +305,20 @@ class Fleet:
     async def _wait_landed(self, timeout_s: float) -> None:
         deadline = now() + timeout_s
         while True:
-            flying = [v.name for v in self.vehicles if v.telemetry.armed or not v.telemetry.landed]
+            # A vehicle whose link is gone cannot be watched (nor landed): its last state stays in the summary.
+            flying = [
+                v.name for v in self.vehicles if v.telemetry.connected and (v.telemetry.armed or not v.telemetry.landed)
+            ]
             if not flying:
                 return
             if now() >= deadline:
                 raise BackendError(f"{', '.join(flying)} not landed after {timeout_s:g} s")
+            self.check()
             await asyncio.sleep(0.1)
 
     async def secure(self, action: str = "land", timeout_s: float = 90.0) -> list[VehicleResult]:
         """Bring every vehicle to a safe state after a fault or interruption: land (or hold), never raising."""
+        self._abort = None  # being handled here
         if not self._airborne and not any(v.telemetry.armed for v in self.vehicles):
             await self.stop_loop()
             return []
@@ -322,7 +351,8 @@ class Fleet:
         return np.where(np.isfinite(positions), positions, fallback)
 
     async def stop_loop(self) -> None:
-        tasks, self._tasks = self._tasks, []
+        tasks, self._tasks = self._tasks + list(self._background), []
+        self._background.clear()
         for task in tasks:
             task.cancel()
         for task in tasks:
@@ -333,9 +363,12 @@ class Fleet:
             except Exception as exc:  # a loop that died has already been reported
                 logger.debug("loop task ended with %r", exc)
 
-    def _raise_if_loop_died(self) -> None:
+    def check(self) -> None:
+        """Raise if the loop died or the safety policy stopped the mission (waits call this)."""
         if self._loop_error is not None:
             raise SwarmError(f"control loop failed: {self._loop_error}") from self._loop_error
+        if self._abort is not None:
+            raise self._abort
 
     # -- the loop -------------------------------------------------------------------------------------
 
@@ -371,18 +404,28 @@ class Fleet:
         target = self.target
         assert target is not None
         positions, velocities = self._snapshot()
+        self._assess_safety(t, positions)
+        target = self.target  # the safety policy may have rebuilt it
         target.advance_leader(dt)
         desired = target.desired()
-        out = self.law.step(desired, np.where(np.isfinite(positions), positions, desired))
+        active = self.safety.active
+        measured = self.safety.obstacle_positions(positions)
+        measured = np.where(np.isfinite(measured), measured, desired)
+        out = self.law.step(desired, measured, active)
         command = out.command
-        finite = np.all(np.isfinite(command), axis=1) & np.all(np.isfinite(positions), axis=1)
+        fence = self.safety.policy.geofence
+        if fence is not None:
+            command = self._apply_geofence(t, fence, measured, command, active)
+        finite = np.all(np.isfinite(command), axis=1)
         if not finite.all():
-            self.nonfinite_blocked += int((~finite).sum())
+            bad = np.nonzero(~finite)[0]
+            self.nonfinite_blocked += len(bad)
             command = np.where(finite[:, None], command, 0.0)
+            self._incident(t, "bad_command", list(bad), "zero velocity sent instead")
         if stalled:
             self.stats.stalls += 1
             command = np.zeros_like(command)
-            self.log.event(t, "stall", "control tick late by more than two periods: zero velocity sent")
+            self._incident(t, "loop_stall", list(range(len(self.names))), "zero velocity sent")
         self._commands = command
         self.last_command = command
         for event in self._command_ready:
@@ -391,15 +434,132 @@ class Fleet:
         self.positions = positions
         self.errors = np.linalg.norm(desired - positions, axis=1)
         self.settle.update(t, self.errors)
-        for pair in self.separation.update(t - self.t0, positions):
+        for pair in self.separation.update(t - self.t0, measured):
             a, b = self.names[pair[0]], self.names[pair[1]]
-            dist = float(np.linalg.norm(positions[pair[0]] - positions[pair[1]]))
+            dist = float(np.linalg.norm(measured[pair[0]] - measured[pair[1]]))
             self.log.event(t, "collision", f"{a} and {b} {dist:.2f} m apart", [a, b])
+            hold = self.safety.policy.on_separation == "hold"
+            self._incident(t, "separation_breach", list(pair), "hold every vehicle" if hold else "logged")
+            if hold and self._abort is None:
+                self._abort = SafetyAbort(f"{a} and {b} came {dist:.2f} m apart: holding every vehicle", "hold")
         for observer in self.observers:
             observer(t, positions, desired)
         self.log.tick(t, self.step_index, positions, velocities, desired, command, out.disturbance, out.repulsion)
         if self.on_tick is not None:
             self.on_tick(self)
+
+    # -- safety ----------------------------------------------------------------------------------------
+
+    def _incident(self, t: float, kind: str, indices: list[int], action: str) -> None:
+        incident = self.safety.record(t - self.t0, kind, [int(i) for i in indices], action)
+        self.log.event(t, kind, f"{kind.replace('_', ' ')}: {action}", incident.vehicles)
+
+    def _assess_safety(self, t: float, positions: np.ndarray) -> None:
+        telemetry = [v.telemetry for v in self.vehicles]
+        timestamps = np.array([tel.timestamp_s for tel in telemetry])
+        connected = np.array([tel.connected for tel in telemetry])
+        lost, rejoin, reasons = self.safety.assess(t, positions, timestamps, connected)
+        if not reasons and not rejoin:
+            return
+        policy = self.safety.policy
+        for i, reason in reasons:
+            if i not in lost:
+                self._incident(t, reason, [i], "already out of the formation")
+                continue
+            action = {"continue": "vehicle holds; the others take its slots", "hold": "every vehicle holds",
+                      "land": "every vehicle lands"}[policy.on_vehicle_lost]
+            self._incident(t, reason, [i], action)
+            self._spawn(self._release(i))
+        if lost:
+            if policy.on_vehicle_lost == "continue" and self.safety.active.any():
+                self.reassign()
+            elif self._abort is None:
+                lost_names = ", ".join(self.names[i] for i in lost)
+                action = "land" if policy.on_vehicle_lost == "land" else "hold"
+                self._abort = SafetyAbort(f"{lost_names} lost: {action} every vehicle", action)
+        if rejoin and self._abort is None:
+            for i in rejoin:
+                self._incident(t, "rejoin", [i], "vehicle re-admitted to the formation")
+                self._spawn(self._readmit(i))
+
+    def _spawn(self, coro: Awaitable[None]) -> None:
+        task = asyncio.ensure_future(coro)
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
+
+    async def _release(self, i: int) -> None:
+        """Take a lost vehicle out of offboard (MAVSDK would resend its last setpoint forever), until it obeys."""
+        vehicle = self.vehicles[i]
+        while not self.safety.active[i] and self._in_offboard:
+            try:
+                async with asyncio.timeout(3.0):
+                    await vehicle.stop_offboard()
+                return
+            except (TimeoutError, BackendError) as exc:
+                logger.debug("%s: hold not accepted yet: %r", vehicle.name, exc)
+                await asyncio.sleep(1.0)
+
+    async def _readmit(self, i: int) -> None:
+        vehicle = self.vehicles[i]
+        try:
+            await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
+            async with asyncio.timeout(5.0):
+                await vehicle.start_offboard()
+        except (TimeoutError, BackendError) as exc:
+            self.log.event(now(), "rejoin_failed", str(exc), [vehicle.name])
+            return
+        self.safety.active[i] = True
+        self.reassign()
+
+    def reassign(self) -> None:
+        """Give the formation's slots to the active vehicles (N-1 after a loss), nearest first; the lost keep
+        their last known position as a station."""
+        target = self.target
+        if target is None:
+            return
+        active = self.safety.active
+        positions = self.safety.obstacle_positions(self._snapshot()[0])
+        stations = np.where(active[:, None], np.nan, positions)
+        if target.fixed_positions is None and active.any():
+            idx = np.nonzero(active)[0]
+            if target.shape in SHAPES and target.spacing_m is not None and len(idx) >= 2:
+                offsets = formation_offsets(target.shape, len(idx), target.spacing_m)
+            else:
+                offsets = target.offsets[np.sort(target.assignment[idx])]
+            slots = desired_positions(target.leader, offsets, target.heading_deg, target.altitude_m)
+            here = np.where(np.isfinite(positions[idx]), positions[idx], slots)
+            assignment = np.zeros(len(self.vehicles), dtype=int)
+            assignment[idx] = assign_slots(here, slots, "optimal")
+            target.offsets = offsets
+            target.assignment = assignment
+        target.stations = stations if (~active).any() else None
+        self.settle.reset()
+
+    def _apply_geofence(self, t, fence, positions: np.ndarray, command: np.ndarray, active: np.ndarray) -> np.ndarray:
+        clamped, changed = fence.clamp(positions, command)
+        outside = ~fence.inside(positions) & active
+        if outside.any():
+            if fence.action == "land":
+                for i in np.nonzero(outside)[0]:
+                    self.safety.active[i] = False
+                    self._incident(t, "geofence", [int(i)], "vehicle lands")
+                    self._spawn(self._land_one(int(i)))
+                clamped[outside] = 0.0
+            else:
+                clamped[outside] = fence.inward(positions[outside]) * fence.return_speed_mps
+                for i in np.nonzero(outside & ~self._outside)[0]:
+                    self._incident(t, "geofence", [int(i)], "commanded back inside")
+        self._outside = outside
+        if changed.any():
+            self.geofence_clamps += int(changed.sum())
+        return clamped
+
+    async def _land_one(self, i: int) -> None:
+        try:
+            async with asyncio.timeout(5.0):
+                await self.vehicles[i].land()
+        except (TimeoutError, BackendError) as exc:
+            self.log.event(now(), "error", f"land failed: {exc}", [self.names[i]])
 
     async def _sender(self, k: int) -> None:
         vehicle = self.vehicles[k]
@@ -407,6 +567,8 @@ class Fleet:
         while True:
             await ready.wait()
             ready.clear()
+            if not self.safety.active[k] and self._in_offboard:
+                continue  # released to Hold: a setpoint would pull it back into offboard
             v = self._commands[k]
             try:
                 async with asyncio.timeout(self.settings.send_timeout_s):

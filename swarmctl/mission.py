@@ -32,6 +32,15 @@ import yaml.constructor
 
 from swarmctl.control.dynamics import WindParams
 from swarmctl.errors import ConfigError, MissionError
+from swarmctl.safety import (
+    FENCE_ACTIONS,
+    REFUSED_ACTIONS,
+    REJOIN_RULES,
+    SEPARATION_ACTIONS,
+    VEHICLE_LOST_ACTIONS,
+    Geofence,
+    SafetyPolicy,
+)
 
 if TYPE_CHECKING:
     from swarmctl.control.law import AdrcParams, PidParams, PParams
@@ -47,6 +56,8 @@ __all__ = [
     "MoveStep",
     "Step",
     "TakeoffStep",
+    "FaultSpec",
+    "FAULT_KINDS",
     "load_mission",
     "parse_mission",
     "validate_command",
@@ -203,6 +214,37 @@ class LandStep:
 
 Step = TakeoffStep | FormationStep | HoldStep | MoveStep | AltitudeStep | LandStep
 
+FAULT_KINDS = (
+    "drop_link", "restore_link", "freeze_telemetry", "unfreeze_telemetry", "refuse", "nan_telemetry", "gust", "kill",
+)
+"""Faults a mission can inject into simulated vehicles (the mock backend), to rehearse a failure."""
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """Inject ``kind`` into vehicle ``vehicle`` (0-based) ``at_s`` seconds after the mission started."""
+
+    line: int
+    at_s: float
+    vehicle: int
+    kind: str
+    duration_s: float | None = None
+    """For drop_link, freeze_telemetry, nan_telemetry and gust: undo it after this long (None: for good)."""
+    command: str | None = None
+    """For refuse: arm, takeoff, start_offboard, stop_offboard, hold or land."""
+    times: int | None = None
+    """For refuse: how many times (None: every time)."""
+    velocity: tuple[float, float, float] | None = None
+    """For gust: the drift velocity (north, east, down), m/s."""
+
+    def describe(self) -> str:
+        extra = ""
+        if self.command:
+            extra = f" {self.command}" + (f" x{self.times}" if self.times else "")
+        if self.duration_s is not None:
+            extra += f" for {self.duration_s:g} s"
+        return f"{self.kind}{extra} on vehicle {self.vehicle + 1} at {self.at_s:g} s"
+
 
 @dataclass(frozen=True)
 class Mission:
@@ -234,6 +276,8 @@ class Mission:
     takeoff_timeout_s: float
     land_timeout_s: float
     steps: tuple[Step, ...]
+    safety: SafetyPolicy = dataclasses.field(default_factory=SafetyPolicy)
+    faults: tuple[FaultSpec, ...] = ()
 
     @property
     def period_s(self) -> float:
@@ -603,6 +647,8 @@ _TOP_KEYS = (
     "spawn",
     "seed",
     "timeouts",
+    "safety",
+    "faults",
     "steps",
 )
 _REQUIRED_TOP_KEYS = ("name", "vehicles", "steps")
@@ -677,6 +723,8 @@ class _MissionParser:
         seed = 0 if (n := get("seed")) is None else r.integer(n, "seed", _Range(0, 2**32 - 1))
         connect_s, takeoff_s, land_s = self._timeouts(get("timeouts"))
         steps = self._steps(top["steps"].value, vehicles, altitude_m, collision_distance_m)
+        safety = self._safety(get("safety"))
+        faults = self._faults(get("faults"), vehicles)
 
         return Mission(
             name=name.strip(),
@@ -702,6 +750,8 @@ class _MissionParser:
             takeoff_timeout_s=takeoff_s,
             land_timeout_s=land_s,
             steps=steps,
+            safety=safety,
+            faults=faults,
         )
 
     # -- sections ----------------------------------------------------------------------------------------------
@@ -921,6 +971,94 @@ class _MissionParser:
                 "a collision distance below spawn.spacing_m",
             )
         return layout, spacing
+
+    def _safety(self, node: yaml.Node | None) -> SafetyPolicy:
+        if node is None:
+            return SafetyPolicy()
+        r = self.r
+        keys = ("stale_s", "rejoin_after_s", "on_vehicle_lost", "rejoin", "on_separation", "on_command_refused",
+                "geofence")
+        m = r.mapping(node, "safety", keys, what="{stale_s, on_vehicle_lost, rejoin, on_separation, "
+                      "on_command_refused, geofence}")
+        values: dict[str, object] = {}
+        choices = {"on_vehicle_lost": VEHICLE_LOST_ACTIONS, "rejoin": REJOIN_RULES,
+                   "on_separation": SEPARATION_ACTIONS, "on_command_refused": REFUSED_ACTIONS}
+        for key, entry in m.items():
+            path = f"safety.{key}"
+            if key in choices:
+                values[key] = r.choice(entry.value, path, choices[key], "an action")
+            elif key == "geofence":
+                values[key] = self._geofence(entry.value)
+            else:
+                values[key] = r.number(entry.value, path, _Range(0.0, 60.0, low_open=key == "stale_s"))
+        return self._build(lambda: SafetyPolicy(**values), node, "safety", "SafetyPolicy")
+
+    def _geofence(self, node: yaml.Node) -> Geofence:
+        r = self.r
+        keys = ("radius_m", "polygon", "ceiling_m", "action", "lookahead_s", "return_speed_mps")
+        m = r.mapping(node, "safety.geofence", keys, what="{radius_m: m} or {polygon: [[n, e], ...]}, "
+                      "ceiling_m, action: return|land")
+        values: dict[str, object] = {}
+        for key, entry in m.items():
+            path = f"safety.geofence.{key}"
+            if key == "polygon":
+                items = r.sequence(entry.value, path, "a list of at least 3 [north, east] points")
+                if len(items) < 3:
+                    r.fail(entry.value, f"{path}: {len(items)} points do not enclose an area", "at least 3 points")
+                values[key] = tuple(r.point(item, f"{path}[{i}]") for i, item in enumerate(items))
+            elif key == "action":
+                values[key] = r.choice(entry.value, path, FENCE_ACTIONS, "a geofence action")
+            elif key == "ceiling_m":
+                values[key] = r.number(entry.value, path, _ALTITUDE)
+            elif key == "radius_m":
+                values[key] = r.number(entry.value, path, _Range(0.0, MAX_DISTANCE_M, low_open=True))
+            else:
+                values[key] = r.number(entry.value, path, _Range(0.0, 60.0, low_open=True))
+        if ("radius_m" in values) == ("polygon" in values):
+            r.fail(node, "safety.geofence: give exactly one of radius_m or polygon", "{radius_m: m} or {polygon: ...}")
+        return self._build(lambda: Geofence(**values), node, "safety.geofence", "Geofence")
+
+    def _faults(self, node: yaml.Node | None, vehicles: int) -> tuple[FaultSpec, ...]:
+        if node is None:
+            return ()
+        from swarmctl.vehicles.mock import COMMANDS
+
+        r = self.r
+        items = r.sequence(node, "faults", "a list of {at_s, vehicle, kind, ...}")
+        faults = []
+        for i, item in enumerate(items):
+            path = f"faults[{i}]"
+            keys = ("at_s", "vehicle", "kind", "duration_s", "command", "times", "velocity")
+            m = r.mapping(item, path, keys, ("at_s", "vehicle", "kind"), what="{at_s, vehicle, kind, ...}")
+            at_s = r.number(m["at_s"].value, f"{path}.at_s", _Range(0.0, MAX_DURATION_S))
+            vnode = m["vehicle"].value
+            raw = r.scalar(vnode, f"{path}.vehicle")
+            names = [f"uav{k + 1}" for k in range(vehicles)]
+            if isinstance(raw, str) and raw in names:
+                vehicle = names.index(raw)
+            else:
+                vehicle = r.integer(vnode, f"{path}.vehicle", _Range(1, vehicles)) - 1
+            kind = r.choice(m["kind"].value, f"{path}.kind", FAULT_KINDS, "a fault")
+            duration = r.number(m["duration_s"].value, f"{path}.duration_s", _DURATION) if "duration_s" in m else None
+            command = times = velocity = None
+            if kind == "refuse":
+                if "command" not in m:
+                    r.fail(item, f"{path}: a refuse fault needs a command", ", ".join(COMMANDS))
+                command = r.choice(m["command"].value, f"{path}.command", COMMANDS, "a command")
+                if "times" in m:
+                    times = r.integer(m["times"].value, f"{path}.times", _Range(1, 1000))
+            else:
+                for key in ("command", "times"):
+                    if key in m:
+                        r.fail(m[key].key_node, f"{path}.{key}: only a refuse fault takes {key}", "kind: refuse")
+            if kind == "gust":
+                velocity = (3.0, 0.0, 0.0) if "velocity" not in m else r.vector(
+                    m["velocity"].value, f"{path}.velocity", 3, "north, east, down", _Range(-30.0, 30.0)
+                )
+            elif "velocity" in m:
+                r.fail(m["velocity"].key_node, f"{path}.velocity: only a gust fault takes a velocity", "kind: gust")
+            faults.append(FaultSpec(_line_of(item), at_s, vehicle, kind, duration, command, times, velocity))
+        return tuple(faults)
 
     def _timeouts(self, node: yaml.Node | None) -> tuple[float, float, float]:
         values = {

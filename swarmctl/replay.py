@@ -35,11 +35,12 @@ from swarmctl.clock import now
 from swarmctl.control import formation as formations
 from swarmctl.control.assignment import assign_slots
 from swarmctl.control.law import FormationLaw, make_controller
-from swarmctl.errors import SwarmError
+from swarmctl.errors import CommandRefused, SafetyAbort, SwarmError
 from swarmctl.fleet import Fleet, FleetSettings, FormationTarget
 from swarmctl.log import FlightLog
 from swarmctl.mission import Mission
 from swarmctl.report import StepMetrics
+from swarmctl.safety import SafetyPolicy
 from swarmctl.vehicles.base import Telemetry, Vehicle
 
 __all__ = ["MissionRun", "fly_mission", "build_fleet"]
@@ -61,7 +62,7 @@ def build_fleet(mission: Mission, vehicles: list[Vehicle], log: FlightLog | None
         settle_tolerance_m=mission.settle_tolerance_m,
         settle_dwell_s=mission.settle_dwell_s,
     )
-    return Fleet(vehicles, law, settings, log)
+    return Fleet(vehicles, law, settings, log, safety=mission.safety)
 
 
 @dataclass
@@ -79,6 +80,7 @@ class MissionRun:
     t0: float = 0.0
     t_end: float = 0.0
     final_telemetry: list[Telemetry] | None = None
+    faults_injected: list[dict[str, object]] = field(default_factory=list)
     _open: list[StepMetrics] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -127,10 +129,44 @@ class MissionRun:
     async def run(self) -> None:
         mission = self.mission
         await self.start()
-        for index, step in enumerate(mission.steps):
-            self.begin_step(index, step)
-            await self.execute(step)
+        faults = asyncio.create_task(self._inject_faults(), name="faults") if mission.faults else None
+        try:
+            for index, step in enumerate(mission.steps):
+                self.begin_step(index, step)
+                await self.execute(step)
+        finally:
+            if faults is not None:
+                faults.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await faults
         self._open.clear()
+
+    async def _inject_faults(self) -> None:
+        """Replay the mission's ``faults:`` on the simulated vehicles at their times (from mission start)."""
+        undo = {"drop_link": "restore_link", "freeze_telemetry": "unfreeze_telemetry"}
+        timeline: list[tuple[float, int, str, dict[str, object], str]] = []
+        for f in self.mission.faults:
+            options: dict[str, object] = {}
+            if f.kind == "refuse":
+                options = {"command": f.command, **({"times": f.times} if f.times else {})}
+            elif f.kind == "gust":
+                options = {"velocity": f.velocity, "duration_s": f.duration_s or 2.0}
+            timeline.append((f.at_s, f.vehicle, f.kind, options, f.describe()))
+            if f.duration_s is not None and f.kind != "gust":
+                back = undo.get(f.kind, "clear")
+                timeline.append((f.at_s + f.duration_s, f.vehicle, back, {"fault": f.kind}, f"{f.kind} ends"))
+        for at_s, k, kind, options, text in sorted(timeline, key=lambda item: item[0]):
+            delay = self.t0 + at_s - now()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            vehicle = self.fleet.vehicles[k]
+            inject = getattr(vehicle, "inject", None)
+            if inject is None:
+                self.event("fault", f"{vehicle.name}: cannot inject {kind} on this backend")
+                continue
+            inject(kind, **options)
+            self.faults_injected.append({"t_s": round(now() - self.t0, 3), "vehicle": vehicle.name, "kind": kind})
+            self.event("fault", f"{vehicle.name}: injected {text}")
 
     async def execute(self, step: Any) -> None:
         """Carry out one step (a mission's, or a command typed in the shell) on the fleet."""
@@ -196,6 +232,7 @@ class MissionRun:
             heading_deg=step.heading_deg,
             altitude_m=target.altitude_m,
             shape=step.shape,
+            spacing_m=step.spacing_m,
             path=list(target.path),
             speed_mps=target.speed_mps,
         )
@@ -204,6 +241,8 @@ class MissionRun:
             slots = formations.desired_positions(new.leader, offsets, new.heading_deg, new.altitude_m)
             new.assignment = assign_slots(np.where(np.isfinite(positions), positions, slots), slots, "optimal")
         fleet.set_target(new)
+        if not fleet.safety.active.all():
+            fleet.reassign()  # a vehicle was lost earlier: the new formation has one slot fewer
 
     def summary(self) -> dict[str, object]:
         fleet = self.fleet
@@ -225,6 +264,9 @@ class MissionRun:
             "collisions": len(fleet.separation.events),
             "collision_events": fleet.separation.events,
             "nonfinite_commands_blocked": fleet.nonfinite_blocked,
+            "geofence_clamps": fleet.geofence_clamps,
+            "incidents": [i.as_dict() for i in fleet.safety.incidents],
+            "faults_injected": self.faults_injected,
             "steps": [m.as_dict() for m in self.steps],
             "all_landed": all(t.landed and not t.armed for t in tel),
             "final": {
@@ -238,6 +280,15 @@ class MissionRun:
 def _path_length(start: np.ndarray, path: list[np.ndarray]) -> float:
     points = [start[:2], *[p[:2] for p in path]]
     return float(sum(np.hypot(*(b - a)) for a, b in zip(points, points[1:])))
+
+
+def safe_action(exc: BaseException, policy: SafetyPolicy) -> str:
+    """What every vehicle is told to do after ``exc`` ended the mission: the policy's choice, else land."""
+    if isinstance(exc, SafetyAbort):
+        return exc.action
+    if isinstance(exc, CommandRefused):
+        return policy.on_command_refused
+    return "land"
 
 
 EXIT_CODES = {"completed": 0, "aborted": 1, "SIGINT": 130, "SIGTERM": 143}
@@ -284,8 +335,9 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
         except Exception as exc:
             run.outcome = "aborted"
             run.error = str(exc)
-            run.event("abort", f"aborted: {exc}")
-            await run.fleet.secure("land", run.mission.land_timeout_s)
+            action = safe_action(exc, run.fleet.safety.policy)
+            run.event("abort", f"aborted: {exc}; {action} every vehicle")
+            await run.fleet.secure(action, run.mission.land_timeout_s)
             code = 1
     finally:
         for sig in installed:

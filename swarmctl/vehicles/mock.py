@@ -16,7 +16,7 @@ One physics task steps every vehicle together from one snapshot at ``physics_rat
 vectorised), so the order of vehicles never changes the result. Randomness comes only from ``seed``.
 Fault injection (:meth:`MockVehicle.inject`) covers: ``never_connect``, ``drop_link`` / ``restore_link``,
 ``freeze_telemetry`` / ``unfreeze_telemetry``, ``refuse`` (a command name, some times), ``nan_telemetry``,
-``gust`` (a drift velocity for a duration) and ``kill``.
+``gust`` (a drift velocity for a duration) and ``kill``; ``clear`` (``fault=``) ends any of them.
 """
 
 from __future__ import annotations
@@ -221,23 +221,25 @@ class MockVehicle:
 
     # -- fault injection -------------------------------------------------------------------------------
 
-    def inject(self, fault: str, **options: object) -> None:
+    def inject(self, kind: str, **options: object) -> None:
         """Inject a fault now. ``refuse`` takes ``command=`` (one of COMMANDS) and ``times=`` (default forever)."""
-        if fault == "refuse":
+        if kind == "refuse":
             command = str(options.get("command"))
             if command not in COMMANDS:
                 raise ValueError(f"refuse: command {command!r} is not one of {', '.join(COMMANDS)}")
             self.refusals[command] = int(options.get("times", 1_000_000))  # type: ignore[arg-type]
-        elif fault == "gust":
+        elif kind == "gust":
             velocity = np.asarray(options.get("velocity", (3.0, 0.0, 0.0)), dtype=float)
             duration = float(options.get("duration_s", 2.0))  # type: ignore[arg-type]
             self._swarm._add_gust(self.index, velocity, duration)
-        elif fault in ("restore_link", "unfreeze_telemetry"):
-            self.faults.pop({"restore_link": "drop_link", "unfreeze_telemetry": "freeze_telemetry"}[fault], None)
-        elif fault in ("never_connect", "drop_link", "freeze_telemetry", "nan_telemetry", "kill"):
-            self.faults[fault] = options
+        elif kind in ("restore_link", "unfreeze_telemetry"):
+            self.faults.pop({"restore_link": "drop_link", "unfreeze_telemetry": "freeze_telemetry"}[kind], None)
+        elif kind == "clear":
+            self.faults.pop(str(options.get("fault")), None)
+        elif kind in ("never_connect", "drop_link", "freeze_telemetry", "nan_telemetry", "kill"):
+            self.faults[kind] = options
         else:
-            raise ValueError(f"unknown fault {fault!r}")
+            raise ValueError(f"unknown fault {kind!r}")
 
     # -- internals -------------------------------------------------------------------------------------
 
@@ -264,7 +266,10 @@ class MockVehicle:
         """What PX4's controllers would ask of the velocity loop in the current mode."""
         st = self.state
         settings = self._swarm.settings
-        if "kill" in self.faults or not st.armed:
+        if "kill" in self.faults:
+            # a dead autopilot: the airframe comes down (at the descent limit, a kind stand-in for a fall)
+            return np.array([0.0, 0.0, self._swarm.settings.dynamics.max_speed_down])
+        if not st.armed:
             return np.zeros(3)
         if st.mode is FlightMode.OFFBOARD:
             if t - st.last_setpoint_at > settings.offboard_loss_timeout_s:
@@ -287,6 +292,8 @@ class MockVehicle:
 
     def _after_physics(self, t: float, on_ground: bool) -> None:
         st = self.state
+        if "kill" in self.faults and on_ground:
+            st.armed = False
         if st.armed and st.mode is FlightMode.LAND and on_ground:
             if st.touchdown_at is None:
                 st.touchdown_at = t

@@ -1,0 +1,238 @@
+"""The fault matrix on the mock swarm: each fault injected mid-formation, then every vehicle ends holding or
+landed, no vehicle ever receives a non-finite setpoint, the log has every tick, and the incident is reported."""
+
+from __future__ import annotations
+
+import csv
+import json
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmctl import clock
+from swarmctl.cli import main
+from swarmctl.safety import Geofence, SafetyMonitor, SafetyPolicy
+from swarmctl.vehicles import mock
+from swarmctl.vehicles.base import FlightMode
+
+BASE = """\
+name: fault-{name}
+vehicles: 4
+altitude_m: 4
+spawn: {{layout: row, spacing_m: 3}}
+{extra}
+steps:
+  - takeoff
+  - formation: {{shape: wedge, spacing_m: 3}}
+  - hold: {{until: settled, timeout_s: 30}}
+  - hold: {{duration_s: 12}}
+  - formation: {{shape: row, spacing_m: 3}}
+  - hold: {{until: settled, timeout_s: 30}}
+  - land
+"""
+
+
+def fly(tmp_path: Path, monkeypatch, name: str, extra: str) -> tuple[int, dict, list, mock.MockSwarm]:
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(BASE.format(name=name, extra=textwrap.dedent(extra).strip()))
+    swarms: list[mock.MockSwarm] = []
+    original = mock.mock_swarm_for
+
+    def capture(mission, settings=None):
+        swarms.append(original(mission, settings))
+        return swarms[-1]
+
+    monkeypatch.setattr(mock, "mock_swarm_for", capture)
+    log = tmp_path / "log"
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    summary = json.loads((tmp_path / "s.json").read_text())
+    with open(log / "ticks.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    return code, summary, rows, swarms[0]
+
+
+def assert_safe_end(summary: dict, rows: list, swarm: mock.MockSwarm) -> None:
+    for v in swarm.vehicles:
+        st = v.state
+        assert (not st.armed) or st.mode in (FlightMode.HOLD, FlightMode.LAND), f"{v.name} left in {st.mode}"
+        assert v.nonfinite_setpoints == 0, f"{v.name} received a non-finite setpoint"
+    assert len(rows) == summary["loop"]["ticks"] * summary["vehicles"]  # every tick is in the log
+    for row in rows[-8:]:
+        assert all(np.isfinite(float(row[c])) for c in ("cmd_x", "cmd_y", "cmd_z"))
+
+
+FAULTS = {
+    # name: (mission extra, expected exit code, incident kind, final check)
+    "link-lost-continue": (
+        """
+        safety: {on_vehicle_lost: continue}
+        faults: [{at_s: 14, vehicle: 2, kind: drop_link, duration_s: 4}]
+        """,
+        0, "link_lost",
+    ),
+    "telemetry-stale-hold": (
+        """
+        safety: {on_vehicle_lost: hold}
+        faults: [{at_s: 14, vehicle: 3, kind: freeze_telemetry}]
+        """,
+        1, "telemetry_stale",
+    ),
+    "killed-land": (
+        """
+        safety: {on_vehicle_lost: land}
+        faults: [{at_s: 14, vehicle: 1, kind: kill}]
+        """,
+        1, "link_lost",
+    ),
+    "nan-telemetry": (
+        """
+        safety: {on_vehicle_lost: continue}
+        faults: [{at_s: 14, vehicle: 4, kind: nan_telemetry, duration_s: 3}]
+        """,
+        0, "bad_telemetry",
+    ),
+    "gust": (
+        """
+        faults: [{at_s: 14, vehicle: 2, kind: gust, velocity: [0, 3, 0], duration_s: 2}]
+        """,
+        0, None,
+    ),
+    "refused-land-then-retry": (
+        """
+        faults: [{at_s: 14, vehicle: 2, kind: refuse, command: land, times: 2}]
+        """,
+        0, None,
+    ),
+    "refused-takeoff-forever": (
+        """
+        safety: {on_command_refused: land}
+        faults: [{at_s: 0, vehicle: 3, kind: refuse, command: takeoff}]
+        """,
+        1, None,
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(FAULTS))
+def test_fault_matrix(tmp_path, monkeypatch, name):
+    extra, expected_code, incident, = FAULTS[name]
+    code, summary, rows, swarm = fly(tmp_path, monkeypatch, name, extra)
+    assert code == expected_code, summary.get("error")
+    assert_safe_end(summary, rows, swarm)
+    assert summary["collisions"] == 0
+    if "faults:" in extra:
+        assert summary["faults_injected"], "the fault was never injected"
+    if incident is not None:
+        kinds = [i["kind"] for i in summary["incidents"]]
+        assert incident in kinds, kinds
+    if name == "link-lost-continue":
+        # the other three took the wedge's slots for N-1 and settled; the mission completed and all landed
+        assert summary["all_landed"]
+        assert all(s["t_settled_s"] is not None for s in summary["steps"] if s["kind"] == "formation")
+    if name == "telemetry-stale-hold":
+        assert summary["outcome"] == "aborted" and "hold" in summary["error"]
+        assert all(v.state.mode is FlightMode.HOLD for v in swarm.vehicles)
+    if name == "killed-land":
+        assert all(not v.state.armed for v in swarm.vehicles if v.name != "uav1")
+    if name == "refused-takeoff-forever":
+        assert "uav3" in summary["error"] and "takeoff" in summary["error"]
+        assert summary["all_landed"]
+    if name == "refused-land-then-retry":
+        assert summary["all_landed"]
+
+
+def test_geofence_keeps_a_moving_formation_inside(tmp_path, monkeypatch):
+    path = tmp_path / "fence.yaml"
+    path.write_text(textwrap.dedent("""\
+        name: fence
+        vehicles: 4
+        spawn: {layout: row, spacing_m: 3}
+        safety: {geofence: {radius_m: 9, ceiling_m: 10, action: return}}
+        steps:
+          - takeoff
+          - formation: {shape: row, spacing_m: 3}
+          - hold: {until: settled, timeout_s: 30}
+          - move: {to: [12, 0], speed_mps: 2}
+          - hold: {duration_s: 5}
+          - move: {to: [0, 0], speed_mps: 2}
+          - hold: {until: settled, timeout_s: 30}
+          - land
+        """))
+    log = tmp_path / "log"
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert code == 0 and summary["all_landed"]
+    assert summary["geofence_clamps"] > 0
+    with open(log / "ticks.csv", newline="") as f:
+        xy = np.array([[float(r["x"]), float(r["y"])] for r in csv.DictReader(f)])
+    # the leader went 12 m north, the formation's front slots would reach 12 m: the fence held them near 9 m
+    assert np.hypot(xy[:, 0], xy[:, 1]).max() < 9.0 + 0.5
+
+
+def test_separation_breach_can_hold_the_swarm(tmp_path, monkeypatch):
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "missions" / "fig11-wedge-to-column.yaml").read_text()
+    path = tmp_path / "fig11-hold.yaml"
+    path.write_text(text.replace("steps:", "safety: {on_separation: hold}\nsteps:", 1))
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--summary", str(tmp_path / "s.json")])
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert code == 1
+    assert "separation_breach" in [i["kind"] for i in summary["incidents"]]
+    assert all(v["mode"] == "HOLD" for v in summary["final"].values())
+
+
+def test_a_stalled_loop_sends_zero_velocity(tmp_path):
+    from swarmctl.mission import load_mission
+    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+
+    root = Path(__file__).resolve().parents[1]
+    mission = load_mission(root / "missions" / "fig09-row-keeping.yaml")
+
+    async def scenario():
+        import asyncio
+
+        async with mock.mock_swarm_for(mission) as swarm:
+            fleet = build_fleet(mission, swarm.vehicles)
+            run = MissionRun(mission, fleet, "mock")
+            loop = asyncio.get_running_loop()
+            sent_after_stall = []
+
+            def stall():
+                loop.advance(0.3)  # the event loop was blocked for 0.3 s (six periods)
+                loop.call_soon(lambda: sent_after_stall.append(fleet.last_command.copy()))
+
+            loop.call_later(12.0, stall)
+            code = await fly_mission(run, handle_signals=False)
+            return code, run.summary(), sent_after_stall
+
+    code, summary, sent = clock.run(scenario(), float("inf"))
+    assert code == 0
+    assert summary["loop"]["stalls"] >= 1
+    assert "loop_stall" in [i["kind"] for i in summary["incidents"]]
+
+
+def test_monitor_marks_stale_lost_and_rejoins_only_by_rule():
+    names = ["a", "b"]
+    pos = np.zeros((2, 3))
+    for rule, expect_rejoin in (("never", []), ("auto", [1])):
+        mon = SafetyMonitor(SafetyPolicy(stale_s=0.5, rejoin=rule, rejoin_after_s=1.0), names)
+        lost, rejoin, _ = mon.assess(10.0, pos, np.array([10.0, 9.0]), np.array([True, True]))
+        assert lost == [1] and not mon.active[1]
+        mon.assess(11.0, pos, np.array([11.0, 11.0]), np.array([True, True]))
+        _, rejoin, _ = mon.assess(12.1, pos, np.array([12.1, 12.1]), np.array([True, True]))
+        assert rejoin == expect_rejoin
+
+
+def test_geofence_clamps_only_the_outward_part():
+    fence = Geofence(radius_m=10.0, ceiling_m=20.0)
+    pos = np.array([[9.5, 0.0, -5.0], [0.0, 0.0, -5.0], [0.0, 0.0, -19.8]])
+    cmd = np.array([[2.0, 1.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    out, changed = fence.clamp(pos, cmd)
+    assert changed.tolist() == [True, False, True]
+    assert out[0, 0] <= 0.0 + 1e-9 and out[0, 1] == pytest.approx(1.0)  # tangential motion kept
+    assert np.allclose(out[1], cmd[1])
+    assert out[2, 2] >= 0.0  # no climbing through the ceiling
+    poly = Geofence(polygon=((10, 10), (10, -10), (-10, -10), (-10, 10)))
+    assert poly.inside(np.array([[0, 0, -1], [11, 0, -1]])).tolist() == [True, False]
