@@ -18,7 +18,7 @@ from typing import Any
 
 from swarmctl import clock
 
-__all__ = ["main", "mission_for", "fly_benchmark"]
+__all__ = ["fly_benchmark", "main", "mission_for"]
 
 
 def mission_for(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Any:
@@ -76,14 +76,8 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
     results: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpu": platform.processor()},
     }
-    try:
-        from swarmctl.control import bench as control_bench
-
-        results["control"] = control_bench.measure(quick=quick)
-        print(control_bench.format_table(results["control"]))
-        print()
-    except (ImportError, AttributeError):
-        pass
+    results["control"] = _control_step(quick)
+    print()
 
     print("mock mission at --speed max (20 Hz loop)")
     print(f"{'N':>5} {'sim s':>7} {'wall s':>7} {'x real time':>11} {'compute p50 us':>15} {'p99 us':>8}")
@@ -113,6 +107,29 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
             json.dump(results, f, indent=2)
             f.write("\n")
     return 0
+
+
+def _control_step(quick: bool) -> list[dict[str, Any]]:
+    """The pure control tick (law step, repulsion by each pair search) for N = 4 ... 10000, printed as a table."""
+    import numpy as np
+
+    from swarmctl.control import bench as control_bench
+
+    rng = np.random.default_rng(0)
+    repeats = 100 if quick else 500
+    print(f"control tick, microseconds p50 / p99 (KD-tree from N >= {control_bench.KDTREE_MIN_VEHICLES})")
+    print(f"{'N':>6} {'law step':>17} {'repulsion':>17} {'all-pairs':>17} {'KD-tree':>17}")
+
+    def cell(value: tuple[float, float] | None) -> str:
+        return f"{'-':>17}" if value is None else f"{value[0]:8.1f} /{value[1]:8.1f}"
+
+    rows = []
+    for n in control_bench.SIZES:
+        figures = control_bench.bench_size(n, repeats, rng)
+        rows.append({"vehicles": n, **{k: None if v is None else list(v) for k, v in figures.items()}})
+        print(f"{n:>6} {cell(figures['law'])} {cell(figures['repulsion'])} {cell(figures['all_pairs'])} "
+              f"{cell(figures['kdtree'])}")
+    return rows
 
 
 def _jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:

@@ -7,7 +7,6 @@ Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import logging
 import sys

@@ -19,7 +19,7 @@ import time
 from collections.abc import Coroutine
 from typing import Any, TypeVar
 
-__all__ = ["now", "Ticker", "VirtualTimeLoop", "run", "parse_speed"]
+__all__ = ["Ticker", "VirtualTimeLoop", "now", "parse_speed", "run"]
 
 T = TypeVar("T")
 

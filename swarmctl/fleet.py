@@ -26,17 +26,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarmctl.clock import Ticker, now
-from swarmctl.control.formation import desired_positions
-from swarmctl.control.law import FormationLaw
 from swarmctl.control.assignment import assign_slots
-from swarmctl.control.formation import SHAPES, formation_offsets
+from swarmctl.control.formation import SHAPES, desired_positions, formation_offsets
+from swarmctl.control.law import FormationLaw
 from swarmctl.errors import BackendError, CommandRefused, ConnectError, SafetyAbort, SwarmError
 from swarmctl.log import FlightLog
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.vehicles.base import FlightMode, Vehicle
 
-__all__ = ["FormationTarget", "Fleet", "FleetSettings", "VehicleResult"]
+__all__ = ["Fleet", "FleetSettings", "FormationTarget", "VehicleResult"]
 
 logger = logging.getLogger(__name__)
 
@@ -392,7 +391,7 @@ class Fleet:
                 self._streaming.set()
         except asyncio.CancelledError:
             raise
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - the watchdog: whatever killed the loop, stop the vehicles
             self._loop_error = exc
             logger.exception("control loop failed")
             self._commands[:] = 0.0

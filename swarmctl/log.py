@@ -21,10 +21,10 @@ from typing import TextIO
 
 import numpy as np
 
-__all__ = ["FlightLog", "TICK_COLUMNS", "EVENT_COLUMNS"]
+__all__ = ["EVENT_COLUMNS", "TICK_COLUMNS", "FlightLog"]
 
 TICK_COLUMNS = (
-    "t_s vehicle step x y z vx vy vz xd yd zd cmd_x cmd_y cmd_z dist_x dist_y dist_z rep_x rep_y rep_z".split()
+    ["t_s", "vehicle", "step", "x", "y", "z", "vx", "vy", "vz", "xd", "yd", "zd", "cmd_x", "cmd_y", "cmd_z", "dist_x", "dist_y", "dist_z", "rep_x", "rep_y", "rep_z"]
 )
 EVENT_COLUMNS = ["t_s", "kind", "vehicles", "text"]
 
@@ -45,8 +45,9 @@ class FlightLog:
         self._last_flush = time.monotonic()
         if self.directory is not None:
             self.directory.mkdir(parents=True, exist_ok=True)
-            self._ticks = open(self.directory / "ticks.csv", "w", newline="", buffering=1 << 16)
-            self._events = open(self.directory / "events.csv", "w", newline="", buffering=1 << 14)
+            # Open for the whole flight; close() (always called by the CLI) flushes and closes them.
+            self._ticks = open(self.directory / "ticks.csv", "w", newline="", buffering=1 << 16)  # noqa: SIM115
+            self._events = open(self.directory / "events.csv", "w", newline="", buffering=1 << 14)  # noqa: SIM115
             self._tick_writer = csv.writer(self._ticks)
             self._event_writer = csv.writer(self._events)
             self._tick_writer.writerow(TICK_COLUMNS)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import logging
 import math
 import signal
@@ -43,7 +44,7 @@ from swarmctl.report import StepMetrics
 from swarmctl.safety import SafetyPolicy
 from swarmctl.vehicles.base import Telemetry, Vehicle
 
-__all__ = ["MissionRun", "fly_mission", "build_fleet"]
+__all__ = ["MissionRun", "build_fleet", "fly_mission"]
 
 logger = logging.getLogger(__name__)
 
@@ -279,7 +280,7 @@ class MissionRun:
 
 def _path_length(start: np.ndarray, path: list[np.ndarray]) -> float:
     points = [start[:2], *[p[:2] for p in path]]
-    return float(sum(np.hypot(*(b - a)) for a, b in zip(points, points[1:])))
+    return float(sum(np.hypot(*(b - a)) for a, b in itertools.pairwise(points)))
 
 
 def safe_action(exc: BaseException, policy: SafetyPolicy) -> str:
@@ -332,7 +333,7 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
             code = EXIT_CODES.get(interrupted[0], 130)
             if interrupted[0] == "cancelled":
                 raise
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - any failure in flight must end with the swarm secured
             run.outcome = "aborted"
             run.error = str(exc)
             action = safe_action(exc, run.fleet.safety.policy)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["StepMetrics", "SettleTracker", "SeparationTracker", "LoopStats", "percentile"]
+__all__ = ["LoopStats", "SeparationTracker", "SettleTracker", "StepMetrics", "percentile"]
 
 
 def percentile(values: list[float], q: float) -> float | None:

@@ -36,7 +36,7 @@ import numpy as np
 
 from swarmctl.errors import ConfigError
 
-__all__ = ["Geofence", "SafetyPolicy", "Incident", "SafetyMonitor", "VEHICLE_LOST_ACTIONS"]
+__all__ = ["VEHICLE_LOST_ACTIONS", "Geofence", "Incident", "SafetyMonitor", "SafetyPolicy"]
 
 VEHICLE_LOST_ACTIONS = ("continue", "hold", "land")
 REJOIN_RULES = ("auto", "never")

@@ -1,4 +1,5 @@
 import asyncio
+import itertools
 import math
 import time
 
@@ -53,7 +54,7 @@ def test_ticker_has_no_drift_and_counts_overruns():
         return ticker, deadlines
 
     ticker, deadlines = clock.run(main(), math.inf)
-    gaps = [b - a for a, b in zip(deadlines, deadlines[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(deadlines)]
     # every deadline is on the grid t0 + k * period
     t0 = deadlines[0] - 0.05
     assert all(abs(((d - t0) / 0.05) - round((d - t0) / 0.05)) < 1e-6 for d in deadlines)

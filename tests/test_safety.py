@@ -197,19 +197,24 @@ def test_a_stalled_loop_sends_zero_velocity(tmp_path):
             fleet = build_fleet(mission, swarm.vehicles)
             run = MissionRun(mission, fleet, "mock")
             loop = asyncio.get_running_loop()
-            sent_after_stall = []
+            stalled_commands = []
+            original_tick = fleet._tick
 
-            def stall():
-                loop.advance(0.3)  # the event loop was blocked for 0.3 s (six periods)
-                loop.call_soon(lambda: sent_after_stall.append(fleet.last_command.copy()))
+            def tick(t, dt, stalled):
+                original_tick(t, dt, stalled)
+                if stalled:
+                    stalled_commands.append(fleet.last_command.copy())
 
-            loop.call_later(12.0, stall)
+            fleet._tick = tick
+            # the event loop is blocked for 0.3 s (six periods) in the middle of the row formation
+            loop.call_later(12.0, loop.advance, 0.3)
             code = await fly_mission(run, handle_signals=False)
-            return code, run.summary(), sent_after_stall
+            return code, run.summary(), stalled_commands
 
-    code, summary, sent = clock.run(scenario(), float("inf"))
+    code, summary, stalled_commands = clock.run(scenario(), float("inf"))
     assert code == 0
-    assert summary["loop"]["stalls"] >= 1
+    assert summary["loop"]["stalls"] >= 1 and stalled_commands
+    assert all(np.all(c == 0.0) for c in stalled_commands)  # zero velocity, not the stale command
     assert "loop_stall" in [i["kind"] for i in summary["incidents"]]
 
 

@@ -25,7 +25,7 @@ import asyncio
 import collections
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -34,7 +34,7 @@ from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindPar
 from swarmctl.errors import CommandRefused, CommandTimeout, ConnectError
 from swarmctl.vehicles.base import EMPTY_TELEMETRY, FlightMode, LandedState, Telemetry
 
-__all__ = ["MockSettings", "MockSwarm", "MockVehicle", "spawn_positions", "mock_swarm_for", "COMMANDS"]
+__all__ = ["COMMANDS", "MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
 
 COMMANDS = ("arm", "takeoff", "start_offboard", "stop_offboard", "hold", "land")
 """Commands a ``refuse`` fault can name."""
@@ -340,9 +340,9 @@ class MockVehicle:
 
     def _expire_connection(self, t: float) -> None:
         latest = self._telemetry
-        if latest.connected and t - latest.timestamp_s > self._swarm.settings.heartbeat_timeout_s:
-            if "drop_link" in self.faults or "kill" in self.faults:
-                self._telemetry = replace(latest, connected=False)
+        silent = "drop_link" in self.faults or "kill" in self.faults  # frozen telemetry still has heartbeats
+        if silent and latest.connected and t - latest.timestamp_s > self._swarm.settings.heartbeat_timeout_s:
+            self._telemetry = replace(latest, connected=False)
 
 
 class MockSwarm:
@@ -373,7 +373,7 @@ class MockSwarm:
         self._task: asyncio.Task[None] | None = None
         self.physics_steps = 0
 
-    async def __aenter__(self) -> MockSwarm:
+    async def __aenter__(self) -> Self:
         self._ensure_running()
         return self
 

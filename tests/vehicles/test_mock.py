@@ -39,7 +39,8 @@ def test_arming_refused_until_ready_then_takeoff_climbs_and_holds(run_sim):
                 await v.arm()
             await connecting
             await v.arm()
-            assert v.telemetry.armed or True  # telemetry lags one sample
+            await asyncio.sleep(0.1)  # telemetry arrives at 20 Hz
+            assert v.telemetry.armed
             t0 = now()
             await v.takeoff(5.0)
             climb_time = now() - t0
