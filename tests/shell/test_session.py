@@ -1,0 +1,356 @@
+"""Shell sessions against the mock swarm in simulated time: scripts, errors, end of input, abort, missions."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import re
+import subprocess
+import sys
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+
+import numpy as np
+
+from swarmctl.cli import main
+from swarmctl.clock import now
+from swarmctl.control.formation import formation_offsets
+from swarmctl.replay import MissionRun, build_fleet
+from swarmctl.shell import ListSource, Shell, run_session, shell_mission
+from swarmctl.vehicles.base import FlightMode
+from swarmctl.vehicles.mock import mock_swarm_for
+
+ROOT = Path(__file__).resolve().parents[2]
+FIG12 = ROOT / "missions" / "fig12-wedge-to-column-repulsion.yaml"
+
+SCRIPT = (
+    "takeoff\nformation wedge\nwait settled\nformation column assign optimal\nwait settled\n"
+    "move 10 0 speed 2\nwait settled\nstatus\nland\n"
+)
+
+
+def session(run_sim, lines: list[str], n: int = 4) -> tuple[int, list[str], MissionRun]:
+    """Run a scripted session in simulated time; returns the exit code, the output lines and the run."""
+    out: list[str] = []
+    holder: list[MissionRun] = []
+
+    async def go() -> int:
+        mission = shell_mission(n)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            holder.append(run)
+            return await run_session(run, ListSource(lines), out.append, handle_signals=False)
+
+    code = run_sim(go())
+    return code, out, holder[0]
+
+
+async def until(condition: Callable[[], bool], timeout_s: float = 120.0) -> None:
+    deadline = now() + timeout_s
+    while not condition():
+        assert now() < deadline, "condition not met in simulated time"
+        await asyncio.sleep(0.05)
+
+
+def with_shell(run_sim, body: Callable[[Shell, list[str]], Awaitable[None]], background: bool = True) -> MissionRun:
+    """Run ``body`` with a connected shell on 4 mock vehicles; the swarm is secured afterwards."""
+    holder: list[MissionRun] = []
+
+    async def go() -> None:
+        mission = shell_mission(4)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            holder.append(run)
+            out: list[str] = []
+            shell = Shell(run, out.append, background=background)
+            await run.start()
+            try:
+                await body(shell, out)
+            finally:
+                await shell.close()
+                await run.fleet.secure("land")
+                run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]
+
+    run_sim(go())
+    return holder[0]
+
+
+# --------------------------------------------------------------------------------------------------- through a pipe
+
+
+def test_scripted_session_through_a_pipe(tmp_path):
+    summary_path = tmp_path / "summary.json"
+    log = tmp_path / "log"
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarmctl", "shell", "--backend", "mock", "--vehicles", "4", "--speed", "max",
+         "--summary", str(summary_path), "--log", str(log)],
+        input=SCRIPT, capture_output=True, text=True, cwd=ROOT, timeout=120, check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out = proc.stdout
+    # every command echoed with its line number, in order
+    echoed = [m.group(1) for m in re.finditer(r"^swarm:\d+> (.*)$", out, re.MULTILINE)]
+    assert echoed == SCRIPT.strip().splitlines()
+    assert "uav4" in out and "settled yes" in out  # the status table after the move
+    summary = json.loads(summary_path.read_text())
+    assert summary["outcome"] == "completed" and summary["error"] is None
+    assert summary["all_landed"] is True and summary["collisions"] == 0
+    assert summary["min_separation_m"] > summary["collision_distance_m"]
+    formations = [s for s in summary["steps"] if s["kind"] == "formation"]
+    assert [s["formation"] for s in formations] == ["wedge", "column"]
+    assert all(s["t_settled_s"] is not None for s in formations)
+    # each `wait settled` is a hold step named after its script line, and each one settled
+    holds = [s for s in summary["steps"] if s["kind"] == "hold"]
+    assert [s["name"].split(":")[0] for s in holds] == ["3", "5", "7"]
+    assert all(s["t_settled_s"] is not None for s in holds)
+    assert [s["kind"] for s in summary["steps"]] == [
+        "takeoff", "formation", "hold", "formation", "hold", "move", "hold", "land"
+    ]
+    # the formation-changing commands are in the flight log with their times, in order
+    events = (log / "events.csv").read_text().splitlines()
+    commands = [line for line in events if ",command," in line]
+    assert [c.split(",", 3)[3] for c in commands][:4] == [
+        "takeoff 5", "formation wedge spacing 3 heading 0 assign fixed",
+        "formation column spacing 3 heading 0 assign optimal", "move 10 0 speed 2",
+    ]
+    times = [float(c.split(",")[0]) for c in commands]
+    assert times == sorted(times) and times[1] > times[0]
+    ticks = (log / "ticks.csv").read_text().count("\n") - 1
+    assert ticks == summary["loop"]["ticks"] * 4
+
+
+def test_bad_lines_report_their_number_and_the_session_goes_on(run_sim):
+    lines = [
+        "takeof", "move 5 0", "takeoff", "formation wege", "formation row spacing -2", "# a comment",
+        "formation wedge", "spacing 0.5", "wait settled", "land",
+    ]
+    code, out, run = session(run_sim, lines)
+    assert code == 0
+    errors = [line for line in out if line.startswith("line ")]
+    assert errors == [
+        "line 1: 'takeof' is not a command (did you mean 'takeoff'?); type help for the list",
+        "line 2: move: not flying: takeoff first",
+        "line 4: formation: 'wege' is not a formation (did you mean 'wedge'?); shapes: row, column, triangle, "
+        "wedge, circle, grid",
+        "line 5: formation: spacing -2 is not allowed; allowed: > 0 m and <= 100 m",
+        "line 8: spacing: spacing 0.5 m puts neighbouring slots within the collision distance (1 m); "
+        "allowed: > 1 m",
+    ]
+    summary = run.summary()
+    assert summary["all_landed"] is True
+    wedge = [s for s in summary["steps"] if s["kind"] == "formation"]
+    assert len(wedge) == 1 and wedge[0]["t_settled_s"] is not None
+
+
+def test_end_of_input_while_flying_lands_and_exits_0(run_sim):
+    code, out, run = session(run_sim, ["takeoff", "formation row"])
+    assert code == 0
+    assert "end of input: landing every vehicle" in out
+    summary = run.summary()
+    assert summary["outcome"] == "completed" and summary["all_landed"] is True
+    assert all(not t.armed and t.landed for t in run.final_telemetry)
+    kinds = [e["kind"] for e in run.fleet.log.events]
+    assert kinds.index("end") < kinds.index("secure")
+
+
+def test_move_before_formation_and_takeoff_twice_are_refused(run_sim):
+    code, out, run = session(run_sim, ["takeoff", "move 3 0", "altitude 8", "takeoff", "wait settled", "land"])
+    assert code == 0
+    assert "line 2: move: no formation yet: give one first (formation SHAPE)" in out
+    assert "line 3: altitude: no formation yet: give one first (formation SHAPE)" in out
+    assert "line 4: takeoff: already flying" in out
+    assert "line 5: wait: no formation yet: give one first (formation SHAPE)" in out
+
+
+def test_spacing_heading_and_repulsion_reissue_with_the_rest_kept(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        for line in ("takeoff 4", "formation wedge spacing 3.5 assign optimal", "spacing 4", "heading 90"):
+            await shell.handle_line(line, "line")
+        target = shell.fleet.target
+        assert target.shape == "wedge" and target.heading_deg == 90.0 and target.altitude_m == 4.0
+        np.testing.assert_allclose(target.offsets, formation_offsets("wedge", 4, 4.0))
+        assert shell.formation.assignment == "optimal"
+        before = shell.fleet.law.repulsion
+        await shell.handle_line("repulsion off", "line")
+        await shell.handle_line("repulsion gain 2", "line")
+        after = shell.fleet.law.repulsion
+        assert (after.enabled, after.gain, after.safe_distance_m) == (False, 2.0, before.safe_distance_m)
+        await shell.handle_line("log off", "line")
+        assert shell.fleet.log.enabled is False
+
+    run = with_shell(run_sim, body, background=False)
+    commands = [e["text"] for e in run.fleet.log.events if e["kind"] == "command"]
+    assert commands == [
+        "takeoff 4", "formation wedge spacing 3.5 heading 0 assign optimal",
+        "formation wedge spacing 4 heading 0 assign optimal", "formation wedge spacing 4 heading 90 assign optimal",
+        "repulsion off", "repulsion gain 2", "log off",
+    ]
+
+
+def test_hold_stops_the_leader_where_it_is_and_the_prompt_stays_free(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line("takeoff", "error")
+        await until(lambda: shell.state == "flying")
+        await shell.handle_line("formation row", "error")
+        await shell.handle_line("move 40 0 speed 2", "error")
+        await asyncio.sleep(0.1)
+        assert shell.fleet.target.moving  # the move runs as a task: handle_line returned at once
+        await asyncio.sleep(5.0)
+        await shell.handle_line("hold", "error")
+        stopped = shell.fleet.target.leader.copy()
+        assert 5.0 < stopped[0] < 15.0 and not shell.fleet.target.moving
+        await asyncio.sleep(5.0)
+        np.testing.assert_array_equal(shell.fleet.target.leader, stopped)
+        await shell.handle_line("quit --leave-flying", "error")
+        assert shell.quit_request is not None
+
+    with_shell(run_sim, body)
+
+
+def test_abort_lands_every_vehicle_at_once(run_sim):
+    code, out, run = session(run_sim, ["takeoff", "formation wedge", "sleep 2", "abort", "status", "formation row"])
+    assert code == 0
+    assert "abort: every vehicle lands now" in out and "landed" in out
+    assert "line 6: formation: not flying: takeoff first" in out
+    assert run.summary()["all_landed"] is True
+    kinds = [e["kind"] for e in run.fleet.log.events]
+    assert "secure" in kinds and kinds.index("abort") < kinds.index("secure")
+
+
+def test_quit_leave_flying_leaves_a_holding_swarm_in_hold(run_sim):
+    code, out, run = session(run_sim, ["takeoff", "formation wedge", "wait settled", "quit --leave-flying"])
+    assert code == 0
+    assert any(line.startswith("warning: leaving 4 vehicles flying in HOLD") for line in out)
+    assert all(t.armed and not t.landed and t.flight_mode is FlightMode.HOLD for t in run.final_telemetry)
+
+
+def test_quit_lands_first(run_sim):
+    code, out, run = session(run_sim, ["takeoff", "quit", "status"])
+    assert code == 0 and run.summary()["all_landed"] is True
+    assert not any(line.startswith("swarm:3>") for line in out)  # nothing is read after quit
+
+
+def test_a_second_takeoff_after_landing_flies_again(run_sim):
+    code, out, run = session(run_sim, ["takeoff", "land", "takeoff", "formation row", "wait settled", "land"])
+    assert code == 0
+    summary = run.summary()
+    assert [s["kind"] for s in summary["steps"]].count("takeoff") == 2
+    assert summary["all_landed"] is True and summary["steps"][-2]["t_settled_s"] is not None
+
+
+# --------------------------------------------------------------------------------------------------- missions
+
+
+def test_run_mission_from_the_shell_skips_its_takeoff_when_flying(run_sim):
+    code, out, run = session(run_sim, ["takeoff", f"run {FIG12}", "status"])
+    assert code == 0
+    assert "mission fig12-wedge-to-column-repulsion: already flying, step 1 (takeoff) skipped" in out
+    assert "mission fig12-wedge-to-column-repulsion: completed (8 steps)" in out
+    summary = run.summary()
+    formations = [s for s in summary["steps"] if s["kind"] == "formation"]
+    assert [s["formation"] for s in formations] == ["wedge", "column"]
+    assert all(s["t_settled_s"] is not None for s in formations)
+    assert summary["collisions"] == 0 and summary["all_landed"] is True
+
+
+def test_run_refuses_a_mission_for_another_swarm_size(run_sim, tmp_path):
+    other = tmp_path / "six.yaml"
+    other.write_text("name: six\nvehicles: 6\nsteps:\n  - takeoff\n  - land\n")
+    code, out, run = session(run_sim, [f"run {other}", f"run {tmp_path / 'missing.yaml'}"])
+    assert f"line 1: run: {other} flies 6 vehicles; this swarm has 4" in out
+    assert any(line.startswith("line 2: run: ") and "cannot read mission file" in line for line in out)
+
+
+def test_pause_stops_the_mission_after_its_step_and_resume_goes_on(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line("pause", "error")
+        assert out[-1] == "error: pause: no mission is running (run MISSION starts one)"
+        await shell.handle_line(f"run {FIG12}", "error")
+        await until(lambda: shell.formation is not None)  # the mission's first formation step has begun
+        await shell.handle_line("pause", "error")
+        await until(lambda: "paused before step" in out[-1], timeout_s=60)
+        steps = len(shell.run.steps)
+        await asyncio.sleep(20.0)
+        assert len(shell.run.steps) == steps and shell.mission_running  # no step begun while paused
+        await shell.handle_line("wait settled timeout 30", "error")  # allowed while paused
+        await shell.handle_line("resume", "error")
+        await until(lambda: not shell.mission_running, timeout_s=200)
+        assert shell.state == "ground"
+
+    run = with_shell(run_sim, body)
+    assert [s.kind for s in run.steps].count("formation") == 2
+    assert run.steps[-1].kind == "land"
+    assert run.summary()["all_landed"] is True
+
+
+def test_a_flying_command_takes_over_from_the_mission(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line(f"run {FIG12}", "error")
+        await until(lambda: shell.formation is not None and shell.formation.shape == "wedge")
+        await shell.handle_line("formation row spacing 4", "error")
+        await until(lambda: not shell.mission_running)
+        await asyncio.sleep(1.0)
+        assert any(line.startswith("taking over: mission fig12-wedge-to-column-repulsion stopped") for line in out)
+        assert shell.fleet.target.shape == "row" and shell.state == "flying"
+        await asyncio.sleep(20.0)
+        assert shell.fleet.target.shape == "row"  # the mission did not come back
+
+    run = with_shell(run_sim, body)
+    assert [s.formation for s in run.steps if s.kind == "formation"] == ["wedge", "row"]
+
+
+def test_commands_during_takeoff_are_busy_not_queued(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line("takeoff", "error")
+        await shell.handle_line("formation wedge", "error")
+        await shell.handle_line("land", "error")
+        assert out[-2:] == [
+            "error: formation: busy: the takeoff is still in progress (abort lands now)",
+            "error: land: busy: the takeoff is still in progress (abort lands now)",
+        ]
+        await shell.handle_line("abort", "error")
+        await until(lambda: shell.state == "ground")
+        assert all(not v.telemetry.armed for v in shell.fleet.vehicles)
+
+    with_shell(run_sim, body)
+
+
+def test_fly_interactive_flies_the_mission_and_takes_commands(tmp_path, monkeypatch, capsys):
+    script = tmp_path / "script.txt"
+    script.write_text("wait mission timeout 300\nstatus\n")
+    summary_path = tmp_path / "s.json"
+    with open(script) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        code = main(["fly", str(FIG12), "--interactive", "--speed", "max", "--summary", str(summary_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "mission fig12-wedge-to-column-repulsion: completed (8 steps)" in out
+    summary = json.loads(summary_path.read_text())
+    assert summary["mission"] == "fig12-wedge-to-column-repulsion" and len(summary["steps"]) == 8
+    assert summary["collisions"] == 0 and summary["all_landed"] is True
+
+
+def test_shell_refuses_more_vehicles_than_connections(capsys):
+    code = main(["shell", "--connect", "udpin://0.0.0.0:14540", "--vehicles", "3"])
+    assert code == 2
+    assert "--vehicles 3: only 1 connections given" in capsys.readouterr().err
+
+
+def test_status_table_has_a_row_per_vehicle_and_the_swarm_lines(run_sim):
+    code, out, run = session(run_sim, ["takeoff", "formation wedge", "wait settled", "status", "land"])
+    out = "\n".join(out).splitlines()
+    start = next(i for i, line in enumerate(out) if line.startswith("vehicle"))
+    header = out[start].split()
+    assert header == ["vehicle", "mode", "armed", "north", "east", "alt", "slot", "err", "battery", "link", "age"]
+    table = "\n".join(out[start:start + 8]).splitlines()
+    rows = table[1:5]
+    assert [r.split()[0] for r in rows] == ["uav1", "uav2", "uav3", "uav4"]
+    for row in rows:
+        cells = row.split()
+        assert cells[1] == "OFFBOARD" and cells[2] == "yes"
+        assert math.isclose(float(cells[5]), 5.0, abs_tol=0.3)  # altitude, positive up
+        assert float(cells[6]) <= 0.3  # settled: every slot error within the tolerance
+    assert table[5].startswith("swarm: flying; formation wedge 3 m, heading 0 deg, fixed") and "settled yes" in table[5]
+    assert table[6].startswith("separation: now ")
+    assert table[7].startswith("loop: ") and "20.0 Hz" in table[7]
