@@ -294,6 +294,7 @@ class Fleet:
 
     async def land(self, timeout_s: float) -> None:
         """Land every vehicle (setpoints keep streaming until each left offboard) and wait for touchdown."""
+        self._in_offboard = False  # no vehicle is taken out of, or put back into, offboard from here on
         await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
         self.log.event(now(), "land", "all vehicles landing", self.names)
         await self._wait_landed(timeout_s)
@@ -318,6 +319,7 @@ class Fleet:
     async def secure(self, action: str = "land", timeout_s: float = 90.0) -> list[VehicleResult]:
         """Bring every vehicle to a safe state after a fault or interruption: land (or hold), never raising."""
         self._abort = None  # being handled here
+        self._in_offboard = False
         if not self._airborne and not any(v.telemetry.armed for v in self.vehicles):
             await self.stop_loop()
             return []
@@ -408,7 +410,7 @@ class Fleet:
         target.advance_leader(dt)
         desired = target.desired()
         active = self.safety.active
-        measured = self.safety.obstacle_positions(positions)
+        measured = self.safety.obstacle_positions(t, positions)
         measured = np.where(np.isfinite(measured), measured, desired)
         out = self.law.step(desired, measured, active)
         command = out.command
@@ -431,7 +433,9 @@ class Fleet:
             event.set()
 
         self.positions = positions
-        self.errors = np.linalg.norm(desired - positions, axis=1)
+        # A vehicle out of the formation has no slot to be judged by: it counts neither for settling nor error.
+        watched = np.where(active[:, None], positions, np.nan)
+        self.errors = np.linalg.norm(desired - watched, axis=1)
         self.settle.update(t, self.errors)
         for pair in self.separation.update(t - self.t0, measured):
             a, b = self.names[pair[0]], self.names[pair[1]]
@@ -442,7 +446,7 @@ class Fleet:
             if hold and self._abort is None:
                 self._abort = SafetyAbort(f"{a} and {b} came {dist:.2f} m apart: holding every vehicle", "hold")
         for observer in self.observers:
-            observer(t, positions, desired)
+            observer(t, watched, desired)
         self.log.tick(t, self.step_index, positions, velocities, desired, command, out.disturbance, out.repulsion)
         if self.on_tick is not None:
             self.on_tick(self)
@@ -457,7 +461,8 @@ class Fleet:
         telemetry = [v.telemetry for v in self.vehicles]
         timestamps = np.array([tel.timestamp_s for tel in telemetry])
         connected = np.array([tel.connected for tel in telemetry])
-        lost, rejoin, reasons = self.safety.assess(t, positions, timestamps, connected)
+        velocities = np.array([tel.velocity_ned for tel in telemetry], dtype=float)
+        lost, rejoin, reasons = self.safety.assess(t, positions, timestamps, connected, velocities)
         if not reasons and not rejoin:
             return
         policy = self.safety.policy
@@ -465,18 +470,18 @@ class Fleet:
             if i not in lost:
                 self._incident(t, reason, [i], "already out of the formation")
                 continue
-            action = {"continue": "vehicle holds; the others take its slots", "hold": "every vehicle holds",
+            action = {"continue": "vehicle holds; the others fly on", "hold": "every vehicle holds",
                       "land": "every vehicle lands"}[policy.on_vehicle_lost]
             self._incident(t, reason, [i], action)
             self._spawn(self._release(i))
         if lost:
             if policy.on_vehicle_lost == "continue" and self.safety.active.any():
-                self.reassign()
+                self.reassign(rebuild=False)
             elif self._abort is None:
                 lost_names = ", ".join(self.names[i] for i in lost)
                 action = "land" if policy.on_vehicle_lost == "land" else "hold"
                 self._abort = SafetyAbort(f"{lost_names} lost: {action} every vehicle", action)
-        if rejoin and self._abort is None:
+        if rejoin and self._abort is None and self._in_offboard:
             for i in rejoin:
                 self._incident(t, "rejoin", [i], "vehicle re-admitted to the formation")
                 self._spawn(self._readmit(i))
@@ -500,6 +505,8 @@ class Fleet:
 
     async def _readmit(self, i: int) -> None:
         vehicle = self.vehicles[i]
+        if not self._in_offboard:
+            return
         try:
             await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
             async with asyncio.timeout(5.0):
@@ -507,19 +514,26 @@ class Fleet:
         except (TimeoutError, BackendError) as exc:
             self.log.event(now(), "rejoin_failed", str(exc), [vehicle.name])
             return
-        self.safety.active[i] = True
-        self.reassign()
+        if self._in_offboard:
+            self.safety.active[i] = True
+            self.reassign(rebuild=False)
 
-    def reassign(self) -> None:
+    def reassign(self, rebuild: bool = True) -> None:
         """Give the formation's slots to the active vehicles (N-1 after a loss), nearest first; the lost keep
-        their last known position as a station."""
+        their last known position as a station.
+
+        ``rebuild=False`` (a loss or a rejoin in the middle of a step) keeps every slot as it is: the lost
+        vehicle holds near its own slot, and nobody crosses the formation to fill a gap while it flies (that
+        reshuffle is what brought vehicles together in soak runs). The next formation step rebuilds."""
         target = self.target
         if target is None:
             return
         active = self.safety.active
-        positions = self.safety.obstacle_positions(self._snapshot()[0])
+        positions = self.safety.obstacle_positions(now(), self._snapshot()[0])
         stations = np.where(active[:, None], np.nan, positions)
-        if target.fixed_positions is None and active.any():
+        if len(target.assignment) != len(self.vehicles) or target.offsets.shape[0] != len(self.vehicles):
+            rebuild = True  # built for fewer vehicles: a rejoined one needs a slot
+        if rebuild and target.fixed_positions is None and active.any():
             idx = np.nonzero(active)[0]
             if target.shape in SHAPES and target.spacing_m is not None and len(idx) >= 2:
                 offsets = formation_offsets(target.shape, len(idx), target.spacing_m)
@@ -566,7 +580,7 @@ class Fleet:
         while True:
             await ready.wait()
             ready.clear()
-            if not self.safety.active[k] and self._in_offboard:
+            if not self.safety.active[k]:
                 continue  # released to Hold: a setpoint would pull it back into offboard
             v = self._commands[k]
             try:

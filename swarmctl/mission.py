@@ -868,7 +868,7 @@ class _MissionParser:
     def _repulsion(self, node: yaml.Node | None) -> RepulsionParams:
         from swarmctl.control.repulsion import RepulsionParams
 
-        keys = ("enabled", "gain", "safe_distance_m", "max_speed_mps", "horizontal_only")
+        keys = ("enabled", "gain", "safe_distance_m", "max_speed_mps", "horizontal_only", "approach_filter")
         # Keys left out keep the parameter class's defaults.
         values: dict[str, object] = {}
         if node is None:
@@ -879,7 +879,7 @@ class _MissionParser:
         )
         for key, entry in m.items():
             path = f"repulsion.{key}"
-            if key in ("enabled", "horizontal_only"):
+            if key in ("enabled", "horizontal_only", "approach_filter"):
                 values[key] = r.boolean(entry.value, path)
             elif key == "gain":
                 values[key] = r.number(entry.value, path, _Range(0.0, 100.0, low_open=True))
@@ -976,7 +976,7 @@ class _MissionParser:
         if node is None:
             return SafetyPolicy()
         r = self.r
-        keys = ("stale_s", "rejoin_after_s", "on_vehicle_lost", "rejoin", "on_separation", "on_command_refused",
+        keys = ("stale_s", "rejoin_after_s", "dead_reckoning_s", "on_vehicle_lost", "rejoin", "on_separation", "on_command_refused",
                 "geofence")
         m = r.mapping(node, "safety", keys, what="{stale_s, on_vehicle_lost, rejoin, on_separation, "
                       "on_command_refused, geofence}")

@@ -36,7 +36,8 @@ class SettleTracker:
         self.settled = False
 
     def update(self, t: float, errors: np.ndarray) -> None:
-        inside = bool(errors.size) and bool(np.all(errors <= self.tolerance_m))
+        known = errors[np.isfinite(errors)]
+        inside = bool(known.size) and bool(np.all(known <= self.tolerance_m))
         if not inside:
             self.inside_since = None
             self.settled = False

@@ -128,6 +128,7 @@ def _polygon_inside(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
 class SafetyPolicy:
     stale_s: float = 0.5
     rejoin_after_s: float = 1.0
+    dead_reckoning_s: float = 1.5
     on_vehicle_lost: str = "hold"
     rejoin: str = "never"
     on_separation: str = "log"
@@ -145,6 +146,8 @@ class SafetyPolicy:
                 raise ConfigError(f"safety.{name} {getattr(self, name)!r} is not allowed; use one of {', '.join(allowed)}")
         if not (math.isfinite(self.stale_s) and self.stale_s > 0):
             raise ConfigError(f"safety.stale_s must be > 0, got {self.stale_s!r}")
+        if not (math.isfinite(self.dead_reckoning_s) and self.dead_reckoning_s >= 0):
+            raise ConfigError(f"safety.dead_reckoning_s must be >= 0, got {self.dead_reckoning_s!r}")
         if not (math.isfinite(self.rejoin_after_s) and self.rejoin_after_s >= 0):
             raise ConfigError(f"safety.rejoin_after_s must be >= 0, got {self.rejoin_after_s!r}")
 
@@ -169,7 +172,9 @@ class SafetyMonitor:
     active: np.ndarray = field(init=False)
     """Vehicles the formation controls. A lost vehicle is inactive until it rejoins."""
     last_good: np.ndarray = field(init=False)
-    """Last finite position of each vehicle (what repulsion counts for a lost one)."""
+    """Last fresh position of each vehicle."""
+    last_velocity: np.ndarray = field(init=False)
+    last_time: np.ndarray = field(init=False)
     incidents: list[Incident] = field(default_factory=list)
     _fresh_since: np.ndarray = field(init=False)
     _link_reported: np.ndarray = field(init=False)
@@ -178,6 +183,8 @@ class SafetyMonitor:
         n = len(self.names)
         self.active = np.ones(n, dtype=bool)
         self.last_good = np.full((n, 3), np.nan)
+        self.last_velocity = np.zeros((n, 3))
+        self.last_time = np.full(n, np.nan)
         self._fresh_since = np.full(n, np.nan)
         self._link_reported = np.zeros(n, dtype=bool)
 
@@ -187,13 +194,22 @@ class SafetyMonitor:
         return incident
 
     def assess(
-        self, t: float, positions: np.ndarray, timestamps: np.ndarray, connected: np.ndarray
+        self,
+        t: float,
+        positions: np.ndarray,
+        timestamps: np.ndarray,
+        connected: np.ndarray,
+        velocities: np.ndarray | None = None,
     ) -> tuple[list[int], list[int], list[tuple[int, str]]]:
         """Returns (vehicles lost now, vehicles that may rejoin now, [(vehicle, reason)]): the reasons also list
         vehicles already out whose link has now gone too."""
         finite = np.all(np.isfinite(positions), axis=1)
-        self.last_good[finite] = positions[finite]
         fresh = finite & connected & (t - timestamps <= self.policy.stale_s)
+        self.last_good[fresh] = positions[fresh]
+        self.last_time[fresh] = timestamps[fresh]
+        if velocities is not None:
+            ok = fresh & np.all(np.isfinite(velocities), axis=1)
+            self.last_velocity[ok] = velocities[ok]
         lost_now: list[tuple[int, str]] = []
         for i in np.nonzero(self.active & ~fresh)[0]:
             if not connected[i]:
@@ -222,9 +238,21 @@ class SafetyMonitor:
                 self._fresh_since[i] = t
             if self.policy.rejoin == "auto" and t - self._fresh_since[i] >= self.policy.rejoin_after_s:
                 rejoin.append(int(i))
+                self._fresh_since[i] = np.nan  # one request; if it fails, it waits for a fresh spell again
         newly = [i for i, _ in lost_now if i in newly_out]
         return newly, rejoin, lost_now
 
-    def obstacle_positions(self, positions: np.ndarray) -> np.ndarray:
-        """Positions for repulsion: lost vehicles at their last known place."""
-        return np.where(np.isfinite(positions), positions, self.last_good)
+    def obstacle_positions(self, t: float, positions: np.ndarray) -> np.ndarray:
+        """Where each vehicle is, as far as we know: a lost one is dead-reckoned from its last fresh sample.
+
+        Its last command goes on until PX4's offboard-loss failsafe stops it (COM_OF_LOSS_T, 1 s, and the
+        stop), so it is extrapolated with its last velocity for up to ``dead_reckoning_s``: the others then
+        keep clear of where it really is, not of where it was seen last.
+        """
+        out = np.array(positions, dtype=float, copy=True)
+        rows = ~self.active | ~np.all(np.isfinite(out), axis=1)
+        if rows.any():
+            age = np.clip(t - self.last_time[rows], 0.0, self.policy.dead_reckoning_s)
+            age = np.where(np.isfinite(age), age, 0.0)
+            out[rows] = self.last_good[rows] + self.last_velocity[rows] * age[:, None]
+        return out

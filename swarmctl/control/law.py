@@ -19,7 +19,7 @@ import numpy as np
 
 from swarmctl.control.adrc import AdrcController, AdrcParams, check_states
 from swarmctl.control.baselines import PController, PidController, PidParams, PParams
-from swarmctl.control.repulsion import RepulsionParams, repulsion_velocity
+from swarmctl.control.repulsion import RepulsionParams, remove_approach, repulsion_velocity
 from swarmctl.errors import ConfigError
 
 __all__ = [
@@ -120,6 +120,8 @@ class FormationLaw:
         v_pos = self.controller.step(desired, measured)
         v_rep = repulsion_velocity(measured, self.repulsion, mask)
         command = np.clip(v_pos + v_rep, -self.u_max, self.u_max)
+        if self.repulsion.enabled and self.repulsion.approach_filter:
+            command = remove_approach(measured, command, self.repulsion.safe_distance_m)
         if mask is not None:
             command[~mask] = 0.0
         self.controller.commit(command)

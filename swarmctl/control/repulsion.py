@@ -48,6 +48,7 @@ __all__ = [
     "KDTREE_MIN_VEHICLES",
     "RepulsionParams",
     "pairs_closer_than",
+    "remove_approach",
     "repulsion_pairs",
     "repulsion_velocity",
     "separations",
@@ -73,6 +74,9 @@ class RepulsionParams:
     safe_distance_m: float = 2.2
     max_speed_mps: float | None = None
     horizontal_only: bool = True
+    approach_filter: bool = False
+    """Beyond the paper: inside the safe distance, also remove the part of each final command that closes on
+    the neighbour (see :func:`remove_approach`). Off by default, so the paper's experiments are its method."""
 
     def __post_init__(self) -> None:
         for name in ("gain", "safe_distance_m"):
@@ -191,6 +195,34 @@ def repulsion_velocity(
         out *= np.minimum(1.0, params.max_speed_mps / np.maximum(speed, 1e-12))[:, None]
     if active is not None:
         out[~active] = 0.0
+    return out
+
+
+def remove_approach(positions: np.ndarray, command: np.ndarray, safe_distance_m: float) -> np.ndarray:
+    """For every pair closer than ``safe_distance_m``, drop the horizontal part of each vehicle's command that
+    points towards the other (a safety filter on top of eq. 19).
+
+    Repulsion is a spring: vehicles that close fast (two at 3 m/s, with a 0.3 s velocity lag and a 3 m/s^2
+    acceleration limit) need more room to stop than the linear push of eq. 17 gives them near L_safe, and a
+    formation controller whose slot lies beyond the neighbour keeps pushing. This filter keeps every command
+    from closing on a neighbour inside the safe distance; motion along and away from it is kept.
+    """
+    p = _positions(positions)
+    out = np.array(command, dtype=float, copy=True)
+    pairs = repulsion_pairs(p, safe_distance_m)
+    for i, j in pairs:
+        u = p[j] - p[i]
+        u[2] = 0.0
+        norm = float(np.hypot(u[0], u[1]))
+        if norm < _COINCIDENT_M:
+            continue
+        u /= norm
+        closing_i = float(out[i] @ u)
+        if closing_i > 0:
+            out[i] -= closing_i * u
+        closing_j = -float(out[j] @ u)
+        if closing_j > 0:
+            out[j] += closing_j * u
     return out
 
 

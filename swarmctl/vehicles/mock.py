@@ -260,7 +260,18 @@ class MockVehicle:
         st = self.state
         st.mode = FlightMode.HOLD
         st.offboard_failsafe = False
-        st.hold_point = self._swarm.dynamics.position[self.index].copy()
+        st.hold_point = self._stopping_point()
+
+    def _stopping_point(self) -> np.ndarray:
+        """Where the vehicle comes to rest braking at the acceleration limit: PX4 holds there, not where it was
+        when the hold began (it does not fly back)."""
+        dyn = self._swarm.dynamics
+        p, v = dyn.position[self.index], dyn.velocity[self.index]
+        limits = dyn.params
+        stop = p.copy()
+        stop[:2] += v[:2] * np.hypot(v[0], v[1]) / (2.0 * limits.max_accel_xy)
+        stop[2] += v[2] * abs(v[2]) / (2.0 * (limits.max_accel_up if v[2] > 0 else limits.max_accel_down))
+        return stop
 
     def _velocity_setpoint(self, t: float, position: np.ndarray) -> np.ndarray:
         """What PX4's controllers would ask of the velocity loop in the current mode."""
@@ -274,7 +285,7 @@ class MockVehicle:
         if st.mode is FlightMode.OFFBOARD:
             if t - st.last_setpoint_at > settings.offboard_loss_timeout_s:
                 st.offboard_failsafe = True
-                st.hold_point = position.copy()
+                st.hold_point = self._stopping_point()
                 st.mode = settings.offboard_loss_action
             else:
                 return st.setpoint
