@@ -132,11 +132,9 @@ def _parser() -> argparse.ArgumentParser:
     validate.add_argument("mission", nargs="+")
     validate.add_argument("--vehicles", type=int, help="number of vehicles available (connections)")
 
-    sim = sub.add_parser("sim", help="run N PX4-like MAVLink vehicles (see `swarmctl sim --help`)", add_help=False)
-    sim.add_argument("args", nargs=argparse.REMAINDER)
-
-    exp = sub.add_parser("experiments", help="the paper's experiments, closed loop without asyncio", add_help=False)
-    exp.add_argument("args", nargs=argparse.REMAINDER)
+    # Listed for --help only: main() hands their arguments to their own parsers.
+    sub.add_parser("sim", help="run N PX4-like MAVLink vehicles (see `swarmctl sim --help`)", add_help=False)
+    sub.add_parser("experiments", help="the paper's experiments, closed loop without asyncio", add_help=False)
 
     bench = sub.add_parser("bench", help="benchmarks: control step, mock mission real-time factor")
     bench.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
@@ -162,6 +160,16 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    # `sim` and `experiments` own their options (including --help): hand them everything after the name.
+    delegated = {"sim": "swarmctl.sim", "experiments": "swarmctl.control.experiments"}
+    if argv and argv[0] in delegated:
+        import importlib
+
+        try:
+            return int(importlib.import_module(delegated[argv[0]]).main(argv[1:]) or 0)
+        except ConfigError as exc:
+            print(f"swarmctl: {exc}", file=sys.stderr)
+            return 2
     parser = _parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
@@ -177,14 +185,6 @@ def main(argv: list[str] | None = None) -> int:
             from swarmctl.mission import validate_command
 
             return max(validate_command(path, args.vehicles) for path in args.mission)
-        if args.command == "sim":
-            from swarmctl.sim import main as sim_main
-
-            return sim_main(args.args)
-        if args.command == "experiments":
-            from swarmctl.control.experiments import main as experiments_main
-
-            return int(experiments_main(args.args) or 0)
         if args.command == "bench":
             from swarmctl.bench import main as bench_main
 

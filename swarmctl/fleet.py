@@ -160,6 +160,8 @@ class Fleet:
         self._abort: SafetyAbort | None = None
         self._background: set[asyncio.Task[None]] = set()
         self._in_offboard = False
+        self.monitoring = False
+        """True once every vehicle has been told to land or hold: the loop logs, but commands nothing."""
         self._outside = np.zeros(len(self.vehicles), dtype=bool)
         self.geofence_clamps = 0
 
@@ -237,6 +239,7 @@ class Fleet:
     async def start_formation_control(self, target: FormationTarget) -> None:
         """Start the loop (setpoints streaming), then switch every vehicle to offboard, confirmed."""
         self.target = target
+        self.monitoring = False
         if not self._tasks:
             self.law.controller.reset(self._snapshot()[0])
             self._tasks = [asyncio.create_task(self._control_loop(), name="control-loop")]
@@ -296,6 +299,7 @@ class Fleet:
         """Land every vehicle (setpoints keep streaming until each left offboard) and wait for touchdown."""
         self._in_offboard = False  # no vehicle is taken out of, or put back into, offboard from here on
         await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
+        self.monitoring = True  # PX4 flies the landing: no more setpoints, but the log goes on
         self.log.event(now(), "land", "all vehicles landing", self.names)
         await self._wait_landed(timeout_s)
         await self.stop_loop()
@@ -332,6 +336,7 @@ class Fleet:
             )
         operation = (lambda v: v.land()) if action == "land" else (lambda v: v.hold())
         results = await self.each(operation)
+        self.monitoring = True
         for r in results:
             if not r.ok:
                 self.log.event(now(), "error", f"{action} failed: {r.error}", [r.name])
@@ -405,6 +410,9 @@ class Fleet:
         target = self.target
         assert target is not None
         positions, velocities = self._snapshot()
+        if self.monitoring:
+            self._monitor_tick(t, positions, velocities)
+            return
         self._assess_safety(t, positions)
         target = self.target  # the safety policy may have rebuilt it
         target.advance_leader(dt)
@@ -573,6 +581,21 @@ class Fleet:
                 await self.vehicles[i].land()
         except (TimeoutError, BackendError) as exc:
             self.log.event(now(), "error", f"land failed: {exc}", [self.names[i]])
+
+    def _monitor_tick(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> None:
+        """Every vehicle has left offboard (landing or holding): keep logging and watching, command nothing."""
+        none = np.full_like(positions, np.nan)
+        zeros = np.zeros_like(positions)
+        self.positions = positions
+        self.errors = np.full(len(self.vehicles), np.nan)
+        airborne = np.array([not v.telemetry.landed for v in self.vehicles])
+        for pair in self.separation.update(t - self.t0, np.where(airborne[:, None], positions, np.nan)):
+            a, b = self.names[pair[0]], self.names[pair[1]]
+            self.log.event(t, "collision", f"{a} and {b} too close while leaving the formation", [a, b])
+            self._incident(t, "separation_breach", list(pair), "logged")
+        self.log.tick(t, self.step_index, positions, velocities, none, zeros, none, zeros)
+        if self.on_tick is not None:
+            self.on_tick(self)
 
     async def _sender(self, k: int) -> None:
         vehicle = self.vehicles[k]

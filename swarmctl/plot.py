@@ -35,6 +35,7 @@ import csv
 import json
 import math
 import re
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -579,8 +580,10 @@ def _formation_figure(data: FlightData, out: Path, distance_m: float) -> tuple[l
     spans = [s for s in step_spans(data) if s.t_end > data.t[0]]
     error = data.slot_error
     with np.errstate(all="ignore"):
-        top.plot(data.t, np.nanmax(error, axis=1), lw=1.3, color="tab:red", label="max slot error")
-        top.plot(data.t, np.nanmean(error, axis=1), lw=1.3, color="tab:blue", label="mean slot error")
+        with warnings.catch_warnings():  # ticks while landing have no slots (NaN)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            top.plot(data.t, np.nanmax(error, axis=1), lw=1.3, color="tab:red", label="max slot error")
+            top.plot(data.t, np.nanmean(error, axis=1), lw=1.3, color="tab:blue", label="mean slot error")
     top.set_ylabel("formation error (m)")
     top.set_ylim(bottom=0)
     _shade_steps(top, spans, label=True)
@@ -608,7 +611,8 @@ def _disturbance_figure(data: FlightData, out: Path, wind: tuple[float, float, f
     estimate = data.disturbance  # NED, like the wind; the down axis stays down here (it is a velocity)
     axis_names = ("north", "east", "down")
     spans = [s for s in step_spans(data) if s.t_end > data.t[0]]
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():  # ticks while landing carry no estimate (NaN): their mean is NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
         mean = np.nanmean(estimate, axis=1)
     for axis, ax in enumerate(axes):
         for k in range(n):

@@ -256,6 +256,7 @@ class MissionRun:
             "vehicles": len(fleet.vehicles),
             "controller": self.mission.controller_kind,
             "repulsion": bool(self.mission.repulsion.enabled),
+            "wind": {"mean": list(self.mission.wind.mean), "gust_std": self.mission.wind.gust_std},
             "outcome": self.outcome,
             "error": self.error,
             "duration_s": round(self.t_end - self.t0, 3),
