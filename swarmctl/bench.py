@@ -3,16 +3,23 @@
 - the pure control step (ADRC + repulsion) for several N (from :mod:`swarmctl.control.bench`);
 - a mock mission flown at ``--speed max`` for N = 4, 10, 50, 100: simulated seconds per wall second (the
   real-time factor) and the loop's compute time per tick (p50/p99) at 20 Hz;
-- the loop's period jitter in real time for N = 4 and 10 at 20 and 50 Hz.
+- the loop's period jitter in real time for N = 4 and 10 at 20 and 50 Hz on the mock swarm, and for N = 4
+  simulated PX4-like vehicles over MAVSDK (`swarmctl sim` in its own process);
+- memory per vehicle (growth of the process's resident memory divided by N) for the mock and MAVSDK backends.
 
 Figures are measurements of this machine at this moment, not assertions: nothing here fails on a slow machine.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
+import os
 import platform
+import signal
+import subprocess
+import sys
 import time
 from typing import Any
 
@@ -102,6 +109,28 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
             f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f}"
         )
     results["mock_realtime_jitter"] = jitter_rows
+
+    print("\nloop period in real time over MAVSDK (4 simulated PX4-like vehicles, `swarmctl sim` in its own process)")
+    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'compute p99 us':>15}")
+    mavsdk_rows = []
+    for rate in (20.0, 50.0):
+        row = _mavsdk_jitter(4, rate, seconds=3.0 if quick else 10.0)
+        mavsdk_rows.append(row)
+        if "error" in row:
+            print(f"{4:>5} {rate:>4.0f} {row['error']}")
+            continue
+        print(
+            f"{4:>5} {rate:>4.0f} {row['period_p50_ms']:>14.3f} {row['period_p99_ms']:>8.3f} "
+            f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f}"
+        )
+    results["mavsdk_realtime_jitter"] = mavsdk_rows
+
+    memory = {"mock_kib_per_vehicle": _mock_memory(100), "mavsdk_kib_per_vehicle": _mavsdk_memory(4)}
+    results["memory"] = memory
+    print(
+        f"\nmemory per vehicle (RSS growth / N): mock {memory['mock_kib_per_vehicle']:.0f} KiB (N = 100), "
+        f"MAVSDK {memory['mavsdk_kib_per_vehicle']:.0f} KiB (N = 4, connected, telemetry streaming)"
+    )
     if json_path:
         with open(json_path, "w") as f:
             json.dump(results, f, indent=2)
@@ -143,5 +172,95 @@ def _jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
         source="<jitter>",
     )
     summary = clock.run(_fly(mission), 1.0)
+    loop = summary["loop"]
+    return {k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")}
+
+
+def _rss_kib() -> float:
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 1024.0
+
+
+def _mock_memory(n: int) -> float:
+    """RSS growth per vehicle of a connected mock swarm flying offboard (telemetry, state, log-free fleet)."""
+    from swarmctl.vehicles.mock import MockSwarm
+
+    async def measure() -> float:
+        before = _rss_kib()
+        async with MockSwarm(n) as swarm:
+            await asyncio.gather(*(v.connect(10.0) for v in swarm.vehicles))
+            await asyncio.sleep(5.0)
+            return (_rss_kib() - before) / n
+
+    return clock.run(measure(), math.inf)
+
+
+def _start_sim(n: int) -> tuple[subprocess.Popen[bytes], int]:
+    from swarmctl.sim.swarm import free_udp_port_block
+
+    base = free_udp_port_block(n, host="0.0.0.0")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarmctl.sim", "--vehicles", str(n), "--base-port", str(base),
+         "--local-base-port", "0", "--layout", "row", "--spacing", "3"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    return proc, base
+
+
+def _stop_sim(proc: subprocess.Popen[bytes]) -> None:
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def _mavsdk_memory(n: int) -> float:
+    from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
+
+    proc, base = _start_sim(n)
+    try:
+        async def measure() -> float:
+            before = _rss_kib()
+            async with MavsdkSwarm(px4_sitl_urls(n, base)) as swarm:
+                await asyncio.gather(*(v.connect(20.0) for v in swarm.vehicles))
+                await asyncio.sleep(3.0)
+                return (_rss_kib() - before) / n
+
+        return asyncio.run(measure())
+    finally:
+        _stop_sim(proc)
+
+
+def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
+    """The same short hold as :func:`_jitter`, flown through MAVSDK against `swarmctl sim`."""
+    from swarmctl.errors import SwarmError
+    from swarmctl.mission import parse_mission
+    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
+
+    mission = parse_mission(
+        f"name: jitter-mavsdk\nvehicles: {n}\nrate_hz: {rate_hz:g}\naltitude_m: 3\n"
+        f"steps:\n  - takeoff\n  - formation: {{shape: row, spacing_m: 3}}\n"
+        f"  - hold: {{duration_s: {seconds:g}}}\n  - land\n",
+        source="<jitter-mavsdk>",
+    )
+    proc, base = _start_sim(n)
+
+    async def fly() -> dict[str, Any]:
+        async with MavsdkSwarm(px4_sitl_urls(n, base)) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mavsdk")
+            await fly_mission(run, handle_signals=False)
+            return run.summary()
+
+    try:
+        summary = asyncio.run(fly())
+    except SwarmError as exc:
+        return {"error": str(exc)}
+    finally:
+        _stop_sim(proc)
+    if summary["outcome"] != "completed":
+        return {"error": f"flight {summary['outcome']}: {summary['error']}"}
     loop = summary["loop"]
     return {k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")}

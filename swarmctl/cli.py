@@ -93,6 +93,10 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--log", metavar="DIR", help="write the flight log (ticks.csv, events.csv) to DIR")
     fly.add_argument("--summary", metavar="FILE", help="write the flight summary as JSON to FILE")
     fly.add_argument("--seed", type=int, help="override the mission's seed (simulated backends)")
+    fly.add_argument(
+        "--on-interrupt", choices=("land", "hold"), default="land",
+        help="what every vehicle does on Ctrl-C or SIGTERM in flight (default: land)",
+    )
     fly.add_argument("--quiet", action="store_true", help="no progress output")
     fly.add_argument(
         "--interactive", action="store_true",
@@ -330,7 +334,7 @@ async def _fly_backend(
             fleet.on_tick = progress.tick
             run = MissionRun(mission, fleet, backend, on_event=progress.event)
             progress.run = run
-            code = await fly_mission(run)
+            code = await fly_mission(run, interrupt_action=args.on_interrupt)
             summary.update(run.summary())
         finally:
             log.close()

@@ -1,0 +1,58 @@
+"""Bad input on the command line: one line on stderr naming what is wrong, exit code 2, nothing flies."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = str(ROOT / "missions" / "fig09-row-keeping.yaml")
+
+
+def swarmctl(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarmctl", *args], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["fly", MISSION, "--connect", "udpin://0.0.0.0:14600", "--connect", "udpin://0.0.0.0:14600",
+          "--connect", "udpin://0.0.0.0:14601", "--connect", "udpin://0.0.0.0:14602"], "14600"),
+        (["fly", MISSION, "--px4", "11"], "--px4 11"),
+        (["fly", MISSION, "--px4", "4", "--connect", "udpin://0.0.0.0:14540"], "exclude each other"),
+        (["fly", MISSION, "--px4", "4", "--speed", "max"], "--speed"),
+        (["fly", MISSION, "--px4", "2"], "needs 4 vehicles"),
+        (["fly", MISSION, "--backend", "mavsdk"], "--connect"),
+        (["fly", "missions/nope.yaml"], "cannot read"),
+        (["fly", MISSION, "--plot"], "--log"),
+        (["sim", "--vehicles", "0"], "--vehicles"),
+    ],
+)
+def test_bad_command_lines_give_one_line_and_exit_2(args, fragment):
+    result = swarmctl(*args)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2, result.stderr
+    assert len(lines) == 1 and fragment in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_validate_reports_ok_and_errors(tmp_path):
+    ok = swarmctl("validate", MISSION)
+    assert ok.returncode == 0 and "ok (fig09-row-keeping, 4 vehicles" in ok.stdout
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: b\nvehicles: 4\nsteps:\n  - takeoff\n  - formation: {shape: row, spacing_m: -2}\n  - land\n")
+    result = swarmctl("validate", str(bad))
+    assert result.returncode == 2
+    assert result.stderr.strip().startswith(f"{bad}:5:") and "spacing_m" in result.stderr
+
+
+def test_subcommands_own_their_help():
+    for name in ("sim", "experiments"):
+        result = swarmctl(name, "--help")
+        assert result.returncode == 0, result.stderr
+        assert result.stdout.startswith("usage:") and "--help" not in result.stderr
