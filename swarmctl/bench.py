@@ -125,11 +125,12 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
         )
     results["mavsdk_realtime_jitter"] = mavsdk_rows
 
-    memory = {"mock_kib_per_vehicle": _mock_memory(100), "mavsdk_kib_per_vehicle": _mavsdk_memory(4)}
+    memory = {"mock_kib_per_vehicle": _mock_memory(), "mavsdk_kib_per_vehicle": _mavsdk_memory()}
     results["memory"] = memory
     print(
-        f"\nmemory per vehicle (RSS growth / N): mock {memory['mock_kib_per_vehicle']:.0f} KiB (N = 100), "
-        f"MAVSDK {memory['mavsdk_kib_per_vehicle']:.0f} KiB (N = 4, connected, telemetry streaming)"
+        f"\nmemory per vehicle (resident memory, fresh processes): mock {memory['mock_kib_per_vehicle']:.0f} KiB "
+        f"(10 against 200 vehicles), MAVSDK {memory['mavsdk_kib_per_vehicle']:.0f} KiB (1 against 4, connected, "
+        "telemetry streaming)"
     )
     if json_path:
         with open(json_path, "w") as f:
@@ -182,18 +183,49 @@ def _rss_kib() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 1024.0
 
 
-def _mock_memory(n: int) -> float:
-    """RSS growth per vehicle of a connected mock swarm flying offboard (telemetry, state, log-free fleet)."""
-    from swarmctl.vehicles.mock import MockSwarm
+def memory_probe(backend: str, n: int, base_port: int = 0) -> float:
+    """Resident memory (KiB) of this process with ``n`` connected vehicles of ``backend`` streaming telemetry."""
+    if backend == "mock":
+        from swarmctl.vehicles.mock import MockSwarm
 
-    async def measure() -> float:
-        before = _rss_kib()
-        async with MockSwarm(n) as swarm:
-            await asyncio.gather(*(v.connect(10.0) for v in swarm.vehicles))
-            await asyncio.sleep(5.0)
-            return (_rss_kib() - before) / n
+        async def mock() -> float:
+            async with MockSwarm(n) as swarm:
+                await asyncio.gather(*(v.connect(10.0) for v in swarm.vehicles))
+                await asyncio.sleep(5.0)
+                return _rss_kib()
 
-    return clock.run(measure(), math.inf)
+        return clock.run(mock(), math.inf)
+    from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
+
+    async def mavsdk() -> float:
+        async with MavsdkSwarm(px4_sitl_urls(n, base_port)) as swarm:
+            await asyncio.gather(*(v.connect(20.0) for v in swarm.vehicles))
+            await asyncio.sleep(3.0)
+            return _rss_kib()
+
+    return asyncio.run(mavsdk())
+
+
+def _probe_in_subprocess(backend: str, n: int, base_port: int = 0) -> float:
+    code = f"from swarmctl.bench import memory_probe; print(memory_probe({backend!r}, {n}, {base_port}))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def _mock_memory(small: int = 10, large: int = 200) -> float:
+    """Marginal memory per mock vehicle: fresh processes with ``small`` and ``large`` vehicles."""
+    return (_probe_in_subprocess("mock", large) - _probe_in_subprocess("mock", small)) / (large - small)
+
+
+def _mavsdk_memory(n: int = 4) -> float:
+    """Marginal memory per MAVSDK vehicle (1 against ``n`` connected, fresh processes; the simulator apart)."""
+    proc, base = _start_sim(n)
+    try:
+        one = _probe_in_subprocess("mavsdk", 1, base)
+        many = _probe_in_subprocess("mavsdk", n, base)
+    finally:
+        _stop_sim(proc)
+    return (many - one) / (n - 1)
 
 
 def _start_sim(n: int) -> tuple[subprocess.Popen[bytes], int]:
@@ -214,23 +246,6 @@ def _stop_sim(proc: subprocess.Popen[bytes]) -> None:
         proc.wait(timeout=10)
     except subprocess.TimeoutExpired:
         proc.kill()
-
-
-def _mavsdk_memory(n: int) -> float:
-    from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
-
-    proc, base = _start_sim(n)
-    try:
-        async def measure() -> float:
-            before = _rss_kib()
-            async with MavsdkSwarm(px4_sitl_urls(n, base)) as swarm:
-                await asyncio.gather(*(v.connect(20.0) for v in swarm.vehicles))
-                await asyncio.sleep(3.0)
-                return (_rss_kib() - before) / n
-
-        return asyncio.run(measure())
-    finally:
-        _stop_sim(proc)
 
 
 def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:

@@ -65,6 +65,21 @@ class Progress:
         self.stream.flush()
 
 
+def _add_backend_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that choose what flies (read in one place: :func:`_backend_choice`)."""
+    parser.add_argument(
+        "--backend", choices=BACKENDS, help="vehicle backend (default: mock; mavsdk with --connect or --px4)"
+    )
+    parser.add_argument(
+        "--connect", action="append", metavar="URL", default=[],
+        help="MAVSDK connection URL of one vehicle, e.g. udpin://0.0.0.0:14540 (repeat per vehicle)",
+    )
+    parser.add_argument(
+        "--px4", type=int, metavar="N",
+        help="N local PX4 SITL (or `swarmctl sim`) vehicles on udp 14540..14540+N-1, sysid K+1",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarmctl",
@@ -76,17 +91,7 @@ def _parser() -> argparse.ArgumentParser:
 
     fly = sub.add_parser("fly", help="fly a mission script", description="Fly a mission script.")
     fly.add_argument("mission", help="mission file (YAML), see missions/README.md")
-    fly.add_argument(
-        "--backend", choices=BACKENDS, help="vehicle backend (default: mock; mavsdk with --connect or --px4)"
-    )
-    fly.add_argument(
-        "--connect", action="append", metavar="URL", default=[],
-        help="MAVSDK connection URL of one vehicle, e.g. udpin://0.0.0.0:14540 (repeat per vehicle)",
-    )
-    fly.add_argument(
-        "--px4", type=int, metavar="N",
-        help="N local PX4 SITL (or `swarmctl sim`) vehicles on udp 14540..14540+N-1, sysid K+1",
-    )
+    _add_backend_arguments(fly)
     fly.add_argument(
         "--speed", default="1", help="simulated time factor for the mock backend: a number >= 1, or 'max'"
     )
@@ -108,17 +113,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Fly the swarm by hand, one command at a time; `help` lists the commands. From a pipe or a "
         "file, commands run line by line. End of input lands the swarm and exits 0; Ctrl-C lands and exits 130.",
     )
-    shell.add_argument(
-        "--backend", choices=BACKENDS, help="vehicle backend (default: mock; mavsdk with --connect or --px4)"
-    )
-    shell.add_argument(
-        "--connect", action="append", metavar="URL", default=[],
-        help="MAVSDK connection URL of one vehicle, e.g. udpin://0.0.0.0:14540 (repeat per vehicle)",
-    )
-    shell.add_argument(
-        "--px4", type=int, metavar="N",
-        help="N local PX4 SITL (or `swarmctl sim`) vehicles on udp 14540..14540+N-1, sysid K+1",
-    )
+    _add_backend_arguments(shell)
     shell.add_argument(
         "--vehicles", type=int, metavar="N", help="number of vehicles (default: one per connection, mock: 4)"
     )

@@ -797,8 +797,9 @@ A Fig. 7-like view: position, desired position and velocity command of uav1 duri
 
 The real-time loop figures (period p99, overruns) depend on what else runs on the machine: on a shared 2-core
 machine the event loop is sometimes scheduled late by tens of milliseconds, while the control tick's own compute
-time stays in the low milliseconds (the `compute p99` column). Not measured yet by `swarmctl bench`: the loop
-period over MAVSDK with simulated MAVLink vehicles, and memory per vehicle.
+time stays in the low milliseconds (the `compute p99` column). Over MAVSDK the simulator runs in its own process
+on the same two cores, and MAVSDK's own threads hand every message to the event loop, so the loop there shares
+the CPU with both.
 """
 
 

@@ -26,7 +26,7 @@ import itertools
 import logging
 import math
 import signal
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -293,6 +293,30 @@ def safe_action(exc: BaseException, policy: SafetyPolicy) -> str:
     return "land"
 
 
+@contextlib.contextmanager
+def cancel_on_signals(task: asyncio.Task[Any], enabled: bool = True) -> Iterator[list[str]]:
+    """While inside, SIGINT and SIGTERM cancel ``task``; the list yielded names the first signal that did."""
+    loop = asyncio.get_running_loop()
+    interrupted: list[str] = []
+
+    def interrupt(name: str) -> None:
+        if not interrupted:
+            interrupted.append(name)
+            task.cancel()
+
+    installed = []
+    if enabled:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, interrupt, sig.name)
+                installed.append(sig)
+    try:
+        yield interrupted
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+
+
 EXIT_CODES = {"completed": 0, "aborted": 1, "SIGINT": 130, "SIGTERM": 143}
 
 
@@ -303,47 +327,32 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
     ``interrupt_action``) before this returns, and the log is flushed. Cancelling the caller still secures the
     swarm first.
     """
-    loop = asyncio.get_running_loop()
     task = asyncio.create_task(run.run(), name="mission")
-    interrupted: list[str] = []
-
-    def interrupt(name: str) -> None:
-        if not interrupted:
-            interrupted.append(name)
-            task.cancel()
-
-    installed = []
-    if handle_signals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                loop.add_signal_handler(sig, interrupt, sig.name)
-                installed.append(sig)
     code = 1
     try:
-        try:
-            await task
-            run.outcome = "completed"
-            code = 0
-        except asyncio.CancelledError:
-            if not interrupted:
-                interrupted.append("cancelled")
-            run.outcome = "interrupted"
-            run.error = f"interrupted by {interrupted[0]}"
-            run.event("abort", f"{run.error}: {interrupt_action} every vehicle")
-            await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)
-            code = EXIT_CODES.get(interrupted[0], 130)
-            if interrupted[0] == "cancelled":
-                raise
-        except Exception as exc:  # noqa: BLE001 - any failure in flight must end with the swarm secured
-            run.outcome = "aborted"
-            run.error = str(exc)
-            action = safe_action(exc, run.fleet.safety.policy)
-            run.event("abort", f"aborted: {exc}; {action} every vehicle")
-            await run.fleet.secure(action, run.mission.land_timeout_s)
-            code = 1
+        with cancel_on_signals(task, handle_signals) as interrupted:
+            try:
+                await task
+                run.outcome = "completed"
+                code = 0
+            except asyncio.CancelledError:
+                if not interrupted:
+                    interrupted.append("cancelled")
+                run.outcome = "interrupted"
+                run.error = f"interrupted by {interrupted[0]}"
+                run.event("abort", f"{run.error}: {interrupt_action} every vehicle")
+                await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)
+                code = EXIT_CODES.get(interrupted[0], 130)
+                if interrupted[0] == "cancelled":
+                    raise
+            except Exception as exc:  # noqa: BLE001 - any failure in flight must end with the swarm secured
+                run.outcome = "aborted"
+                run.error = str(exc)
+                action = safe_action(exc, run.fleet.safety.policy)
+                run.event("abort", f"aborted: {exc}; {action} every vehicle")
+                await run.fleet.secure(action, run.mission.land_timeout_s)
+                code = 1
     finally:
-        for sig in installed:
-            loop.remove_signal_handler(sig)
         run.t_end = now()
         await run.fleet.stop_loop()
         run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]  # before disconnect forgets it

@@ -28,7 +28,6 @@ import difflib
 import math
 import os
 import shlex
-import signal
 import stat
 import sys
 from collections.abc import Callable, Coroutine, Iterable, Sequence
@@ -59,7 +58,7 @@ from swarmctl.mission import (
     load_mission,
     parse_mission,
 )
-from swarmctl.replay import EXIT_CODES, MissionRun, safe_action
+from swarmctl.replay import EXIT_CODES, MissionRun, cancel_on_signals, safe_action
 
 __all__ = [
     "COMMANDS",
@@ -1228,85 +1227,70 @@ async def run_session(
     shell = Shell(run, write, background=source.interactive)
     if on_shell is not None:
         on_shell(shell)
-    loop = asyncio.get_running_loop()
     connected = asyncio.Event()
     serving = asyncio.create_task(_serve(shell, source, connected), name="shell-input")
-    interrupted: list[str] = []
-
-    def interrupt(name: str) -> None:
-        if not interrupted:
-            interrupted.append(name)
-            serving.cancel()
-
-    installed = []
-    if handle_signals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                loop.add_signal_handler(sig, interrupt, sig.name)
-                installed.append(sig)
-    code = 0
-    action = "land"
-    try:
+    with cancel_on_signals(serving, handle_signals) as interrupted:
+        code = 0
+        action = "land"
         try:
-            await run.start()
-        except Exception as exc:
-            serving.cancel()
-            raise _StartFailed(exc) from exc
-        write(f"connected to {len(run.fleet.vehicles)} vehicles ({run.backend}); type help for the commands")
-        if mission is not None:
-            shell.start_mission(mission, record=False)
-        connected.set()
-        watchdog = asyncio.create_task(shell.watch(), name="shell-watch")
-        try:
-            reason = await serving
-        except InputInterrupted:
-            interrupted.append("SIGINT")
-            reason = "interrupt"
+            try:
+                await run.start()
+            except Exception as exc:
+                serving.cancel()
+                raise _StartFailed(exc) from exc
+            write(f"connected to {len(run.fleet.vehicles)} vehicles ({run.backend}); type help for the commands")
+            if mission is not None:
+                shell.start_mission(mission, record=False)
+            connected.set()
+            watchdog = asyncio.create_task(shell.watch(), name="shell-watch")
+            try:
+                reason = await serving
+            except InputInterrupted:
+                interrupted.append("SIGINT")
+                reason = "interrupt"
+            except asyncio.CancelledError:
+                if not interrupted:
+                    raise
+                reason = "interrupt"
+            finally:
+                watchdog.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await watchdog
+            await shell.close()
+            if interrupted:
+                run.outcome = "interrupted"
+                run.error = f"interrupted by {interrupted[0]}"
+                code = EXIT_CODES.get(interrupted[0], 130)
+                write(f"{run.error}: landing every vehicle")
+            else:
+                run.outcome = "aborted" if shell.failed else "completed"
+                run.error = shell.failed
+                code = 1 if shell.failed else 0
+                if shell.leave_flying:
+                    action = "hold"
+                elif shell.state != "ground":
+                    write(f"{reason}: landing every vehicle")
+            run.event("end", f"session ended ({reason}): {action} every vehicle")
+            await run.fleet.secure(action, run.mission.land_timeout_s)
+        except _StartFailed as failed:
+            run.outcome = "aborted"
+            run.error = str(failed.__cause__)
+            write(f"error: {run.error}")
+            code = 1
         except asyncio.CancelledError:
-            if not interrupted:
-                raise
-            reason = "interrupt"
+            await shell.close()
+            await run.fleet.secure("land", run.mission.land_timeout_s)
+            raise
         finally:
-            watchdog.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await watchdog
-        await shell.close()
-        if interrupted:
-            run.outcome = "interrupted"
-            run.error = f"interrupted by {interrupted[0]}"
-            code = EXIT_CODES.get(interrupted[0], 130)
-            write(f"{run.error}: landing every vehicle")
-        else:
-            run.outcome = "aborted" if shell.failed else "completed"
-            run.error = shell.failed
-            code = 1 if shell.failed else 0
-            if shell.leave_flying:
-                action = "hold"
-            elif shell.state != "ground":
-                write(f"{reason}: landing every vehicle")
-        run.event("end", f"session ended ({reason}): {action} every vehicle")
-        await run.fleet.secure(action, run.mission.land_timeout_s)
-    except _StartFailed as failed:
-        run.outcome = "aborted"
-        run.error = str(failed.__cause__)
-        write(f"error: {run.error}")
-        code = 1
-    except asyncio.CancelledError:
-        await shell.close()
-        await run.fleet.secure("land", run.mission.land_timeout_s)
-        raise
-    finally:
-        for sig in installed:
-            loop.remove_signal_handler(sig)
-        if not serving.done():
-            serving.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await serving
-        run.t_end = now()
-        await run.fleet.stop_loop()
-        run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]
-        await run.fleet.each(lambda v: v.disconnect())
-        run.fleet.log.flush()
+            if not serving.done():
+                serving.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await serving
+            run.t_end = now()
+            await run.fleet.stop_loop()
+            run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]
+            await run.fleet.each(lambda v: v.disconnect())
+            run.fleet.log.flush()
     return code
 
 
