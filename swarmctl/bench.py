@@ -98,6 +98,12 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
         )
     results["mock_speed_max"] = fly_rows
 
+    baseline = _machine_jitter(seconds=5.0 if quick else 10.0)
+    results["machine_sleep_lateness_ms"] = baseline
+    print(
+        f"\nthe machine itself: a bare asyncio.sleep loop at 20 Hz wakes late by p50 {baseline['p50']:.2f} ms, "
+        f"p99 {baseline['p99']:.2f} ms, max {baseline['max']:.2f} ms (the floor under every real-time figure)"
+    )
     print("\nloop period in real time (mock swarm)")
     print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'compute p99 us':>15}")
     jitter_rows = []
@@ -175,6 +181,26 @@ def _jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     summary = clock.run(_fly(mission), 1.0)
     loop = summary["loop"]
     return {k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")}
+
+
+def _machine_jitter(seconds: float) -> dict[str, float]:
+    """How late a bare asyncio loop wakes for 20 Hz deadlines: the scheduling noise of this machine."""
+
+    async def measure() -> list[float]:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        late = []
+        for k in range(1, int(seconds * 20) + 1):
+            deadline = t0 + k * 0.05
+            await asyncio.sleep(max(0.0, deadline - loop.time()))
+            late.append((loop.time() - deadline) * 1e3)
+        return late
+
+    import numpy as np
+
+    late = np.asarray(asyncio.run(measure()))
+    return {"p50": round(float(np.percentile(late, 50)), 3), "p99": round(float(np.percentile(late, 99)), 3),
+            "max": round(float(late.max()), 3)}
 
 
 def _rss_kib() -> float:

@@ -306,7 +306,9 @@ class Fleet:
         self._airborne = False
         self.log.event(now(), "landed", "all vehicles landed", self.names)
 
-    async def _wait_landed(self, timeout_s: float) -> None:
+    async def _wait_landed(self, timeout_s: float, check: bool = True) -> None:
+        """Wait for every reachable vehicle to be down and disarmed; ``check``: fail early if the loop died or
+        the safety policy stopped the mission (not while securing the swarm after exactly that)."""
         deadline = now() + timeout_s
         while True:
             # A vehicle whose link is gone cannot be watched (nor landed): its last state stays in the summary.
@@ -317,7 +319,8 @@ class Fleet:
                 return
             if now() >= deadline:
                 raise BackendError(f"{', '.join(flying)} not landed after {timeout_s:g} s")
-            self.check()
+            if check:
+                self.check()
             await asyncio.sleep(0.1)
 
     async def secure(self, action: str = "land", timeout_s: float = 90.0) -> list[VehicleResult]:
@@ -342,7 +345,7 @@ class Fleet:
                 self.log.event(now(), "error", f"{action} failed: {r.error}", [r.name])
         if action == "land":
             try:
-                await self._wait_landed(timeout_s)
+                await self._wait_landed(timeout_s, check=False)
                 self._airborne = False
             except BackendError as exc:
                 self.log.event(now(), "error", str(exc))

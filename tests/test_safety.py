@@ -241,3 +241,77 @@ def test_geofence_clamps_only_the_outward_part():
     assert out[2, 2] >= 0.0  # no climbing through the ceiling
     poly = Geofence(polygon=((10, 10), (10, -10), (-10, -10), (-10, 10)))
     assert poly.inside(np.array([[0, 0, -1], [11, 0, -1]])).tolist() == [True, False]
+
+
+def test_link_back_rejoins_only_with_rejoin_auto(tmp_path, monkeypatch):
+    extra = """
+        safety: {on_vehicle_lost: continue, rejoin: auto, rejoin_after_s: 1.0}
+        faults: [{at_s: 14, vehicle: 2, kind: drop_link, duration_s: 3}]
+        """
+    code, summary, rows, swarm = fly(tmp_path, monkeypatch, "rejoin-auto", extra)
+    assert code == 0, summary["error"]
+    kinds = [i["kind"] for i in summary["incidents"]]
+    assert "telemetry_stale" in kinds and "rejoin" in kinds
+    assert_safe_end(summary, rows, swarm)
+    # back in the formation: the last formation (row) settled with all four, uav2 at its slot
+    last = [s for s in summary["steps"] if s["kind"] == "formation"][-1]
+    assert last["t_settled_s"] is not None and summary["all_landed"]
+    uav2 = [r for r in rows if r["vehicle"] == "uav2" and r["step"] == "6"]
+    assert uav2 and abs(float(uav2[-1]["x"]) - float(uav2[-1]["xd"])) < 0.3
+
+
+def run_with_law(monkeypatch, tmp_path, corrupt):
+    """Fly fig09 with the control law's output corrupted by ``corrupt(t, out)`` from t = 12 s on."""
+    from swarmctl.control import law as law_module
+
+    original_step = law_module.FormationLaw.step
+    started = {}
+
+    def step(self, desired, measured, active=None):
+        out = original_step(self, desired, measured, active)
+        loop_time = clock.now()
+        started.setdefault("t0", loop_time)
+        return corrupt(loop_time - started["t0"], out)
+
+    monkeypatch.setattr(law_module.FormationLaw, "step", step)
+    swarms: list[mock.MockSwarm] = []
+    original = mock.mock_swarm_for
+    monkeypatch.setattr(mock, "mock_swarm_for", lambda m, s=None: swarms.append(original(m, s)) or swarms[-1])
+    root = Path(__file__).resolve().parents[1]
+    log = tmp_path / "log"
+    code = main(["fly", str(root / "missions" / "fig09-row-keeping.yaml"), "--speed", "max", "--quiet",
+                 "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    summary = json.loads((tmp_path / "s.json").read_text())
+    with open(log / "ticks.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    return code, summary, rows, swarms[0]
+
+
+def test_nonfinite_controller_output_never_reaches_a_vehicle(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    def corrupt(t, out):
+        if 8.0 < t < 9.0:
+            command = out.command.copy()
+            command[1] = np.nan
+            return replace(out, command=command)
+        return out
+
+    code, summary, rows, swarm = run_with_law(monkeypatch, tmp_path, corrupt)
+    assert code == 0
+    assert "bad_command" in [i["kind"] for i in summary["incidents"]]
+    assert summary["nonfinite_commands_blocked"] > 0
+    assert_safe_end(summary, rows, swarm)
+
+
+def test_a_dying_loop_lands_the_swarm(tmp_path, monkeypatch):
+    def corrupt(t, out):
+        if t > 8.0:
+            raise RuntimeError("numerical blow-up")
+        return out
+
+    code, summary, rows, swarm = run_with_law(monkeypatch, tmp_path, corrupt)
+    assert code == 1 and "control loop failed" in summary["error"]
+    assert summary["all_landed"]
+    assert all(not v.state.armed for v in swarm.vehicles)
+    assert_safe_end(summary, rows, swarm)
