@@ -369,7 +369,7 @@ class Fleet:
                 await task
             except asyncio.CancelledError:
                 pass
-            except Exception as exc:  # a loop that died has already been reported
+            except Exception as exc:  # noqa: BLE001 - a loop that died has already been reported
                 logger.debug("loop task ended with %r", exc)
 
     def check(self) -> None:
@@ -401,7 +401,7 @@ class Fleet:
                 self._streaming.set()
         except asyncio.CancelledError:
             raise
-        except Exception as exc:  # noqa: BLE001 - the watchdog: whatever killed the loop, stop the vehicles
+        except Exception as exc:  # the watchdog: whatever killed the loop, stop the vehicles (and re-raise)
             self._loop_error = exc
             logger.exception("control loop failed")
             self._commands[:] = 0.0
@@ -418,6 +418,7 @@ class Fleet:
             return
         self._assess_safety(t, positions)
         target = self.target  # the safety policy may have rebuilt it
+        assert target is not None
         target.advance_leader(dt)
         desired = target.desired()
         active = self.safety.active

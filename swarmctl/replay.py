@@ -26,7 +26,7 @@ import itertools
 import logging
 import math
 import signal
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,7 +51,7 @@ logger = logging.getLogger(__name__)
 _TARGET_CHANGING = ("formation", "move", "altitude", "land")
 
 
-def build_fleet(mission: Mission, vehicles: list[Vehicle], log: FlightLog | None = None) -> Fleet:
+def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | None = None) -> Fleet:
     dt = 1.0 / mission.rate_hz
     n = len(vehicles)
     controller = make_controller(mission.controller_kind, mission.controller_params, dt, n)

@@ -14,7 +14,7 @@ MISSION = str(ROOT / "missions" / "fig09-row-keeping.yaml")
 
 def swarmctl(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "swarmctl", *args], cwd=ROOT, capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "swarmctl", *args], cwd=ROOT, capture_output=True, text=True, timeout=60, check=False
     )
 
 
