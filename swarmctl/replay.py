@@ -145,18 +145,18 @@ class MissionRun:
     async def _inject_faults(self) -> None:
         """Replay the mission's ``faults:`` on the simulated vehicles at their times (from mission start)."""
         undo = {"drop_link": "restore_link", "freeze_telemetry": "unfreeze_telemetry"}
-        timeline: list[tuple[float, int, str, dict[str, object], str]] = []
+        timeline: list[tuple[float, int, str, dict[str, object], str, bool]] = []
         for f in self.mission.faults:
             options: dict[str, object] = {}
             if f.kind == "refuse":
                 options = {"command": f.command, **({"times": f.times} if f.times else {})}
             elif f.kind == "gust":
                 options = {"velocity": f.velocity, "duration_s": f.duration_s or 2.0}
-            timeline.append((f.at_s, f.vehicle, f.kind, options, f.describe()))
+            timeline.append((f.at_s, f.vehicle, f.kind, options, f.describe(), False))
             if f.duration_s is not None and f.kind != "gust":
                 back = undo.get(f.kind, "clear")
-                timeline.append((f.at_s + f.duration_s, f.vehicle, back, {"fault": f.kind}, f"{f.kind} ends"))
-        for at_s, k, kind, options, text in sorted(timeline, key=lambda item: item[0]):
+                timeline.append((f.at_s + f.duration_s, f.vehicle, back, {"fault": f.kind}, f"{f.kind} ends", True))
+        for at_s, k, kind, options, text, ends in sorted(timeline, key=lambda item: item[0]):
             delay = self.t0 + at_s - now()
             if delay > 0:
                 await asyncio.sleep(delay)
@@ -166,6 +166,9 @@ class MissionRun:
                 self.event("fault", f"{vehicle.name}: cannot inject {kind} on this backend")
                 continue
             inject(kind, **options)
+            if ends:
+                self.event("fault", f"{vehicle.name}: {text}")
+                continue
             self.faults_injected.append({"t_s": round(now() - self.t0, 3), "vehicle": vehicle.name, "kind": kind})
             self.event("fault", f"{vehicle.name}: injected {text}")
 

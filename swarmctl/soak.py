@@ -35,8 +35,10 @@ def soak_mission_text(n: int, faults: int, seed: int, minutes: float) -> str:
     shapes = ["row", "wedge", "column", "triangle", "circle", "grid"]
     steps = ["  - takeoff"]
     t_budget = minutes * 60.0
+    cycle_s = 28.0  # measured: settle ~5 s, an 8 m move at 1 m/s, a 15 s hold
+    cycles = max(1, int(t_budget / cycle_s))
     k = 0
-    while len(steps) < 4 * int(t_budget / 40) + 1:
+    while k < cycles:
         shape = shapes[k % len(shapes)]
         steps.append(f"  - formation: {{shape: {shape}, spacing_m: 4, assignment: optimal}}")
         steps.append("  - hold: {until: settled, timeout_s: 40}")
@@ -45,7 +47,8 @@ def soak_mission_text(n: int, faults: int, seed: int, minutes: float) -> str:
         steps.append("  - hold: {duration_s: 15}")
         k += 1
     steps.append("  - land")
-    start, end = 15.0, t_budget * 0.9
+    # every fault lands in flight, the last well before the landing
+    start, end = 15.0, 10.0 + cycles * cycle_s * 0.9
     times = np.sort(rng.uniform(start, end, faults))
     lines = []
     for at in times:
