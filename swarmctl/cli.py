@@ -7,6 +7,7 @@ Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import sys
@@ -34,8 +35,11 @@ class Progress:
         self.run: Any = None
 
     def event(self, text: str) -> None:
-        self._clear()
-        print(text, file=self.stream, flush=True)
+        try:
+            self._clear()
+            print(text, file=self.stream, flush=True)
+        except OSError:  # a closed pipe (`| head`) must not stop the flight; the log has the events
+            self.live = False
 
     def tick(self, fleet: Any) -> None:
         if not self.live or self.run is None:
@@ -52,7 +56,11 @@ class Progress:
             f"t={now() - self.run.t0:7.1f}s  {self.run.current}  "
             f"err={err:5.2f} m  min sep={sep:5.2f} m  ticks={fleet.stats.ticks}"
         )
-        print("\r\x1b[2K" + line[:160], end="", file=self.stream, flush=True)
+        try:
+            print("\r\x1b[2K" + line[:160], end="", file=self.stream, flush=True)
+        except OSError:
+            self.live = False
+            return
         self._shown = True
 
     def _clear(self) -> None:
@@ -61,8 +69,11 @@ class Progress:
             self._shown = False
 
     def close(self) -> None:
-        self._clear()
-        self.stream.flush()
+        try:
+            self._clear()
+            self.stream.flush()
+        except OSError:
+            pass
 
 
 def _add_backend_arguments(parser: argparse.ArgumentParser) -> None:
@@ -268,7 +279,8 @@ def _fly(args: argparse.Namespace) -> int:
             Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
             Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
     if not args.quiet:
-        _print_result(summary, sys.stderr)
+        with contextlib.suppress(OSError):  # stderr closed (`| head`): the summary file has it all
+            _print_result(summary, sys.stderr)
     if args.plot:
         _plot_flight(args, mission)
     return code

@@ -17,6 +17,7 @@ command), and the stall is counted. A non-finite number never reaches a vehicle.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -163,7 +164,16 @@ class Fleet:
         self.monitoring = False
         """True once every vehicle has been told to land or hold: the loop logs, but commands nothing."""
         self._outside = np.zeros(len(self.vehicles), dtype=bool)
+        self._grounded = np.zeros(len(self.vehicles), dtype=bool)
+        """Vehicles sent down by the geofence: never re-admitted in this flight."""
+        self._releases: dict[int, asyncio.Task[None]] = {}
+        self._last_tick_t: float | None = None
         self.geofence_clamps = 0
+
+    @property
+    def airborne(self) -> bool:
+        """Some vehicle may be armed or flying: the fleet owes it a safe end (hold or land)."""
+        return self._airborne or any(v.telemetry.armed for v in self.vehicles)
 
     def mark_start(self, t0: float) -> None:
         """Times in the log, the events and the collision records are counted from ``t0`` (mission start)."""
@@ -190,7 +200,9 @@ class Fleet:
     ) -> None:
         """Run on every vehicle, retrying refusals with backoff; raise naming every vehicle that still failed."""
         pending = list(self.vehicles)
+        attempts = 0
         for attempt in range(retries + 1):
+            attempts += 1
             results = await self.each(operation, pending)
             failed = [r for r in results if not r.ok]
             if not failed:
@@ -210,8 +222,8 @@ class Fleet:
             error_type = CommandRefused
         else:
             error_type = BackendError
-        attempts = f" after {retries + 1} attempts" if retries else ""
-        raise error_type(f"{what} failed{attempts} for {', '.join(r.name for r in failed)}: {detail}")
+        tries = f" after {attempts} attempts" if attempts > 1 else ""
+        raise error_type(f"{what} failed{tries} for {', '.join(r.name for r in failed)}: {detail}")
 
     async def connect(self, timeout_s: float) -> None:
         """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies)."""
@@ -225,8 +237,8 @@ class Fleet:
     async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
         """Arm and take off together; returns when every vehicle holds at the altitude."""
         retries = self.settings.command_retries
+        self._airborne = True  # from the first arm command on: if one fails, the others may be armed already
         await self.each_or_raise("arm", lambda v: v.arm(), retries)
-        self._airborne = True
         self.log.event(now(), "armed", "all vehicles armed", self.names)
 
         async def climb(v: Vehicle) -> None:
@@ -241,6 +253,7 @@ class Fleet:
         self.target = target
         self.monitoring = False
         if not self._tasks:
+            self._reset_for_flight()
             self.law.controller.reset(self._snapshot()[0])
             self._tasks = [asyncio.create_task(self._control_loop(), name="control-loop")]
             self._tasks += [
@@ -254,6 +267,19 @@ class Fleet:
         await self._confirm_mode(FlightMode.OFFBOARD, self.settings.offboard_confirm_s)
         self._in_offboard = True
         self.log.event(now(), "offboard", "all vehicles in offboard", self.names)
+
+    def _reset_for_flight(self) -> None:
+        """A new flight (also after a landing in the same session) starts with nothing carried over."""
+        self.safety.reset()
+        self._abort = None
+        self._loop_error = None
+        self._streaming.clear()
+        self.stats.restart()
+        self.separation.restart()
+        self._outside[:] = False
+        self._grounded[:] = False
+        self._releases.clear()
+        self._last_tick_t = None
 
     async def _confirm_mode(self, mode: FlightMode, timeout_s: float) -> None:
         deadline = now() + timeout_s
@@ -327,7 +353,7 @@ class Fleet:
         """Bring every vehicle to a safe state after a fault or interruption: land (or hold), never raising."""
         self._abort = None  # being handled here
         self._in_offboard = False
-        if not self._airborne and not any(v.telemetry.armed for v in self.vehicles):
+        if not self.airborne:
             await self.stop_loop()
             return []
         self.log.event(now(), "secure", f"{action} every vehicle", self.names)
@@ -338,14 +364,25 @@ class Fleet:
                 fixed_positions=self._hold_positions(),
             )
         operation = (lambda v: v.land()) if action == "land" else (lambda v: v.hold())
-        results = await self.each(operation)
+        deadline = now() + timeout_s
+        outcome: dict[str, VehicleResult] = {}
+        pending = list(self.vehicles)
+        while pending:
+            for r in await self.each(operation, pending):
+                outcome[r.name] = r
+                if not r.ok:
+                    self.log.event(now(), "error", f"{action} failed: {r.error}", [r.name])
+            # A refusing vehicle is asked again (it keeps its setpoint stream meanwhile); an unreachable one
+            # cannot be helped from here, and PX4's own link-loss failsafe applies to it.
+            pending = [v for v in pending if not outcome[v.name].ok and v.telemetry.connected]
+            if not pending or now() >= deadline:
+                break
+            await asyncio.sleep(2.0)
+        results = [outcome[v.name] for v in self.vehicles]
         self.monitoring = True
-        for r in results:
-            if not r.ok:
-                self.log.event(now(), "error", f"{action} failed: {r.error}", [r.name])
         if action == "land":
             try:
-                await self._wait_landed(timeout_s, check=False)
+                await self._wait_landed(max(1.0, deadline - now()), check=False)
                 self._airborne = False
             except BackendError as exc:
                 self.log.event(now(), "error", str(exc))
@@ -419,7 +456,10 @@ class Fleet:
         self._assess_safety(t, positions)
         target = self.target  # the safety policy may have rebuilt it
         assert target is not None
-        target.advance_leader(dt)
+        # after skipped deadlines the leader still moves at its speed: advance by the time really elapsed
+        elapsed = dt if self._last_tick_t is None else max(0.0, t - self._last_tick_t)
+        self._last_tick_t = t
+        target.advance_leader(elapsed)
         desired = target.desired()
         active = self.safety.active
         measured = self.safety.obstacle_positions(t, positions)
@@ -485,7 +525,7 @@ class Fleet:
             action = {"continue": "vehicle holds; the others fly on", "hold": "every vehicle holds",
                       "land": "every vehicle lands"}[policy.on_vehicle_lost]
             self._incident(t, reason, [i], action)
-            self._spawn(self._release(i))
+            self._releases[i] = self._spawn(self._release(i))
         if lost:
             if policy.on_vehicle_lost == "continue" and self.safety.active.any():
                 self.reassign(rebuild=False)
@@ -493,15 +533,17 @@ class Fleet:
                 lost_names = ", ".join(self.names[i] for i in lost)
                 action = "land" if policy.on_vehicle_lost == "land" else "hold"
                 self._abort = SafetyAbort(f"{lost_names} lost: {action} every vehicle", action)
+        rejoin = [i for i in rejoin if not self._grounded[i]]
         if rejoin and self._abort is None and self._in_offboard:
             for i in rejoin:
                 self._incident(t, "rejoin", [i], "vehicle re-admitted to the formation")
                 self._spawn(self._readmit(i))
 
-    def _spawn(self, coro: Awaitable[None]) -> None:
+    def _spawn(self, coro: Awaitable[None]) -> asyncio.Task[None]:
         task = asyncio.ensure_future(coro)
         self._background.add(task)
         task.add_done_callback(self._background.discard)
+        return task
 
     async def _release(self, i: int) -> None:
         """Take a lost vehicle out of offboard (MAVSDK would resend its last setpoint forever), until it obeys."""
@@ -519,9 +561,15 @@ class Fleet:
         vehicle = self.vehicles[i]
         if not self._in_offboard:
             return
+        release = self._releases.pop(i, None)
+        if release is not None and not release.done():
+            # a late stop_offboard from the release would undo this start: let it go first
+            release.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await release
         try:
-            await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
             async with asyncio.timeout(5.0):
+                await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
                 await vehicle.start_offboard()
         except (TimeoutError, BackendError) as exc:
             self.log.event(now(), "rejoin_failed", str(exc), [vehicle.name])
@@ -565,8 +613,9 @@ class Fleet:
         outside = ~fence.inside(positions) & active
         if outside.any():
             if fence.action == "land":
-                for i in np.nonzero(outside)[0]:
+                for i in np.nonzero(outside & ~self._grounded)[0]:
                     self.safety.active[i] = False
+                    self._grounded[i] = True
                     self._incident(t, "geofence", [int(i)], "vehicle lands")
                     self._spawn(self._land_one(int(i)))
                 clamped[outside] = 0.0
@@ -593,7 +642,8 @@ class Fleet:
         self.positions = positions
         self.errors = np.full(len(self.vehicles), np.nan)
         airborne = np.array([not v.telemetry.landed for v in self.vehicles])
-        for pair in self.separation.update(t - self.t0, np.where(airborne[:, None], positions, np.nan)):
+        known = self.safety.obstacle_positions(t, positions)  # the same estimates as in formation flight
+        for pair in self.separation.update(t - self.t0, np.where(airborne[:, None], known, np.nan)):
             a, b = self.names[pair[0]], self.names[pair[1]]
             self.log.event(t, "collision", f"{a} and {b} too close while leaving the formation", [a, b])
             self._incident(t, "separation_breach", list(pair), "logged")

@@ -15,6 +15,7 @@ everything up to its last tick.
 from __future__ import annotations
 
 import csv
+import logging
 import time
 from pathlib import Path
 from typing import TextIO
@@ -22,6 +23,8 @@ from typing import TextIO
 import numpy as np
 
 __all__ = ["EVENT_COLUMNS", "TICK_COLUMNS", "FlightLog"]
+
+logger = logging.getLogger(__name__)
 
 TICK_COLUMNS = (
     ["t_s", "vehicle", "step", "x", "y", "z", "vx", "vy", "vz", "xd", "yd", "zd", "cmd_x", "cmd_y", "cmd_z", "dist_x", "dist_y", "dist_z", "rep_x", "rep_y", "rep_z"]
@@ -38,6 +41,8 @@ class FlightLog:
         self.events: list[dict[str, object]] = []
         self.enabled = True
         self.rows_written = 0
+        self.error: str | None = None
+        """Why the log stopped writing (a full disk), or None."""
         self.t0 = 0.0
         """Times are written relative to this (the mission's start)."""
         self._ticks: TextIO | None = None
@@ -68,9 +73,13 @@ class FlightLog:
             return
         table = np.round(np.hstack([position, velocity, desired, command, disturbance, repulsion]), 4)
         ts = f"{t - self.t0:.3f}"
-        self._tick_writer.writerows(
-            [ts, name, step, *row] for name, row in zip(self.names, table.tolist())
-        )
+        try:
+            self._tick_writer.writerows(
+                [ts, name, step, *row] for name, row in zip(self.names, table.tolist())
+            )
+        except OSError as exc:
+            self._failed(exc)
+            return
         self.rows_written += len(self.names)
         self._maybe_flush()
 
@@ -79,23 +88,40 @@ class FlightLog:
         record = {"t_s": round(t, 3), "kind": kind, "vehicles": list(vehicles), "text": text}
         self.events.append(record)
         if self._events is not None:
-            self._event_writer.writerow([f"{t:.3f}", kind, " ".join(vehicles), text])
+            try:
+                self._event_writer.writerow([f"{t:.3f}", kind, " ".join(vehicles), text])
+            except OSError as exc:
+                self._failed(exc)
+                return
             self._maybe_flush()
 
     def _maybe_flush(self) -> None:
         wall = time.monotonic()
         if wall - self._last_flush >= 1.0:
-            self.flush()
             self._last_flush = wall
+            self.flush()
 
     def flush(self) -> None:
-        for f in (self._ticks, self._events):
-            if f is not None:
-                f.flush()
+        try:
+            for f in (self._ticks, self._events):
+                if f is not None:
+                    f.flush()
+        except OSError as exc:
+            self._failed(exc)
+
+    def _failed(self, exc: OSError) -> None:
+        """The disk refused (full, gone): stop writing, say so once, and let the flight go on safely."""
+        if self.error is None:
+            self.error = f"flight log stopped: {exc}"
+            logger.warning("%s", self.error)
+        self._ticks = self._events = None
 
     def close(self) -> None:
         for f in (self._ticks, self._events):
             if f is not None:
-                f.flush()
-                f.close()
+                try:
+                    f.flush()
+                    f.close()
+                except OSError as exc:
+                    self._failed(exc)
         self._ticks = self._events = None

@@ -92,9 +92,17 @@ class MissionRun:
             metrics.update(t - self.t0, positions, desired)
 
     def event(self, kind: str, text: str) -> None:
-        self.fleet.log.event(now(), kind, text)
-        if self.on_event is not None:
-            self.on_event(f"[{now() - self.t0:7.2f} s] {text}")
+        """Log and show an event. Never raises: a broken terminal or a full disk must not stop a landing."""
+        try:
+            self.fleet.log.event(now(), kind, text)
+            if self.on_event is not None:
+                self.on_event(f"[{now() - self.t0:7.2f} s] {text}")
+        except Exception as exc:  # noqa: BLE001 - reporting is best effort; flying safely is not
+            logger.warning("could not report %s event: %r", kind, exc)
+
+    def close_steps(self) -> None:
+        """No step is measured any more (securing the swarm changes the target, not the step's)."""
+        self._open.clear()
 
     def begin_step(self, index: int, step: Any) -> None:
         """Open the metrics of a step (and close those of the steps before it whose target it changes)."""
@@ -278,6 +286,7 @@ class MissionRun:
                 v.name: {"mode": t.flight_mode.value, "armed": t.armed, "landed": t.landed}
                 for v, t in zip(fleet.vehicles, tel)
             },
+            "log_error": fleet.log.error,
             "events": fleet.log.events[-200:],
         }
 
@@ -338,13 +347,18 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 await task
                 run.outcome = "completed"
                 code = 0
+                if run.fleet.airborne:
+                    # A mission may end holding: the vehicles are told to hold, not left to offboard loss.
+                    await run.fleet.secure("hold", run.mission.land_timeout_s)
+                    run.event("end", "mission complete: every vehicle holds")
             except asyncio.CancelledError:
                 if not interrupted:
                     interrupted.append("cancelled")
                 run.outcome = "interrupted"
                 run.error = f"interrupted by {interrupted[0]}"
+                run.close_steps()
+                await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)  # first; then tell
                 run.event("abort", f"{run.error}: {interrupt_action} every vehicle")
-                await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)
                 code = EXIT_CODES.get(interrupted[0], 130)
                 if interrupted[0] == "cancelled":
                     raise
@@ -352,8 +366,9 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 run.outcome = "aborted"
                 run.error = str(exc)
                 action = safe_action(exc, run.fleet.safety.policy)
+                run.close_steps()
+                await run.fleet.secure(action, run.mission.land_timeout_s)  # first; then tell
                 run.event("abort", f"aborted: {exc}; {action} every vehicle")
-                await run.fleet.secure(action, run.mission.land_timeout_s)
                 code = 1
     finally:
         run.t_end = now()

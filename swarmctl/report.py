@@ -126,6 +126,10 @@ class SeparationTracker:
     events: list[dict[str, object]] = field(default_factory=list)
     _close: set[tuple[int, int]] = field(default_factory=set)
 
+    def restart(self) -> None:
+        """A new flight: no pair is close yet."""
+        self._close = set()
+
     def update(self, t: float, positions: np.ndarray) -> list[tuple[int, int]]:
         """Record this tick; returns the pairs that just came closer than the collision distance."""
         n = positions.shape[0]
@@ -161,6 +165,10 @@ class LoopStats:
     periods_s: list[float] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
     _last: float | None = None
+
+    def restart(self) -> None:
+        """A new flight: the gap to its first tick is not a loop period."""
+        self._last = None
 
     def record(self, t: float, compute_s: float) -> None:
         if self._last is not None:

@@ -180,6 +180,10 @@ class SafetyMonitor:
     _link_reported: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Every vehicle usable, nothing known: a new flight. The incidents so far are kept."""
         n = len(self.names)
         self.active = np.ones(n, dtype=bool)
         self.last_good = np.full((n, 3), np.nan)

@@ -315,3 +315,83 @@ def test_a_dying_loop_lands_the_swarm(tmp_path, monkeypatch):
     assert summary["all_landed"]
     assert all(not v.state.armed for v in swarm.vehicles)
     assert_safe_end(summary, rows, swarm)
+
+
+def fly_text(tmp_path, monkeypatch, text, *extra):
+    path = tmp_path / "m.yaml"
+    path.write_text(textwrap.dedent(text))
+    swarms: list[mock.MockSwarm] = []
+    original = mock.mock_swarm_for
+    monkeypatch.setattr(mock, "mock_swarm_for", lambda m, s=None: swarms.append(original(m, s)) or swarms[-1])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--summary", str(tmp_path / "s.json"), *extra])
+    return code, json.loads((tmp_path / "s.json").read_text()), swarms[0]
+
+
+def test_a_mission_ending_in_hold_leaves_every_vehicle_holding_not_in_offboard(tmp_path, monkeypatch):
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: ends-holding
+        vehicles: 3
+        steps:
+          - takeoff
+          - formation: {shape: row, spacing_m: 3}
+          - hold: {duration_s: 5}
+        """)
+    assert code == 0
+    assert all(v.state.mode is FlightMode.HOLD and v.state.armed for v in swarm.vehicles)
+    assert all(v["mode"] == "HOLD" for v in summary["final"].values())
+
+
+def test_a_full_disk_stops_the_log_not_the_flight(tmp_path, monkeypatch):
+    log = tmp_path / "full"
+    log.mkdir()
+    (log / "ticks.csv").symlink_to("/dev/full")
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: full-disk
+        vehicles: 3
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 5}}, land]
+        """, "--log", str(log))
+    assert code == 0 and summary["all_landed"]
+    assert "No space left" in summary["log_error"]
+    assert all(not v.state.armed for v in swarm.vehicles)
+
+
+def test_securing_asks_a_refusing_vehicle_again_until_it_lands(tmp_path, monkeypatch):
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: refuses-land
+        vehicles: 3
+        faults: [{at_s: 8, vehicle: 3, kind: refuse, command: land, times: 5}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 5}}, land]
+        """)
+    assert code == 1  # the land step gave up after its retries; securing went on asking
+    assert summary["all_landed"] and all(not v.state.armed for v in swarm.vehicles)
+
+
+def test_a_vehicle_the_geofence_landed_is_never_readmitted(tmp_path, monkeypatch):
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: fence-land
+        vehicles: 4
+        spawn: {layout: row, spacing_m: 3}
+        safety: {rejoin: auto, on_vehicle_lost: continue, geofence: {radius_m: 7, ceiling_m: 10, action: land}}
+        faults: [{at_s: 10, vehicle: 4, kind: gust, velocity: [0, 4, 0], duration_s: 3}]
+        steps:
+          - takeoff
+          - formation: {shape: row, spacing_m: 3}
+          - hold: {until: settled, timeout_s: 30}
+          - hold: {duration_s: 15}
+          - land
+        """)
+    kinds = [i["kind"] for i in summary["incidents"]]
+    assert "geofence" in kinds and "rejoin" not in kinds
+    assert not any(e["kind"] == "rejoin_failed" for e in summary["events"])
+    assert summary["all_landed"]
+
+
+def test_an_arm_that_fails_part_way_lands_the_others(tmp_path, monkeypatch):
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: arm-fails
+        vehicles: 4
+        faults: [{at_s: 0, vehicle: 4, kind: drop_link}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, land]
+        """)
+    assert code == 1 and "uav4" in summary["error"] and "arm" in summary["error"]
+    assert all(not v.state.armed for v in swarm.vehicles[:3])
