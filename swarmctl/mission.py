@@ -870,7 +870,7 @@ class _MissionParser:
 
         keys = ("enabled", "gain", "safe_distance_m", "max_speed_mps", "horizontal_only", "approach_filter")
         # Keys left out keep the parameter class's defaults.
-        values: dict[str, object] = {}
+        values: dict[str, Any] = {}
         if node is None:
             return self._build(lambda: RepulsionParams(**values), 1, "repulsion", "RepulsionParams")
         r = self.r
@@ -980,7 +980,7 @@ class _MissionParser:
                 "geofence")
         m = r.mapping(node, "safety", keys, what="{stale_s, on_vehicle_lost, rejoin, on_separation, "
                       "on_command_refused, geofence}")
-        values: dict[str, object] = {}
+        values: dict[str, Any] = {}
         choices = {"on_vehicle_lost": VEHICLE_LOST_ACTIONS, "rejoin": REJOIN_RULES,
                    "on_separation": SEPARATION_ACTIONS, "on_command_refused": REFUSED_ACTIONS}
         for key, entry in m.items():
@@ -998,7 +998,7 @@ class _MissionParser:
         keys = ("radius_m", "polygon", "ceiling_m", "action", "lookahead_s", "return_speed_mps")
         m = r.mapping(node, "safety.geofence", keys, what="{radius_m: m} or {polygon: [[n, e], ...]}, "
                       "ceiling_m, action: return|land")
-        values: dict[str, object] = {}
+        values: dict[str, Any] = {}
         for key, entry in m.items():
             path = f"safety.geofence.{key}"
             if key == "polygon":

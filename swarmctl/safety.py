@@ -215,14 +215,14 @@ class SafetyMonitor:
             ok = fresh & np.all(np.isfinite(velocities), axis=1)
             self.last_velocity[ok] = velocities[ok]
         lost_now: list[tuple[int, str]] = []
-        for i in np.nonzero(self.active & ~fresh)[0]:
+        for i in (int(k) for k in np.nonzero(self.active & ~fresh)[0]):
             if not connected[i]:
                 reason = "link_lost"
             elif not finite[i]:
                 reason = "bad_telemetry"
             else:
                 reason = "telemetry_stale"
-            lost_now.append((int(i), reason))
+            lost_now.append((i, reason))
         newly_out = {i for i, _ in lost_now}
         for i, _ in lost_now:
             self.active[i] = False
@@ -230,18 +230,18 @@ class SafetyMonitor:
         # A link loss is reported once per loss, also when stale telemetry (which shows first) took it out.
         link_gone = ~connected & ~self._link_reported
         self._link_reported = ~connected
-        for i in np.nonzero(link_gone)[0]:
-            if int(i) not in newly_out:
-                lost_now.append((int(i), "link_lost"))
+        for i in (int(k) for k in np.nonzero(link_gone)[0]):
+            if i not in newly_out:
+                lost_now.append((i, "link_lost"))
         rejoin: list[int] = []
-        for i in np.nonzero(~self.active)[0]:
+        for i in (int(k) for k in np.nonzero(~self.active)[0]):
             if not fresh[i]:
                 self._fresh_since[i] = np.nan
                 continue
             if np.isnan(self._fresh_since[i]):
                 self._fresh_since[i] = t
             if self.policy.rejoin == "auto" and t - self._fresh_since[i] >= self.policy.rejoin_after_s:
-                rejoin.append(int(i))
+                rejoin.append(i)
                 self._fresh_since[i] = np.nan  # one request; if it fails, it waits for a fresh spell again
         newly = [i for i, _ in lost_now if i in newly_out]
         return newly, rejoin, lost_now

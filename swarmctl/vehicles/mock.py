@@ -227,7 +227,8 @@ class MockVehicle:
             command = str(options.get("command"))
             if command not in COMMANDS:
                 raise ValueError(f"refuse: command {command!r} is not one of {', '.join(COMMANDS)}")
-            self.refusals[command] = int(options.get("times", 1_000_000))  # type: ignore[arg-type]
+            times = options.get("times", 1_000_000)
+            self.refusals[command] = int(times) if isinstance(times, (int, float, str)) else 1_000_000
         elif kind == "gust":
             velocity = np.asarray(options.get("velocity", (3.0, 0.0, 0.0)), dtype=float)
             duration = float(options.get("duration_s", 2.0))  # type: ignore[arg-type]
