@@ -10,6 +10,7 @@ import argparse
 import contextlib
 import json
 import logging
+import math
 import sys
 import time
 from pathlib import Path
@@ -50,11 +51,12 @@ class Progress:
         self._last = wall
         from swarmctl.clock import now
 
-        err = fleet.formation_error_m
-        sep = fleet.min_separation_m
+        def metres(value: float) -> str:  # NaN while landing (no slots), inf before two vehicles are seen
+            return f"{value:5.2f} m" if math.isfinite(value) else "   -  "
+
         line = (
-            f"t={now() - self.run.t0:7.1f}s  {self.run.current}  "
-            f"err={err:5.2f} m  min sep={sep:5.2f} m  ticks={fleet.stats.ticks}"
+            f"t={now() - self.run.t0:7.1f}s  {self.run.current}  err={metres(fleet.formation_error_m)}  "
+            f"min sep={metres(fleet.min_separation_m)}  ticks={fleet.stats.ticks}"
         )
         try:
             print("\r\x1b[2K" + line[:160], end="", file=self.stream, flush=True)
