@@ -16,7 +16,7 @@ Shape (the facts behind it are measured on real PX4 SITL, see the project's PX4 
 Frames: each PX4 instance's local NED origin is its own spawn point and HOME_POSITION moves (reset at arming,
 moved after landing), so positions come only from the GLOBAL position stream, projected into the swarm's common
 NED frame about one origin (:mod:`swarmctl.frames`): the mission origin when given, else the global position of
-the first vehicle that finished connecting (``MavsdkSwarm.origin``). Velocities come from LOCAL_POSITION_NED
+the first vehicle of the list, whichever connects first (``MavsdkSwarm.origin``). Velocities come from LOCAL_POSITION_NED
 (``position_velocity_ned``): every PX4 local frame is aligned with true north, so velocities need no transform.
 
 PX4 rules the backend respects:
@@ -93,6 +93,11 @@ PX4_SITL_BASE_PORT = 14540
 
 _NAN3 = (math.nan, math.nan, math.nan)
 
+
+MAX_ORIGIN_DISTANCE_M = 5000.0
+MAX_ORIGIN_HEIGHT_M = 50.0
+"""A vehicle farther than this from a mission's origin (horizontally / vertically) means a wrong origin: flying
+there would send every vehicle towards a frame that is not where it stands."""
 
 def px4_sitl_urls(count: int, base_port: int = PX4_SITL_BASE_PORT) -> list[str]:
     """Connection URLs for ``count`` local PX4 SITL (or simulated) vehicles: ``udpin://0.0.0.0:base_port+K``."""
@@ -215,6 +220,8 @@ async def mavsdk_errors(vehicle: str, what: str, timeout_s: float) -> AsyncItera
         raise CommandTimeout(f"{what}: no answer within {timeout_s:g} s", vehicle) from exc
     except MavsdkError as exc:
         raise map_mavsdk_error(exc, vehicle, what) from exc
+    except (RuntimeError, ValueError) as exc:  # e.g. a plugin used after the core was destroyed
+        raise BackendError(f"{what}: {exc}", vehicle) from exc
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -364,6 +371,13 @@ class MavsdkVehicle:
             return None
         return GeoPoint(position.latitude_deg, position.longitude_deg, position.absolute_altitude_m)
 
+    def _climbed_m(self, start_alt_m: float) -> float:
+        """Height gained since ``start_alt_m`` (AMSL); falls back to height above home without a start."""
+        if not math.isfinite(start_alt_m):
+            return self.relative_altitude_m
+        now_pos = self.global_position
+        return math.nan if now_pos is None else now_pos.alt_m - start_alt_m
+
     @property
     def relative_altitude_m(self) -> float:
         """Height above home (PX4 resets home at arming), NaN before the first sample."""
@@ -461,12 +475,30 @@ class MavsdkVehicle:
                         "%s: link %s", self._name, "restored" if connected else "lost (heartbeat timeout)"
                     )
                 self._connected = connected
+                if not connected:
+                    await self._zero_resent_setpoint()
                 next_change = asyncio.ensure_future(anext(changes))
+        except Exception as exc:  # noqa: BLE001 - without a watcher nobody can tell the link is alive
+            log.warning("%s: link watcher failed (%r): treating the link as lost", self._name, exc)
+            self._connected = False
         finally:
             next_change.cancel()
             with contextlib.suppress(asyncio.CancelledError, StopAsyncIteration):
                 await next_change
             await changes.aclose()
+
+    async def _zero_resent_setpoint(self) -> None:
+        """MAVSDK keeps resending the last setpoint; when the link returns PX4 re-enters offboard by itself and
+        would fly it. Make that a zero velocity (hover) until the fleet decides."""
+        self._last_setpoint = VelocityNedYaw(0.0, 0.0, 0.0, self._last_setpoint.yaw_deg)
+        if self._offboard is None:
+            return
+        offboard = self._offboard
+        zero = self._last_setpoint
+        try:
+            await self._request("velocity setpoint", lambda: offboard.set_velocity_ned(zero), self._swarm.timeouts.setpoint_s)
+        except BackendError as exc:
+            log.debug("%s: zero setpoint not taken: %r", self._name, exc)
 
     async def _stop_pumps(self) -> None:
         pumps, self._pumps = self._pumps, []
@@ -607,6 +639,10 @@ class MavsdkVehicle:
         loop = asyncio.get_running_loop()
         await self._request("set takeoff altitude", lambda: action.set_takeoff_altitude(float(altitude_m)))
         commanded_s = loop.time()
+        # The climb is measured from the AMSL altitude now, not against HOME: PX4 moves HOME during the climb
+        # (recorded: 2.3 m within 2 s), so relative_altitude_m can read short or long of the real climb.
+        start = self.global_position
+        start_alt_m = start.alt_m if start is not None else math.nan
         await self._request("takeoff", action.takeoff)
         bound_s = timeouts.takeoff_margin_s + altitude_m / timeouts.takeoff_climb_mps
         target_m = altitude_m - timeouts.takeoff_altitude_tolerance_m
@@ -615,7 +651,9 @@ class MavsdkVehicle:
         try:
             async with asyncio.timeout(bound_s):
                 while True:
-                    if reached_s is None and self.relative_altitude_m >= target_m:
+                    if not self._connected:
+                        raise CommandTimeout("link lost during takeoff (heartbeat timeout)", self._name)
+                    if reached_s is None and self._climbed_m(start_alt_m) >= target_m:
                         reached_s = loop.time()
                     mode = self._sample("flight_mode")
                     reported = (
@@ -798,7 +836,7 @@ class MavsdkSwarm:
 
     @property
     def origin(self) -> GeoPoint | None:
-        """The common NED frame's origin: given, or fixed by the first vehicle to connect; None until then."""
+        """The common NED frame's origin: given, or the first vehicle's position at connect; None until then."""
         return self._origin
 
     @property
@@ -824,8 +862,21 @@ class MavsdkSwarm:
 
     def _vehicle_ready(self, vehicle: MavsdkVehicle) -> None:
         if self._origin is None:
-            self._origin = vehicle.global_position
-            log.info("common NED origin: %s's position at connect, %s", vehicle.name, self._origin)
+            # Always the first vehicle of the list, whichever connects first: the frame is the same every run.
+            if vehicle is self.vehicles[0]:
+                self._origin = vehicle.global_position
+                log.info("common NED origin: %s's position at connect, %s", vehicle.name, self._origin)
+            return
+        here = vehicle.global_position
+        if here is None:
+            return
+        north, east, down = (float(x) for x in geodetic_to_ned(here, self._origin))
+        if abs(down) > MAX_ORIGIN_HEIGHT_M or math.hypot(north, east) > MAX_ORIGIN_DISTANCE_M:
+            raise ConfigError(
+                f"{vehicle.name} is {math.hypot(north, east):.0f} m away and {-down:.1f} m above the mission "
+                f"origin {self._origin}; allowed: within {MAX_ORIGIN_DISTANCE_M:g} m and "
+                f"{MAX_ORIGIN_HEIGHT_M:g} m of it (check origin.alt: it is metres above mean sea level)"
+            )
 
     # -- lifecycle ------------------------------------------------------------------------------------------
 

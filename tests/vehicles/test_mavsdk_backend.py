@@ -123,7 +123,7 @@ async def test_swarm_flies_in_the_common_frame() -> None:
         assert np.all(np.abs(telemetry_positions(vehicles)[:, 2]) < 0.3)  # back on the ground
 
 
-async def test_origin_defaults_to_first_connected_vehicle_and_sysid_none_adopts() -> None:
+async def test_origin_is_the_first_vehicle_of_the_list_whoever_connects_first_and_sysid_none_adopts() -> None:
     base = free_udp_port_block(2, host="0.0.0.0")
     async with SimSwarm(2, base_port=base, home=HOME, spacing_m=SPACING_M) as sim:
         urls = px4_sitl_urls(2, base)
@@ -131,14 +131,23 @@ async def test_origin_defaults_to_first_connected_vehicle_and_sysid_none_adopts(
             first, second = swarm.vehicles
             await second.connect(timeout_s=15.0)  # sysid=None: adopts the autopilot nobody else expects
             assert second.sysid == 2
-            assert swarm.origin is not None
-            np.testing.assert_allclose(
-                geodetic_to_ned(swarm.origin, GeoPoint(*sim.origins[1])), [0.0, 0.0, 0.0], atol=0.02
-            )
+            assert swarm.origin is None  # not the second vehicle's place: the frame must not depend on timing
+            assert np.isnan(second.telemetry.position_ned).all()
             await first.connect(timeout_s=15.0)
-            # The origin stays at the vehicle that connected first: the other is SPACING_M south of it.
-            np.testing.assert_allclose(first.telemetry.position_ned, [-SPACING_M, 0.0, 0.0], atol=0.03)
-            np.testing.assert_allclose(second.telemetry.position_ned, [0.0, 0.0, 0.0], atol=0.03)
+            np.testing.assert_allclose(
+                geodetic_to_ned(swarm.origin, GeoPoint(*sim.origins[0])), [0.0, 0.0, 0.0], atol=0.02
+            )
+            # The second vehicle spawned SPACING_M north of the first.
+            np.testing.assert_allclose(first.telemetry.position_ned, [0.0, 0.0, 0.0], atol=0.03)
+            np.testing.assert_allclose(second.telemetry.position_ned, [SPACING_M, 0.0, 0.0], atol=0.03)
+
+
+async def test_a_mission_origin_far_from_the_vehicles_is_refused() -> None:
+    base = free_udp_port_block(1, host="0.0.0.0")
+    wrong = GeoPoint(HOME[0], HOME[1], 0.0)  # "ground level" instead of metres above mean sea level
+    async with SimSwarm(1, base_port=base, home=HOME) as _sim, MavsdkSwarm(px4_sitl_urls(1, base), origin=wrong) as swarm:
+        with pytest.raises(ConfigError, match="uav1 is 0 m away and 488.0 m above the mission origin"):
+            await swarm.vehicles[0].connect(timeout_s=15.0)
 
 
 async def test_vehicle_that_never_appears_is_named_and_the_others_fly() -> None:
