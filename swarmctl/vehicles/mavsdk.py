@@ -773,7 +773,8 @@ class MavsdkSwarm:
     sysids anyway, a shared core keys systems by sysid).
 
     ``origin``: the swarm's common NED origin (the mission origin); ``None`` takes the global position of the
-    first vehicle that finishes connecting.
+    first vehicle of the list when it connects (not whichever connects first: the frame must not depend on
+    timing).
     """
 
     def __init__(
