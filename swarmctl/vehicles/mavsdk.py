@@ -909,22 +909,31 @@ class MavsdkSwarm:
         """Disconnect every vehicle, release the core, restore the loop's executor. Idempotent."""
         if self._core is None:
             return
-        await asyncio.gather(*(vehicle.disconnect() for vehicle in self.vehicles), return_exceptions=True)
-        # Requests still blocked on a dead link must finish before the core goes away (MAVSDK gives up ~2 s).
-        executor = self._executor
-        await self._restore_executor()
-        if executor is not None:
-            waiter = threading.Thread(target=executor.shutdown, kwargs={"wait": True}, daemon=True)
-            waiter.start()
-            deadline = asyncio.get_running_loop().time() + self.timeouts.disconnect_s
-            while waiter.is_alive() and asyncio.get_running_loop().time() < deadline:
-                await asyncio.sleep(0.05)
-            if waiter.is_alive():
-                log.warning("MAVSDK requests still running after %.1f s at close", self.timeouts.disconnect_s)
-        core, self._core = self._core, None
-        core.destroy()
-        if self._quiet:
-            _quiet_mavsdk_log(False)
+        try:
+            await asyncio.gather(*(vehicle.disconnect() for vehicle in self.vehicles), return_exceptions=True)
+            # Requests still blocked on a dead link must finish before the core goes away (MAVSDK gives up ~2 s).
+            executor = self._executor
+            await self._restore_executor()
+            still_running = False
+            if executor is not None:
+                waiter = threading.Thread(
+                    target=executor.shutdown, kwargs={"wait": True, "cancel_futures": True}, daemon=True
+                )
+                waiter.start()
+                deadline = asyncio.get_running_loop().time() + self.timeouts.disconnect_s
+                while waiter.is_alive() and asyncio.get_running_loop().time() < deadline:
+                    await asyncio.sleep(0.05)
+                still_running = waiter.is_alive()
+            core, self._core = self._core, None
+            if still_running:
+                # Destroying the core under a running C call could crash the process: leave it to exit.
+                log.warning("MAVSDK requests still running after %.1f s at close: core left to the process exit",
+                            self.timeouts.disconnect_s)
+            else:
+                core.destroy()
+        finally:
+            if self._quiet:
+                _quiet_mavsdk_log(False)
 
     async def _restore_executor(self) -> None:
         loop = self._loop
