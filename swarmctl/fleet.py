@@ -429,11 +429,10 @@ class Fleet:
         ticker = Ticker(period)
         try:
             while True:
-                deadline = await ticker.tick()
+                await ticker.tick()
                 self.stats.overruns = ticker.overruns
                 started = time.perf_counter()
-                late = now() - deadline > 2 * period
-                self._tick(now(), period, stalled=late)
+                self._tick(now(), period, stalled=ticker.last_lateness_s > 2 * period)
                 self.stats.record(now(), time.perf_counter() - started)
                 self._streaming.set()
         except asyncio.CancelledError:

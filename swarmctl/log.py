@@ -40,7 +40,6 @@ class FlightLog:
         self.directory = Path(directory) if directory is not None else None
         self.events: list[dict[str, object]] = []
         self.enabled = True
-        self.rows_written = 0
         self.error: str | None = None
         """Why the log stopped writing (a full disk), or None."""
         self.t0 = 0.0
@@ -80,7 +79,6 @@ class FlightLog:
         except OSError as exc:
             self._failed(exc)
             return
-        self.rows_written += len(self.names)
         self._maybe_flush()
 
     def event(self, t: float, kind: str, text: str, vehicles: list[str] | tuple[str, ...] = ()) -> None:

@@ -115,7 +115,6 @@ class MockVehicle:
         self._pending: collections.deque[tuple[float, Telemetry]] = collections.deque()
         self.faults: dict[str, object] = {}
         self.refusals: dict[str, int] = {}
-        self.setpoints_received = 0
         self.nonfinite_setpoints = 0
 
     # -- the Vehicle interface -------------------------------------------------------------------------
@@ -192,7 +191,6 @@ class MockVehicle:
         if not self._link_up():
             return  # like MAVSDK: a setpoint on a dead link is silently lost
         v = np.asarray(velocity_ned, dtype=float)
-        self.setpoints_received += 1
         if not np.all(np.isfinite(v)):
             self.nonfinite_setpoints += 1
             return
@@ -383,7 +381,6 @@ class MockSwarm:
         self.vehicles = [MockVehicle(self, k, names[k]) for k in range(n)]
         self._gusts: list[tuple[int, np.ndarray, float]] = []
         self._task: asyncio.Task[None] | None = None
-        self.physics_steps = 0
 
     async def __aenter__(self) -> Self:
         self._ensure_running()
@@ -432,7 +429,6 @@ class MockSwarm:
             extra[index] += velocity
         dyn.extra_disturbance = extra
         dyn.step(setpoints, dt)
-        self.physics_steps += 1
         on_ground = dyn.on_ground
         for v in self.vehicles:
             v._after_physics(t, bool(on_ground[v.index]))
