@@ -91,7 +91,9 @@ async def test_swarm_flies_in_the_common_frame() -> None:
         assert all(s.mode.name == "OFFBOARD" for s in sim.vehicles)
 
         before = telemetry_positions(vehicles)
+        started = asyncio.get_running_loop().time()
         await stream(vehicles, (1.0, -0.5, 0.0), 3.0)
+        streamed_s = asyncio.get_running_loop().time() - started  # >= 3 s: this machine wakes sleeps late
         # While moving: our positions agree with the simulator's truth in the common frame.
         np.testing.assert_allclose(
             telemetry_positions(vehicles), truth_in_common_frame(sim, swarm.origin), atol=0.5
@@ -99,9 +101,10 @@ async def test_swarm_flies_in_the_common_frame() -> None:
         velocities = np.array([v.telemetry.velocity_ned for v in vehicles])
         np.testing.assert_allclose(velocities, np.tile([1.0, -0.5, 0.0], (n, 1)), atol=0.15)
         moved = telemetry_positions(vehicles) - before
-        # Everyone moved the same way, north-west-ish, by about 3 s x (1, -0.5) minus the velocity lag.
+        # Everyone moved the same way, north-west-ish, by the streamed time x (1, -0.5) minus the velocity lag.
         np.testing.assert_allclose(moved - moved.mean(axis=0), 0.0, atol=0.1)
-        assert 2.0 < moved[0, 0] < 3.1 and -1.6 < moved[0, 1] < -1.0
+        assert streamed_s - 1.0 < moved[0, 0] < streamed_s + 0.1
+        assert -(streamed_s + 0.1) / 2 < moved[0, 1] < -(streamed_s - 1.0) / 2
 
         await stream(vehicles, (0.0, 0.0, 0.0), 1.0)
         await vehicles[2].stop_offboard()
