@@ -397,6 +397,9 @@ class Fleet:
         return np.where(np.isfinite(positions), positions, fallback)
 
     async def stop_loop(self) -> None:
+        if self.monitoring and self._tasks:
+            # A link that dropped since the last tick (the wait for touchdown may end on exactly that) is reported.
+            self._watch_links(now(), self._snapshot()[0])
         tasks, self._tasks = self._tasks + list(self._background), []
         self._background.clear()
         for task in tasks:
@@ -508,12 +511,15 @@ class Fleet:
         incident = self.safety.record(t - self.t0, kind, [int(i) for i in indices], action)
         self.log.event(t, kind, f"{kind.replace('_', ' ')}: {action}", incident.vehicles)
 
-    def _assess_safety(self, t: float, positions: np.ndarray) -> None:
+    def _assess_links(self, t: float, positions: np.ndarray) -> tuple[list[int], list[int], list[tuple[int, str]]]:
         telemetry = [v.telemetry for v in self.vehicles]
         timestamps = np.array([tel.timestamp_s for tel in telemetry])
         connected = np.array([tel.connected for tel in telemetry])
         velocities = np.array([tel.velocity_ned for tel in telemetry], dtype=float)
-        lost, rejoin, reasons = self.safety.assess(t, positions, timestamps, connected, velocities)
+        return self.safety.assess(t, positions, timestamps, connected, velocities)
+
+    def _assess_safety(self, t: float, positions: np.ndarray) -> None:
+        lost, rejoin, reasons = self._assess_links(t, positions)
         if not reasons and not rejoin:
             return
         policy = self.safety.policy
@@ -634,6 +640,13 @@ class Fleet:
         except (TimeoutError, BackendError) as exc:
             self.log.event(now(), "error", f"land failed: {exc}", [self.names[i]])
 
+    def _watch_links(self, t: float, positions: np.ndarray) -> None:
+        """While PX4 flies a landing or hold, a vehicle that goes quiet or whose link drops is still reported
+        (and dead-reckoned as an obstacle), but nothing is commanded: every vehicle has already left offboard."""
+        _, _, reasons = self._assess_links(t, positions)
+        for i, reason in reasons:
+            self._incident(t, reason, [i], "reported only: every vehicle has left offboard")
+
     def _monitor_tick(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> None:
         """Every vehicle has left offboard (landing or holding): keep logging and watching, command nothing."""
         none = np.full_like(positions, np.nan)
@@ -641,6 +654,7 @@ class Fleet:
         self.positions = positions
         self.errors = np.full(len(self.vehicles), np.nan)
         airborne = np.array([not v.telemetry.landed for v in self.vehicles])
+        self._watch_links(t, positions)
         known = self.safety.obstacle_positions(t, positions)  # the same estimates as in formation flight
         for pair in self.separation.update(t - self.t0, np.where(airborne[:, None], known, np.nan)):
             a, b = self.names[pair[0]], self.names[pair[1]]

@@ -395,3 +395,19 @@ def test_an_arm_that_fails_part_way_lands_the_others(tmp_path, monkeypatch):
         """)
     assert code == 1 and "uav4" in summary["error"] and "arm" in summary["error"]
     assert all(not v.state.armed for v in swarm.vehicles[:3])
+
+
+def test_a_link_lost_during_the_landing_is_still_reported(tmp_path, monkeypatch):
+    # The mock swarm on virtual time is deterministic: a clean flight tells when the landing starts.
+    (tmp_path / "clean").mkdir()
+    (tmp_path / "lost").mkdir()
+    _, clean, _, _ = fly(tmp_path / "clean", monkeypatch, "clean", "")
+    landing = next(e["t_s"] for e in clean["events"] if e["kind"] == "land")
+    extra = f"faults: [{{at_s: {landing + 1.0:.3f}, vehicle: 2, kind: drop_link}}]"
+    code, summary, rows, swarm = fly(tmp_path / "lost", monkeypatch, "lost-landing", extra)
+    assert summary["faults_injected"] and summary["faults_injected"][0]["t_s"] > landing
+    lost = [i for i in summary["incidents"] if i["kind"] == "link_lost"]
+    assert lost and lost[0]["vehicles"] == ["uav2"] and lost[0]["t_s"] > landing
+    assert "reported only" in lost[0]["action"]
+    assert code == 0, summary["error"]  # PX4 lands it by itself; the mission was already ending
+    assert_safe_end(summary, rows, swarm)
