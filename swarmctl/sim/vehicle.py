@@ -58,6 +58,8 @@ class Faults:
     link_down_until: float = -math.inf
     freeze_until: float = -math.inf
     freeze_repeat: bool = False
+    frozen: frozenset[int] = MOTION_MESSAGES
+    """The message ids a freeze stops (all motion messages unless one stream is singled out)."""
     nan_until: float = -math.inf
     refuse: dict[int, list[int]] = field(default_factory=dict)
     """MAV_CMD -> [remaining count, MAV_RESULT]."""
@@ -189,10 +191,14 @@ class SimVehicle(asyncio.DatagramProtocol):
     def restore_link(self) -> None:
         self.faults.link_down_until = -math.inf
 
-    def freeze_telemetry(self, duration_s: float | None = None, repeat: bool = False) -> None:
-        """Motion messages stop (or repeat their last sample when ``repeat``); HEARTBEAT and status go on."""
+    def freeze_telemetry(
+        self, duration_s: float | None = None, repeat: bool = False, messages: frozenset[int] | None = None
+    ) -> None:
+        """Motion messages stop (or repeat their last sample when ``repeat``); HEARTBEAT and status go on.
+        ``messages``: only these motion message ids (one stream stalling while the others flow)."""
         self.faults.freeze_until = math.inf if duration_s is None else self._clock() + duration_s
         self.faults.freeze_repeat = repeat
+        self.faults.frozen = MOTION_MESSAGES if messages is None else frozenset(messages) & MOTION_MESSAGES
 
     def nan_telemetry(self, duration_s: float | None = None) -> None:
         """Float motion fields become NaN; integer position messages (GLOBAL_POSITION_INT, GPS_RAW_INT) stop."""
@@ -305,7 +311,7 @@ class SimVehicle(asyncio.DatagramProtocol):
 
     def _send_stream(self, mid: int, now: float) -> None:
         if mid in MOTION_MESSAGES:
-            if now < self.faults.freeze_until:
+            if now < self.faults.freeze_until and mid in self.faults.frozen:
                 last = self._last_sent.get(mid)
                 if self.faults.freeze_repeat and last is not None:
                     self._send(last)

@@ -53,7 +53,8 @@ class Telemetry:
     """One snapshot of a vehicle, in the swarm's common NED frame. ``timestamp_s`` is on the fleet's clock."""
 
     timestamp_s: float
-    """When the position sample was received (clock time); ``-inf`` before the first one."""
+    """When the position and velocity were received (clock time; the older of the two where they come
+    separately); ``-inf`` before the first sample."""
     position_ned: tuple[float, float, float]
     velocity_ned: tuple[float, float, float]
     armed: bool

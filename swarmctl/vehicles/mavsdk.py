@@ -402,12 +402,14 @@ class MavsdkVehicle:
         if self._system is None:
             return EMPTY_TELEMETRY
         position = self._sample("position")
-        velocity = self._sample("position_velocity_ned").value
+        velocity_sample = self._sample("position_velocity_ned")
+        velocity = velocity_sample.value
         mode = self._sample("flight_mode").value
         landed = self._sample("landed_state").value
         battery = self._sample("battery").value
         return Telemetry(
-            timestamp_s=position.time_s,
+            # The older of the two motion streams: if either stalls, the vehicle's state is stale.
+            timestamp_s=position.time_s if velocity is None else min(position.time_s, velocity_sample.time_s),
             position_ned=self._position_ned(),
             velocity_ned=(
                 _NAN3

@@ -264,3 +264,23 @@ async def test_duplicate_url_and_port_in_use_are_config_errors() -> None:
         ):
             await late.vehicles[0].connect(timeout_s=5.0)
         assert first.vehicles[0].telemetry.connected
+
+
+async def test_a_stalled_velocity_stream_makes_the_telemetry_stale_though_positions_flow() -> None:
+    base = free_udp_port_block(1, host="0.0.0.0")
+    async with (
+        SimSwarm(1, base_port=base, home=HOME) as sim,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
+    ):
+        (vehicle,) = swarm.vehicles
+        await vehicle.connect(timeout_s=15.0)
+        loop = asyncio.get_running_loop()
+        await wait_until(lambda: loop.time() - vehicle.telemetry.timestamp_s < 0.5, 5.0, "fresh telemetry")
+        stalled_at = loop.time()
+        sim.vehicles[0].freeze_telemetry(messages=frozenset({MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED}))
+        await wait_until(
+            lambda: vehicle._sample("position").time_s > stalled_at + 2.0, 10.0, "positions after the stall"
+        )
+        # Positions still arrive, but a state with a 2 s old velocity is not fresh.
+        assert vehicle.telemetry.timestamp_s < vehicle._sample("position").time_s - 1.0
+        assert vehicle.telemetry.connected
