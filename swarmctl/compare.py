@@ -536,11 +536,12 @@ def format_tuning(rows: Sequence[TuneRow], adrc_settle: float) -> str:
         "|---|---|---:|---:|---|",
     ]
     for r in rows:
-        gains = (
-            f"kp={r.params.kp:g}"
-            if r.kind == "p"
-            else f"kp={r.params.kp:g}, ki={r.params.ki:g}, kd={r.params.kd:g}"
-        )  # type: ignore[union-attr]
+        p = r.params
+        if isinstance(p, PParams):
+            gains = f"kp={p.kp:g}"
+        else:
+            assert isinstance(p, PidParams)  # the search tunes P and PID only
+            gains = f"kp={p.kp:g}, ki={p.ki:g}, kd={p.kd:g}"
         lines.append(
             f"| {r.kind} | {gains} | {_number(r.settle_s, 2)} | {r.overshoot_m:.3f} "
             f"| {'yes' if r.admissible else 'no'} |"
@@ -655,7 +656,9 @@ def _extra_measurements() -> dict[str, Any]:
     fig12 = load_mission(ROOT / DEFAULT_MISSIONS[2])
     wind3_default = replace(CONDITIONS["wind3"], name="wind3-limit3", u_max_xy=None)
     limited = [fly_variant(fig09, kind, TUNED_GAINS[kind], wind3_default) for kind in CONTROLLER_KINDS]
-    slow_tracking = replace(TUNED_GAINS["pid"], tracking_time_s=100.0)  # type: ignore[type-var]
+    pid = TUNED_GAINS["pid"]
+    assert isinstance(pid, PidParams)
+    slow_tracking = replace(pid, tracking_time_s=100.0)
     pid_no_backcalc = fly_variant(fig12, "pid", slow_tracking, CONDITIONS["still"])
     return {"wind3_limit3": limited, "pid_no_backcalc": pid_no_backcalc}
 
@@ -828,7 +831,10 @@ def _pick(results: Sequence[FlightMetrics], mission: str, condition: str, contro
 def _reading(results: Sequence[FlightMetrics], extra: dict[str, Any]) -> str:
     """What the numbers mean; every figure quoted is read from this run."""
     m09, m12 = "fig09-row-keeping", "fig12-wedge-to-column-repulsion"
-    kp = TUNED_GAINS["p"].kp  # type: ignore[union-attr]
+    p, pid, adrc = TUNED_GAINS["p"], TUNED_GAINS["pid"], TUNED_GAINS["adrc"]
+    assert isinstance(p, PParams) and isinstance(pid, PidParams) and isinstance(adrc, AdrcParams)
+    kp = p.kp
+    assert not isinstance(kp, tuple)  # the text is written for one gain shared by the axes
 
     def rms(m: str, c: str, k: str) -> str:
         return _number(_pick(results, m, c, k).rms_error_m, 3)
@@ -844,7 +850,7 @@ def _reading(results: Sequence[FlightMetrics], extra: dict[str, Any]) -> str:
   it, at d/kp = {1 / kp:.3f} m for 1 m/s (measured: {rms(m09, "wind1", "p")} m on fig09) and {3 / kp:.3f} m for
   3 m/s ({rms(m09, "wind3", "p")} m), so it never enters the 0.3 m tolerance. ADRC's observer estimates the wind
   (see the disturbance figure: the estimate settles on the injected 1 m/s) and cancels it
-  ({rms(m09, "wind1", "adrc")} m). PID's integral removes it too, but at ki = {TUNED_GAINS["pid"].ki:g} it takes
+  ({rms(m09, "wind1", "adrc")} m). PID's integral removes it too, but at ki = {pid.ki:g} it takes
   longer: fig09 in 1 m/s settles in {settle(m09, "wind1", "pid")} s against ADRC's
   {settle(m09, "wind1", "adrc")} s.
 - **3 m/s needs command authority.** With the default limit of 3 m/s the command that holds a vehicle against a
@@ -856,7 +862,7 @@ def _reading(results: Sequence[FlightMetrics], extra: dict[str, Any]) -> str:
   {rms(m09, "gusts", "p")} m and PID {rms(m09, "gusts", "pid")} m). The smallest separation in gusts was
   {gust_sep:.2f} m, close to the 1 m collision distance: gusts are what the repulsion is for.
 - **Noise.** With 5 cm position noise ADRC's error is the larger one (fig09: {rms(m09, "noise", "adrc")} m
-  against P {rms(m09, "noise", "p")} m): an observer of bandwidth w0 = {TUNED_GAINS["adrc"].w0:g} rad/s passes
+  against P {rms(m09, "noise", "p")} m): an observer of bandwidth w0 = {adrc.w0:g} rad/s passes
   more measurement noise into the command than a proportional gain of {kp:g} 1/s. That is the price of its fast
   disturbance rejection; a lower w0 trades one for the other.
 - **PID and the repulsion (fig12).** The crossing vehicles hold each other off their slots for seconds; the PID

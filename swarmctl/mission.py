@@ -47,7 +47,9 @@ if TYPE_CHECKING:
     from swarmctl.control.repulsion import RepulsionParams
 
 __all__ = [
+    "FAULT_KINDS",
     "AltitudeStep",
+    "FaultSpec",
     "FormationStep",
     "GeoOrigin",
     "HoldStep",
@@ -56,8 +58,6 @@ __all__ = [
     "MoveStep",
     "Step",
     "TakeoffStep",
-    "FaultSpec",
-    "FAULT_KINDS",
     "load_mission",
     "parse_mission",
     "validate_command",
@@ -777,7 +777,8 @@ class _MissionParser:
 
         kinds = tuple(law.CONTROLLER_KINDS)
         kind = "adrc"
-        overrides: dict[str, tuple[yaml.Node, object]] = {}
+        # Any: the values are checked by the parameter dataclass itself, when it is built.
+        overrides: dict[str, tuple[yaml.Node, Any]] = {}
         # The allowed keys depend on the kind, so read the kind first, then check the keys against it.
         if isinstance(node, yaml.MappingNode):
             for key_node, value_node in node.value:
@@ -1052,9 +1053,10 @@ class _MissionParser:
                     if key in m:
                         r.fail(m[key].key_node, f"{path}.{key}: only a refuse fault takes {key}", "kind: refuse")
             if kind == "gust":
-                velocity = (3.0, 0.0, 0.0) if "velocity" not in m else r.vector(
+                north, east, down = (3.0, 0.0, 0.0) if "velocity" not in m else r.vector(
                     m["velocity"].value, f"{path}.velocity", 3, "north, east, down", _Range(-30.0, 30.0)
                 )
+                velocity = (north, east, down)
             elif "velocity" in m:
                 r.fail(m["velocity"].key_node, f"{path}.velocity: only a gust fault takes a velocity", "kind: gust")
             faults.append(FaultSpec(_line_of(item), at_s, vehicle, kind, duration, command, times, velocity))
@@ -1115,20 +1117,22 @@ class _MissionParser:
             if kind == "takeoff":
                 step = self._takeoff(params, path, line, altitude_m)
                 takeoff_line = line
-            elif kind == "formation":
-                step = self._formation(params, path, line, vehicles, collision_distance_m)
-                formation_line = line
-            elif kind == "hold":
-                step = self._hold(params, path, line)
-            elif kind == "move":
-                step = self._move(params, path, line)
-            elif kind == "altitude":
-                step = self._altitude(params, path, line)
-            else:
+            elif kind == "land":
                 if params is not None:
                     r.mapping(params, path, (), what="no parameters: land")
                 step = LandStep(line)
                 land_line = line
+            else:
+                assert params is not None  # _step_kind fails these steps when they come without parameters
+                if kind == "formation":
+                    step = self._formation(params, path, line, vehicles, collision_distance_m)
+                    formation_line = line
+                elif kind == "hold":
+                    step = self._hold(params, path, line)
+                elif kind == "move":
+                    step = self._move(params, path, line)
+                else:
+                    step = self._altitude(params, path, line)
             steps.append(step)
         last = steps[-1]
         if last.kind not in ("land", "hold"):

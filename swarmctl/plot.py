@@ -383,7 +383,7 @@ class _StepSpan:
 
 def step_spans(data: FlightData) -> list[_StepSpan]:
     """The mission steps as time spans, from the ``step`` events (the last one ends with the log)."""
-    starts = []
+    starts: list[tuple[float, int, str]] = []
     for event in data.events:
         if event.kind != "step":
             continue
@@ -579,11 +579,10 @@ def _formation_figure(data: FlightData, out: Path, distance_m: float) -> tuple[l
     top, bottom = fig.subplots(2, 1, sharex=True)
     spans = [s for s in step_spans(data) if s.t_end > data.t[0]]
     error = data.slot_error
-    with np.errstate(all="ignore"):
-        with warnings.catch_warnings():  # ticks while landing have no slots (NaN)
-            warnings.simplefilter("ignore", RuntimeWarning)
-            top.plot(data.t, np.nanmax(error, axis=1), lw=1.3, color="tab:red", label="max slot error")
-            top.plot(data.t, np.nanmean(error, axis=1), lw=1.3, color="tab:blue", label="mean slot error")
+    with np.errstate(all="ignore"), warnings.catch_warnings():  # ticks while landing have no slots (NaN)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        top.plot(data.t, np.nanmax(error, axis=1), lw=1.3, color="tab:red", label="max slot error")
+        top.plot(data.t, np.nanmean(error, axis=1), lw=1.3, color="tab:blue", label="mean slot error")
     top.set_ylabel("formation error (m)")
     top.set_ylim(bottom=0)
     _shade_steps(top, spans, label=True)

@@ -791,7 +791,8 @@ class Shell:
             self.write(f"tick log {'on' if command.enabled else 'off'}")
             return None
         if isinstance(command, Repulsion):
-            return self._repulsion(command)
+            self._repulsion(command)
+            return None
         if isinstance(command, Pause):
             if not self.mission_running:
                 raise CommandError("pause: no mission is running (run MISSION starts one)")
@@ -811,7 +812,8 @@ class Shell:
             self.write(f"resuming mission {self.mission_name}")
             return None
         if isinstance(command, Quit):
-            return self._quit(command)
+            self._quit(command)
+            return None
         if isinstance(command, Abort):
             return self._abort()
         if isinstance(command, Sleep):
@@ -863,11 +865,11 @@ class Shell:
             self._require_formation("move")
             previous = self._take_over()
             speed = command.speed_mps if command.speed_mps is not None else DEFAULT_MOVE_SPEED_MPS
-            step = MoveStep(line, ((command.north_m, command.east_m),), speed)
+            move = MoveStep(line, ((command.north_m, command.east_m),), speed)
             text = f"move {command.north_m:g} {command.east_m:g} speed {speed:g}"
             if self.background and self._move_task is not None and not self._move_task.done():
                 self._move_task.cancel()  # the new destination replaces the old one
-            return self._step(step, previous, text=text)
+            return self._step(move, previous, text=text)
         if isinstance(command, Altitude):
             self._require_formation("altitude")
             previous = self._take_over()
@@ -994,7 +996,7 @@ class Shell:
         if text is not None:
             self._log_command(text)
         if isinstance(step, MoveStep):
-            self._move_task = asyncio.current_task()  # type: ignore[assignment]
+            self._move_task = asyncio.current_task()
         await self._carry_out(step, None)
         if isinstance(step, MoveStep) and self.fleet.target is not None:
             leader = self.fleet.target.leader

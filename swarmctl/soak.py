@@ -25,7 +25,7 @@ from swarmctl.report import SeparationTracker
 from swarmctl.vehicles.base import FlightMode
 from swarmctl.vehicles.mock import mock_swarm_for
 
-__all__ = ["soak_mission_text", "run_soak", "main"]
+__all__ = ["main", "run_soak", "soak_mission_text"]
 
 _TRANSIENT = ("drop_link", "freeze_telemetry", "nan_telemetry")
 

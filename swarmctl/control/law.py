@@ -73,7 +73,7 @@ def make_controller(kind: str, params: ControllerParams | None, dt: float, n: in
         params = default_params(kind)
     if not isinstance(params, _PARAMS[kind]):
         raise ConfigError(f"controller {kind!r} needs {_PARAMS[kind].__name__}, got {type(params).__name__}")
-    return _CONTROLLERS[kind](params, dt, n)  # type: ignore[arg-type]
+    return _CONTROLLERS[kind](params, dt, n)
 
 
 @dataclass(frozen=True)

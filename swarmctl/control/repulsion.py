@@ -37,6 +37,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -237,7 +238,8 @@ def separations(positions: np.ndarray) -> tuple[float, tuple[int, int]]:
         d = np.linalg.norm(p[j] - p[i], axis=1)
         k = int(np.argmin(d))
         return float(d[k]), (int(i[k]), int(j[k]))
-    d, idx = cKDTree(p).query(p, k=2)
+    # Points in, arrays out (the declared return also covers one point's scalars).
+    d, idx = cast("tuple[np.ndarray, np.ndarray]", cKDTree(p).query(p, k=2))
     k = int(np.argmin(d[:, 1]))
     # With coincident points the query may list the other point first and k itself second.
     other = int(idx[k, 1]) if int(idx[k, 1]) != k else int(idx[k, 0])

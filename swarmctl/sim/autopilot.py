@@ -478,7 +478,8 @@ class SimAutopilot:
             return self._land_guidance(self._land_xy, auto)
         if mode is Px4Mode.RETURN_TO_LAUNCH:
             return self._rtl_guidance(auto)
-        return Guidance(tuple(self._hold_target), _NAN3, *auto)
+        hold = self._hold_target
+        return Guidance((hold[0], hold[1], hold[2]), _NAN3, *auto)
 
     def _land_guidance(self, xy: np.ndarray, auto: tuple[float, float, float]) -> Guidance:
         speed = self._land_speed()

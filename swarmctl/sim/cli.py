@@ -38,14 +38,14 @@ class _Parser(argparse.ArgumentParser):
         raise _ArgumentError(message)
 
 
-def _floats(text: str, count: int, flag: str) -> tuple[float, ...]:
+def _three_floats(text: str, flag: str) -> tuple[float, float, float]:
     try:
         values = tuple(float(part) for part in text.split(","))
     except ValueError:
         values = ()
-    if len(values) != count:
-        raise ConfigError(f"{flag} needs {count} comma-separated numbers, got {text!r}")
-    return values
+    if len(values) != 3:
+        raise ConfigError(f"{flag} needs 3 comma-separated numbers, got {text!r}")
+    return values[0], values[1], values[2]
 
 
 @dataclass(frozen=True)
@@ -132,8 +132,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec]]:
-    home = _floats(args.home, 3, "--home")
-    wind_mean = _floats(args.wind, 3, "--wind")
+    home = _three_floats(args.home, "--home")
+    wind_mean = _three_floats(args.wind, "--wind")
     params: dict[str, float] = {}
     for item in args.param:
         name, sep, value = item.partition("=")
@@ -144,14 +144,14 @@ def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec]]:
         if not sep:
             raise ConfigError(f"--param {item!r}: expected NAME=VALUE with a number")
     try:
-        wind = WindParams(mean=wind_mean, gust_std=args.gust_std)  # type: ignore[arg-type]
+        wind = WindParams(mean=wind_mean, gust_std=args.gust_std)
     except ValueError as exc:
         raise ConfigError(f"--wind/--gust-std: {exc}") from exc
     config = SimConfig(
         n=args.vehicles,
         base_port=args.base_port,
         home=home,
-        spacing_m=args.spacing,  # type: ignore[arg-type]
+        spacing_m=args.spacing,
         layout=args.layout,
         speed_factor=args.speed_factor,
         wind=wind,
@@ -169,7 +169,11 @@ async def run(
 ) -> None:
     async with SimSwarm(config.n, config=config) as swarm:
         for fault in faults:
-            swarm.schedule(fault.at_s, lambda f=fault: f.apply(swarm.vehicles[f.sysid - 1]))
+
+            def apply(f: FaultSpec = fault) -> None:
+                f.apply(swarm.vehicles[f.sysid - 1])
+
+            swarm.schedule(fault.at_s, apply)
         last = config.base_port + config.n - 1
         announce(
             f"swarmctl sim: {config.n} vehicles, sysid 1..{config.n} -> udp {config.host}:"

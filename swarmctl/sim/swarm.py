@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
+from typing import Self
 
 import numpy as np
 
@@ -168,8 +169,8 @@ class SimSwarm:
         self.config = config or SimConfig(
             n=n,
             base_port=base_port,
-            home=tuple(home),
-            spacing_m=spacing_m,  # type: ignore[arg-type]
+            home=(*home,),  # a tuple whatever sequence the caller passed
+            spacing_m=spacing_m,
             layout=layout,
             speed_factor=speed_factor,
             wind=wind or WindParams(),
@@ -237,7 +238,7 @@ class SimSwarm:
             self.step_to(self._manual_now)
 
     # ----------------------------------------------------------------- lifecycle
-    async def __aenter__(self) -> SimSwarm:
+    async def __aenter__(self) -> Self:
         await self.start()
         return self
 
@@ -255,8 +256,12 @@ class SimSwarm:
         try:
             for k, vehicle in enumerate(self.vehicles):
                 port = cfg.local_port(k)
+
+                def protocol(v: SimVehicle = vehicle) -> SimVehicle:
+                    return v
+
                 try:
-                    await loop.create_datagram_endpoint(lambda v=vehicle: v, local_addr=(cfg.host, port))
+                    await loop.create_datagram_endpoint(protocol, local_addr=(cfg.host, port))
                 except OSError as exc:
                     if exc.errno == errno.EADDRINUSE:
                         raise ConfigError(

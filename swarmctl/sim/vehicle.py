@@ -687,7 +687,12 @@ class SimVehicle(asyncio.DatagramProtocol):
             return
         local = geodetic_to_ned(self.origin, np.array([msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt_amsl]))
         self._setpoint(
-            now, msg.type_mask, tuple(map(float, local)), (msg.vx, msg.vy, msg.vz), msg.yaw, msg.yaw_rate
+            now,
+            msg.type_mask,
+            (float(local[0]), float(local[1]), float(local[2])),
+            (msg.vx, msg.vy, msg.vz),
+            msg.yaw,
+            msg.yaw_rate,
         )
 
     def _setpoint(
