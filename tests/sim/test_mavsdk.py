@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 import mavsdk
 import numpy as np
@@ -105,9 +106,18 @@ async def test_offboard_velocity_loss_failsafe_and_resume() -> None:
         )
         assert abs(velocity.east_m_s) < 0.02
         vehicle = swarm.vehicles[0]
+        # Whether RTL was a failsafe, as the vehicle stood when it reported RTL: it re-enters OFFBOARD only
+        # 0.25 s (wall) after the link is back, which a late wakeup here could miss.
+        rtl_failsafe: list[bool] = []
+
+        def on_sent(msg: Any) -> None:
+            if msg.get_type() == "HEARTBEAT" and vehicle.mode is Px4Mode.RETURN_TO_LAUNCH:
+                rtl_failsafe.append(vehicle.autopilot.failsafe)
+
+        vehicle.add_listener(on_sent)
         vehicle.drop_link(3.0)  # simulated seconds: MAVSDK's 20 Hz resends stop reaching the vehicle
         await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 10)
-        assert vehicle.autopilot.failsafe
+        assert rtl_failsafe and all(rtl_failsafe)
         await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 10)
         assert vehicle.mode is Px4Mode.OFFBOARD and not vehicle.autopilot.failsafe
         await offboard.stop()

@@ -85,14 +85,21 @@ async def test_command_ack_over_udp_and_sysid_filtering() -> None:
     async with SimSwarm(2, base_port=base, boot_delay_s=0.2) as swarm:
         await c.wait_for("HEARTBEAT")
         nan = float("nan")
+        sent: list[str] = []
+        swarm.vehicles[0].add_listener(lambda m: sent.append(m.get_type()))
         c.send("command_long", 2, 1, MAV.MAV_CMD_REQUEST_MESSAGE, 0, 148, nan, nan, nan, nan, nan, nan)
-        await asyncio.sleep(0.3)
-        assert c.of("COMMAND_ACK") == [] and swarm.vehicles[0].ignored_for_other_sysid == 1
+        async with asyncio.timeout(5.0):  # however late the simulator's loop gets to the datagram
+            while swarm.vehicles[0].ignored_for_other_sysid == 0:
+                await asyncio.sleep(0.02)
+        # The vehicle answers in the handler that counted the command: what it sent is all it will send.
+        assert swarm.vehicles[0].ignored_for_other_sysid == 1
+        assert "COMMAND_ACK" not in sent and c.of("COMMAND_ACK") == []
         c.send("command_long", 1, 1, MAV.MAV_CMD_REQUEST_MESSAGE, 0, 148, nan, nan, nan, nan, nan, nan)
         ack = (await c.wait_for("COMMAND_ACK"))[0]
         assert (ack.command, ack.result, ack.target_system, ack.target_component) == (512, 0, 245, 190)
         version = (await c.wait_for("AUTOPILOT_VERSION"))[0]
         assert version.capabilities & MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        assert sent.count("COMMAND_ACK") == 1
     c.transport.close()
 
 

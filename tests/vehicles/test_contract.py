@@ -119,14 +119,17 @@ async def contract_flight(open_backend) -> None:
 
         # Offboard loss: the link drops while we keep streaming (as the fleet does); after more than
         # COM_OF_LOSS_T without setpoints the vehicle holds; when the link returns, setpoints arrive again and
-        # it re-enters OFFBOARD by itself.
-        streaming = asyncio.create_task(stream(v, (0.0, 0.0, 0.0), 8.0))
-        faults.drop(0)
-        await wait_until(lambda: faults.true_mode(0) == "HOLD", 4.0, "Hold after offboard loss")
-        faults.restore(0)
-        await wait_until(lambda: v.telemetry.connected, 5.0, "link back")
-        await wait_until(lambda: v.telemetry.flight_mode is FlightMode.OFFBOARD, 4.0, "OFFBOARD resumed")
-        await streaming
+        # it re-enters OFFBOARD by itself. The stream outlasts every wait: it stops once OFFBOARD is back.
+        streaming = asyncio.create_task(stream(v, (0.0, 0.0, 0.0), 60.0))
+        try:
+            faults.drop(0)
+            await wait_until(lambda: faults.true_mode(0) == "HOLD", 4.0, "Hold after offboard loss")
+            faults.restore(0)
+            await wait_until(lambda: v.telemetry.connected, 5.0, "link back")
+            await wait_until(lambda: v.telemetry.flight_mode is FlightMode.OFFBOARD, 4.0, "OFFBOARD resumed")
+        finally:
+            streaming.cancel()
+            await asyncio.gather(streaming, return_exceptions=True)
 
         await v.hold()
         await wait_until(lambda: v.telemetry.flight_mode is FlightMode.HOLD, 3.0, "HOLD")

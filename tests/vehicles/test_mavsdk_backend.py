@@ -159,8 +159,10 @@ async def test_vehicle_that_never_appears_is_named_and_the_others_fly() -> None:
         SimSwarm(2, base_port=base, home=HOME) as sim,
         MavsdkSwarm(px4_sitl_urls(3, base), origin=MISSION_ORIGIN) as swarm,
     ):
+        # The missing vehicle's timeout is how long the test waits; the others get room for a slow machine.
         results = await asyncio.gather(
-            *(v.connect(timeout_s=6.0) for v in swarm.vehicles), return_exceptions=True
+            *(v.connect(timeout_s=6.0 if k == 2 else 20.0) for k, v in enumerate(swarm.vehicles)),
+            return_exceptions=True,
         )
         assert results[:2] == [None, None]
         assert isinstance(results[2], ConnectError)
@@ -227,8 +229,9 @@ async def test_link_loss_shows_as_disconnected_and_offboard_resumes() -> None:
         await stream([vehicle], (0.0, 0.0, 0.0), 0.2)
         await vehicle.start_offboard()
         sim.vehicles[0].drop_link()
-        # Setpoint calls keep "succeeding" on a dead link; only the connection state tells.
-        sender = asyncio.create_task(stream([vehicle], (0.0, 0.0, 0.0), 8.0))
+        # Setpoint calls keep "succeeding" on a dead link; only the connection state tells. The stream
+        # outlasts every wait below (cancelled at the end): setpoints must still flow when the link returns.
+        sender = asyncio.create_task(stream([vehicle], (0.0, 0.0, 0.0), 60.0))
         try:
             await wait_until(lambda: not vehicle.telemetry.connected, 6.0, "link loss seen")
             # Offboard loss with COM_OBL_RC_ACT=5: PX4 holds (this is the simulator's truth, we cannot see it).
