@@ -430,9 +430,14 @@ class Fleet:
     async def _control_loop(self) -> None:
         period = 1.0 / self.settings.rate_hz
         ticker = Ticker(period)
+        last_tick: float | None = None
         try:
             while True:
                 await ticker.tick()
+                if last_tick is not None and now() - last_tick > 2 * period:
+                    # Nothing ran here, nor did the telemetry pumps: the vehicles were not silent, we were deaf.
+                    self.safety.note_blind(last_tick + period, now())
+                last_tick = now()
                 self.stats.overruns = ticker.overruns
                 started = time.perf_counter()
                 self._tick(now(), period, stalled=ticker.last_lateness_s > 2 * period)

@@ -21,6 +21,10 @@ geofence               a setpoint that would leave the fence       clamped (the 
 bad numbers            NaN or inf telemetry or controller output   zero velocity instead, logged
 =====================  ==========================================  =========================================
 
+Time the ground station itself could not read telemetry (its loop stalled, see :meth:`SafetyMonitor.note_blind`)
+does not count towards ``stale_s``: a stall of our own is not the vehicles' silence. A vehicle that really went
+quiet is then found stale at most that long later.
+
 ``on_vehicle_lost``: ``continue`` (the remaining vehicles take the formation's slots for N-1), ``hold`` (the
 mission stops and every vehicle holds) or ``land`` (the mission stops and every vehicle lands).
 
@@ -124,6 +128,10 @@ def _polygon_inside(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.count_nonzero(crosses, axis=1) % 2 == 1
 
 
+BLIND_MEMORY_S = 60.0
+"""How long a stall of the ground station is remembered (longer-silent vehicles are stale whatever it was)."""
+
+
 @dataclass(frozen=True)
 class SafetyPolicy:
     stale_s: float = 0.5
@@ -178,6 +186,7 @@ class SafetyMonitor:
     incidents: list[Incident] = field(default_factory=list)
     _fresh_since: np.ndarray = field(init=False)
     _link_reported: np.ndarray = field(init=False)
+    _blind: list[tuple[float, float]] = field(init=False)
 
     def __post_init__(self) -> None:
         self.reset()
@@ -191,6 +200,18 @@ class SafetyMonitor:
         self.last_time = np.full(n, np.nan)
         self._fresh_since = np.full(n, np.nan)
         self._link_reported = np.zeros(n, dtype=bool)
+        self._blind = []
+
+    def note_blind(self, start: float, end: float) -> None:
+        """The ground station could not process telemetry from ``start`` to ``end`` (its loop stalled)."""
+        self._blind = [b for b in self._blind if b[1] > end - BLIND_MEMORY_S] + [(start, end)]
+
+    def silence(self, t: float, timestamps: np.ndarray) -> np.ndarray:
+        """How long each vehicle has not been heard at ``t``, without the time we were not listening."""
+        age = t - np.asarray(timestamps, dtype=float)
+        for start, end in self._blind:
+            age -= np.clip(min(end, t) - np.maximum(start, timestamps), 0.0, None)
+        return age
 
     def record(self, t: float, kind: str, indices: list[int] | tuple[int, ...], action: str) -> Incident:
         incident = Incident(t, kind, tuple(self.names[i] for i in indices), action)
@@ -208,7 +229,7 @@ class SafetyMonitor:
         """Returns (vehicles lost now, vehicles that may rejoin now, [(vehicle, reason)]): the reasons also list
         vehicles already out whose link has now gone too."""
         finite = np.all(np.isfinite(positions), axis=1)
-        fresh = finite & connected & (t - timestamps <= self.policy.stale_s)
+        fresh = finite & connected & (self.silence(t, timestamps) <= self.policy.stale_s)
         self.last_good[fresh] = positions[fresh]
         self.last_time[fresh] = timestamps[fresh]
         if velocities is not None:

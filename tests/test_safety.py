@@ -218,6 +218,21 @@ def test_a_stalled_loop_sends_zero_velocity(tmp_path):
     assert "loop_stall" in [i["kind"] for i in summary["incidents"]]
 
 
+def test_the_monitor_does_not_count_its_own_stall_but_finds_a_quiet_vehicle_after_it():
+    mon = SafetyMonitor(SafetyPolicy(stale_s=0.5), ["a", "b"])
+    pos = np.zeros((2, 3))
+    up = np.array([True, True])
+    mon.note_blind(10.1, 10.9)  # the ground station's loop was blocked for 0.8 s
+    # a: its last sample came just before the stall; b: it went quiet 0.3 s before the stall
+    heard = np.array([10.05, 9.8])
+    np.testing.assert_allclose(mon.silence(11.0, heard), [0.15, 0.4])
+    assert mon.assess(11.0, pos, heard, up)[0] == []
+    # b is found stale as soon as its silence, not counting the stall, passes 0.5 s
+    assert mon.assess(11.15, pos, np.array([11.1, 9.8]), up)[0] == [1]
+    fresh = SafetyMonitor(SafetyPolicy(stale_s=0.5), ["a", "b"])
+    assert fresh.assess(11.0, pos, heard, up)[0] == [0, 1]  # without the stall noted, both look lost
+
+
 def test_monitor_marks_stale_lost_and_rejoins_only_by_rule():
     names = ["a", "b"]
     pos = np.zeros((2, 3))

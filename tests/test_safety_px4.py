@@ -7,6 +7,7 @@ non-finite setpoint was sent. Real time over UDP; every wait is bounded.
 from __future__ import annotations
 
 import asyncio
+import time
 
 import numpy as np
 import pytest
@@ -103,3 +104,17 @@ def test_killed_vehicle_over_mavsdk():
     assert "link_lost" in [i["kind"] for i in summary["incidents"]]
     safe(sim, exclude=(0,))
     assert all(not v.armed for v in sim.vehicles[1:])  # the others were landed
+
+
+def test_a_stall_of_the_ground_station_loses_no_vehicle_over_mavsdk():
+    # The event loop blocks for longer than stale_s: the telemetry waits unread, so no vehicle was silent.
+    async def fault(sim, run):
+        await after_formation(run, 1.0)
+        asyncio.get_running_loop().call_soon(time.sleep, 0.8)
+
+    code, summary, sim = asyncio.run(fly("stall", "hold", fault))
+    kinds = [i["kind"] for i in summary["incidents"]]
+    assert code == 0, summary["error"]
+    assert "loop_stall" in kinds and "telemetry_stale" not in kinds, kinds
+    assert summary["all_landed"]
+    safe(sim)
