@@ -126,7 +126,6 @@ class Ticker:
         self._k = 0
         self.overruns = 0
         self.ticks = 0
-        self.last_lateness_s = 0.0
 
     @property
     def next_deadline(self) -> float:
@@ -144,6 +143,5 @@ class Ticker:
             deadline = self.next_deadline
         if deadline > current:
             await asyncio.sleep(deadline - current)
-        self.last_lateness_s = max(0.0, now() - deadline)
         self.ticks += 1
         return deadline

@@ -430,17 +430,21 @@ class Fleet:
     async def _control_loop(self) -> None:
         period = 1.0 / self.settings.rate_hz
         ticker = Ticker(period)
-        last_tick: float | None = None
+        last_tick = math.inf  # no previous tick: the first one cannot be late
         try:
             while True:
                 await ticker.tick()
-                if last_tick is not None and now() - last_tick > 2 * period:
+                t = now()
+                # Late by more than two periods after the previous tick, whether the wait woke late or the
+                # previous tick overran (the ticker then skips deadlines, so its own lateness looks small).
+                stalled = t - last_tick > 3 * period
+                if stalled:
                     # Nothing ran here, nor did the telemetry pumps: the vehicles were not silent, we were deaf.
-                    self.safety.note_blind(last_tick + period, now())
-                last_tick = now()
+                    self.safety.note_blind(last_tick + period, t)
+                last_tick = t
                 self.stats.overruns = ticker.overruns
                 started = time.perf_counter()
-                self._tick(now(), period, stalled=ticker.last_lateness_s > 2 * period)
+                self._tick(t, period, stalled=stalled)
                 self.stats.record(now(), time.perf_counter() - started)
                 self._streaming.set()
         except asyncio.CancelledError:
