@@ -218,6 +218,39 @@ def test_a_stalled_loop_sends_zero_velocity(tmp_path):
     assert "loop_stall" in [i["kind"] for i in summary["incidents"]]
 
 
+def test_a_tick_that_overruns_is_a_stall_too(tmp_path):
+    # The ticker skips the deadlines a long tick missed, so the next one is on time by its own reckoning.
+    from swarmctl.mission import load_mission
+    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+
+    mission = load_mission(Path(__file__).resolve().parents[1] / "missions" / "fig09-row-keeping.yaml")
+
+    async def scenario():
+        import asyncio
+
+        async with mock.mock_swarm_for(mission) as swarm:
+            fleet = build_fleet(mission, swarm.vehicles)
+            run = MissionRun(mission, fleet, "mock")
+            loop = asyncio.get_running_loop()
+            original_tick = fleet._tick
+            stalled_ticks = []
+
+            def tick(t, dt, stalled):
+                original_tick(t, dt, stalled)
+                stalled_ticks.append(stalled)
+                if len(stalled_ticks) == 300:
+                    loop.advance(0.3)  # this tick took six periods
+
+            fleet._tick = tick
+            code = await fly_mission(run, handle_signals=False)
+            return code, run.summary(), stalled_ticks
+
+    code, summary, stalled_ticks = clock.run(scenario(), float("inf"))
+    assert code == 0, summary["error"]
+    assert stalled_ticks[300] and not any(stalled_ticks[:300])
+    assert "loop_stall" in [i["kind"] for i in summary["incidents"]]
+
+
 def test_the_monitor_does_not_count_its_own_stall_but_finds_a_quiet_vehicle_after_it():
     mon = SafetyMonitor(SafetyPolicy(stale_s=0.5), ["a", "b"])
     pos = np.zeros((2, 3))
