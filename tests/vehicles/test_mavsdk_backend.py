@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from swarmctl.errors import CommandRefused, ConfigError, ConnectError
 from swarmctl.frames import GeoPoint, geodetic_to_ned
 from swarmctl.sim.px4 import MAV
 from swarmctl.sim.swarm import SimSwarm, free_udp_port_block
+from swarmctl.sim.vehicle import SimVehicle
 from swarmctl.vehicles.base import FlightMode, LandedState
 from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkVehicle, px4_sitl_urls
 
@@ -42,6 +44,21 @@ async def stream(vehicles: list[MavsdkVehicle], velocity: tuple[float, float, fl
     for _ in range(round(seconds * 20)):
         await asyncio.gather(*(v.set_velocity_ned(velocity, 0.0) for v in vehicles))
         await asyncio.sleep(0.05)
+
+
+@asynccontextmanager
+async def one_connected_vehicle(
+    params: dict[str, float] | None = None,
+) -> AsyncIterator[tuple[SimVehicle, MavsdkVehicle]]:
+    """One simulated PX4 (with ``params``) and its MAVSDK vehicle, connected."""
+    base = free_udp_port_block(1, host="0.0.0.0")
+    async with (
+        SimSwarm(1, base_port=base, home=HOME, params=params) as sim,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
+    ):
+        (vehicle,) = swarm.vehicles
+        await vehicle.connect(timeout_s=15.0)
+        yield sim.vehicles[0], vehicle
 
 
 def truth_in_common_frame(sim: SimSwarm, origin: GeoPoint) -> np.ndarray:
@@ -173,19 +190,13 @@ async def test_vehicle_that_never_appears_is_named_and_the_others_fly() -> None:
 
 
 async def test_refused_command_keeps_the_result_name() -> None:
-    base = free_udp_port_block(1, host="0.0.0.0")
-    async with (
-        SimSwarm(1, base_port=base, home=HOME) as sim,
-        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
-    ):
-        (vehicle,) = swarm.vehicles
-        await vehicle.connect(timeout_s=15.0)
-        sim.vehicles[0].refuse_command(
+    async with one_connected_vehicle() as (px4, vehicle):
+        px4.refuse_command(
             MAV.MAV_CMD_COMPONENT_ARM_DISARM, times=1, result=MAV.MAV_RESULT_DENIED
         )
         with pytest.raises(CommandRefused, match=r"uav1: arm refused: COMMAND_DENIED"):
             await vehicle.arm()
-        assert not sim.vehicles[0].armed
+        assert not px4.armed
         await vehicle.arm()  # the refusal was one-off
         await wait_until(lambda: vehicle.telemetry.armed, 3.0, "armed in telemetry")
 
@@ -194,13 +205,7 @@ async def test_offboard_lost_at_the_end_of_takeoff_is_confirmed_and_retried(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
     # PX4 acknowledged an OFFBOARD request sent during the last part of the climb, then switched to HOLD anyway.
-    base = free_udp_port_block(1, host="0.0.0.0")
-    async with (
-        SimSwarm(1, base_port=base, home=HOME) as sim,
-        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
-    ):
-        (vehicle,) = swarm.vehicles
-        await vehicle.connect(timeout_s=15.0)
+    async with one_connected_vehicle() as (px4, vehicle):
         await vehicle.arm()
         # Take off around the backend's wait, to ask for offboard in the race window on purpose.
         action = vehicle._action
@@ -212,31 +217,25 @@ async def test_offboard_lost_at_the_end_of_takeoff_is_confirmed_and_retried(
         with caplog.at_level(logging.WARNING, logger="swarmctl.vehicles.mavsdk"):
             await vehicle.start_offboard()
         assert vehicle.telemetry.flight_mode is FlightMode.OFFBOARD
-        assert sim.vehicles[0].mode.name == "OFFBOARD"
+        assert px4.mode.name == "OFFBOARD"
         assert any("attempt 1" in r.getMessage() for r in caplog.records), "the first request should be lost"
 
 
 async def test_link_loss_shows_as_disconnected_and_offboard_resumes() -> None:
-    base = free_udp_port_block(1, host="0.0.0.0")
-    async with (
-        SimSwarm(1, base_port=base, home=HOME, params={"COM_OBL_RC_ACT": 5}) as sim,
-        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
-    ):
-        (vehicle,) = swarm.vehicles
-        await vehicle.connect(timeout_s=15.0)
+    async with one_connected_vehicle({"COM_OBL_RC_ACT": 5}) as (px4, vehicle):
         await vehicle.arm()
         await vehicle.takeoff(2.0)
         await stream([vehicle], (0.0, 0.0, 0.0), 0.2)
         await vehicle.start_offboard()
-        sim.vehicles[0].drop_link()
+        px4.drop_link()
         # Setpoint calls keep "succeeding" on a dead link; only the connection state tells. The stream
         # outlasts every wait below (cancelled at the end): setpoints must still flow when the link returns.
         sender = asyncio.create_task(stream([vehicle], (0.0, 0.0, 0.0), 60.0))
         try:
             await wait_until(lambda: not vehicle.telemetry.connected, 6.0, "link loss seen")
             # Offboard loss with COM_OBL_RC_ACT=5: PX4 holds (this is the simulator's truth, we cannot see it).
-            await wait_until(lambda: sim.vehicles[0].mode.name == "HOLD", 3.0, "offboard-loss hold")
-            sim.vehicles[0].restore_link()
+            await wait_until(lambda: px4.mode.name == "HOLD", 3.0, "offboard-loss hold")
+            px4.restore_link()
             await wait_until(lambda: vehicle.telemetry.connected, 5.0, "link restored")
             # Setpoints never stopped: PX4 re-enters OFFBOARD by itself.
             await wait_until(
@@ -270,17 +269,11 @@ async def test_duplicate_url_and_port_in_use_are_config_errors() -> None:
 
 
 async def test_a_stalled_velocity_stream_makes_the_telemetry_stale_though_positions_flow() -> None:
-    base = free_udp_port_block(1, host="0.0.0.0")
-    async with (
-        SimSwarm(1, base_port=base, home=HOME) as sim,
-        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
-    ):
-        (vehicle,) = swarm.vehicles
-        await vehicle.connect(timeout_s=15.0)
+    async with one_connected_vehicle() as (px4, vehicle):
         loop = asyncio.get_running_loop()
         await wait_until(lambda: loop.time() - vehicle.telemetry.timestamp_s < 0.5, 5.0, "fresh telemetry")
         stalled_at = loop.time()
-        sim.vehicles[0].freeze_telemetry(messages=frozenset({MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED}))
+        px4.freeze_telemetry(messages=frozenset({MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED}))
         await wait_until(
             lambda: vehicle._sample("position").time_s > stalled_at + 2.0, 10.0, "positions after the stall"
         )
