@@ -60,6 +60,7 @@ u_max_z         1.0 m/s    vertical command limit (PX4 climbs and sinks slower t
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,6 +71,7 @@ __all__ = [
     "AdrcController",
     "AdrcParams",
     "Gain",
+    "Px4VelocityLoopModel",
     "axis_values",
     "check_count",
     "check_dt",
@@ -240,13 +242,40 @@ class AdrcParams:
     u_max_z: float = 1.0
     """Command limit on the down axis (m/s)."""
     velocity_lag_s: Gain = 0.3
-    """Time constant (s) of the vehicle's velocity loop as the ESO and feed-forward model it; 0 = paper."""
+    """Time constant (s) of the velocity response the controller shapes and models; 0 = the paper exactly."""
+    px4_model: bool = True
+    """The observer models PX4's velocity PID and the airframe (``vel_*``, ``drag``, ``attitude_tau_s``) and
+    the command inverts it, so the vehicle flies a first-order response of ``velocity_lag_s``; False: the
+    vehicle is modelled as that first-order lag itself."""
+    vel_p: Gain = (1.8, 1.8, 4.0)
+    """PX4's velocity P gains (MPC_XY_VEL_P_ACC, MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC), 1/s."""
+    vel_i: Gain = (0.4, 0.4, 2.0)
+    """PX4's velocity I gains (MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC), 1/s^2."""
+    vel_d: Gain = (0.2, 0.2, 0.0)
+    """PX4's velocity D gains (MPC_XY_VEL_D_ACC, MPC_Z_VEL_D_ACC)."""
+    drag: Gain = (0.91, 0.91, 1.3)
+    """The airframe's linear drag per unit mass (1/s); fitted on PX4's SIH quadrotor."""
+    attitude_tau_s: Gain = (0.17, 0.17, 0.01)
+    """Lag (s) from PX4's acceleration setpoint to the acceleration flown (attitude loop; thrust vertically)."""
+    delay_s: float = 0.06
+    """Delay (s) from a setpoint leaving to PX4 acting on it, rounded to whole ticks; the controller predicts
+    over it (a Smith predictor on the PX4 model)."""
 
     def __post_init__(self) -> None:
         owner = "AdrcParams"
         for name in ("r", "h0", "w0", "b", "m", "delta"):
             check_positive_gain(getattr(self, name), name, owner)
         check_positive_gain(self.velocity_lag_s, "velocity_lag_s", owner, allow_zero=True)
+        if not isinstance(self.px4_model, bool):
+            raise ConfigError(f"{owner}.px4_model must be true or false, got {self.px4_model!r}")
+        check_positive_gain(self.vel_p, "vel_p", owner)
+        check_positive_gain(self.attitude_tau_s, "attitude_tau_s", owner)
+        for name in ("vel_i", "vel_d", "drag"):
+            check_positive_gain(getattr(self, name), name, owner, allow_zero=True)
+        if isinstance(self.delay_s, bool) or not (
+            isinstance(self.delay_s, (int, float)) and np.isfinite(self.delay_s) and 0 <= self.delay_s <= 1.0
+        ):
+            raise ConfigError(f"{owner}.delay_s must be a number of seconds from 0 to 1, got {self.delay_s!r}")
         alpha = axis_values(self.alpha, "alpha", owner)
         if not (np.isfinite(alpha).all() and (alpha > 0).all() and (alpha < 1).all()):
             raise ConfigError(
@@ -299,6 +328,80 @@ class AdrcParams:
             )
 
 
+class Px4VelocityLoopModel:
+    """The linear part of PX4's velocity loop on its airframe, per axis, as the observer's plant model.
+
+    State per vehicle and axis: the velocity ``w``, PX4's integral ``I``, the acceleration flown ``a`` and the
+    low-passed acceleration its D term reads ``af`` (the structure of
+    :class:`~swarmctl.control.dynamics.PointMassDynamics`, without its limits and delay)::
+
+        w'  = a - drag*w
+        I'  = vel_i*(u - w)
+        a'  = (vel_p*(u - w) + I - vel_d*af - a) / attitude_tau_s
+        af' = (w' - af) * 2*pi*5                 (MPC_VELD_LP)
+
+    discretised exactly for a setpoint ``u`` held over each step (zero-order hold).
+    """
+
+    _FILTER = 2.0 * np.pi * 5.0
+
+    def __init__(self, params: AdrcParams, dt: float) -> None:
+        from scipy.linalg import expm
+
+        self._p = params.axis("vel_p")
+        self._i = params.axis("vel_i")
+        self._d = params.axis("vel_d")
+        self._drag = params.axis("drag")
+        tau = params.axis("attitude_tau_s")
+        phi = np.empty((3, 4, 4))
+        gamma = np.empty((3, 4))
+        for axis in range(3):
+            p, i, d, drag, t, f = self._p[axis], self._i[axis], self._d[axis], self._drag[axis], tau[axis], self._FILTER
+            a = np.array(
+                [
+                    [-drag, 0.0, 1.0, 0.0],
+                    [-i, 0.0, 0.0, 0.0],
+                    [-p / t, 1.0 / t, -1.0 / t, -d / t],
+                    [-drag * f, 0.0, f, -f],
+                ]
+            )
+            b = np.array([0.0, i, p / t, 0.0])
+            # Zero-order hold: expm of the augmented matrix gives both the transition and the input matrix.
+            augmented = np.zeros((5, 5))
+            augmented[:4, :4] = a * dt
+            augmented[:4, 4] = b * dt
+            exact = expm(augmented)
+            phi[axis] = exact[:4, :4]
+            gamma[axis] = exact[:4, 4]
+        self._phi = phi
+        self._gamma = gamma
+
+    def steady_state(self, velocity: np.ndarray) -> np.ndarray:
+        """(N, 3, 4) state of a vehicle flying ``velocity`` steadily: the integral holds it against drag."""
+        state = np.zeros((*velocity.shape, 4))
+        state[..., 0] = velocity
+        state[..., 1] = self._drag * velocity
+        state[..., 2] = self._drag * velocity
+        return state
+
+    def step(self, state: np.ndarray, setpoint: np.ndarray) -> np.ndarray:
+        """The state one step later with ``setpoint`` (N, 3) held."""
+        return np.einsum("aij,naj->nai", self._phi, state) + self._gamma * setpoint[..., None]
+
+    @staticmethod
+    def velocity(state: np.ndarray) -> np.ndarray:
+        return state[..., 0].copy()
+
+    def setpoint_for(self, state: np.ndarray, wanted: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The setpoint whose acceleration makes ``w`` approach ``wanted`` as ``w' = (wanted - w)/tau``.
+
+        PX4's own integral and drag are part of the model, so the setpoint leaves out what the integral already
+        gives and adds what drag takes; the attitude lag is left to the observer."""
+        w, integral, filtered = state[..., 0], state[..., 1], state[..., 3]
+        accel = (wanted - w) / np.where(tau > 0, tau, 1.0) + self._drag * w
+        return w + (accel - integral + self._d * filtered) / self._p
+
+
 class AdrcController:
     """First-order ADRC for ``n`` vehicles x 3 axes, stepped as (n, 3) arrays at a fixed ``dt``.
 
@@ -327,6 +430,11 @@ class AdrcController:
         lag = params.axis("velocity_lag_s")
         self._lag = lag
         self._lag_gain = np.where(lag > 0, -np.expm1(-self.dt / np.where(lag > 0, lag, 1.0)), 1.0)
+        # Axes where the observer models PX4's velocity loop (not on the paper's axes, lag 0).
+        self._px4_axes = (lag > 0) & bool(params.px4_model)
+        self._loop = Px4VelocityLoopModel(params, self.dt) if self._px4_axes.any() else None
+        self._delay_ticks = round(params.delay_s / self.dt) if self._loop is not None else 0
+        self._pending: deque[np.ndarray] = deque()
         zeros = np.zeros((self.n, 3))
         self._v1 = zeros.copy()
         self._v2 = zeros.copy()
@@ -358,17 +466,34 @@ class AdrcController:
         self._velocity = (
             np.zeros_like(y) if velocity is None else check_states(velocity, self.n, "velocity").copy()
         )
+        if self._loop is not None:
+            self._loop_state = self._loop.steady_state(self._velocity)
+        self._pending = deque(np.zeros_like(y) for _ in range(self._delay_ticks))
         self._initialised = True
 
-    def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """One sample: update the ESO (with the last committed command) and the TD; the limited command."""
+    def step(
+        self, reference: np.ndarray, measured: np.ndarray, extra: np.ndarray | None = None
+    ) -> np.ndarray:
+        """One sample: update the ESO (with the last committed command) and the TD; the limited command.
+
+        ``extra`` (N, 3), a velocity asked on top of the position control (the repulsion), is added after the
+        limit; on axes with the PX4 model it is shaped through the model like the position control's own, so
+        the vehicle flies it as promptly."""
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
         if not self._initialised:
             self.reset(y)
         dt = self.dt
 
-        self._velocity = self._velocity + self._lag_gain * (self._applied - self._velocity)
+        if self._loop is not None:
+            # The command PX4 acts on now was sent delay_ticks ago; the newer ones are still on their way.
+            self._pending.append(self._applied)
+            self._loop_state = self._loop.step(self._loop_state, self._pending.popleft())
+            modelled = self._loop.velocity(self._loop_state)
+            lagged = self._velocity + self._lag_gain * (self._applied - self._velocity)
+            self._velocity = np.where(self._px4_axes, modelled, lagged)
+        else:
+            self._velocity = self._velocity + self._lag_gain * (self._applied - self._velocity)
         error = self._z1 - y
         self._z1 = self._z1 + dt * (self._z2 - self._beta1 * error + self._b * self._velocity)
         self._z2 = self._z2 - dt * self._beta2 * error
@@ -380,8 +505,24 @@ class AdrcController:
         # The lag feed-forward makes the modelled velocity, not just the command, follow v2: without it the
         # vehicle trails the TD by lag*acceleration and coasts past the target: the zero of
         # (s + k)/(tau s^2 + s + k).
-        u0 = self._v2 + self._lag * fh + self._m * fal(self._v1 - self._z1, self._alpha, self._delta)
+        if self._loop is None:
+            error = self._v1 - self._z1
+        else:
+            # Where the vehicle will be when this command acts: the model flies the commands on their way.
+            state, position = self._loop_state, self._z1
+            for queued in self._pending:
+                position = position + dt * (self._z2 + self._b * self._loop.velocity(state))
+                state = self._loop.step(state, queued)
+            ahead = np.where(self._px4_axes, position - self._v2 * (dt * self._delay_ticks), self._z1)
+            error = self._v1 - ahead
+        u0 = self._v2 + self._lag * fh + self._m * fal(error, self._alpha, self._delta)
         command = limit((u0 - self._z2) / self._b, self._u_max)
+        if extra is not None:
+            command = command + check_states(extra, self.n, "extra")
+        if self._loop is not None:
+            # The setpoint that makes PX4's loop fly the command as a first-order response of velocity_lag_s.
+            inverted = self._loop.setpoint_for(state, limit(command, self._u_max), self._lag)
+            command = np.where(self._px4_axes, limit(inverted, self._u_max), command)
         self._applied = command
         return command.copy()
 

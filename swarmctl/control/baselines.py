@@ -37,6 +37,11 @@ from swarmctl.errors import ConfigError
 __all__ = ["PController", "PParams", "PidController", "PidParams"]
 
 
+def add_extra(command: np.ndarray, extra: np.ndarray | None, n: int) -> np.ndarray:
+    """The limited command plus a velocity asked on top of it (the repulsion), as a new array."""
+    return command.copy() if extra is None else command + check_states(extra, n, "extra")
+
+
 def _u_max(u_max_xy: float, u_max_z: float) -> np.ndarray:
     return np.array([u_max_xy, u_max_xy, u_max_z], dtype=float)
 
@@ -104,10 +109,12 @@ class PController:
         if reference is not None:
             check_states(reference, self.n, "reference")
 
-    def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    def step(
+        self, reference: np.ndarray, measured: np.ndarray, extra: np.ndarray | None = None
+    ) -> np.ndarray:
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
-        return limit(self._kp * (v - y), self._u_max)
+        return add_extra(limit(self._kp * (v - y), self._u_max), extra, self.n)
 
     def commit(self, applied: np.ndarray) -> None:
         """A P controller has no state the applied command could correct; checks the shape."""
@@ -157,7 +164,9 @@ class PidController:
         self._pending = False
         self._initialised = True
 
-    def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    def step(
+        self, reference: np.ndarray, measured: np.ndarray, extra: np.ndarray | None = None
+    ) -> np.ndarray:
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
         if not self._initialised:
@@ -176,7 +185,7 @@ class PidController:
         self._unlimited = unlimited
         self._applied = command
         self._pending = True
-        return command.copy()
+        return add_extra(command, extra, self.n)
 
     def commit(self, applied: np.ndarray) -> None:
         """Record the command actually sent; the back-calculation uses it at the next step."""

@@ -1,11 +1,32 @@
-"""A PX4-like point-mass model of quadrotors in velocity offboard control, vectorised over vehicles.
+"""A PX4-like model of multicopters in velocity offboard control, vectorised over vehicles.
 
-The controller assumes the particle model x' = v of the paper (eq. 1). What we simulate is closer to a PX4
-multicopter flying velocity setpoints: the commanded velocity is limited like PX4's position controller does
-(MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN), tracked with a first-order lag, and the change of velocity
-is limited in acceleration (MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX). Wind enters as the drift velocity the
-vehicle's own velocity loop does not reject (constant plus Ornstein-Uhlenbeck gusts plus injected gust events):
-exactly the "total disturbance" f(t) of eq. 3 that ADRC's observer has to estimate.
+The controller assumes the particle model x' = v of the paper (eq. 1). What we simulate is what PX4 really
+does with a velocity setpoint (PX4 main, ``mc_pos_control``'s ``PositionControl::_velocityControl``), on the
+airframe PX4's SIH simulator flies:
+
+- the setpoint is clipped like PX4 does (MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN) and takes
+  ``setpoint_delay_s`` to act (link, estimator and scheduling delay);
+- PX4's velocity PID turns the velocity error into an acceleration setpoint,
+  ``a_sp = P*(v_sp - v) + I - D*dv/dt`` with MPC_XY_VEL_{P,I,D}_ACC horizontally and MPC_Z_VEL_{P,I,D}_ACC
+  vertically (D on the measured acceleration, low-passed like MPC_VELD_LP), and the horizontal part limited by
+  the tilt (MPC_TILTMAX_AIR: ``|a_xy| <= g*tan(tilt)``), with PX4's tracking anti-windup of the integral;
+- the attitude loop reaches the horizontal acceleration with a first-order lag ``attitude_tau_s``, the
+  collective thrust the vertical one with ``thrust_tau_s``;
+- the airframe has linear drag, ``dv/dt = a - drag*v`` (SIH: SIH_KDV / SIH_MASS): against it, P alone holds
+  only P/(P + drag) of a setpoint (0.64 at PX4's defaults), and the integral closes the rest over seconds.
+
+Fitted to PX4's recorded answer to offboard velocity steps and a chirp
+(``python -m swarmctl.study.fidelity``): with PX4's default gains, the fit gives drag 0.91 1/s horizontally
+and 1.3 1/s vertically, an attitude lag of 0.17 s and 0.06 s of delay; the model then replays the recording
+within about 0.07 m/s RMS.
+
+In modes other than offboard (takeoff, hold, land) the simulated autopilots feed this same loop their own
+velocity setpoints; ``max_accel_*`` (MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX) are what those modes
+brake with.
+
+Wind enters as the drift velocity the vehicle's own velocity loop does not reject (constant plus
+Ornstein-Uhlenbeck gusts plus injected gust events): exactly the "total disturbance" f(t) of eq. 3 that ADRC's
+observer has to estimate.
 
 Frame: NED (x north, y east, z down), metres; the ground is z = ground_z (per vehicle, default 0).
 Pure: numpy only; the only randomness is the Generator passed in (seeded), time only advances through ``dt``.
@@ -13,25 +34,67 @@ Pure: numpy only; the only randomness is the Generator passed in (seeded), time 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from swarmctl.errors import ConfigError
 
-__all__ = ["DynamicsParams", "PointMassDynamics", "WindParams"]
+__all__ = ["GRAVITY", "PX4_PARAM_FIELDS", "DynamicsParams", "PointMassDynamics", "WindParams"]
+
+
+GRAVITY = 9.80665
+"""Standard gravity (m/s^2), PX4's CONSTANTS_ONE_G."""
+
+_SUBSTEP_S = 0.005
+"""The velocity loop is integrated in steps of at most this (PX4's controller runs at 50-250 Hz)."""
+
+PX4_PARAM_FIELDS = {
+    "MPC_XY_VEL_P_ACC": "vel_p_xy",
+    "MPC_XY_VEL_I_ACC": "vel_i_xy",
+    "MPC_XY_VEL_D_ACC": "vel_d_xy",
+    "MPC_Z_VEL_P_ACC": "vel_p_z",
+    "MPC_Z_VEL_I_ACC": "vel_i_z",
+    "MPC_Z_VEL_D_ACC": "vel_d_z",
+    "MPC_TILTMAX_AIR": "tilt_max_deg",
+    "MPC_XY_VEL_MAX": "max_speed_xy",
+    "MPC_Z_VEL_MAX_UP": "max_speed_up",
+    "MPC_Z_VEL_MAX_DN": "max_speed_down",
+    "MPC_ACC_HOR": "max_accel_xy",
+    "MPC_ACC_UP_MAX": "max_accel_up",
+    "MPC_ACC_DOWN_MAX": "max_accel_down",
+}
+"""PX4 parameters that are fields of :class:`DynamicsParams` (``DynamicsParams.with_px4_params``)."""
 
 
 @dataclass(frozen=True)
 class DynamicsParams:
-    """Limits and lag of the simulated velocity loop; defaults are PX4 v1.15+ multicopter defaults."""
+    """PX4's velocity loop and the airframe it flies. PX4 fields have PX4's names (see ``PX4_PARAM_FIELDS``)
+    and PX4 main's multicopter defaults; the airframe fields are fitted to PX4's SIH quadrotor."""
 
-    velocity_tau_s: float = 0.3
-    """Time constant of the first-order lag from velocity setpoint to velocity."""
+    vel_p_xy: float = 1.8  # MPC_XY_VEL_P_ACC
+    vel_i_xy: float = 0.4  # MPC_XY_VEL_I_ACC
+    vel_d_xy: float = 0.2  # MPC_XY_VEL_D_ACC
+    vel_p_z: float = 4.0  # MPC_Z_VEL_P_ACC
+    vel_i_z: float = 2.0  # MPC_Z_VEL_I_ACC
+    vel_d_z: float = 0.0  # MPC_Z_VEL_D_ACC
+    tilt_max_deg: float = 45.0  # MPC_TILTMAX_AIR
+    drag_xy: float = 0.91
+    """Airframe: linear drag per unit mass (1/s) horizontally (SIH_KDV/SIH_MASS, fitted)."""
+    drag_z: float = 1.3
+    """Airframe: linear drag per unit mass (1/s) vertically (fitted)."""
+    attitude_tau_s: float = 0.17
+    """Time constant of the attitude loop reaching a horizontal acceleration setpoint (fitted)."""
+    thrust_tau_s: float = 0.01
+    """Time constant of the collective thrust reaching a vertical acceleration setpoint (fitted)."""
+    setpoint_delay_s: float = 0.06
+    """Delay from a setpoint being sent to PX4 acting on it, estimator and link included (fitted)."""
     max_speed_xy: float = 12.0  # MPC_XY_VEL_MAX
     max_speed_up: float = 3.0  # MPC_Z_VEL_MAX_UP
     max_speed_down: float = 1.5  # MPC_Z_VEL_MAX_DN
-    max_accel_xy: float = 3.0  # MPC_ACC_HOR
+    max_accel_xy: float = 3.0  # MPC_ACC_HOR (auto modes: braking into a hold)
     max_accel_up: float = 4.0  # MPC_ACC_UP_MAX
     max_accel_down: float = 3.0  # MPC_ACC_DOWN_MAX
     position_noise_std_m: float = 0.0
@@ -40,7 +103,10 @@ class DynamicsParams:
 
     def __post_init__(self) -> None:
         for name in (
-            "velocity_tau_s",
+            "vel_p_xy",
+            "vel_p_z",
+            "attitude_tau_s",
+            "thrust_tau_s",
             "max_speed_xy",
             "max_speed_up",
             "max_speed_down",
@@ -51,10 +117,44 @@ class DynamicsParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"DynamicsParams.{name} must be a finite number > 0, got {value!r}")
-        for name in ("position_noise_std_m", "velocity_noise_std_mps"):
+        for name in (
+            "vel_i_xy",
+            "vel_d_xy",
+            "vel_i_z",
+            "vel_d_z",
+            "drag_xy",
+            "drag_z",
+            "setpoint_delay_s",
+            "position_noise_std_m",
+            "velocity_noise_std_mps",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"DynamicsParams.{name} must be a finite number >= 0, got {value!r}")
+        if not (np.isfinite(self.tilt_max_deg) and 0 < self.tilt_max_deg < 90):
+            raise ConfigError(f"DynamicsParams.tilt_max_deg must be between 0 and 90 degrees, got {self.tilt_max_deg!r}")
+
+    def with_px4_params(self, params: Mapping[str, float]) -> DynamicsParams:
+        """A copy with the fields named by PX4 parameters (``PX4_PARAM_FIELDS``) set; others are ignored."""
+        changes = {PX4_PARAM_FIELDS[name]: float(value) for name, value in params.items() if name in PX4_PARAM_FIELDS}
+        return replace(self, **changes)
+
+    @property
+    def vel_p(self) -> np.ndarray:
+        """(3,) velocity P gains (north, east, down)."""
+        return np.array([self.vel_p_xy, self.vel_p_xy, self.vel_p_z])
+
+    @property
+    def vel_i(self) -> np.ndarray:
+        return np.array([self.vel_i_xy, self.vel_i_xy, self.vel_i_z])
+
+    @property
+    def vel_d(self) -> np.ndarray:
+        return np.array([self.vel_d_xy, self.vel_d_xy, self.vel_d_z])
+
+    @property
+    def drag(self) -> np.ndarray:
+        return np.array([self.drag_xy, self.drag_xy, self.drag_z])
 
 
 @dataclass(frozen=True)
@@ -81,7 +181,7 @@ class PointMassDynamics:
     """State and step of N simulated vehicles. All vehicles step together from one snapshot.
 
     ``step(velocity_setpoint, dt)`` advances every vehicle by ``dt``; ``measure()`` returns noisy position and
-    velocity samples. A vehicle on the ground (``z >= ground_z``) is not moved by wind and cannot sink below it.
+    velocity samples. PX4's velocity loop and the airframe are described in the module docstring. A vehicle on the ground (``z >= ground_z``) is not moved by wind and cannot sink below it.
     """
 
     position: np.ndarray
@@ -94,6 +194,14 @@ class PointMassDynamics:
     """Current value of the gust process, (N, 3)."""
     extra_disturbance: np.ndarray = field(init=False)
     """Injected disturbance velocity (fault injection: a gust event), (N, 3); added to the wind."""
+    integral: np.ndarray = field(init=False)
+    """PX4's velocity-loop integral (an acceleration, m/s^2), (N, 3)."""
+    acceleration: np.ndarray = field(init=False)
+    """The acceleration the attitude loop produces now (before drag), (N, 3)."""
+    _accel_filtered: np.ndarray = field(init=False, repr=False)
+    _pending: deque[tuple[float, np.ndarray]] = field(init=False, repr=False)
+    _time: float = field(init=False, repr=False, default=0.0)
+    _acting: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.position = np.array(self.position, dtype=float, copy=True)
@@ -105,6 +213,11 @@ class PointMassDynamics:
         self.ground_z = np.maximum(self.position[:, 2], 0.0)
         self.gust = np.zeros((n, 3))
         self.extra_disturbance = np.zeros((n, 3))
+        self.integral = np.zeros((n, 3))
+        self.acceleration = np.zeros((n, 3))
+        self._accel_filtered = np.zeros((n, 3))
+        self._pending = deque()
+        self._acting = np.zeros((n, 3))
 
     @property
     def n(self) -> int:
@@ -134,30 +247,58 @@ class PointMassDynamics:
         """Advance all vehicles by ``dt`` seconds under the given NED velocity setpoints, (N, 3)."""
         if not dt > 0:
             raise ConfigError(f"dt must be > 0, got {dt!r}")
-        p = self.params
         shape = np.shape(velocity_setpoint)
         if shape != (self.n, 3):
             raise ConfigError(f"velocity_setpoint must have shape ({self.n}, 3), got {shape}")
-        target = self.limit_setpoint(velocity_setpoint)
-        # Exact discretisation of the first-order lag, then the acceleration limit on the change.
-        lagged = target + (self.velocity - target) * np.exp(-dt / p.velocity_tau_s)
-        dv = lagged - self.velocity
-        dv_h = np.hypot(dv[:, 0], dv[:, 1])
-        max_dv_h = p.max_accel_xy * dt
-        dv[:, :2] *= np.minimum(1.0, max_dv_h / np.maximum(dv_h, 1e-12))[:, None]
-        # NED: a negative dv_z is an upward acceleration.
-        dv[:, 2] = np.clip(dv[:, 2], -p.max_accel_up * dt, p.max_accel_down * dt)
-        self.velocity = self.velocity + dv
-
+        self._pending.append((self._time, self.limit_setpoint(velocity_setpoint)))
         self._step_gusts(dt)
+        substeps = max(1, int(np.ceil(dt / _SUBSTEP_S - 1e-9)))
+        h = dt / substeps
+        for k in range(substeps):
+            self._substep(self._acting_setpoint(self._time + k * h), h)
+        self._time += dt
+
+    def _acting_setpoint(self, now: float) -> np.ndarray:
+        """The setpoint PX4 acts on at ``now``: the newest one sent at least ``setpoint_delay_s`` before."""
+        due = now - self.params.setpoint_delay_s + 1e-9
+        while self._pending and self._pending[0][0] <= due:
+            self._acting = self._pending.popleft()[1]
+        return self._acting
+
+    def _substep(self, target: np.ndarray, h: float) -> None:
+        p = self.params
+        gain_p = p.vel_p
+        error = target - self.velocity
+        accel_sp = gain_p * error + self.integral - p.vel_d * self._accel_filtered
+        # Tilt limit on the horizontal acceleration, with PX4's tracking anti-windup of the integral.
+        a_max = GRAVITY * np.tan(np.radians(p.tilt_max_deg))
+        horizontal = np.hypot(accel_sp[:, 0], accel_sp[:, 1])
+        scale = np.minimum(1.0, a_max / np.maximum(horizontal, 1e-12))
+        produced = accel_sp.copy()
+        produced[:, :2] *= scale[:, None]
+        error[:, :2] -= (2.0 / gain_p[0]) * (accel_sp[:, :2] - produced[:, :2])
+        self.integral += p.vel_i * error * h
+        np.clip(self.integral[:, 2], -GRAVITY, GRAVITY, out=self.integral[:, 2])
+        lag = -np.expm1(-h / np.array([p.attitude_tau_s, p.attitude_tau_s, p.thrust_tau_s]))
+        self.acceleration += (produced - self.acceleration) * lag
+        before = self.velocity
+        self.velocity = before + (self.acceleration - p.drag * before) * h
+        # PX4's D term acts on the measured acceleration, low-passed (MPC_VELD_LP, 5 Hz).
+        self._accel_filtered += ((self.velocity - before) / h - self._accel_filtered) * -np.expm1(
+            -h * 2.0 * np.pi * 5.0
+        )
+
         airborne = ~self.on_ground
         drift = self.disturbance() * airborne[:, None]
-        self.position = self.position + (self.velocity + drift) * dt
+        self.position = self.position + (self.velocity + drift) * h
 
-        # The ground stops a descent; a vehicle resting on it does not slide.
+        # The ground stops a descent; a vehicle resting on it does not slide, and PX4 resets its loop there.
         below = self.position[:, 2] >= self.ground_z
         self.position[below, 2] = self.ground_z[below]
-        self.velocity[below] = 0.0
+        resting = below & (target[:, 2] >= 0.0)
+        for state in (self.velocity, self.integral, self.acceleration, self._accel_filtered):
+            state[resting] = 0.0
+        self.velocity[below, 2] = np.minimum(self.velocity[below, 2], 0.0)
 
     def _step_gusts(self, dt: float) -> None:
         std = self.wind.gust_std

@@ -1,8 +1,9 @@
 """The formation control law of one tick: position controller + repulsion + limit (eq. 19, then eq. 16).
 
-    v_pos     = controller.step(desired, measured)          ADRC (or P / PID) per axis
     v_rep     = repulsion_velocity(measured, ...)            eq. 17-18
-    command   = clip(v_pos + v_rep, -u_max, u_max)           eq. 19, then the limit of eq. 16
+    v_pos     = controller.step(desired, measured, v_rep)    ADRC (or P / PID) per axis, limited (eq. 16),
+                                                             plus v_rep (eq. 19)
+    command   = clip(v_pos, -u_max, u_max)                   the limit of eq. 16 on the sum
     controller.commit(command)                               the ESO learns what was actually applied
 
 Committing the final command matters for ADRC: its observer then attributes the repulsion to the input, not
@@ -43,7 +44,9 @@ class Controller(Protocol):
 
     def reset(self, measured: np.ndarray, reference: np.ndarray | None = None) -> None: ...
 
-    def step(self, reference: np.ndarray, measured: np.ndarray) -> np.ndarray: ...
+    def step(
+        self, reference: np.ndarray, measured: np.ndarray, extra: np.ndarray | None = None
+    ) -> np.ndarray: ...
 
     def commit(self, applied: np.ndarray) -> None: ...
 
@@ -117,9 +120,12 @@ class FormationLaw:
             mask = np.asarray(active, dtype=bool)
             if mask.shape != (n,):
                 raise ConfigError(f"active must have shape ({n},), got {mask.shape}")
-        v_pos = self.controller.step(desired, measured)
         v_rep = repulsion_velocity(measured, self.repulsion, mask)
-        command = np.clip(v_pos + v_rep, -self.u_max, self.u_max)
+        # The controller adds the repulsion itself, after its own limit: a controller that shapes its command
+        # for PX4's velocity loop shapes the repulsion too, so a vehicle dodges as promptly as it tracks.
+        total = self.controller.step(desired, measured, v_rep)
+        v_pos = total - v_rep
+        command = np.clip(total, -self.u_max, self.u_max)
         if self.repulsion.enabled and self.repulsion.approach_filter:
             command = remove_approach(measured, command, self.repulsion.safe_distance_m)
         if mask is not None:

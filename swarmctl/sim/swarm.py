@@ -16,7 +16,7 @@ import random
 import socket
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import TracebackType
 from typing import Self
 
@@ -191,7 +191,8 @@ class SimSwarm:
         p = {"MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5, **cfg.params}
         self.dynamics = PointMassDynamics(
             position=np.zeros((cfg.n, 3)),
-            params=DynamicsParams(
+            params=replace(
+                DynamicsParams().with_px4_params(cfg.params),
                 max_speed_xy=max(p["MPC_XY_VEL_MAX"], 12.0),
                 max_speed_up=max(p["MPC_Z_VEL_MAX_UP"], 3.0),
                 max_speed_down=max(p["MPC_Z_VEL_MAX_DN"], 10.0),  # room for a vehicle falling after a kill

@@ -173,7 +173,7 @@ def test_control_gain_b_divides_and_limit_clips_per_axis() -> None:
 
 def test_modelled_lag_feeds_the_eso_the_lagged_command() -> None:
     lag = 0.3
-    ctl = AdrcController(_params(velocity_lag_s=lag), dt=0.05, n=1)
+    ctl = AdrcController(_params(velocity_lag_s=lag, px4_model=False), dt=0.05, n=1)
     ctl.reset(np.zeros((1, 3)))
     ctl.commit(np.array([[1.0, 0.0, 0.0]]))
     ctl.step(np.zeros((1, 3)), np.array([[0.2, 0.0, 0.0]]))
@@ -182,15 +182,29 @@ def test_modelled_lag_feeds_the_eso_the_lagged_command() -> None:
 
 
 def test_first_command_after_reset_has_no_bump() -> None:
-    p = AdrcParams()
+    p = AdrcParams(px4_model=False)
     ctl = AdrcController(p, dt=0.05, n=2)
     here = np.array([[3.0, -4.0, -10.0], [0.0, 0.0, -5.0]])
     ctl.reset(here)
     assert_allclose(ctl.step(here, here), 0.0, atol=1e-15)
     ctl.reset(here)
     u = ctl.step(here + np.array([100.0, -100.0, 50.0]), here)
-    # v1 = z1 = y, so the error is zero; only the TD's first acceleration shows: |u| = r*(dt + lag) = 0.7 m/s.
+    # v1 = z1 = y, so the error is zero; only the TD's first acceleration shows: |u| = r*(dt + lag).
     assert np.abs(u).max() == pytest.approx(2.0 * (0.05 + 0.3), rel=1e-12)
+
+
+def test_first_command_with_the_px4_model_is_the_inverted_td_acceleration() -> None:
+    p = AdrcParams(delay_s=0.0)
+    ctl = AdrcController(p, dt=0.05, n=1)
+    here = np.array([[3.0, -4.0, -10.0]])
+    ctl.reset(here)
+    assert_allclose(ctl.step(here, here), 0.0, atol=1e-15)
+    ctl.reset(here)
+    u = ctl.step(here + np.array([100.0, 0.0, 0.0]), here)
+    # From rest the model's velocity must rise at wanted/lag, PX4 gives vel_p*(u - w): u = r*(dt+lag)/(lag*P).
+    lag = 0.3
+    assert u[0, 0] == pytest.approx(2.0 * (0.05 + lag) / (lag * 1.8), rel=1e-9)
+    assert_allclose(u[0, 1:], 0.0, atol=1e-15)
 
 
 @settings(max_examples=50, deadline=None)

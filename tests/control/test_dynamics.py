@@ -14,23 +14,54 @@ from swarmctl.errors import ConfigError
 AIR = np.array([[0.0, 0.0, -10.0]])
 
 
-def test_first_order_lag_exact_below_the_acceleration_limit() -> None:
-    dyn = PointMassDynamics(AIR)
-    dyn.step(np.array([[0.5, 0.0, 0.0]]), 0.05)
-    v = 0.5 * (1.0 - math.exp(-0.05 / 0.3))  # 0.0768 m/s, below 3 m/s^2 * 0.05 s = 0.15 m/s
-    assert_allclose(dyn.velocity, [[v, 0.0, 0.0]], rtol=1e-12)
-    assert_allclose(dyn.position, [[v * 0.05, 0.0, -10.0]], rtol=1e-12)
-    for _ in range(200):
-        dyn.step(np.array([[0.5, 0.0, 0.0]]), 0.05)
-    assert_allclose(dyn.velocity, [[0.5, 0.0, 0.0]], rtol=1e-9)
+def _step_response(params: DynamicsParams, setpoint: tuple[float, float, float], seconds: float) -> np.ndarray:
+    dyn = PointMassDynamics(AIR, params=params)
+    out = []
+    for _ in range(round(seconds / 0.01)):
+        dyn.step(np.array([setpoint]), 0.01)
+        out.append(dyn.velocity[0].copy())
+    return np.array(out)
 
 
-def test_acceleration_limits_horizontal_norm_up_and_down() -> None:
-    dyn = PointMassDynamics(np.repeat(AIR, 2, axis=0))
-    dyn.step(np.array([[6.0, 8.0, -3.0], [0.0, 0.0, 1.5]]), 0.05)
-    # horizontal: |dv| limited to 3 m/s^2 * 0.05 = 0.15 along (0.6, 0.8); up 4*0.05 = 0.2; down 3*0.05 = 0.15
-    assert_allclose(dyn.velocity[0], [0.09, 0.12, -0.2], rtol=1e-12)
-    assert_allclose(dyn.velocity[1], [0.0, 0.0, 0.15], rtol=1e-12)
+def test_proportional_part_alone_holds_p_over_p_plus_drag_of_the_setpoint() -> None:
+    # Without PX4's integral the velocity loop settles where P*(sp - v) = drag*v.
+    params = DynamicsParams(vel_i_xy=0.0, vel_i_z=0.0, setpoint_delay_s=0.0)
+    v = _step_response(params, (1.0, 0.0, -1.0), 20.0)[-1]
+    assert v[0] == pytest.approx(1.8 / (1.8 + 0.91), rel=1e-3)
+    assert v[2] == pytest.approx(-4.0 / (4.0 + 1.3), rel=1e-3)
+
+
+def test_step_response_like_px4s_recording() -> None:
+    # PX4 SITL (recorded): 3 m/s north gives 1.96 m/s after 1 s and 2.49 m/s after 3.9 s; 1 m/s up reaches
+    # 63 % in 0.33 s. The integral closes the rest: after 30 s the setpoint is reached.
+    v = _step_response(DynamicsParams(), (3.0, 0.0, -1.0), 30.0)
+    t = np.arange(1, len(v) + 1) * 0.01
+    assert v[99, 0] == pytest.approx(1.96, abs=0.1)
+    assert v[389, 0] == pytest.approx(2.49, abs=0.1)
+    assert t[np.argmax(-v[:, 2] >= 0.63)] == pytest.approx(0.33, abs=0.1)
+    assert_allclose(v[-1], [3.0, 0.0, -1.0], atol=0.03)
+
+
+def test_setpoint_acts_only_after_the_delay() -> None:
+    dyn = PointMassDynamics(AIR, params=DynamicsParams(setpoint_delay_s=0.06))
+    dyn.step(np.array([[2.0, 0.0, 0.0]]), 0.05)
+    assert_array_equal(dyn.velocity, 0.0)
+    dyn.step(np.array([[2.0, 0.0, 0.0]]), 0.05)
+    assert dyn.velocity[0, 0] > 0.0
+
+
+def test_tilt_limits_the_horizontal_acceleration() -> None:
+    params = DynamicsParams(setpoint_delay_s=0.0, max_speed_xy=50.0)
+    dyn = PointMassDynamics(AIR, params=params)
+    for _ in range(100):
+        dyn.step(np.array([[40.0, 30.0, 0.0]]), 0.01)
+        assert np.hypot(*dyn.acceleration[0, :2]) <= 9.80665 * math.tan(math.radians(45.0)) + 1e-9
+
+
+def test_px4_parameter_names_set_the_model() -> None:
+    params = DynamicsParams().with_px4_params({"MPC_XY_VEL_P_ACC": 2.5, "MPC_TILTMAX_AIR": 30, "NAV_DLL_ACT": 0})
+    assert params.vel_p_xy == 2.5 and params.tilt_max_deg == 30.0
+    assert params.vel_i_xy == DynamicsParams().vel_i_xy
 
 
 def test_setpoint_limits_like_px4() -> None:
@@ -85,7 +116,8 @@ def test_measurement_noise_is_seeded_and_scaled() -> None:
 @pytest.mark.parametrize(
     ("factory", "match"),
     [
-        (lambda: DynamicsParams(velocity_tau_s=0.0), "velocity_tau_s"),
+        (lambda: DynamicsParams(attitude_tau_s=0.0), "attitude_tau_s"),
+        (lambda: DynamicsParams(tilt_max_deg=90.0), "tilt_max_deg"),
         (lambda: DynamicsParams(position_noise_std_m=-1.0), "position_noise_std_m"),
         (lambda: WindParams(mean=(1.0, 0.0)), "mean"),
         (lambda: WindParams(gust_tau_s=0.0), "gust_tau_s"),
