@@ -2,7 +2,7 @@
 """Start, stop and list N headless PX4 SITL quadrotors from your own PX4-Autopilot build, for ``swarmctl fly``.
 
     python sitl/px4_sitl.py start --vehicles 4 --px4-dir ~/PX4-Autopilot [--home LAT,LON,ALT] [--spacing 10]
-                                  [--param NAME=VALUE ...] [--gazebo] [--run-dir DIR]
+                                  [--layout grid|row|column] [--param NAME=VALUE ...] [--gazebo] [--run-dir DIR]
     python sitl/px4_sitl.py status [--run-dir DIR]
     python sitl/px4_sitl.py stop   [--run-dir DIR] [--timeout 10]
 
@@ -141,6 +141,27 @@ def grid_offsets(count: int, spacing_m: float) -> list[tuple[float, float]]:
     return [((k % side) * spacing_m, (k // side) * spacing_m) for k in range(count)]
 
 
+MISSION_LAYOUTS = ("grid", "row", "column")
+
+
+def mission_offsets(count: int, layout: str, spacing_m: float) -> list[tuple[float, float]]:
+    """North/east spawn offsets as a mission's ``spawn`` places the mock swarm: centred on --home, a grid's
+    rows going south and its columns east, ``row`` a line east, ``column`` a line south (swarmctl's
+    ``vehicles.mock.spawn_positions``). Fly the mission with ``origin`` = --home to start where the mock does."""
+    if layout not in MISSION_LAYOUTS:
+        raise LauncherError(f"--layout must be one of {', '.join(MISSION_LAYOUTS)}, got {layout!r}")
+    if layout == "row":
+        cells = [(0, k) for k in range(count)]
+    elif layout == "column":
+        cells = [(k, 0) for k in range(count)]
+    else:
+        cols = math.ceil(math.sqrt(count))
+        cells = [(k // cols, k % cols) for k in range(count)]
+    mean_r = sum(r for r, _ in cells) / count
+    mean_c = sum(c for _, c in cells) / count
+    return [(-(r - mean_r) * spacing_m, (c - mean_c) * spacing_m) for r, c in cells]
+
+
 def offset_home(
     home: tuple[float, float, float], north_m: float, east_m: float
 ) -> tuple[float, float, float]:
@@ -169,6 +190,7 @@ def plan_instances(
     spacing_m: float = 10.0,
     params: Mapping[str, str] | None = None,
     gazebo: bool = False,
+    layout: str | None = None,
 ) -> list[InstancePlan]:
     """The commands that start ``count`` instances; raises LauncherError for what cannot work."""
     if not 1 <= count <= MAX_INSTANCES:
@@ -181,7 +203,8 @@ def plan_instances(
     binary, etc_dir = px4_paths(px4_dir)
     merged = {**FORMATION_DEFAULTS, **(params or {})}
     plans = []
-    for k, (north, east) in enumerate(grid_offsets(count, spacing_m)):
+    offsets = grid_offsets(count, spacing_m) if layout is None else mission_offsets(count, layout, spacing_m)
+    for k, (north, east) in enumerate(offsets):
         spawn = offset_home(home, north, east)
         env = {f"PX4_PARAM_{name}": value for name, value in merged.items()}
         if gazebo:
@@ -419,6 +442,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--spacing", type=float, default=10.0, help="grid spacing of the spawn points, metres"
     )
     start_cmd.add_argument(
+        "--layout",
+        choices=MISSION_LAYOUTS,
+        help="spawn like a mission's spawn.layout (centred on --home; with --spacing = spawn.spacing_m)",
+    )
+    start_cmd.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="extra PX4 parameter (repeatable)"
     )
     start_cmd.add_argument("--gazebo", action="store_true", help="Gazebo gz_x500 instead of headless SIH")
@@ -450,6 +478,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 run_dir,
                 home=parse_home(args.home),
                 spacing_m=args.spacing,
+                layout=args.layout,
                 params=parse_params(args.param),
                 gazebo=args.gazebo,
             )

@@ -269,6 +269,7 @@ class Mission:
     settle_dwell_s: float
     wind: WindParams
     position_noise_std_m: float
+    estimator_drift_mps: float
     spawn_layout: str
     spawn_spacing_m: float
     seed: int
@@ -716,7 +717,7 @@ class _MissionParser:
         )
         settle_tolerance_m, settle_dwell_s = self._settle(get("settle"))
         wind = self._wind(get("wind"))
-        position_noise_std_m = self._noise(get("noise"))
+        position_noise_std_m, estimator_drift_mps = self._noise(get("noise"))
         spawn_layout, spawn_spacing_m = self._spawn(
             get("spawn"), collision_distance_m, get("collision_distance_m")
         )
@@ -743,6 +744,7 @@ class _MissionParser:
             settle_dwell_s=settle_dwell_s,
             wind=wind,
             position_noise_std_m=position_noise_std_m,
+            estimator_drift_mps=estimator_drift_mps,
             spawn_layout=spawn_layout,
             spawn_spacing_m=spawn_spacing_m,
             seed=seed,
@@ -931,13 +933,22 @@ class _MissionParser:
             "WindParams",
         )
 
-    def _noise(self, node: yaml.Node | None) -> float:
+    def _noise(self, node: yaml.Node | None) -> tuple[float, float]:
         if node is None:
-            return 0.0
-        m = self.r.mapping(node, "noise", ("position_std_m",), what="{position_std_m: m}")
-        if "position_std_m" not in m:
-            return 0.0
-        return self.r.number(m["position_std_m"].value, "noise.position_std_m", _Range(0.0, 10.0))
+            return 0.0, 0.0
+        m = self.r.mapping(
+            node,
+            "noise",
+            ("position_std_m", "estimator_drift_mps"),
+            what="{position_std_m: m, estimator_drift_mps: m/s}",
+        )
+        position = 0.0
+        drift = 0.0
+        if "position_std_m" in m:
+            position = self.r.number(m["position_std_m"].value, "noise.position_std_m", _Range(0.0, 10.0))
+        if "estimator_drift_mps" in m:
+            drift = self.r.number(m["estimator_drift_mps"].value, "noise.estimator_drift_mps", _Range(0.0, 2.0))
+        return position, drift
 
     def _spawn(
         self, node: yaml.Node | None, collision_distance_m: float, collision_node: yaml.Node | None

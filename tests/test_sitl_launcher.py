@@ -257,3 +257,23 @@ def test_cli_start_status_stop(px4_dir: Path, tmp_path: Path, capsys: pytest.Cap
         == 2
     )
     assert "1..10" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("layout", ["grid", "row", "column"])
+def test_mission_layout_spawns_where_the_mock_does(layout: str) -> None:
+    from swarmctl.vehicles.mock import spawn_positions
+
+    offsets = px4_sitl.mission_offsets(5, layout, 3.0)
+    expected = spawn_positions(5, layout, 3.0)[:, :2]
+    assert [coordinate for pair in offsets for coordinate in pair] == pytest.approx(expected.ravel(), abs=1e-12)
+
+
+def test_mission_layout_places_instances_around_home(tmp_path: Path) -> None:
+    fake = tmp_path / "PX4-Autopilot"
+    (fake / "build" / "px4_sitl_default" / "bin").mkdir(parents=True)
+    (fake / "build" / "px4_sitl_default" / "etc").mkdir()
+    (fake / "build" / "px4_sitl_default" / "bin" / "px4").write_text("")
+    plans = px4_sitl.plan_instances(4, fake, tmp_path / "run", spacing_m=3.0, layout="row")
+    assert [p.offset_ne_m for p in plans] == [(0.0, -4.5), (0.0, -1.5), (0.0, 1.5), (0.0, 4.5)]
+    with pytest.raises(px4_sitl.LauncherError, match="--layout"):
+        px4_sitl.mission_offsets(4, "ring", 3.0)

@@ -14,48 +14,71 @@ The ESO is fed the command that was actually applied (after repulsion was added 
 override applied), through :meth:`AdrcController.commit`. Fed with the ADRC's own output instead, the observer
 would read the repulsion as a disturbance and cancel it.
 
-Where the paper is silent: a PX4 vehicle in velocity offboard does not fly its setpoint at once; it follows
-it with a first-order lag (time constant ~0.3 s). Left inside ``f``, that lag makes the observer fight the
-vehicle's own velocity loop (steps of a few metres then overshoot by 15-30 % whatever the gains). So the ESO
-models it: its input is the applied command passed through a first-order lag of ``velocity_lag_s`` (the
-velocity the vehicle is expected to fly), and the NLSEF adds the matching feed-forward ``velocity_lag_s * fh``
-(the TD's acceleration), so that the vehicle's velocity, not only the command, follows ``v2``. With
-``velocity_lag_s = 0`` the controller is exactly the paper's.
+Where the paper is silent: a PX4 vehicle in velocity offboard does not fly its setpoint at once. PX4's velocity
+loop is a PID (MPC_XY_VEL_P/I/D_ACC) against the airframe's drag: a fast part reaches about two thirds of a
+setpoint within a second, and the integral closes the rest over seconds (see
+:mod:`swarmctl.control.dynamics`, fitted to PX4's recorded step response). Left inside ``f``, that loop makes
+the observer fight PX4's own integrator: on real PX4 SITL the paper's structure with a 0.3 s lag model overshot
+0.7 m and never settled fig12. So, with ``px4_model`` (the default):
+
+- the ESO's plant is ``x' = f + b*w``, where ``w`` is the velocity :class:`Px4VelocityLoopModel` predicts from
+  the commands actually applied (PX4's PID, drag and attitude lag with the vehicle's gains);
+- the controller predicts over the setpoint's delay ``delay_s`` (a Smith predictor on that model);
+- the NLSEF asks for ``v2 + velocity_lag_s*fh + m*fal(...) - z2`` (the TD's rate with the feed-forward of a
+  first-order response of ``velocity_lag_s``), and the setpoint sent is the one that makes the modelled PX4
+  loop fly that velocity as the first-order response ``w' = (wanted - w)/velocity_lag_s``: it leaves out what
+  PX4's integral already gives and adds what drag takes;
+- the repulsion is added after it, as eq. 19 says, scaled by ``(vel_p + drag)/vel_p`` so that PX4's P term
+  flies it whole, and computed (by :class:`~swarmctl.control.law.FormationLaw`) at the positions
+  :meth:`AdrcController.predict` gives: where the vehicles will be once the command acts.
+
+With ``px4_model: false`` the vehicle is modelled as a first-order lag of ``velocity_lag_s`` (the ESO input is
+the command through that lag, plus the ``velocity_lag_s*fh`` feed-forward). With ``velocity_lag_s = 0`` the
+controller is exactly the paper's, whatever ``px4_model`` says.
 
 Discretisation (fixed step ``dt``, one :meth:`AdrcController.step` per sample ``k``), in Han's usual order:
 
-1. modelled velocity ``w += (1 - exp(-dt/velocity_lag_s)) * (u(k-1) - w)`` (``w = u(k-1)`` without lag);
+1. modelled velocity ``w``: the PX4 model stepped exactly (zero-order hold) with the command sent
+   ``round(delay_s/dt)`` samples ago; or ``w += (1 - exp(-dt/velocity_lag_s)) * (u(k-1) - w)``; or
+   ``w = u(k-1)`` (the paper);
 2. ESO, explicit Euler with the measurement ``y(k)``: ``e = z1 - y; z1 += dt*(z2 - beta1*e + b*w);
    z2 += -dt*beta2*e``;
 3. TD (eq. 15) with the reference ``v(k)``: ``fh = fhan(v1 - v, v2, r, h0); v1 += dt*v2; v2 += dt*fh``;
 4. NLSEF and limit from the updated states:
-   ``u(k) = limit((v2 + velocity_lag_s*fh + m*fal(v1 - z1, alpha, delta) - z2) / b)``.
+   ``u(k) = limit((v2 + velocity_lag_s*fh + m*fal(v1 - z1, alpha, delta) - z2) / b)``, then the PX4 inversion
+   (with ``z1`` and ``v1`` taken ahead over the delay) and the limit again.
 
 The observer's error dynamics are ``[[1 - dt*beta1, dt], [-dt*beta2, 1]]``, a double eigenvalue at
 ``1 - w0*dt``: the discrete ESO is stable only for ``0 < w0*dt < 2``; :meth:`AdrcParams.validate_for` checks
 the eigenvalues and rejects gains outside the unit circle.
 
-Defaults (:class:`AdrcParams`), tuned on :class:`~swarmctl.control.dynamics.PointMassDynamics` with its PX4
-defaults (velocity lag 0.3 s, 3 m/s^2 horizontal acceleration limit) at 10, 20 and 50 Hz: a 5 m horizontal
-step settles to 2 % in ~3 s with about 1 % overshoot (steps from 0.2 m to 50 m all stay under 2 %), a 2 m
-vertical step likewise, and a constant 1 m/s wind leaves no steady-state error. With the real lag anywhere
-between 0.15 s and 0.5 s the overshoot stays under 3 %.
+Defaults (:class:`AdrcParams`), tuned on :class:`~swarmctl.control.dynamics.PointMassDynamics` with PX4's
+default gains and the estimator drift of real PX4 SITL, at 20 Hz, and checked on real PX4 SITL (README,
+docs/results.md): a 5 m step settles to 0.3 m in ~3 s with about 0.1 m overshoot, the formation holds within
+about 0.05 m RMS against the estimator's 0.2 m/s drift, and a constant 1 m/s wind leaves no steady-state error.
 
-==============  =========  ===========================================================================
-parameter       default    why
-==============  =========  ===========================================================================
-r               2.0 m/s^2  TD acceleration: below PX4's MPC_ACC_HOR (3 m/s^2), so the vehicle can follow v1
-h0              0.1 s      TD filter step; >= dt at every rate from 10 Hz up (the paper's h0 > h)
-w0              5.0 rad/s  ESO bandwidth: rejects wind within ~1 s; w0*dt = 0.25 at 20 Hz, 0.1 at 50 Hz,
-                           far inside the stability bound w0*dt < 2, and little noise amplification
-b               1.0        a velocity setpoint moves the position at that velocity (eq. 1)
-m               1.0        NLSEF gain; in the linear zone the gain is m/delta**(1-alpha) = 1.8 1/s
-alpha           0.75       fal exponent: a higher gain for small errors, a lower one for large errors
-delta           0.1 m      fal linear zone, so the gain stays finite at zero error
-velocity_lag_s  0.3 s      the lag of PX4's velocity loop (DynamicsParams.velocity_tau_s); 0 = the paper
-u_max_xy        3.0 m/s    horizontal command limit
-u_max_z         1.0 m/s    vertical command limit (PX4 climbs and sinks slower than it flies)
-==============  =========  ===========================================================================
+==============  ================  ======================================================================
+parameter       default           why
+==============  ================  ======================================================================
+r               1.5 m/s^2         TD acceleration: slow enough for the repulsion to act on converging moves
+h0              0.1 s             TD filter step; >= dt at every rate from 10 Hz up (the paper's h0 > h)
+w0              10 rad/s          ESO bandwidth: follows PX4's estimator drift (0.2 m/s over seconds);
+                                  w0*dt = 0.5 at 20 Hz, 1.0 at 10 Hz, inside the bound w0*dt < 2
+b               1.0               a velocity setpoint moves the position at that velocity (eq. 1)
+m               1.5               NLSEF gain; in the linear zone the gain is m/delta**(1-alpha) = 2.7 1/s
+alpha           0.75              fal exponent: a higher gain for small errors, a lower one for large errors
+delta           0.1 m             fal linear zone, so the gain stays finite at zero error
+velocity_lag_s  0.2 s             the velocity response the command shapes PX4 to fly; 0 = the paper
+px4_model       true              model PX4's velocity loop (below); false: a first-order lag
+vel_p           1.8, 1.8, 4.0     PX4's MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC
+vel_i           0.4, 0.4, 2.0     PX4's MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC
+vel_d           0.2, 0.2, 0.0     PX4's MPC_XY_VEL_D_ACC, MPC_Z_VEL_D_ACC
+drag            0.91, 0.91, 1.3   the airframe's drag per unit mass, 1/s (fitted on PX4's SIH quadrotor)
+attitude_tau_s  0.17, 0.17, 0.01  attitude (thrust) lag from acceleration setpoint to acceleration (fitted)
+delay_s         0.1 s             setpoint-to-telemetry delay over MAVSDK (measured on real PX4 SITL)
+u_max_xy        3.0 m/s           horizontal command limit
+u_max_z         1.0 m/s           vertical command limit (PX4 climbs and sinks slower than it flies)
+==============  ================  ======================================================================
 """
 
 from __future__ import annotations
@@ -223,15 +246,15 @@ class AdrcParams:
     (``0 < alpha < 1``, ``delta > 0``, ...); :meth:`validate_for` checks what depends on the sample time.
     """
 
-    r: Gain = 2.0
+    r: Gain = 1.5
     """TD fast factor: the largest acceleration of ``v1`` (m/s^2)."""
     h0: Gain = 0.1
     """TD filter step (s); must be >= dt."""
-    w0: Gain = 5.0
+    w0: Gain = 10.0
     """ESO bandwidth (rad/s): beta1 = 2*w0, beta2 = w0**2."""
     b: Gain = 1.0
     """Control gain of the plant x' = f + b*u."""
-    m: Gain = 1.0
+    m: Gain = 1.5
     """NLSEF gain (1/s in the linear zone, scaled by delta**(alpha-1))."""
     alpha: Gain = 0.75
     """fal exponent, 0 < alpha < 1."""
@@ -241,7 +264,7 @@ class AdrcParams:
     """Command limit on the north and east axes (m/s)."""
     u_max_z: float = 1.0
     """Command limit on the down axis (m/s)."""
-    velocity_lag_s: Gain = 0.3
+    velocity_lag_s: Gain = 0.2
     """Time constant (s) of the velocity response the controller shapes and models; 0 = the paper exactly."""
     px4_model: bool = True
     """The observer models PX4's velocity PID and the airframe (``vel_*``, ``drag``, ``attitude_tau_s``) and
@@ -257,9 +280,10 @@ class AdrcParams:
     """The airframe's linear drag per unit mass (1/s); fitted on PX4's SIH quadrotor."""
     attitude_tau_s: Gain = (0.17, 0.17, 0.01)
     """Lag (s) from PX4's acceleration setpoint to the acceleration flown (attitude loop; thrust vertically)."""
-    delay_s: float = 0.06
-    """Delay (s) from a setpoint leaving to PX4 acting on it, rounded to whole ticks; the controller predicts
-    over it (a Smith predictor on the PX4 model)."""
+    delay_s: float = 0.1
+    """Delay (s) from a setpoint leaving to its effect showing in telemetry, rounded to whole ticks; the
+    controller predicts over it (a Smith predictor on the PX4 model). Measured on MAVSDK flights of real PX4
+    SITL at 20 Hz: 0.1 s (PX4 itself, from its own clock: 0.06 s)."""
 
     def __post_init__(self) -> None:
         owner = "AdrcParams"
@@ -388,6 +412,11 @@ class Px4VelocityLoopModel:
         """The state one step later with ``setpoint`` (N, 3) held."""
         return np.einsum("aij,naj->nai", self._phi, state) + self._gamma * setpoint[..., None]
 
+    @property
+    def plateau_gain(self) -> np.ndarray:
+        """(3,) what a setpoint needs to be multiplied by for PX4's P term alone to fly it against drag."""
+        return (self._p + self._drag) / self._p
+
     @staticmethod
     def velocity(state: np.ndarray) -> np.ndarray:
         return state[..., 0].copy()
@@ -477,8 +506,7 @@ class AdrcController:
         """One sample: update the ESO (with the last committed command) and the TD; the limited command.
 
         ``extra`` (N, 3), a velocity asked on top of the position control (the repulsion), is added after the
-        limit; on axes with the PX4 model it is shaped through the model like the position control's own, so
-        the vehicle flies it as promptly."""
+        limit (eq. 19); the law limits the sum."""
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
         if not self._initialised:
@@ -517,18 +545,34 @@ class AdrcController:
             error = self._v1 - ahead
         u0 = self._v2 + self._lag * fh + self._m * fal(error, self._alpha, self._delta)
         command = limit((u0 - self._z2) / self._b, self._u_max)
-        if extra is not None:
-            command = command + check_states(extra, self.n, "extra")
         if self._loop is not None:
             # The setpoint that makes PX4's loop fly the command as a first-order response of velocity_lag_s.
-            inverted = self._loop.setpoint_for(state, limit(command, self._u_max), self._lag)
+            inverted = self._loop.setpoint_for(state, command, self._lag)
             command = np.where(self._px4_axes, limit(inverted, self._u_max), command)
+        if extra is not None:
+            extra = check_states(extra, self.n, "extra")
+            if self._loop is not None:
+                # Eq. 19 adds the repulsion as it is; PX4's P term alone would fly only vel_p/(vel_p + drag) of
+                # it (0.66), so it is scaled up by the inverse. Shaped through the full inversion instead, its
+                # gain (about 3) made pairs under repulsion chatter between the limits on real PX4.
+                extra = np.where(self._px4_axes, extra * self._loop.plateau_gain, extra)
+            command = command + extra
         self._applied = command
         return command.copy()
 
     def commit(self, applied: np.ndarray) -> None:
         """Record the command actually sent; the ESO's next update uses it instead of ``step``'s output."""
         self._applied = check_states(applied, self.n, "applied").copy()
+
+    def predict(self, measured: np.ndarray) -> np.ndarray:
+        """(n, 3) where the vehicles will be once a command sent now has taken effect: ``measured`` moved on by
+        the observer's velocity (z2 + b*w) over the setpoint delay and ``velocity_lag_s``; ``measured`` itself
+        on the paper's axes."""
+        y = check_states(measured, self.n, "measured")
+        if self._loop is None or not self._initialised:
+            return y.copy()
+        horizon = np.where(self._px4_axes, self.dt * self._delay_ticks + self._lag, 0.0)
+        return y + horizon * (self._z2 + self._b * self._velocity)
 
     @property
     def disturbance(self) -> np.ndarray:

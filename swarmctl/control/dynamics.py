@@ -42,7 +42,7 @@ import numpy as np
 
 from swarmctl.errors import ConfigError
 
-__all__ = ["GRAVITY", "PX4_PARAM_FIELDS", "DynamicsParams", "PointMassDynamics", "WindParams"]
+__all__ = ["GRAVITY", "PX4_PARAM_FIELDS", "PX4_SITL_ESTIMATOR", "DynamicsParams", "PointMassDynamics", "WindParams"]
 
 
 GRAVITY = 9.80665
@@ -50,6 +50,10 @@ GRAVITY = 9.80665
 
 _SUBSTEP_S = 0.005
 """The velocity loop is integrated in steps of at most this (PX4's controller runs at 50-250 Hz)."""
+
+PX4_SITL_ESTIMATOR = {"estimator_drift_std_mps": 0.2, "estimator_drift_tau_s": 3.0}
+"""The velocity-estimate error of real PX4 SITL (SIH), measured from the recorded step response: its position
+moves away from the integral of its own reported velocity at about 0.2 m/s (std), correlated over seconds."""
 
 PX4_PARAM_FIELDS = {
     "MPC_XY_VEL_P_ACC": "vel_p_xy",
@@ -100,6 +104,12 @@ class DynamicsParams:
     position_noise_std_m: float = 0.0
     """Standard deviation of the position measurement noise (per axis)."""
     velocity_noise_std_mps: float = 0.0
+    estimator_drift_std_mps: float = 0.0
+    """Error of PX4's velocity estimate (stationary std per horizontal axis; vertical 0.75 of it): PX4 flies
+    its estimate, so the vehicle drifts by this much while reporting the velocity it was asked for. Real PX4
+    SITL (SIH) shows about 0.2 m/s with a correlation time of about 3 s (``PX4_SITL_ESTIMATOR``)."""
+    estimator_drift_tau_s: float = 3.0
+    """Correlation time of the estimator's velocity error (s)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -107,6 +117,7 @@ class DynamicsParams:
             "vel_p_z",
             "attitude_tau_s",
             "thrust_tau_s",
+            "estimator_drift_tau_s",
             "max_speed_xy",
             "max_speed_up",
             "max_speed_down",
@@ -125,6 +136,7 @@ class DynamicsParams:
             "drag_xy",
             "drag_z",
             "setpoint_delay_s",
+            "estimator_drift_std_mps",
             "position_noise_std_m",
             "velocity_noise_std_mps",
         ):
@@ -198,6 +210,8 @@ class PointMassDynamics:
     """PX4's velocity-loop integral (an acceleration, m/s^2), (N, 3)."""
     acceleration: np.ndarray = field(init=False)
     """The acceleration the attitude loop produces now (before drag), (N, 3)."""
+    estimator_drift: np.ndarray = field(init=False)
+    """The velocity each vehicle flies that its estimate does not show (N, 3)."""
     _accel_filtered: np.ndarray = field(init=False, repr=False)
     _pending: deque[tuple[float, np.ndarray]] = field(init=False, repr=False)
     _time: float = field(init=False, repr=False, default=0.0)
@@ -216,6 +230,7 @@ class PointMassDynamics:
         self.integral = np.zeros((n, 3))
         self.acceleration = np.zeros((n, 3))
         self._accel_filtered = np.zeros((n, 3))
+        self.estimator_drift = np.zeros((n, 3))
         self._pending = deque()
         self._acting = np.zeros((n, 3))
 
@@ -289,7 +304,7 @@ class PointMassDynamics:
         )
 
         airborne = ~self.on_ground
-        drift = self.disturbance() * airborne[:, None]
+        drift = (self.disturbance() + self.estimator_drift) * airborne[:, None]
         self.position = self.position + (self.velocity + drift) * h
 
         # The ground stops a descent; a vehicle resting on it does not slide, and PX4 resets its loop there.
@@ -301,6 +316,12 @@ class PointMassDynamics:
         self.velocity[below, 2] = np.minimum(self.velocity[below, 2], 0.0)
 
     def _step_gusts(self, dt: float) -> None:
+        drift_std = self.params.estimator_drift_std_mps
+        if drift_std > 0.0:
+            a = np.exp(-dt / self.params.estimator_drift_tau_s)
+            axis_std = drift_std * np.array([1.0, 1.0, 0.75])
+            noise = self.rng.standard_normal(self.estimator_drift.shape) * axis_std * np.sqrt(1.0 - a * a)
+            self.estimator_drift = self.estimator_drift * a + noise
         std = self.wind.gust_std
         if std == 0.0:
             return

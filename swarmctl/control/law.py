@@ -120,9 +120,12 @@ class FormationLaw:
             mask = np.asarray(active, dtype=bool)
             if mask.shape != (n,):
                 raise ConfigError(f"active must have shape ({n},), got {mask.shape}")
-        v_rep = repulsion_velocity(measured, self.repulsion, mask)
-        # The controller adds the repulsion itself, after its own limit: a controller that shapes its command
-        # for PX4's velocity loop shapes the repulsion too, so a vehicle dodges as promptly as it tracks.
+        # Eq. 17 on where the vehicles will be when this command acts (a controller that models PX4's delay and
+        # lag predicts it; the others, and the paper's ADRC, give the measured positions): on real PX4 the push
+        # computed from the measured positions came a delay late and pairs under repulsion swung into each other.
+        predict = getattr(self.controller, "predict", None)
+        v_rep = repulsion_velocity(measured if predict is None else predict(measured), self.repulsion, mask)
+        # The controller adds the repulsion after its own limit (eq. 19 on eq. 16), the law limits the sum.
         total = self.controller.step(desired, measured, v_rep)
         v_pos = total - v_rep
         command = np.clip(total, -self.u_max, self.u_max)

@@ -113,11 +113,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--home", default=",".join(map(str, DEFAULT_HOME)), help="LAT,LON,ALT of vehicle 1")
     parser.add_argument("--spacing", type=float, default=5.0, help="spawn spacing, metres")
     parser.add_argument(
-        "--layout", default="grid", help="spawn layout: grid (north first, like PX4 SITL), row (east) or column"
+        "--layout",
+        default="grid",
+        help="spawn layout: grid (north first, like PX4 SITL), row (east), column (south) or rows "
+        "(east first, rows going south: a mission's spawn grid)",
     )
     parser.add_argument("--speed-factor", type=float, default=1.0, help="simulated seconds per wall second")
     parser.add_argument("--wind", default="0,0,0", help="mean wind N,E,D in m/s")
     parser.add_argument("--gust-std", type=float, default=0.0, help="standard deviation of gusts, m/s")
+    parser.add_argument(
+        "--estimator-drift",
+        type=float,
+        default=0.0,
+        metavar="MPS",
+        help="std of each vehicle's velocity-estimate drift, m/s (real PX4 SITL: 0.2)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--boot-delay", type=float, default=1.5, help="seconds until ready to arm")
     parser.add_argument(
@@ -159,6 +169,7 @@ def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec]]:
         params=params,
         boot_delay_s=args.boot_delay,
         local_base_port=args.local_base_port,
+        estimator_drift_mps=args.estimator_drift,
     )
     faults = [parse_fault(text, config.n) for text in args.fault]
     return config, faults

@@ -57,6 +57,8 @@ class SimConfig:
     host: str = "127.0.0.1"
     position_noise_m: float = 0.0
     velocity_noise_mps: float = 0.0
+    estimator_drift_mps: float = 0.0
+    """Std of each vehicle's velocity-estimate drift, m/s (real PX4 SITL: about 0.2)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n, int) and 1 <= self.n <= 250):
@@ -77,6 +79,8 @@ class SimConfig:
                 raise ConfigError(f"{flag} must be a finite number > 0, got {value!r}")
         if self.layout not in SPAWN_LAYOUTS:
             raise ConfigError(f"--layout {self.layout!r} is not allowed; use one of {', '.join(SPAWN_LAYOUTS)}")
+        if not (math.isfinite(self.estimator_drift_mps) and 0 <= self.estimator_drift_mps <= 2):
+            raise ConfigError(f"--estimator-drift must be from 0 to 2 m/s, got {self.estimator_drift_mps!r}")
         if not (math.isfinite(self.boot_delay_s) and self.boot_delay_s >= 0):
             raise ConfigError(f"boot_delay_s must be >= 0, got {self.boot_delay_s!r}")
         if self.local_base_port is not None and not 0 <= self.local_base_port <= 65535 - self.n + 1:
@@ -92,14 +96,18 @@ class SimConfig:
         return base + index
 
 
-SPAWN_LAYOUTS = ("grid", "row", "column")
+SPAWN_LAYOUTS = ("grid", "row", "column", "rows")
 
 
 def spawn_offsets(n: int, spacing_m: float, layout: str = "grid") -> np.ndarray:
     """Spawn points (N, 3) in the first vehicle's local NED: by default a grid filled north first, like the
     recorded SITL (instance 1 north of 0, instance 2 east of 0, instance 3 north-east); ``row`` is a line to
-    the east, ``column`` a line to the south (behind the first vehicle)."""
+    the east, ``column`` a line to the south (behind the first vehicle); ``rows`` a grid filled east first with
+    its rows going south, as a mission's ``spawn: {layout: grid}`` places the mock swarm."""
     k = np.arange(n)
+    if layout == "rows":
+        cols = max(1, math.ceil(math.sqrt(n)))
+        return np.stack([-(k // cols) * spacing_m, (k % cols) * spacing_m, np.zeros(n)], axis=1).astype(float)
     if layout == "row":
         return np.stack([np.zeros(n), k * spacing_m, np.zeros(n)], axis=1).astype(float)
     if layout == "column":
@@ -164,6 +172,7 @@ class SimSwarm:
         local_base_port: int | None = 0,
         position_noise_m: float = 0.0,
         velocity_noise_mps: float = 0.0,
+        estimator_drift_mps: float = 0.0,
         config: SimConfig | None = None,
     ) -> None:
         self.config = config or SimConfig(
@@ -181,6 +190,7 @@ class SimSwarm:
             local_base_port=local_base_port,
             position_noise_m=position_noise_m,
             velocity_noise_mps=velocity_noise_mps,
+            estimator_drift_mps=estimator_drift_mps,
         )
         cfg = self.config
         self.clock = SimClock(cfg.speed_factor)
@@ -192,7 +202,7 @@ class SimSwarm:
         self.dynamics = PointMassDynamics(
             position=np.zeros((cfg.n, 3)),
             params=replace(
-                DynamicsParams().with_px4_params(cfg.params),
+                DynamicsParams(estimator_drift_std_mps=cfg.estimator_drift_mps).with_px4_params(cfg.params),
                 max_speed_xy=max(p["MPC_XY_VEL_MAX"], 12.0),
                 max_speed_up=max(p["MPC_Z_VEL_MAX_UP"], 3.0),
                 max_speed_down=max(p["MPC_Z_VEL_MAX_DN"], 10.0),  # room for a vehicle falling after a kill

@@ -444,7 +444,11 @@ class MockSwarm:
 def mock_swarm_for(mission: Any, settings: MockSettings | None = None) -> MockSwarm:
     """The mock swarm a mission asks for: its vehicle count, spawn layout, wind, noise and seed."""
     base = settings or MockSettings()
-    dynamics = replace(base.dynamics, position_noise_std_m=mission.position_noise_std_m)
+    dynamics = replace(
+        base.dynamics,
+        position_noise_std_m=mission.position_noise_std_m,
+        estimator_drift_std_mps=mission.estimator_drift_mps,
+    )
     settings = replace(base, dynamics=dynamics, wind=mission.wind)
     spawn = spawn_positions(mission.vehicles, mission.spawn_layout, mission.spawn_spacing_m)
     return MockSwarm(mission.vehicles, spawn=spawn, settings=settings, seed=mission.seed)

@@ -190,7 +190,7 @@ def test_first_command_after_reset_has_no_bump() -> None:
     ctl.reset(here)
     u = ctl.step(here + np.array([100.0, -100.0, 50.0]), here)
     # v1 = z1 = y, so the error is zero; only the TD's first acceleration shows: |u| = r*(dt + lag).
-    assert np.abs(u).max() == pytest.approx(2.0 * (0.05 + 0.3), rel=1e-12)
+    assert np.abs(u).max() == pytest.approx(p.r * (0.05 + p.velocity_lag_s), rel=1e-12)  # type: ignore[operator]
 
 
 def test_first_command_with_the_px4_model_is_the_inverted_td_acceleration() -> None:
@@ -202,8 +202,9 @@ def test_first_command_with_the_px4_model_is_the_inverted_td_acceleration() -> N
     ctl.reset(here)
     u = ctl.step(here + np.array([100.0, 0.0, 0.0]), here)
     # From rest the model's velocity must rise at wanted/lag, PX4 gives vel_p*(u - w): u = r*(dt+lag)/(lag*P).
-    lag = 0.3
-    assert u[0, 0] == pytest.approx(2.0 * (0.05 + lag) / (lag * 1.8), rel=1e-9)
+    lag, r = 0.2, 1.5
+    assert (p.velocity_lag_s, p.r) == (lag, r)
+    assert u[0, 0] == pytest.approx(r * (0.05 + lag) / (lag * 1.8), rel=1e-9)
     assert_allclose(u[0, 1:], 0.0, atol=1e-15)
 
 

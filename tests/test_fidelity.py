@@ -1,0 +1,42 @@
+"""The PX4 model against PX4's own recorded answer to velocity steps (real PX4 SITL, in ../shared)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from swarmctl.control.dynamics import DynamicsParams
+from swarmctl.errors import ConfigError
+from swarmctl.fidelity import DEFAULT_RECORDING, load_recording, main, phase_errors
+
+needs_recording = pytest.mark.skipif(
+    not DEFAULT_RECORDING.exists(),
+    reason=f"PX4's recorded step response is not beside the project ({DEFAULT_RECORDING})",
+)
+
+
+@needs_recording
+def test_model_replays_px4s_velocity_within_a_tenth_of_a_metre_per_second() -> None:
+    rows = {name: (v, p) for name, v, p in phase_errors(load_recording(DEFAULT_RECORDING), DynamicsParams())}
+    assert rows["all"][0] < 0.1
+    for step in ("n+1", "n+3", "n-3", "e+2", "up1", "down1", "chirp"):
+        assert rows[step][0] < 0.12, step
+
+
+@needs_recording
+def test_the_old_first_order_lag_would_not_pass() -> None:
+    # Without PX4's integral and with no drag the model is a quick lag that reaches every setpoint: the test
+    # above must be able to fail.
+    lag_like = DynamicsParams(vel_i_xy=0.0, vel_d_xy=0.0, drag_xy=0.0, attitude_tau_s=0.05, setpoint_delay_s=0.0)
+    rows = {name: v for name, v, _ in phase_errors(load_recording(DEFAULT_RECORDING), lag_like)}
+    assert rows["all"] > 0.1
+
+
+def test_a_file_that_is_not_a_recording_is_one_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,msg\n1,LPN\n")
+    with pytest.raises(ConfigError, match="not a velocity-step recording"):
+        load_recording(bad)
+    assert main([str(tmp_path / "missing.csv")]) == 2
+    assert "cannot read the recording" in capsys.readouterr().err
