@@ -475,7 +475,7 @@ class Fleet:
         active = self.safety.active
         measured = self.safety.obstacle_positions(t, positions)
         measured = np.where(np.isfinite(measured), measured, desired)
-        out = self.law.step(desired, measured, active)
+        out = self.law.compute(desired, measured, active)
         command = out.command
         fence = self.safety.policy.geofence
         if fence is not None:
@@ -490,6 +490,9 @@ class Fleet:
             self.stats.stalls += 1
             command = np.zeros_like(command)
             self._incident(t, "loop_stall", list(range(len(self.names))), "zero velocity sent")
+        # The observer learns what is really sent (after the fence, the zeroing of bad commands and stalls):
+        # fed the law's own command, it would take every clamp for a disturbance and wind up to the limit.
+        self.law.commit(command)
         self._commands = command
         self.last_command = command
         for event in self._command_ready:

@@ -312,7 +312,7 @@ def run_with_law(monkeypatch, tmp_path, corrupt):
     """Fly fig09 with the control law's output corrupted by ``corrupt(t, out)`` from t = 12 s on."""
     from swarmctl.control import law as law_module
 
-    original_step = law_module.FormationLaw.step
+    original_step = law_module.FormationLaw.compute
     started = {}
 
     def step(self, desired, measured, active=None):
@@ -321,7 +321,7 @@ def run_with_law(monkeypatch, tmp_path, corrupt):
         started.setdefault("t0", loop_time)
         return corrupt(loop_time - started["t0"], out)
 
-    monkeypatch.setattr(law_module.FormationLaw, "step", step)
+    monkeypatch.setattr(law_module.FormationLaw, "compute", step)
     swarms: list[mock.MockSwarm] = []
     original = mock.mock_swarm_for
     monkeypatch.setattr(mock, "mock_swarm_for", lambda m, s=None: swarms.append(original(m, s)) or swarms[-1])
@@ -459,3 +459,33 @@ def test_a_link_lost_during_the_landing_is_still_reported(tmp_path, monkeypatch)
     assert "reported only" in lost[0]["action"]
     assert code == 0, summary["error"]  # PX4 lands it by itself; the mission was already ending
     assert_safe_end(summary, rows, swarm)
+
+
+def test_geofence_clamping_does_not_wind_up_the_disturbance_estimate(tmp_path):
+    # The leader parks 6 m beyond the fence: for the whole hold the fence removes the outward command. The ESO
+    # must learn the clamped command (the vehicle did what it was sent), not take the clamp for a disturbance.
+    path = tmp_path / "fence-windup.yaml"
+    path.write_text(textwrap.dedent("""\
+        name: fence-windup
+        vehicles: 2
+        spawn: {layout: row, spacing_m: 3}
+        safety: {geofence: {radius_m: 6, ceiling_m: 10, action: return}}
+        steps:
+          - takeoff
+          - formation: {shape: row, spacing_m: 3}
+          - hold: {until: settled, timeout_s: 30}
+          - move: {to: [12, 0], speed_mps: 3}
+          - hold: {duration_s: 5}
+          - land
+        """))
+    log = tmp_path / "log"
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert code == 0 and summary["all_landed"], summary["error"]
+    with open(log / "ticks.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["step"] == "5"]  # the 5 s hold at the fence
+    assert rows and summary["geofence_clamps"] > 50
+    clamped = [r for r in rows if float(r["x"]) > 4.0]
+    assert clamped, "the vehicles never reached the fence"
+    worst = max(abs(float(r["dist_x"])) for r in clamped)
+    assert worst < 0.5, f"disturbance estimate wound up to {worst:.2f} m/s while the fence clamped"

@@ -3,10 +3,13 @@
     v_pos     = controller.step(desired, measured)          ADRC (or P / PID) per axis
     v_rep     = repulsion_velocity(measured, ...)            eq. 17-18
     command   = clip(v_pos + v_rep, -u_max, u_max)           eq. 19, then the limit of eq. 16
-    controller.commit(command)                               the ESO learns what was actually applied
+    controller.commit(applied)                               the ESO learns what was actually applied
 
 Committing the final command matters for ADRC: its observer then attributes the repulsion to the input, not
-to the disturbance, and does not cancel it. Inactive vehicles (landed, lost, held by the safety policy) get a
+to the disturbance, and does not cancel it. The command really sent may differ again from the law's (a
+geofence clamp, a non-finite command zeroed, zero velocity after a loop stall), so a caller that changes it
+uses :meth:`FormationLaw.compute`, then :meth:`FormationLaw.commit` with what it sent; :meth:`FormationLaw.step`
+is both at once. Inactive vehicles (landed, lost, held by the safety policy) get a
 zero command but remain obstacles in the repulsion of the others.
 """
 
@@ -106,7 +109,18 @@ class FormationLaw:
         self.u_max = np.broadcast_to(limit, (3,)).copy()
 
     def step(self, desired: np.ndarray, measured: np.ndarray, active: np.ndarray | None = None) -> LawOutput:
-        """One tick: desired slot positions and measured positions (N, 3) -> :class:`LawOutput`."""
+        """One tick: desired slot positions and measured positions (N, 3) -> :class:`LawOutput`, committed."""
+        out = self.compute(desired, measured, active)
+        self.commit(out.command)
+        return out
+
+    def commit(self, applied: np.ndarray) -> None:
+        """Tell the controller the command really sent this tick (its observer's input for the next one)."""
+        self.controller.commit(np.asarray(applied, dtype=float))
+
+    def compute(self, desired: np.ndarray, measured: np.ndarray, active: np.ndarray | None = None) -> LawOutput:
+        """One tick without committing: the caller sends a command (this one, or a safe change of it) and then
+        calls :meth:`commit` with what it sent, before the next ``compute``."""
         measured = np.asarray(measured, dtype=float)
         if measured.ndim != 2:
             raise ConfigError(f"measured must have shape (N, 3), got {measured.shape}")
@@ -124,7 +138,6 @@ class FormationLaw:
             command = remove_approach(measured, command, self.repulsion.safe_distance_m)
         if mask is not None:
             command[~mask] = 0.0
-        self.controller.commit(command)
         return LawOutput(
             command=command,
             position_command=v_pos,

@@ -97,3 +97,19 @@ def test_law_validation() -> None:
         law.step(np.zeros((2, 3)), np.zeros((2, 3)) + [[0, 0, 0], [5, 0, 0]], active=np.ones(3, dtype=bool))
     with pytest.raises(ConfigError, match="measured"):
         law.step(np.zeros((2, 3)), np.zeros(3))
+
+
+def test_compute_then_commit_feeds_the_observer_what_was_sent():
+    # The caller may change the command (geofence, zeroing); the ESO must learn the command really sent.
+    def run(sent_scale: float) -> np.ndarray:
+        params = default_params("adrc")
+        law = FormationLaw(make_controller("adrc", params, 0.05, 1), RepulsionParams(enabled=False), params.u_max)
+        measured = np.zeros((1, 3))
+        desired = np.array([[10.0, 0.0, 0.0]])
+        for _ in range(100):  # the vehicle does not move, and it was sent nothing: no disturbance to see
+            out = law.compute(desired, measured)
+            law.commit(out.command * sent_scale)
+        return out.disturbance
+
+    assert np.abs(run(0.0)).max() < 0.05
+    assert np.abs(run(1.0)).max() > 1.0  # committing the law's own command: the clamp looks like a disturbance
