@@ -50,3 +50,13 @@ class SafetyAbort(SwarmError):
     def __init__(self, message: str, action: str = "land") -> None:
         super().__init__(message)
         self.action = action
+
+
+def describe_error(exc: BaseException) -> str:
+    """A one-line reason for ``exc`` that is never empty: its message, else its type (``TimeoutError``)."""
+    text = str(exc).strip()
+    if not text:
+        return type(exc).__name__
+    if not isinstance(exc, SwarmError) and not isinstance(exc, OSError):
+        return f"{type(exc).__name__}: {text}"
+    return text

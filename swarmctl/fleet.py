@@ -17,7 +17,6 @@ command), and the stall is counted. A non-finite number never reaches a vehicle.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 import time
@@ -30,13 +29,22 @@ from swarmctl.clock import Ticker, now
 from swarmctl.control.assignment import assign_slots
 from swarmctl.control.formation import SHAPES, desired_positions, formation_offsets
 from swarmctl.control.law import FormationLaw
-from swarmctl.errors import BackendError, CommandRefused, ConnectError, SafetyAbort, SwarmError
+from swarmctl.errors import (
+    BackendError,
+    CommandRefused,
+    CommandTimeout,
+    ConnectError,
+    SafetyAbort,
+    SwarmError,
+    describe_error,
+)
 from swarmctl.log import FlightLog
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
+from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import FlightMode, Vehicle
 
-__all__ = ["Fleet", "FleetSettings", "FormationTarget", "VehicleResult"]
+__all__ = ["Fleet", "FleetSettings", "FormationTarget", "VehicleResult", "secure_text"]
 
 logger = logging.getLogger(__name__)
 
@@ -157,6 +165,7 @@ class Fleet:
         self._streaming = asyncio.Event()
         self._airborne = False
         self._loop_error: BaseException | None = None
+        self._loop_error_source = "control loop"
         self.safety = SafetyMonitor(safety or SafetyPolicy(), self.names)
         self._abort: SafetyAbort | None = None
         self._background: set[asyncio.Task[None]] = set()
@@ -212,10 +221,10 @@ class Fleet:
             if attempt == retries or len(retryable) < len(failed):
                 break
             for r in failed:
-                self.log.event(now(), "retry", f"{what}: {r.error}; retrying", [r.name])
+                self.log.event(now(), "retry", f"{what}: {_reason(r)}; retrying", [r.name])
             pending = [by_name[r.name] for r in failed]
             await asyncio.sleep(self.settings.retry_backoff_s * (2**attempt))
-        detail = "; ".join(str(r.error) for r in failed)
+        detail = "; ".join(_reason(r) for r in failed)
         if what == "connect":
             error_type: type[BackendError] = ConnectError
         elif all(isinstance(r.error, CommandRefused) for r in failed):
@@ -242,8 +251,15 @@ class Fleet:
         self.log.event(now(), "armed", "all vehicles armed", self.names)
 
         async def climb(v: Vehicle) -> None:
-            async with asyncio.timeout(timeout_s):
-                await v.takeoff(altitude_m)
+            try:
+                async with asyncio.timeout(timeout_s):
+                    await v.takeoff(altitude_m)
+            except TimeoutError:
+                raise CommandTimeout(
+                    f"takeoff to {altitude_m:g} m not done within {timeout_s:g} s "
+                    f"(height {-v.telemetry.position_ned[2]:.1f} m, mode {v.telemetry.flight_mode.value})",
+                    v.name,
+                ) from None
 
         await self.each_or_raise("takeoff", climb, retries)
         self.log.event(now(), "takeoff", f"all vehicles holding at {altitude_m:g} m", self.names)
@@ -259,9 +275,18 @@ class Fleet:
             self._tasks += [
                 asyncio.create_task(self._sender(k), name=f"setpoints-{v.name}") for k, v in enumerate(self.vehicles)
             ]
-        # PX4 refuses offboard without a setpoint stream: wait until a few setpoints have gone out.
-        async with asyncio.timeout(5.0):
-            await self._streaming.wait()
+            for task in self._tasks:
+                task.add_done_callback(self._loop_task_done)
+        # PX4 refuses offboard without a setpoint stream: wait until a few setpoints have gone out (or the loop
+        # died trying: then its own error, not a timeout, is what went wrong).
+        streaming = asyncio.ensure_future(self._streaming.wait())
+        try:
+            await asyncio.wait([streaming, *self._tasks], timeout=5.0, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            streaming.cancel()
+        self.check()
+        if not self._streaming.is_set():
+            raise BackendError("the control loop sent no setpoint within 5 s")
         await asyncio.sleep(3.0 / self.settings.rate_hz)
         await self.each_or_raise("offboard start", lambda v: v.start_offboard(), self.settings.command_retries)
         await self._confirm_mode(FlightMode.OFFBOARD, self.settings.offboard_confirm_s)
@@ -273,6 +298,7 @@ class Fleet:
         self.safety.reset()
         self._abort = None
         self._loop_error = None
+        self._loop_error_source = "control loop"
         self._streaming.clear()
         self.stats.restart()
         self.separation.restart()
@@ -379,6 +405,7 @@ class Fleet:
                 break
             await asyncio.sleep(2.0)
         results = [outcome[v.name] for v in self.vehicles]
+        self.log.event(now(), "secured", secure_text(action, results, self.names), self.names)
         self.monitoring = True
         if action == "land":
             try:
@@ -397,25 +424,33 @@ class Fleet:
         return np.where(np.isfinite(positions), positions, fallback)
 
     async def stop_loop(self) -> None:
+        """Stop the loop, the senders and every background task, and wait for each (their owner is here)."""
         if self.monitoring and self._tasks:
             # A link that dropped since the last tick (the wait for touchdown may end on exactly that) is reported.
             self._watch_links(now(), self._snapshot()[0])
         tasks, self._tasks = self._tasks + list(self._background), []
         self._background.clear()
-        for task in tasks:
-            task.cancel()
-        for task in tasks:
-            try:
-                await task
-            except asyncio.CancelledError:
-                pass
-            except Exception as exc:  # noqa: BLE001 - a loop that died has already been reported
-                logger.debug("loop task ended with %r", exc)
+        for exc in await cancel_and_wait(tasks):
+            # The loop's and the background tasks' errors were reported when they happened (their callbacks).
+            logger.debug("fleet task ended with %r", exc)
+
+    def _loop_task_done(self, task: asyncio.Task[None]) -> None:
+        """The supervisor of the loop and the senders: one that dies (not cancelled) fails the flight."""
+        if task.cancelled():
+            return
+        exc = task.exception()
+        if exc is not None and self._loop_error is None:
+            self._loop_error = exc
+            if task.get_name() != "control-loop":
+                self._loop_error_source = task.get_name()
+                logger.error("%s failed: %r", task.get_name(), exc)
+                self.log.event(now(), "error", f"{task.get_name()} failed: {describe_error(exc)}")
 
     def check(self) -> None:
         """Raise if the loop died or the safety policy stopped the mission (waits call this)."""
         if self._loop_error is not None:
-            raise SwarmError(f"control loop failed: {self._loop_error}") from self._loop_error
+            what = self._loop_error_source
+            raise SwarmError(f"{what} failed: {describe_error(self._loop_error)}") from self._loop_error
         if self._abort is not None:
             raise self._abort
 
@@ -557,10 +592,26 @@ class Fleet:
                 self._spawn(self._readmit(i))
 
     def _spawn(self, coro: Awaitable[None]) -> asyncio.Task[None]:
+        """A safety action in the background (release, re-admit, land one). Its owner is the fleet: stop_loop
+        cancels and awaits it; an error it did not expect stops the flight (check raises it) and is logged."""
         task = asyncio.ensure_future(coro)
         self._background.add(task)
-        task.add_done_callback(self._background.discard)
+        task.add_done_callback(self._background_done)
         return task
+
+    def _background_done(self, task: asyncio.Task[None]) -> None:
+        self._background.discard(task)
+        if task.cancelled():
+            return
+        exc = task.exception()
+        if exc is None:
+            return
+        name = getattr(task, "get_name", lambda: "background task")()
+        logger.error("%s failed: %r", name, exc)
+        self.log.event(now(), "error", f"safety action failed: {describe_error(exc)}")
+        if self._loop_error is None:
+            self._loop_error = exc
+            self._loop_error_source = "safety action"
 
     async def _release(self, i: int) -> None:
         """Take a lost vehicle out of offboard (MAVSDK would resend its last setpoint forever), until it obeys."""
@@ -581,15 +632,13 @@ class Fleet:
         release = self._releases.pop(i, None)
         if release is not None and not release.done():
             # a late stop_offboard from the release would undo this start: let it go first
-            release.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await release
+            await cancel_and_wait([release])
         try:
             async with asyncio.timeout(5.0):
                 await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
                 await vehicle.start_offboard()
         except (TimeoutError, BackendError) as exc:
-            self.log.event(now(), "rejoin_failed", str(exc), [vehicle.name])
+            self.log.event(now(), "rejoin_failed", describe_error(exc), [vehicle.name])
             return
         if self._in_offboard:
             self.safety.active[i] = True
@@ -650,7 +699,7 @@ class Fleet:
             async with asyncio.timeout(5.0):
                 await self.vehicles[i].land()
         except (TimeoutError, BackendError) as exc:
-            self.log.event(now(), "error", f"land failed: {exc}", [self.names[i]])
+            self.log.event(now(), "error", f"land failed: {describe_error(exc)}", [self.names[i]])
 
     def _watch_links(self, t: float, positions: np.ndarray) -> None:
         """While PX4 flies a landing or hold, a vehicle that goes quiet or whose link drops is still reported
@@ -698,3 +747,48 @@ class Fleet:
     @property
     def formation_error_m(self) -> float:
         return float(np.nanmax(self.errors)) if np.isfinite(self.errors).any() else math.nan
+
+
+def _reason(result: VehicleResult) -> str:
+    """Why one vehicle failed, never empty, and naming the vehicle once."""
+    assert result.error is not None
+    text = describe_error(result.error)
+    return text if text.startswith(f"{result.name}:") else f"{result.name}: {text}"
+
+
+def _names_text(names: Sequence[str], order: Sequence[str]) -> str:
+    """``uav1-uav4`` for a run of three or more vehicles next to each other in ``order``, else a list."""
+    index = sorted(order.index(n) for n in names)
+    parts: list[str] = []
+    start = 0
+    for k in range(1, len(index) + 1):
+        if k == len(index) or index[k] != index[k - 1] + 1:
+            run = index[start:k]
+            if len(run) >= 3:
+                parts.append(f"{order[run[0]]}-{order[run[-1]]}")
+            else:
+                parts.extend(order[i] for i in run)
+            start = k
+    return ", ".join(parts)
+
+
+def secure_text(action: str, results: Sequence[VehicleResult], order: Sequence[str] | None = None) -> str:
+    """What securing really did, per vehicle: ``hold every vehicle``, or ``hold failed for uav1-uav4: no answer
+    (TIMEOUT)``, or ``land sent to uav1, uav2; land failed for uav3: ...`` (never a claim that did not hold)."""
+    if not results:
+        return "no vehicle was flying"
+    names = list(order) if order is not None else [r.name for r in results]
+    failed = [r for r in results if not r.ok]
+    if not failed:
+        return f"{action} every vehicle"
+    by_reason: dict[str, list[str]] = {}
+    for r in failed:
+        reason = _reason(r).removeprefix(f"{r.name}: ")
+        reason = reason.removeprefix(f"{action}: ")
+        by_reason.setdefault(reason, []).append(r.name)
+    parts = []
+    ok = [r.name for r in results if r.ok]
+    if ok:
+        parts.append(f"{action} sent to {_names_text(ok, names)}")
+    parts += [f"{action} failed for {_names_text(group, names)}: {reason}" for reason, group in by_reason.items()]
+    return "; ".join(parts)

@@ -36,12 +36,13 @@ from swarmctl.clock import now
 from swarmctl.control import formation as formations
 from swarmctl.control.assignment import assign_slots
 from swarmctl.control.law import FormationLaw, make_controller
-from swarmctl.errors import CommandRefused, SafetyAbort, SwarmError
-from swarmctl.fleet import Fleet, FleetSettings, FormationTarget
+from swarmctl.errors import CommandRefused, SafetyAbort, SwarmError, describe_error
+from swarmctl.fleet import Fleet, FleetSettings, FormationTarget, secure_text
 from swarmctl.log import FlightLog
 from swarmctl.mission import Mission
 from swarmctl.report import StepMetrics
 from swarmctl.safety import SafetyPolicy
+from swarmctl.tasks import cancel_and_wait, task_error
 from swarmctl.vehicles.base import Telemetry, Vehicle
 
 __all__ = ["MissionRun", "build_fleet", "fly_mission"]
@@ -136,19 +137,35 @@ class MissionRun:
         await self.fleet.connect(self.mission.connect_timeout_s)
 
     async def run(self) -> None:
-        mission = self.mission
         await self.start()
-        faults = asyncio.create_task(self._inject_faults(), name="faults") if mission.faults else None
-        try:
-            for index, step in enumerate(mission.steps):
-                self.begin_step(index, step)
-                await self.execute(step)
-        finally:
-            if faults is not None:
-                faults.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await faults
+        if not self.mission.faults:
+            await self._fly_steps()
+        else:
+            await self._fly_with_faults()
         self._open.clear()
+
+    async def _fly_steps(self) -> None:
+        for index, step in enumerate(self.mission.steps):
+            self.begin_step(index, step)
+            await self.execute(step)
+
+    async def _fly_with_faults(self) -> None:
+        """The steps and the fault timeline side by side. A fault that cannot be injected ends the flight at
+        that moment (an incident, then the abort), not at the end of the mission under its own outcome."""
+        faults = asyncio.create_task(self._inject_faults(), name="faults")
+        steps = asyncio.create_task(self._fly_steps(), name="steps")
+        try:
+            await asyncio.wait([faults, steps], return_when=asyncio.FIRST_COMPLETED)
+            failure = task_error(faults)
+            if failure is not None and not steps.done():
+                self.fleet.safety.record(now() - self.t0, "fault_injection", [], "mission aborted")
+                self.event("fault", f"fault injection failed: {describe_error(failure)}")
+                await cancel_and_wait([steps])
+                raise SwarmError(f"fault injection failed: {describe_error(failure)}") from failure
+            await asyncio.wait([steps])
+            steps.result()  # the mission's own error, if it had one
+        finally:
+            await cancel_and_wait([faults, steps])
 
     async def _inject_faults(self) -> None:
         """Replay the mission's ``faults:`` on the simulated vehicles at their times (from mission start)."""
@@ -349,26 +366,26 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 code = 0
                 if run.fleet.airborne:
                     # A mission may end holding: the vehicles are told to hold, not left to offboard loss.
-                    await run.fleet.secure("hold", run.mission.land_timeout_s)
-                    run.event("end", "mission complete: every vehicle holds")
+                    results = await run.fleet.secure("hold", run.mission.land_timeout_s)
+                    run.event("end", f"mission complete: {secure_text('hold', results, run.fleet.names)}")
             except asyncio.CancelledError:
                 if not interrupted:
                     interrupted.append("cancelled")
                 run.outcome = "interrupted"
                 run.error = f"interrupted by {interrupted[0]}"
                 run.close_steps()
-                await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)  # first; then tell
-                run.event("abort", f"{run.error}: {interrupt_action} every vehicle")
+                results = await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)  # first; then tell
+                run.event("abort", f"{run.error}: {secure_text(interrupt_action, results, run.fleet.names)}")
                 code = EXIT_CODES.get(interrupted[0], 130)
                 if interrupted[0] == "cancelled":
                     raise
             except Exception as exc:  # noqa: BLE001 - any failure in flight must end with the swarm secured
                 run.outcome = "aborted"
-                run.error = str(exc)
+                run.error = describe_error(exc)
                 action = safe_action(exc, run.fleet.safety.policy)
                 run.close_steps()
-                await run.fleet.secure(action, run.mission.land_timeout_s)  # first; then tell
-                run.event("abort", f"aborted: {exc}; {action} every vehicle")
+                results = await run.fleet.secure(action, run.mission.land_timeout_s)  # first; then tell
+                run.event("abort", f"aborted: {run.error}; {secure_text(action, results, run.fleet.names)}")
                 code = 1
     finally:
         run.t_end = now()

@@ -312,7 +312,8 @@ def run_with_law(monkeypatch, tmp_path, corrupt):
     """Fly fig09 with the control law's output corrupted by ``corrupt(t, out)`` from t = 12 s on."""
     from swarmctl.control import law as law_module
 
-    original_step = law_module.FormationLaw.compute
+    name = "compute" if hasattr(law_module.FormationLaw, "compute") else "step"
+    original_step = getattr(law_module.FormationLaw, name)
     started = {}
 
     def step(self, desired, measured, active=None):
@@ -321,7 +322,7 @@ def run_with_law(monkeypatch, tmp_path, corrupt):
         started.setdefault("t0", loop_time)
         return corrupt(loop_time - started["t0"], out)
 
-    monkeypatch.setattr(law_module.FormationLaw, "compute", step)
+    monkeypatch.setattr(law_module.FormationLaw, name, step)
     swarms: list[mock.MockSwarm] = []
     original = mock.mock_swarm_for
     monkeypatch.setattr(mock, "mock_swarm_for", lambda m, s=None: swarms.append(original(m, s)) or swarms[-1])
@@ -489,3 +490,87 @@ def test_geofence_clamping_does_not_wind_up_the_disturbance_estimate(tmp_path):
     assert clamped, "the vehicles never reached the fence"
     worst = max(abs(float(r["dist_x"])) for r in clamped)
     assert worst < 0.5, f"disturbance estimate wound up to {worst:.2f} m/s while the fence clamped"
+
+
+def test_a_loop_dying_on_its_first_tick_reports_its_own_error_at_once(tmp_path, monkeypatch):
+    def corrupt(t, out):
+        raise RuntimeError("numerical blow-up")
+
+    code, summary, rows, swarm = run_with_law(monkeypatch, tmp_path, corrupt)
+    assert code == 1
+    assert "control loop failed" in summary["error"] and "numerical blow-up" in summary["error"], summary["error"]
+    events = {e["kind"]: e["t_s"] for e in summary["events"]}
+    assert events["secure"] - events["takeoff"] < 1.0  # not after a 5 s wait for setpoints that never came
+    assert summary["all_landed"]
+
+
+def test_a_takeoff_that_times_out_says_why_for_each_vehicle(tmp_path, monkeypatch):
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: slow-takeoff
+        vehicles: 3
+        altitude_m: 10
+        timeouts: {takeoff_s: 2}
+        steps: [takeoff, land]
+        """)
+    assert code == 1
+    error = summary["error"]
+    assert "takeoff failed" in error
+    for name in ("uav1", "uav2", "uav3"):
+        assert f"{name}: takeoff to 10 m not done within 2 s" in error, error
+    assert "; ;" not in error and not error.endswith(": ")
+    aborted = [e["text"] for e in summary["events"] if e["kind"] == "abort"]
+    assert aborted and "aborted: ;" not in aborted[0] and "takeoff to 10 m" in aborted[0]
+    assert summary["all_landed"]
+
+
+def test_every_error_text_is_non_empty():
+    from swarmctl.errors import describe_error
+
+    assert describe_error(TimeoutError()) == "TimeoutError"
+    assert describe_error(RuntimeError("boom")) == "RuntimeError: boom"
+    assert describe_error(RuntimeError("  ")) == "RuntimeError"
+
+
+def test_a_fault_that_cannot_be_injected_aborts_the_flight_when_it_happens(tmp_path, monkeypatch):
+    original = mock.MockVehicle.inject
+
+    def inject(self, kind, **options):
+        if kind == "gust":
+            raise RuntimeError("injector broke")
+        return original(self, kind, **options)
+
+    monkeypatch.setattr(mock.MockVehicle, "inject", inject)
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: broken-injector
+        vehicles: 3
+        faults: [{at_s: 12, vehicle: 2, kind: gust, velocity: [0, 2, 0], duration_s: 2}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 40}}, land]
+        """)
+    assert code == 1 and summary["outcome"] == "aborted"
+    assert "fault injection failed" in summary["error"] and "injector broke" in summary["error"], summary["error"]
+    abort = next(e for e in summary["events"] if e["kind"] == "abort")
+    assert 12.0 <= abort["t_s"] < 20.0  # at the fault's time, not after the 40 s hold and the landing
+    assert "fault_injection" in [i["kind"] for i in summary["incidents"]]
+    assert summary["all_landed"] and all(not v.state.armed for v in swarm.vehicles)
+
+
+def test_a_mission_that_completes_is_not_failed_by_a_fault_task_that_ends_cleanly(tmp_path, monkeypatch):
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: clean-faults
+        vehicles: 3
+        faults: [{at_s: 12, vehicle: 2, kind: gust, velocity: [0, 1, 0], duration_s: 1}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 5}}, land]
+        """)
+    assert code == 0, summary["error"]
+
+
+def test_the_end_says_what_securing_really_did_when_every_vehicle_is_gone(tmp_path, monkeypatch):
+    faults = ", ".join(f"{{at_s: 14, vehicle: {k}, kind: kill}}" for k in (1, 2, 3, 4))
+    code, summary, rows, swarm = fly(tmp_path, monkeypatch, "all-killed", f"""
+        safety: {{on_vehicle_lost: hold}}
+        faults: [{faults}]
+        """)
+    assert code == 1
+    end = [e["text"] for e in summary["events"] if e["kind"] == "abort"][-1]
+    assert "hold every vehicle; hold every vehicle" not in end
+    assert end.endswith("hold failed for uav1-uav4: no answer within 2 s"), end
