@@ -40,7 +40,8 @@ import numpy as np
 from swarmctl.clock import now
 from swarmctl.control.assignment import ASSIGNMENTS
 from swarmctl.control.formation import SHAPES, formation_offsets
-from swarmctl.errors import ConfigError, SwarmError
+from swarmctl.errors import ConfigError, SwarmError, describe_error
+from swarmctl.fleet import secure_text
 from swarmctl.mission import (
     DEFAULT_SPACING_M,
     MAX_ALTITUDE_M,
@@ -59,6 +60,7 @@ from swarmctl.mission import (
     parse_mission,
 )
 from swarmctl.replay import EXIT_CODES, MissionRun, cancel_on_signals, safe_action
+from swarmctl.tasks import cancel_and_wait, wait_done
 
 __all__ = [
     "COMMANDS",
@@ -632,6 +634,10 @@ class Shell:
         self.mission_step: str | None = None
         self.failed: str | None = None
         """The last flight error (the swarm was landed because of it)."""
+        self.fatal: BaseException | None = None
+        """An error no command expects (a fault of swarmctl itself): the swarm is landed and the session ends."""
+        self.stop_input: Callable[[], None] | None = None
+        """Set by the session: stops reading lines (a fatal error in a command running in the background)."""
         self.quit_request: Quit | None = None
         self._resume = asyncio.Event()
         self._resume.set()
@@ -659,10 +665,27 @@ class Shell:
             await self._guarded(action, label)
 
     def spawn(self, coro: Coroutine[Any, Any, None]) -> asyncio.Task[None]:
+        """A command in the background; the shell owns it (``close`` awaits it) and reads how it ended."""
         task = asyncio.create_task(coro)
         self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
+        task.add_done_callback(self._task_done)
         return task
+
+    def _task_done(self, task: asyncio.Task[None]) -> None:
+        self._tasks.discard(task)
+        if task.cancelled():
+            return
+        exc = task.exception()
+        if exc is not None:  # even securing failed: end the session (it lands every vehicle on its way out)
+            self.write(f"error: {describe_error(exc)}")
+            self._end(exc)
+
+    def _end(self, exc: BaseException) -> None:
+        if self.fatal is None:
+            self.fatal = exc
+            self.failed = self.failed or describe_error(exc)
+        if self.background and self.stop_input is not None:
+            self.stop_input()
 
     async def _guarded(self, action: Coroutine[Any, Any, None], label: str) -> None:
         try:
@@ -671,6 +694,11 @@ class Shell:
             self.write(f"{label}: {exc}")
         except SwarmError as exc:
             await self._flight_error(exc, label)
+        except Exception as exc:  # noqa: BLE001 - not a flight error swarmctl knows: land, then end the session
+            try:
+                await self._flight_error(exc, label)
+            finally:
+                self._end(exc)
 
     async def _flight_error(self, exc: BaseException, label: str) -> None:
         """A backend, loop or safety failure while flying: report it and secure every vehicle as ``fly`` does
@@ -680,12 +708,14 @@ class Shell:
         self._securing = True
         try:
             action = safe_action(exc, self.fleet.safety.policy)
-            self.failed = str(exc)
-            self.write(f"{label}: error: {exc}; {action} every vehicle")
-            self.run.event("abort", f"aborted: {exc}; {action} every vehicle")
+            self.failed = describe_error(exc)
+            self.write(f"{label}: error: {self.failed}; {action} every vehicle")
+            self.run.event("abort", f"aborted: {self.failed}; {action} every vehicle")
             await self._cancel_others()
             self.state = "landing" if action == "land" else self.state
-            await self.fleet.secure(action, self.run.mission.land_timeout_s)
+            results = await self.fleet.secure(action, self.run.mission.land_timeout_s)
+            if any(not r.ok for r in results):
+                self.write(f"{label}: {secure_text(action, results, self.fleet.names)}")
             self.formation = None
             self.state = "ground" if action == "land" else "held"
             if action == "hold":
@@ -706,11 +736,8 @@ class Shell:
     async def _cancel_others(self) -> None:
         current = asyncio.current_task()
         others = [t for t in (*self._tasks, self.mission_task) if t is not None and t is not current and not t.done()]
-        for task in others:
-            task.cancel()
-        for task in others:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        for exc in await cancel_and_wait(others):  # each is guarded: an error here is a fault of the shell
+            self.write(f"error: a stopped command failed: {describe_error(exc)}")
         self.mission_task = None
         self._resume.set()
 
@@ -948,6 +975,7 @@ class Shell:
             self._guarded(self._fly_mission(mission, record, after), f"mission {mission.name}"),
             name=f"mission-{mission.name}",
         )
+        self.mission_task.add_done_callback(self._task_done)
 
     async def _wait_mission_end(self, task: asyncio.Task[None]) -> None:
         if self.background:
@@ -967,8 +995,7 @@ class Shell:
 
     async def _fly_mission(self, mission: Mission, record: bool, after: asyncio.Task[None] | None) -> None:
         if after is not None:
-            with contextlib.suppress(asyncio.CancelledError):
-                await after
+            await wait_done([after])  # the mission it takes over from stops first (our own cancel still stops us)
         total = len(mission.steps)
         for index, step in enumerate(mission.steps):
             if not self._resume.is_set():
@@ -991,8 +1018,7 @@ class Shell:
     ) -> None:
         """A command's step: wait for the mission it took over to stop, log the command, carry the step out."""
         if previous is not None:
-            with contextlib.suppress(asyncio.CancelledError):
-                await previous
+            await wait_done([previous])  # the mission it takes over from stops first (our own cancel still stops us)
         if text is not None:
             self._log_command(text)
         if isinstance(step, MoveStep):
@@ -1196,20 +1222,32 @@ def history_path() -> Path:
 # --------------------------------------------------------------------------------------------------- session
 
 
-async def _serve(shell: Shell, source: LineSource, connected: asyncio.Event) -> str:
-    await connected.wait()  # not a line is read (nor typed ahead into the fleet) before every vehicle is up
-    number = 0
-    while True:
-        line = await source.readline()
-        if line is None:
-            return "end of input"
-        number += 1
-        echoed = source.echo(number, line)
-        if echoed is not None:
-            shell.write(echoed)
-        await shell.handle_line(line, source.label(number), number)
-        if shell.quit_request is not None:
-            return "quit"
+async def _serve(shell: Shell, source: LineSource, start: Callable[[], Coroutine[Any, Any, None]]) -> str:
+    """Connect (in this task, so that Ctrl-C, which cancels it, stops a connect at once), then read and carry
+    out lines until quit, the end of input or an error that ends the session."""
+    try:
+        await start()  # not a line is read (nor typed ahead into the fleet) before every vehicle is up
+    except Exception as exc:
+        raise _StartFailed(exc) from exc
+    watchdog = asyncio.create_task(shell.watch(), name="shell-watch")
+    try:
+        number = 0
+        while shell.fatal is None:
+            line = await source.readline()
+            if line is None:
+                return "end of input"
+            number += 1
+            echoed = source.echo(number, line)
+            if echoed is not None:
+                shell.write(echoed)
+            await shell.handle_line(line, source.label(number), number)
+            if shell.quit_request is not None:
+                return "quit"
+        return "error"
+    finally:
+        for failure in await cancel_and_wait([watchdog]):
+            shell.write(f"error: the safety watch failed: {describe_error(failure)}")
+            shell.fatal = shell.fatal or failure
 
 
 async def run_session(
@@ -1223,47 +1261,56 @@ async def run_session(
 ) -> int:
     """Connect, read and carry out commands until ``quit`` or the end of input, then land; return the exit code.
 
-    Exit codes: 0 (quit or end of input, the swarm landed), 1 (a flight error landed the swarm, or nothing could
-    connect), 130 (Ctrl-C / SIGINT), 143 (SIGTERM). ``mission``: fly it at once (``fly --interactive``).
+    Exit codes: 0 (quit or end of input, the swarm landed), 1 (a flight error landed the swarm, an unexpected
+    error ended the session after landing it, or nothing could connect), 130 (Ctrl-C / SIGINT, also while
+    connecting), 143 (SIGTERM). ``mission``: fly it at once (``fly --interactive``).
     """
     shell = Shell(run, write, background=source.interactive)
     if on_shell is not None:
         on_shell(shell)
-    connected = asyncio.Event()
-    serving = asyncio.create_task(_serve(shell, source, connected), name="shell-input")
+
+    async def start() -> None:
+        await run.start()
+        write(f"connected to {len(run.fleet.vehicles)} vehicles ({run.backend}); type help for the commands")
+        if mission is not None:
+            shell.start_mission(mission, record=False)
+
+    serving = asyncio.create_task(_serve(shell, source, start), name="shell-input")
+
+    def stop_input() -> None:
+        serving.cancel()
+
+    shell.stop_input = stop_input
     with cancel_on_signals(serving, handle_signals) as interrupted:
         code = 0
         action = "land"
         try:
-            try:
-                await run.start()
-            except Exception as exc:
-                serving.cancel()
-                raise _StartFailed(exc) from exc
-            write(f"connected to {len(run.fleet.vehicles)} vehicles ({run.backend}); type help for the commands")
-            if mission is not None:
-                shell.start_mission(mission, record=False)
-            connected.set()
-            watchdog = asyncio.create_task(shell.watch(), name="shell-watch")
             try:
                 reason = await serving
             except InputInterrupted:
                 interrupted.append("SIGINT")
                 reason = "interrupt"
             except asyncio.CancelledError:
-                if not interrupted:
+                if not interrupted and shell.fatal is None:
                     raise
-                reason = "interrupt"
-            finally:
-                watchdog.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await watchdog
+                reason = "interrupt" if interrupted else "error"
+            except _StartFailed:
+                raise
+            except Exception as exc:  # noqa: BLE001 - a fault of the shell itself: land, then exit 1 naming it
+                shell.fatal = shell.fatal or exc
+                reason = "error"
             await shell.close()
             if interrupted:
                 run.outcome = "interrupted"
                 run.error = f"interrupted by {interrupted[0]}"
                 code = EXIT_CODES.get(interrupted[0], 130)
-                write(f"{run.error}: landing every vehicle")
+                connected = any(v.telemetry.connected for v in run.fleet.vehicles)
+                write(f"{run.error}: landing every vehicle" if connected else f"{run.error} while connecting")
+            elif shell.fatal is not None:
+                run.outcome = "aborted"
+                run.error = describe_error(shell.fatal)
+                code = 1
+                write(f"error: {run.error}; landing every vehicle and ending the session")
             else:
                 run.outcome = "aborted" if shell.failed else "completed"
                 run.error = shell.failed
@@ -1273,10 +1320,12 @@ async def run_session(
                 elif shell.state != "ground":
                     write(f"{reason}: landing every vehicle")
             run.event("end", f"session ended ({reason}): {action} every vehicle")
-            await run.fleet.secure(action, run.mission.land_timeout_s)
+            results = await run.fleet.secure(action, run.mission.land_timeout_s)
+            if any(not r.ok for r in results):
+                write(secure_text(action, results, run.fleet.names))
         except _StartFailed as failed:
             run.outcome = "aborted"
-            run.error = str(failed.__cause__)
+            run.error = describe_error(failed.__cause__ or failed)
             write(f"error: {run.error}")
             code = 1
         except asyncio.CancelledError:
@@ -1284,10 +1333,9 @@ async def run_session(
             await run.fleet.secure("land", run.mission.land_timeout_s)
             raise
         finally:
-            if not serving.done():
-                serving.cancel()
-                with contextlib.suppress(asyncio.CancelledError, Exception):
-                    await serving
+            for late in await cancel_and_wait([serving]):  # what it raised above was handled there
+                if late is not shell.fatal and not isinstance(late, (_StartFailed, InputInterrupted)):
+                    write(f"error: {describe_error(late)}")
             run.t_end = now()
             await run.fleet.stop_loop()
             run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]

@@ -1,0 +1,159 @@
+"""Every way out of a shell session secures the swarm: an error no command expects, Ctrl-C while connecting, a
+command cancelled while it waits for the mission it takes over from. Mock swarm, simulated time."""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+from collections.abc import Callable
+
+import pytest
+
+from swarmctl.clock import now
+from swarmctl.mission import MoveStep
+from swarmctl.replay import MissionRun, build_fleet
+from swarmctl.shell import ListSource, Shell, run_session, shell_mission
+from swarmctl.vehicles.base import FlightMode
+from swarmctl.vehicles.mock import mock_swarm_for
+
+
+class TypedSource:
+    """A terminal typing ``lines``, each once its condition on the shell holds; afterwards the operator types
+    nothing for ``idle_s`` (then Ctrl-D): a session that does not end by itself is seen as one that ran idle."""
+
+    interactive = True
+
+    def __init__(self, lines: list[tuple[str, Callable[[Shell], bool]]], idle_s: float = 600.0) -> None:
+        self.lines = list(lines)
+        self.idle_s = idle_s
+        self.shell: Shell | None = None
+        self.idle = False
+
+    async def readline(self) -> str | None:
+        if not self.lines:
+            await asyncio.sleep(self.idle_s)
+            self.idle = True
+            return None
+        line, ready = self.lines.pop(0)
+        while self.shell is None or not ready(self.shell):
+            await asyncio.sleep(0.05)
+        return line + "\n"
+
+    def label(self, number: int) -> str:
+        return "error"
+
+    def echo(self, number: int, line: str) -> str | None:
+        return None
+
+
+def flying(shell: Shell) -> bool:
+    return shell.state == "flying"
+
+
+def run_failing_session(run_sim, monkeypatch, error: BaseException, interactive: bool):
+    original = MissionRun.execute
+
+    async def execute(self, step):
+        if step.kind == "formation":
+            raise error
+        return await original(self, step)
+
+    monkeypatch.setattr(MissionRun, "execute", execute)
+    out: list[str] = []
+    holder: dict = {}
+    lines = ["takeoff", "formation row", "wait settled", "land"]
+
+    async def go() -> int:
+        mission = shell_mission(3)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            holder.update(run=run, swarm=swarm)
+            if interactive:
+                source = TypedSource([(lines[0], lambda s: True), (lines[1], flying)])
+                holder["source"] = source
+                code = await run_session(run, source, out.append, handle_signals=False,
+                                         on_shell=lambda s: setattr(source, "shell", s))
+            else:
+                code = await run_session(run, ListSource(lines), out.append, handle_signals=False)
+            holder["states"] = [(v.state.armed, v.state.mode, v.telemetry.landed) for v in swarm.vehicles]
+            return code
+
+    code = run_sim(go())
+    return code, out, holder
+
+
+@pytest.mark.parametrize("interactive", [False, True], ids=["script", "terminal"])
+@pytest.mark.parametrize(
+    ("error", "named"), [(RuntimeError("wiring fault"), "RuntimeError: wiring fault"), (TimeoutError(), "TimeoutError")]
+)
+def test_an_unexpected_error_in_a_command_lands_every_vehicle_and_exits_1(
+    run_sim, monkeypatch, error, named, interactive
+):
+    code, out, holder = run_failing_session(run_sim, monkeypatch, error, interactive)
+    assert code == 1, out
+    assert any(named in line for line in out), out
+    run = holder["run"]
+    summary = run.summary()
+    assert summary["outcome"] == "aborted" and named in summary["error"]
+    assert summary["all_landed"] is True
+    for armed, mode, landed in holder["states"]:
+        assert landed and not armed and mode is not FlightMode.OFFBOARD
+    if interactive:
+        assert not holder["source"].idle  # the session ended at the error, not when the operator went away
+
+
+def test_ctrl_c_while_connecting_ends_the_session_at_once(run_sim):
+    out: list[str] = []
+
+    async def go() -> tuple[int, float]:
+        mission = shell_mission(3)
+        async with mock_swarm_for(mission) as swarm:
+            swarm.vehicles[2].inject("never_connect")  # the connect would wait its whole timeout (30 s)
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            loop = asyncio.get_running_loop()
+            started = now()
+            loop.call_later(1.0, signal.raise_signal, signal.SIGINT)
+            code = await run_session(run, ListSource(["takeoff"]), out.append, handle_signals=True)
+            return code, now() - started
+
+    code, elapsed = run_sim(go())
+    assert code == 130, out
+    assert elapsed < 3.0, f"the session ended {elapsed:.1f} s after Ctrl-C at 1 s"
+    assert any("interrupted by SIGINT" in line for line in out), out
+
+
+def test_a_command_cancelled_while_waiting_for_the_mission_it_took_over_does_not_go_on(run_sim):
+    async def go() -> tuple[bool, list[str], bool]:
+        mission = shell_mission(3)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            shell = Shell(run, [].append, background=True)
+            await run.start()
+
+            async def slow_to_stop() -> None:  # a mission step that needs a moment to wind down
+                try:
+                    await asyncio.sleep(100.0)
+                except asyncio.CancelledError:
+                    await asyncio.sleep(2.0)
+                    raise
+
+            previous = asyncio.create_task(slow_to_stop())
+            await asyncio.sleep(0.1)
+            previous.cancel()
+            move = asyncio.create_task(shell._step(MoveStep(1, ((10.0, 0.0),), 1.0), previous, text="move 10 0"))
+            await asyncio.sleep(0.5)
+            move.cancel()  # `abort` cancels the move while it still waits for the mission to stop
+            await asyncio.sleep(3.0)
+            commands = [e["text"] for e in run.fleet.log.events if e["kind"] == "command"]
+            done = move.done()
+            cancelled = done and move.cancelled()
+            if not done:
+                move.cancel()
+            await asyncio.wait([move])
+            await run.fleet.stop_loop()
+            await run.fleet.each(lambda v: v.disconnect())
+            return cancelled, commands, done
+
+    cancelled, commands, done = run_sim(go())
+    assert done and cancelled
+    assert "move 10 0" not in commands
