@@ -27,7 +27,8 @@ import numpy as np
 
 from swarmctl.clock import Ticker, now
 from swarmctl.control.assignment import assign_slots
-from swarmctl.control.formation import SHAPES, desired_positions, formation_offsets
+from swarmctl.control.clearance import clearance, clearing_shift
+from swarmctl.control.formation import SHAPES, desired_positions, formation_offsets, rotation_about_down
 from swarmctl.control.law import FormationLaw
 from swarmctl.errors import (
     BackendError,
@@ -666,6 +667,7 @@ class Fleet:
             else:
                 offsets = target.offsets[np.sort(target.assignment[idx])]
             slots = desired_positions(target.leader, offsets, target.heading_deg, target.altitude_m)
+            offsets, slots = self._clear_of_lost(target, offsets, slots, positions[~active])
             here = np.where(np.isfinite(positions[idx]), positions[idx], slots)
             assignment = np.zeros(len(self.vehicles), dtype=int)
             assignment[idx] = assign_slots(here, slots, "optimal")
@@ -673,6 +675,25 @@ class Fleet:
             target.assignment = assignment
         target.stations = stations if (~active).any() else None
         self.settle.reset()
+
+    def _clear_of_lost(
+        self, target: FormationTarget, offsets: np.ndarray, slots: np.ndarray, lost: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Shift a new formation (as a whole: the shape and its spacing stay) so that no slot lies within the
+        repulsion's safe distance (plus the settle tolerance) of a lost vehicle's last known position."""
+        lost = lost[np.all(np.isfinite(lost), axis=1)]
+        distance = self.law.repulsion.safe_distance_m + self.settings.settle_tolerance_m
+        if not len(lost) or clearance(slots, lost) >= distance:
+            return offsets, slots
+        shift = clearing_shift(slots, lost, distance)
+        # in the formation's own frame, so that the shift turns and moves with the leader like the slots
+        offsets = offsets + shift @ rotation_about_down(target.heading_deg)
+        slots = desired_positions(target.leader, offsets, target.heading_deg, target.altitude_m)
+        gap = clearance(slots, lost)
+        text = (f"formation shifted {float(np.linalg.norm(shift)):.1f} m to keep {gap:.1f} m from the last known "
+                f"position of {', '.join(self.names[i] for i in np.nonzero(~self.safety.active)[0])}")
+        self.log.event(now(), "clearance", text if gap >= distance else f"{text} (less than {distance:g} m)")
+        return offsets, slots
 
     def _apply_geofence(self, t, fence, positions: np.ndarray, command: np.ndarray, active: np.ndarray) -> np.ndarray:
         clamped, changed = fence.clamp(positions, command)

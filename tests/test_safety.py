@@ -574,3 +574,43 @@ def test_the_end_says_what_securing_really_did_when_every_vehicle_is_gone(tmp_pa
     end = [e["text"] for e in summary["events"] if e["kind"] == "abort"][-1]
     assert "hold every vehicle; hold every vehicle" not in end
     assert end.endswith("hold failed for uav1-uav4: no answer within 2 s"), end
+
+
+def test_a_new_formation_keeps_clear_of_a_lost_vehicle(tmp_path, monkeypatch):
+    # uav3 is killed in a row; the next wedge, built for the three left, would put a slot next to where uav3
+    # hovers: repulsion would hold that vehicle off its slot and the step would never settle.
+    text = """\
+        name: lost-then-wedge
+        vehicles: 4
+        spawn: {layout: row, spacing_m: 3}
+        safety: {on_vehicle_lost: continue}
+        faults: [{at_s: 10, vehicle: 3, kind: kill}]
+        steps:
+          - takeoff
+          - formation: {shape: row, spacing_m: 3}
+          - hold: {until: settled, timeout_s: 30}
+          - hold: {duration_s: 8}
+          - formation: {shape: wedge, spacing_m: 3}
+          - hold: {until: settled, timeout_s: 30}
+        """
+    path = tmp_path / "m.yaml"
+    path.write_text(textwrap.dedent(text))
+    swarms: list[mock.MockSwarm] = []
+    original = mock.mock_swarm_for
+    monkeypatch.setattr(mock, "mock_swarm_for", lambda m, s=None: swarms.append(original(m, s)) or swarms[-1])
+    log = tmp_path / "log"
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert "link_lost" in [i["kind"] for i in summary["incidents"]]
+    with open(log / "ticks.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["step"] == "6" and r["xd"] not in ("", "nan")]  # in the wedge
+    lost = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows if r["vehicle"] == "uav3"])[-1]
+    slots = {r["vehicle"]: np.array([float(r["xd"]), float(r["yd"]), float(r["zd"])]) for r in rows
+             if r["vehicle"] != "uav3"}
+    safe = 2.2  # the default repulsion safe distance L_safe
+    for name, slot in slots.items():
+        assert np.linalg.norm(slot - lost) >= safe, f"{name}'s slot {np.linalg.norm(slot - lost):.2f} m from uav3"
+    wedge = [s for s in summary["steps"] if s["kind"] == "formation"][-1]
+    assert wedge["t_settled_s"] is not None, "the wedge never settled"
+    assert code == 0, summary["error"]  # the mission ends holding (the dead uav3 could not land)
+    assert any(e["kind"] == "clearance" and "uav3" in e["text"] for e in summary["events"])
