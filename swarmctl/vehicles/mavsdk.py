@@ -265,8 +265,10 @@ class MavsdkTimeouts:
     """One ``set_velocity_ned`` (a send, no answer)."""
     mode_confirm_s: float = 3.0
     """How long a mode change may take to show in telemetry (PX4 reports the mode at ~1 Hz)."""
-    offboard_attempts: int = 3
-    """How many times start_offboard asks before giving up."""
+    offboard_attempts: int = 1
+    """How many times one start_offboard call asks (and waits for OFFBOARD) before it gives up. The fleet retries
+    a refused start itself, with backoff: that is the one retry layer, so this stays 1 under a fleet (more only
+    for a vehicle driven without one)."""
     takeoff_margin_s: float = 20.0
     takeoff_climb_mps: float = 0.7
     """takeoff waits at most ``takeoff_margin_s + altitude / takeoff_climb_mps`` (PX4 climbs at MPC_TKO_SPEED)."""
@@ -333,6 +335,8 @@ class MavsdkVehicle:
         self._offboard: OffboardAsync | None = None
         self._pumps: list[asyncio.Task[None]] = []
         self._samples: dict[str, _Sample] = {}
+        self.stream_restarts: dict[str, int] = {}
+        """How many times each telemetry stream failed or ended and was subscribed again."""
         self._connected = False
         self._setpoint_streamed = False
         self._last_setpoint = VelocityNedYaw(0.0, 0.0, 0.0, 0.0)
@@ -451,17 +455,29 @@ class MavsdkVehicle:
         self._pumps.append(asyncio.create_task(self._watch_link(system), name=f"{self._name}:link"))
 
     async def _pump(self, stream: str, subscribe: Callable[[], AsyncIterator[Any]]) -> None:
+        """Keep the latest value of one stream. A stream that fails (or ends) is subscribed again after a short
+        pause, each time logged, so mode, armed or landed never freeze silently at their last value."""
         # One subscription per stream per vehicle (a second one on the same system would replace the first).
         loop = asyncio.get_running_loop()
         sample = self._samples.setdefault(stream, _Sample())
-        try:
-            async for value in subscribe():
-                sample.value = value
-                sample.time_s = loop.time()
-        except asyncio.CancelledError:
-            raise
-        except Exception:
-            log.exception("%s: telemetry stream %s ended with an error", self._name, stream)
+        pause_s = self._swarm.timeouts.poll_s
+        while True:
+            try:
+                async for value in subscribe():
+                    sample.value = value
+                    sample.time_s = loop.time()
+                    pause_s = self._swarm.timeouts.poll_s
+                reason = "ended"
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - MAVSDK's stream errors are many; each is resubscribed
+                reason = f"failed ({type(exc).__name__}: {exc})"
+            self.stream_restarts[stream] = self.stream_restarts.get(stream, 0) + 1
+            log.warning(
+                "%s: telemetry stream %s %s; subscribing again in %.1f s", self._name, stream, reason, pause_s
+            )
+            await asyncio.sleep(pause_s)
+            pause_s = min(2.0 * pause_s, 2.0)
 
     async def _watch_link(self, system: System) -> None:
         # is_connected_state() yields only changes: subscribe first, then read the current value.
@@ -832,6 +848,7 @@ class MavsdkSwarm:
         self._previous_executor: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._claimed: dict[int, MavsdkVehicle] = {}
+        self._waiting_for_origin: list[MavsdkVehicle] = []
         self._expected = set(given)
         self.vehicles: list[MavsdkVehicle] = [
             MavsdkVehicle(self, url, name, sysid) for url, name, sysid in zip(urls, names, sysid_list)
@@ -866,12 +883,20 @@ class MavsdkSwarm:
     def _vehicle_ready(self, vehicle: MavsdkVehicle) -> None:
         if self._origin is None:
             # Always the first vehicle of the list, whichever connects first: the frame is the same every run.
-            if vehicle is self.vehicles[0]:
-                self._origin = vehicle.global_position
-                log.info("common NED origin: %s's position at connect, %s", vehicle.name, self._origin)
+            if vehicle is not self.vehicles[0]:
+                self._waiting_for_origin.append(vehicle)  # checked as soon as the origin is known
+                return
+            self._origin = vehicle.global_position
+            log.info("common NED origin: %s's position at connect, %s", vehicle.name, self._origin)
+            earlier, self._waiting_for_origin = self._waiting_for_origin, []
+            for other in earlier:
+                self._check_origin_distance(other)
             return
+        self._check_origin_distance(vehicle)
+
+    def _check_origin_distance(self, vehicle: MavsdkVehicle) -> None:
         here = vehicle.global_position
-        if here is None:
+        if here is None or self._origin is None:
             return
         north, east, down = (float(x) for x in geodetic_to_ned(here, self._origin))
         if abs(down) > MAX_ORIGIN_HEIGHT_M or math.hypot(north, east) > MAX_ORIGIN_DISTANCE_M:
@@ -900,7 +925,13 @@ class MavsdkSwarm:
         try:
             self._core = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         except BaseException:
-            await self._restore_executor()
+            # Nothing of ours may outlive a failed open: the loop's executor, our threads, the log forwarding.
+            executor, self._executor = self._executor, None
+            await self._restore_executor_of(executor)
+            if executor is not None:
+                executor.shutdown(wait=False, cancel_futures=True)
+            if self._quiet:
+                _quiet_mavsdk_log(False)
             raise
         return self
 
@@ -938,9 +969,12 @@ class MavsdkSwarm:
                 _quiet_mavsdk_log(False)
 
     async def _restore_executor(self) -> None:
+        await self._restore_executor_of(self._executor)
+
+    async def _restore_executor_of(self, executor: ThreadPoolExecutor | None) -> None:
         loop = self._loop
-        ours = loop is not None and getattr(loop, "_default_executor", None) is self._executor
-        if loop is not None and self._executor is not None and ours:
+        ours = loop is not None and getattr(loop, "_default_executor", None) is executor
+        if loop is not None and executor is not None and ours:
             if self._previous_executor is not None:
                 loop.set_default_executor(self._previous_executor)
             else:

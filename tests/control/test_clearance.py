@@ -27,5 +27,5 @@ def test_the_shift_clears_every_slot_and_is_the_smallest_on_its_rings():
     inner = [clearance(slots + [r * np.cos(a), r * np.sin(a), 0.0], lost) for a in angles]
     assert max(inner) < 2.5
     # the shape is kept: the same distances between slots
-    d = lambda p: np.linalg.norm(p[:, None] - p[None], axis=2)  # noqa: E731
+    d = lambda p: np.linalg.norm(p[:, None] - p[None], axis=2)
     np.testing.assert_allclose(d(slots + shift), d(slots))

@@ -1,0 +1,118 @@
+"""The MAVSDK backend's failure paths, without a vehicle: a telemetry stream that fails is subscribed again, the
+origin-distance check covers vehicles that connect before the first one, a failed open leaks nothing, and
+offboard start is retried in one layer only (the fleet's)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from types import SimpleNamespace
+
+import pytest
+
+from swarmctl import clock
+from swarmctl.errors import CommandRefused, ConfigError
+from swarmctl.frames import GeoPoint
+from swarmctl.replay import build_fleet
+from swarmctl.shell import shell_mission
+from swarmctl.vehicles import mavsdk as backend
+from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkTimeouts, _Sample
+
+pytestmark = pytest.mark.timeout(60)
+
+URLS = ["udpin://0.0.0.0:24871", "udpin://0.0.0.0:24872"]
+
+
+def position(lat: float, lon: float, alt: float) -> SimpleNamespace:
+    return SimpleNamespace(latitude_deg=lat, longitude_deg=lon, absolute_altitude_m=alt, relative_altitude_m=0.0)
+
+
+def test_a_telemetry_stream_that_fails_is_subscribed_again():
+    swarm = MavsdkSwarm(URLS[:1])
+    vehicle = swarm.vehicles[0]
+    subscriptions = []
+
+    def subscribe():
+        subscriptions.append(1)
+        attempt = len(subscriptions)
+
+        async def stream():
+            yield f"mode-{attempt}"
+            if attempt == 1:
+                raise RuntimeError("stream broke")
+            while True:
+                await asyncio.sleep(0.1)
+                yield f"mode-{attempt}"
+
+        return stream()
+
+    async def go():
+        pump = asyncio.create_task(vehicle._pump("flight_mode", subscribe))
+        await asyncio.sleep(3.0)
+        value = vehicle._sample("flight_mode").value
+        age = asyncio.get_running_loop().time() - vehicle._sample("flight_mode").time_s
+        pump.cancel()
+        await asyncio.wait([pump])
+        return value, age
+
+    value, age = clock.run(go(), math.inf)
+    assert len(subscriptions) == 2 and value == "mode-2" and age < 0.5
+    assert vehicle.stream_restarts == {"flight_mode": 1}
+
+
+def test_a_vehicle_connecting_before_the_first_one_is_checked_against_the_origin():
+    swarm = MavsdkSwarm(URLS)
+    first, second = swarm.vehicles
+    first._samples["position"] = _Sample(position(47.397742, 8.545594, 488.0), 1.0)
+    second._samples["position"] = _Sample(position(48.5, 8.545594, 488.0), 1.0)  # about 120 km north
+    swarm._vehicle_ready(second)  # uav2 is up first: no origin yet
+    with pytest.raises(ConfigError, match="uav2 is .* away"):
+        swarm._vehicle_ready(first)
+    assert swarm.origin == GeoPoint(47.397742, 8.545594, 488.0)
+
+
+def test_a_failed_open_leaks_neither_the_log_forwarding_nor_the_executor(monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("no core today")
+
+    monkeypatch.setattr(backend, "Mavsdk", broken)
+    users = backend._log_users
+
+    async def go():
+        loop = asyncio.get_running_loop()
+        before = getattr(loop, "_default_executor", None)
+        swarm = MavsdkSwarm(URLS[:1])
+        with pytest.raises(RuntimeError, match="no core today"):
+            async with swarm:
+                pass
+        return before, getattr(loop, "_default_executor", None), swarm
+
+    before, after, swarm = asyncio.run(go())
+    assert backend._log_users == users
+    assert after is before
+    assert swarm._executor is None
+
+
+def test_offboard_start_is_retried_by_the_fleet_only():
+    swarm = MavsdkSwarm(URLS[:1], timeouts=MavsdkTimeouts(mode_confirm_s=1.0))
+    vehicle = swarm.vehicles[0]
+    starts = []
+
+    async def start() -> None:
+        starts.append(1)
+
+    async def set_velocity_ned(setpoint) -> None:
+        return None
+
+    vehicle._action = SimpleNamespace()
+    vehicle._offboard = SimpleNamespace(start=start, set_velocity_ned=set_velocity_ned)
+    vehicle._setpoint_streamed = True
+    vehicle._samples["flight_mode"] = _Sample(SimpleNamespace(name="HOLD"), math.inf)  # never OFFBOARD
+
+    async def go():
+        fleet = build_fleet(shell_mission(1), [vehicle])
+        with pytest.raises(CommandRefused, match="offboard start failed after 4 attempts"):
+            await fleet.each_or_raise("offboard start", lambda v: v.start_offboard(), fleet.settings.command_retries)
+
+    clock.run(go(), math.inf)
+    assert len(starts) == 4  # the fleet's 1 + 3 retries, each one request: not 4 x 3
