@@ -16,6 +16,8 @@ import pytest
 
 from swarmctl.errors import CommandRefused, ConfigError, ConnectError
 from swarmctl.frames import GeoPoint, geodetic_to_ned
+from swarmctl.replay import build_fleet
+from swarmctl.shell import shell_mission
 from swarmctl.sim.px4 import MAV
 from swarmctl.sim.swarm import SimSwarm, free_udp_port_block
 from swarmctl.sim.vehicle import SimVehicle
@@ -214,8 +216,10 @@ async def test_offboard_lost_at_the_end_of_takeoff_is_confirmed_and_retried(
         await action.takeoff()
         await wait_until(lambda: vehicle.relative_altitude_m >= ALTITUDE_M - 0.22, 15.0, "end of the climb")
         await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
+        # One start_offboard asks once; the fleet's retry (with backoff) is the one retry layer.
+        fleet = build_fleet(shell_mission(1), [vehicle])
         with caplog.at_level(logging.WARNING, logger="swarmctl.vehicles.mavsdk"):
-            await vehicle.start_offboard()
+            await fleet.each_or_raise("offboard start", lambda v: v.start_offboard(), fleet.settings.command_retries)
         assert vehicle.telemetry.flight_mode is FlightMode.OFFBOARD
         assert px4.mode.name == "OFFBOARD"
         assert any("attempt 1" in r.getMessage() for r in caplog.records), "the first request should be lost"
