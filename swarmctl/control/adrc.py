@@ -464,6 +464,8 @@ class AdrcController:
         self._loop = Px4VelocityLoopModel(params, self.dt) if self._px4_axes.any() else None
         self._delay_ticks = round(params.delay_s / self.dt) if self._loop is not None else 0
         self._pending: deque[np.ndarray] = deque()
+        self.added_extra = np.zeros((self.n, 3))
+        """The velocity ``step`` last added on top of the position control (the repulsion, as shaped)."""
         zeros = np.zeros((self.n, 3))
         self._v1 = zeros.copy()
         self._v2 = zeros.copy()
@@ -549,6 +551,7 @@ class AdrcController:
             # The setpoint that makes PX4's loop fly the command as a first-order response of velocity_lag_s.
             inverted = self._loop.setpoint_for(state, command, self._lag)
             command = np.where(self._px4_axes, limit(inverted, self._u_max), command)
+        self.added_extra = np.zeros_like(command)
         if extra is not None:
             extra = check_states(extra, self.n, "extra")
             if self._loop is not None:
@@ -557,6 +560,7 @@ class AdrcController:
                 # gain (about 3) made pairs under repulsion chatter between the limits on real PX4.
                 extra = np.where(self._px4_axes, extra * self._loop.plateau_gain, extra)
             command = command + extra
+            self.added_extra = extra
         self._applied = command
         return command.copy()
 
