@@ -7,6 +7,12 @@ recording, the RMS error of the model's velocity and of its displacement over th
 ``--fit`` first fits the airframe and delay fields of :class:`DynamicsParams` (drag, attitude and thrust lags,
 setpoint delay; PX4's own gains stay PX4's) by least squares and prints them.
 
+``python -m swarmctl.fidelity --missions [NAME ...] [--backends mock,sim,px4] [--flights K]`` flies the shipped
+missions on every backend from the same spawn (the mission's ``spawn``, about its ``origin``) and prints, per
+formation step, settle time, overshoot and RMS error after settling, with the ratio of each backend to real PX4
+SITL: the mock at ``--speed max`` and ``swarmctl sim`` over MAVSDK, both with real PX4 SITL's estimator drift
+(``--drift``, 0.2 m/s), and real PX4 SITL (``sitl/px4_sitl.py start --layout``) where ``PX4_DIR`` is set.
+
 The recording's clock is PX4's ``time_boot_ms``: SIH runs a few percent slower than wall time, and the
 vehicle's dynamics run on PX4's clock. Default recording: ``../shared/px4/flights/velocity-step-response.csv``
 beside the project.
@@ -16,17 +22,37 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
+import os
+import signal
+import subprocess
 import sys
+import tempfile
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics
+from swarmctl.control.dynamics import PX4_SITL_ESTIMATOR, DynamicsParams, PointMassDynamics
 from swarmctl.errors import ConfigError
+from swarmctl.frames import GeoPoint, ned_to_geodetic
 
-__all__ = ["DEFAULT_RECORDING", "FIT_FIELDS", "Recording", "fit", "load_recording", "main", "phase_errors", "replay"]
+__all__ = [
+    "DEFAULT_RECORDING",
+    "FIT_FIELDS",
+    "FlightFigures",
+    "Recording",
+    "compare_missions",
+    "fit",
+    "fly_backend",
+    "format_comparison",
+    "load_recording",
+    "main",
+    "phase_errors",
+    "replay",
+]
 
 DEFAULT_RECORDING = Path(__file__).resolve().parents[1].parent / "shared/px4/flights/velocity-step-response.csv"
 FIT_FIELDS = ("drag_xy", "drag_z", "attitude_tau_s", "thrust_tau_s", "setpoint_delay_s")
@@ -126,12 +152,193 @@ def fit(recording: Recording, start: DynamicsParams | None = None) -> DynamicsPa
     return replace(base, **dict(zip(FIT_FIELDS, map(float, result.x))))
 
 
+BACKENDS = ("mock", "sim", "px4")
+PROJECT = Path(__file__).resolve().parents[1]
+SHIPPED = ("fig09-row-keeping", "fig10-triangle-to-wedge", "fig11-wedge-to-column", "fig12-wedge-to-column-repulsion", "tour")
+_ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(PROJECT), os.environ.get("PYTHONPATH")]))}
+"""The flights run this checkout's swarmctl, whatever the current directory."""
+ORIGIN = (47.397742, 8.545594, 488.0)
+"""Where the compared flights happen: PX4 SITL's default home; every backend's mission ``origin``."""
+
+
+@dataclass(frozen=True)
+class FlightFigures:
+    """What the side-by-side table shows of one flight (from its summary JSON)."""
+
+    backend: str
+    outcome: str
+    settle_s: tuple[float | None, ...]
+    overshoot_m: tuple[float | None, ...]
+    rms_m: tuple[float | None, ...]
+    min_separation_m: float | None
+    collisions: int
+
+    @classmethod
+    def from_summary(cls, backend: str, summary: dict[str, object]) -> FlightFigures:
+        listed = summary.get("steps")
+        steps = [s for s in (listed if isinstance(listed, list) else []) if isinstance(s, dict) and s.get("kind") == "formation"]
+        return cls(
+            backend,
+            str(summary.get("outcome")),
+            tuple(s.get("settle_time_s") for s in steps),
+            tuple(s.get("overshoot_m") for s in steps),
+            tuple(s.get("rms_error_m") for s in steps),
+            summary.get("min_separation_m"),  # type: ignore[arg-type]
+            int(summary.get("collisions", 0)),  # type: ignore[call-overload]
+        )
+
+
+def _mission_copy(name: str, directory: Path, drift: float) -> tuple[Path, dict[str, object]]:
+    import yaml
+
+    text = (PROJECT / "missions" / f"{name}.yaml").read_text()
+    doc = yaml.safe_load(text)
+    noise = dict(doc.get("noise") or {})
+    noise["estimator_drift_mps"] = drift
+    extra = {"origin": {"lat": ORIGIN[0], "lon": ORIGIN[1], "alt": ORIGIN[2]}, "noise": noise}
+    body = "\n".join(line for line in text.splitlines() if not line.startswith(("origin:", "noise:")))
+    path = directory / f"{name}.yaml"
+    path.write_text(body + "\n" + yaml.safe_dump(extra, default_flow_style=None))
+    return path, doc
+
+
+def _fly(mission: Path, out: Path, args: Sequence[str]) -> dict[str, object]:
+    cmd = [sys.executable, "-m", "swarmctl", "fly", str(mission), "--quiet", "--summary", str(out), *args]
+    subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False, env=_ENV)
+    if not out.exists():
+        raise ConfigError(f"{mission.name}: the flight wrote no summary ({' '.join(cmd)})")
+    loaded: dict[str, object] = json.loads(out.read_text())
+    return loaded
+
+
+def _spawn(doc: dict[str, object]) -> tuple[str, float, int]:
+    spawn = doc.get("spawn") or {}
+    assert isinstance(spawn, dict)
+    return str(spawn.get("layout", "grid")), float(spawn.get("spacing_m", 3.0)), int(doc.get("vehicles", 4))  # type: ignore[call-overload]
+
+
+def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir: Path | None) -> FlightFigures:
+    """Fly mission ``name`` once on ``backend`` from the mission's spawn about :data:`ORIGIN`."""
+    from swarmctl.sim.swarm import free_udp_port_block
+    from swarmctl.vehicles.mock import spawn_positions
+
+    mission, doc = _mission_copy(name, directory, drift)
+    layout, spacing, n = _spawn(doc)
+    out = directory / f"{name}-{backend}.json"
+    if backend == "mock":
+        return FlightFigures.from_summary(backend, _fly(mission, out, ["--speed", "max"]))
+    if backend == "sim":
+        first = ned_to_geodetic(spawn_positions(n, layout, spacing)[0], GeoPoint(*ORIGIN))
+        base = free_udp_port_block(n, host="0.0.0.0")
+        sim_layout = {"grid": "rows"}.get(layout, layout)
+        sim = subprocess.Popen(
+            [sys.executable, "-m", "swarmctl.sim", "--vehicles", str(n), "--base-port", str(base),
+             "--local-base-port", "0", "--layout", sim_layout, "--spacing", f"{spacing:g}",
+             "--home", ",".join(f"{v:.9f}" for v in first), "--estimator-drift", f"{drift:g}",
+             "--param", "COM_OBL_RC_ACT=5"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_ENV,
+        )
+        try:
+            time.sleep(0.5)
+            connect = [a for k in range(n) for a in ("--connect", f"udpin://0.0.0.0:{base + k}")]
+            return FlightFigures.from_summary(backend, _fly(mission, out, connect))
+        finally:
+            sim.send_signal(signal.SIGTERM)
+            sim.wait(timeout=30)
+    if px4_dir is None:
+        raise ConfigError("px4: set PX4_DIR (or --px4-dir) to a PX4-Autopilot build")
+    launcher = [sys.executable, str(PROJECT / "sitl" / "px4_sitl.py")]
+    run_dir = directory / f"px4-{name}"
+    home = ",".join(f"{v}" for v in ORIGIN)
+    started = subprocess.run(
+        [*launcher, "start", "--vehicles", str(n), "--px4-dir", str(px4_dir), "--layout", layout,
+         "--spacing", f"{spacing:g}", "--home", home, "--run-dir", str(run_dir)],
+        capture_output=True, text=True, check=False,
+    )
+    if started.returncode != 0:
+        raise ConfigError(f"px4: {started.stderr.strip() or started.stdout.strip()}")
+    try:
+        time.sleep(12.0)  # PX4's estimator needs this long before it lets a vehicle arm
+        return FlightFigures.from_summary(backend, _fly(mission, out, ["--px4", str(n)]))
+    finally:
+        subprocess.run([*launcher, "stop", "--run-dir", str(run_dir)], capture_output=True, check=False)
+
+
+def _cell(values: tuple[float | None, ...], digits: int) -> str:
+    return ", ".join("never" if v is None else f"{v:.{digits}f}" for v in values) or "-"
+
+
+def _ratio(ours: tuple[float | None, ...], real: tuple[float | None, ...]) -> str:
+    pairs = [(a, b) for a, b in zip(ours, real) if a is not None and b is not None and b > 0]
+    return ", ".join(f"{a / b:.2f}" for a, b in pairs) or "-"
+
+
+def format_comparison(results: dict[str, list[FlightFigures]]) -> str:
+    """One row per mission and backend: settle time, overshoot, RMS per formation step; ratios to PX4."""
+    header = (
+        f"{'mission':<32} {'backend':<5} {'settle s':<20} {'overshoot m':<20} {'RMS m':<24} {'min sep':>7} "
+        f"{'coll':>4}  ratio to px4 (settle; overshoot)"
+    )
+    lines = [header]
+    for name, flights in results.items():
+        real = [f for f in flights if f.backend == "px4"]
+        for f in flights:
+            ratio = ""
+            if real and f.backend != "px4":
+                ratio = f"{_ratio(f.settle_s, real[0].settle_s)}; {_ratio(f.overshoot_m, real[0].overshoot_m)}"
+            sep = "-" if f.min_separation_m is None else f"{f.min_separation_m:.2f}"
+            lines.append(
+                f"{name:<32} {f.backend:<5} {_cell(f.settle_s, 1):<20} {_cell(f.overshoot_m, 2):<20} "
+                f"{_cell(f.rms_m, 3):<24} {sep:>7} {f.collisions:>4}  {ratio}"
+            )
+    return "\n".join(lines)
+
+
+def compare_missions(
+    names: Sequence[str], backends: Sequence[str], flights: int, drift: float, px4_dir: Path | None
+) -> dict[str, list[FlightFigures]]:
+    results: dict[str, list[FlightFigures]] = {}
+    with tempfile.TemporaryDirectory(prefix="swarmctl-fidelity-") as tmp:
+        for name in names:
+            for backend in backends:
+                for k in range(flights):
+                    directory = Path(tmp) / f"{backend}-{k}"
+                    directory.mkdir(exist_ok=True)
+                    figures = fly_backend(backend, name, directory, drift, px4_dir)
+                    results.setdefault(name, []).append(figures)
+                    print(f"  {name} on {backend} ({k + 1}/{flights}): {figures.outcome}", file=sys.stderr, flush=True)
+    return results
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m swarmctl.fidelity", description=__doc__.split("\n\n")[0])
     parser.add_argument("recording", nargs="?", type=Path, default=DEFAULT_RECORDING)
     parser.add_argument("--fit", action="store_true", help="fit the airframe and delay fields first")
+    parser.add_argument("--missions", nargs="*", metavar="NAME", help="fly missions on every backend instead")
+    parser.add_argument("--backends", default="mock,sim,px4", help="comma-separated: mock, sim, px4")
+    parser.add_argument("--flights", type=int, default=1, help="flights per mission and backend")
+    parser.add_argument("--drift", type=float, default=PX4_SITL_ESTIMATOR["estimator_drift_std_mps"],
+                        help="estimator drift of the mock and the simulator, m/s")
+    parser.add_argument("--px4-dir", type=Path, default=os.environ.get("PX4_DIR") or None)
     args = parser.parse_args(argv)
     try:
+        if args.missions is not None:
+            backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+            unknown = sorted(set(backends) - set(BACKENDS))
+            if unknown or not backends:
+                raise ConfigError(f"--backends: {', '.join(unknown) or 'none'} not allowed; use {', '.join(BACKENDS)}")
+            if "px4" in backends and args.px4_dir is None:
+                backends.remove("px4")
+                print("px4: skipped (set PX4_DIR or --px4-dir to fly real PX4 SITL)", file=sys.stderr)
+            if not 1 <= args.flights <= 20:
+                raise ConfigError(f"--flights must be 1 to 20, got {args.flights}")
+            names = args.missions or list(SHIPPED)
+            missing = [n for n in names if not (PROJECT / "missions" / f"{n}.yaml").exists()]
+            if missing:
+                raise ConfigError(f"--missions: no mission {', '.join(missing)} in {PROJECT / 'missions'}")
+            results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir)
+            print(format_comparison(results))
+            return 0
         recording = load_recording(args.recording)
         params = DynamicsParams()
         if args.fit:

@@ -364,3 +364,63 @@ def test_bad_shapes_and_non_finite_inputs_raise() -> None:
         AdrcController(AdrcParams(), dt=0.0, n=1)
     with pytest.raises(ConfigError, match="n "):
         AdrcController(AdrcParams(), dt=0.05, n=0)
+
+
+def test_the_paper_controller_is_untouched_by_the_px4_model() -> None:
+    rng = np.random.default_rng(3)
+    with_model = AdrcController(AdrcParams(velocity_lag_s=0.0, px4_model=True), dt=0.05, n=3)
+    without = AdrcController(AdrcParams(velocity_lag_s=0.0, px4_model=False), dt=0.05, n=3)
+    for _ in range(50):
+        reference, measured, extra = rng.normal(size=(3, 3, 3)) * 3
+        assert_allclose(with_model.step(reference, measured, extra), without.step(reference, measured, extra))
+        assert_allclose(with_model.predict(measured), measured)
+        applied = rng.normal(size=(3, 3))
+        with_model.commit(applied)
+        without.commit(applied)
+
+
+def test_px4_loop_model_predicts_the_simulated_px4() -> None:
+    # Two implementations of the same loop: the exact discretisation in the observer and the dynamics' substeps.
+    from swarmctl.control.adrc import Px4VelocityLoopModel
+    from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics
+
+    model = Px4VelocityLoopModel(AdrcParams(), dt=0.05)
+    dyn = PointMassDynamics(np.array([[0.0, 0.0, -10.0]]), params=DynamicsParams(setpoint_delay_s=0.0))
+    state = model.steady_state(np.zeros((1, 3)))
+    setpoints = np.repeat([[1.0, -0.5, 0.3], [0.0, 2.0, -0.5], [-1.5, 0.0, 0.0]], 40, axis=0)
+    worst = 0.0
+    for sp in setpoints:
+        dyn.step(sp[None], 0.05)
+        state = model.step(state, sp[None])
+        worst = max(worst, float(np.abs(model.velocity(state) - dyn.velocity).max()))
+    assert worst < 0.02
+
+
+def test_inversion_makes_px4_fly_the_shaped_first_order_response() -> None:
+    from swarmctl.control.adrc import Px4VelocityLoopModel
+
+    params = AdrcParams()
+    model = Px4VelocityLoopModel(params, dt=0.01)
+    state = model.steady_state(np.zeros((1, 3)))
+    lag = params.axis("velocity_lag_s")
+    wanted = np.array([[1.0, 0.0, 0.0]])
+    velocity = []
+    for _ in range(300):
+        state = model.step(state, model.setpoint_for(state, wanted, lag))
+        velocity.append(model.velocity(state)[0, 0])
+    t = np.arange(1, 301) * 0.01
+    # PX4's own P plateau (0.66) and slow integral are gone: 63 % within the shaped lag plus the attitude lag,
+    # which the inversion leaves to the observer (it costs an 8 % velocity overshoot), and the setpoint reached.
+    reached = float(t[np.argmax(np.array(velocity) >= 0.63)])
+    assert reached <= 0.2 + 0.17 + 0.02
+    assert max(velocity) < 1.1
+    assert velocity[-1] == pytest.approx(1.0, abs=0.01)
+
+
+def test_repulsion_is_scaled_for_px4s_proportional_plateau() -> None:
+    ctl = AdrcController(AdrcParams(), dt=0.05, n=1)
+    here = np.array([[0.0, 0.0, -5.0]])
+    ctl.reset(here)
+    extra = np.array([[0.5, -0.5, 0.0]])
+    ctl.step(here, here, extra)
+    assert_allclose(ctl.added_extra, extra * np.array([(1.8 + 0.91) / 1.8, (1.8 + 0.91) / 1.8, 1.0]))
