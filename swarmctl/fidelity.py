@@ -295,15 +295,22 @@ def format_comparison(results: dict[str, list[FlightFigures]]) -> str:
 
 
 def compare_missions(
-    names: Sequence[str], backends: Sequence[str], flights: int, drift: float, px4_dir: Path | None
+    names: Sequence[str],
+    backends: Sequence[str],
+    flights: int,
+    drift: float,
+    px4_dir: Path | None,
+    keep: Path | None = None,
 ) -> dict[str, list[FlightFigures]]:
+    """Fly every mission ``flights`` times on every backend; ``keep``: a folder that keeps the summaries."""
     results: dict[str, list[FlightFigures]] = {}
-    with tempfile.TemporaryDirectory(prefix="swarmctl-fidelity-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="swarmctl-fidelity-") as scratch:
+        tmp = str(keep) if keep is not None else scratch
         for name in names:
             for backend in backends:
                 for k in range(flights):
                     directory = Path(tmp) / f"{backend}-{k}"
-                    directory.mkdir(exist_ok=True)
+                    directory.mkdir(parents=True, exist_ok=True)
                     figures = fly_backend(backend, name, directory, drift, px4_dir)
                     results.setdefault(name, []).append(figures)
                     print(f"  {name} on {backend} ({k + 1}/{flights}): {figures.outcome}", file=sys.stderr, flush=True)
@@ -320,6 +327,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--drift", type=float, default=PX4_SITL_ESTIMATOR["estimator_drift_std_mps"],
                         help="estimator drift of the mock and the simulator, m/s")
     parser.add_argument("--px4-dir", type=Path, default=os.environ.get("PX4_DIR") or None)
+    parser.add_argument("--out", type=Path, help="keep every flight's mission copy and summary here")
     args = parser.parse_args(argv)
     try:
         if args.missions is not None:
@@ -336,7 +344,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             missing = [n for n in names if not (PROJECT / "missions" / f"{n}.yaml").exists()]
             if missing:
                 raise ConfigError(f"--missions: no mission {', '.join(missing)} in {PROJECT / 'missions'}")
-            results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir)
+            results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, args.out)
             print(format_comparison(results))
             return 0
         recording = load_recording(args.recording)
