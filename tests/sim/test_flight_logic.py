@@ -149,11 +149,14 @@ def test_offboard_needs_a_setpoint_stream_and_follows_velocity(offline) -> None:
     o.fly_velocity(0, 6.0, (2.0, 0.0, 0.0))
     vehicle = o.swarm.vehicles[0]
     assert vehicle.mode is Px4Mode.OFFBOARD
-    assert np.allclose(vehicle.velocity_ned, [2.0, 0.0, 0.0], atol=1e-3)
+    # PX4's velocity loop: P against drag gets two thirds of the way at once, the integral closes the rest over
+    # seconds (real PX4 SITL: 2.49 m/s of 3 m/s after 4 s).
+    assert 1.6 < vehicle.velocity_ned[0] < 2.01
+    assert np.allclose(vehicle.velocity_ned[1:], 0.0, atol=0.02)
     hb = heartbeat(o)
     assert (hb.base_mode, hb.custom_mode) == (145, 393216)
     lpn = o.messages(0, "LOCAL_POSITION_NED")[-1]
-    assert lpn.vx == pytest.approx(2.0, abs=1e-3)
+    assert lpn.vx == pytest.approx(vehicle.velocity_ned[0], abs=0.05)
 
 
 @pytest.mark.parametrize(("rc_act", "failsafe_mode"), [(0, Px4Mode.RETURN_TO_LAUNCH), (5, Px4Mode.HOLD)])
@@ -214,7 +217,7 @@ def test_land_auto_disarm_and_home_moves_to_the_landing_point(offline) -> None:
     assert vehicle.mode is Px4Mode.HOLD and not vehicle.autopilot.in_air
     o.advance(2.5)
     home = o.messages(0, "HOME_POSITION")[-1]
-    assert home.x == pytest.approx(vehicle.position_ned[0], abs=1e-6) and home.x > 4.0
+    assert home.x == pytest.approx(vehicle.position_ned[0], abs=1e-4) and home.x > 3.5
     assert heartbeat(o).system_status == MAV.MAV_STATE_STANDBY
 
 
@@ -314,3 +317,20 @@ def test_gust_in_hold_gives_the_p_controller_offset(offline) -> None:
     assert vehicle.position_ned[0] - hold_n == pytest.approx(1.0 / 0.95, abs=0.02)
     o.advance(20.0)
     assert vehicle.position_ned[0] - hold_n == pytest.approx(0.0, abs=0.02)
+
+
+def test_px4_velocity_gains_and_estimator_drift_are_simulator_settings(offline) -> None:
+    # --param MPC_XY_VEL_P_ACC means what it means on PX4: the gain of the simulated velocity loop.
+    o = offline(2, params={"MPC_XY_VEL_P_ACC": 3.0, "MPC_Z_VEL_I_ACC": 1.0}, estimator_drift_mps=0.2)
+    dyn = o.swarm.dynamics.params
+    assert (dyn.vel_p_xy, dyn.vel_i_z, dyn.vel_i_xy) == (3.0, 1.0, 0.4)
+    assert dyn.estimator_drift_std_mps == 0.2
+    assert o.swarm.vehicles[0].autopilot.param("MPC_XY_VEL_P_ACC") == 3.0
+
+
+def test_rows_layout_spawns_like_a_missions_grid() -> None:
+    from swarmctl.sim.swarm import spawn_offsets
+    from swarmctl.vehicles.mock import spawn_positions
+
+    mock = spawn_positions(5, "grid", 3.0)
+    assert np.allclose(spawn_offsets(5, 3.0, "rows"), mock - mock[0])
