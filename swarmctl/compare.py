@@ -645,6 +645,13 @@ def write_results(docs: Path | str, quick_bench: bool = False, jobs: int = 2) ->
         results, checks, reports, bench_text, tuning_text, compare_s, bench_s, quick_bench, extra
     )
     path = docs / "results.md"
+    from swarmctl.fidelity import RESULTS_BEGIN, RESULTS_END
+
+    # The section of real PX4 flights comes from `python -m swarmctl.fidelity`: keep it.
+    old = path.read_text() if path.exists() else ""
+    if RESULTS_BEGIN in old and RESULTS_END in old:
+        kept = RESULTS_BEGIN + old.split(RESULTS_BEGIN, 1)[1].split(RESULTS_END, 1)[0] + RESULTS_END
+        text = text.rstrip("\n") + "\n\n" + kept + "\n"
     path.write_text(text)
     shutil.rmtree(logs, ignore_errors=True)
     return path

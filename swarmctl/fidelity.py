@@ -264,34 +264,75 @@ def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir:
         subprocess.run([*launcher, "stop", "--run-dir", str(run_dir)], capture_output=True, check=False)
 
 
-def _cell(values: tuple[float | None, ...], digits: int) -> str:
-    return ", ".join("never" if v is None else f"{v:.{digits}f}" for v in values) or "-"
+def _aggregate(values: Sequence[tuple[float | None, ...]]) -> list[tuple[float | None, float | None]]:
+    """Per formation step over flights: (median, worst) of the values; None where any flight has none."""
+    steps = max((len(v) for v in values), default=0)
+    out: list[tuple[float | None, float | None]] = []
+    for k in range(steps):
+        column = [v[k] if k < len(v) else None for v in values]
+        if any(c is None for c in column):
+            out.append((None, None))
+        else:
+            numbers = np.array(column, dtype=float)
+            out.append((float(np.median(numbers)), float(numbers.max())))
+    return out
 
 
-def _ratio(ours: tuple[float | None, ...], real: tuple[float | None, ...]) -> str:
-    pairs = [(a, b) for a, b in zip(ours, real) if a is not None and b is not None and b > 0]
+def _cell(values: list[tuple[float | None, float | None]], digits: int, flights: int) -> str:
+    def one(v: float | None) -> str:
+        return "never" if v is None else f"{v:.{digits}f}"
+
+    if flights == 1:
+        return ", ".join(one(m) for m, _ in values) or "-"
+    return ", ".join(f"{one(m)} ({one(w)})" for m, w in values) or "-"
+
+
+def _ratio(ours: list[tuple[float | None, float | None]], real: list[tuple[float | None, float | None]]) -> str:
+    pairs = [(a, b) for (a, _), (b, _) in zip(ours, real) if a is not None and b is not None and b > 0]
     return ", ".join(f"{a / b:.2f}" for a, b in pairs) or "-"
 
 
-def format_comparison(results: dict[str, list[FlightFigures]]) -> str:
-    """One row per mission and backend: settle time, overshoot, RMS per formation step; ratios to PX4."""
-    header = (
-        f"{'mission':<32} {'backend':<5} {'settle s':<20} {'overshoot m':<20} {'RMS m':<24} {'min sep':>7} "
-        f"{'coll':>4}  ratio to px4 (settle; overshoot)"
-    )
-    lines = [header]
+def format_comparison(results: dict[str, list[FlightFigures]], markdown: bool = False) -> str:
+    """One row per mission and backend: settle time, overshoot, RMS per formation step (median over the
+    flights, the worst in brackets), minimum separation, collisions, and the ratio of the medians to PX4's."""
+    header = ["mission", "backend", "flights", "outcomes", "settle s", "overshoot m", "RMS after settling m",
+              "min sep m", "collisions", "settle / px4", "overshoot / px4"]
+    rows: list[list[str]] = []
     for name, flights in results.items():
-        real = [f for f in flights if f.backend == "px4"]
+        by_backend: dict[str, list[FlightFigures]] = {}
         for f in flights:
-            ratio = ""
-            if real and f.backend != "px4":
-                ratio = f"{_ratio(f.settle_s, real[0].settle_s)}; {_ratio(f.overshoot_m, real[0].overshoot_m)}"
-            sep = "-" if f.min_separation_m is None else f"{f.min_separation_m:.2f}"
-            lines.append(
-                f"{name:<32} {f.backend:<5} {_cell(f.settle_s, 1):<20} {_cell(f.overshoot_m, 2):<20} "
-                f"{_cell(f.rms_m, 3):<24} {sep:>7} {f.collisions:>4}  {ratio}"
-            )
+            by_backend.setdefault(f.backend, []).append(f)
+        real = by_backend.get("px4")
+        real_settle = _aggregate([f.settle_s for f in real]) if real else []
+        real_over = _aggregate([f.overshoot_m for f in real]) if real else []
+        for backend, runs in by_backend.items():
+            settle = _aggregate([f.settle_s for f in runs])
+            over = _aggregate([f.overshoot_m for f in runs])
+            rms = _aggregate([f.rms_m for f in runs])
+            seps = [f.min_separation_m for f in runs if f.min_separation_m is not None]
+            outcomes = ", ".join(f"{n} {o}" for o, n in _counts([f.outcome for f in runs]))
+            rows.append([
+                name, backend, str(len(runs)), outcomes,
+                _cell(settle, 1, len(runs)), _cell(over, 2, len(runs)), _cell(rms, 3, len(runs)),
+                f"{min(seps):.2f}" if seps else "-", str(sum(f.collisions for f in runs)),
+                _ratio(settle, real_settle) if real and backend != "px4" else "",
+                _ratio(over, real_over) if real and backend != "px4" else "",
+            ])
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines)
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)] if rows else [len(h) for h in header]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
     return "\n".join(lines)
+
+
+def _counts(items: Sequence[str]) -> list[tuple[str, int]]:
+    seen: dict[str, int] = {}
+    for item in items:
+        seen[item] = seen.get(item, 0) + 1
+    return list(seen.items())
 
 
 def compare_missions(
@@ -317,6 +358,69 @@ def compare_missions(
     return results
 
 
+RESULTS_BEGIN = "<!-- fidelity: begin (python -m swarmctl.fidelity writes this section) -->"
+RESULTS_END = "<!-- fidelity: end -->"
+
+
+def load_saved(folders: Sequence[Path]) -> dict[str, list[FlightFigures]]:
+    """The flights kept by ``--out`` in ``folders`` (``BACKEND-K/NAME-BACKEND.json``), by mission."""
+    results: dict[str, list[FlightFigures]] = {}
+    for folder in folders:
+        for path in sorted(folder.glob("*-*/*.json")):
+            backend = path.parent.name.rsplit("-", 1)[0]
+            name = path.stem.removesuffix(f"-{backend}")
+            if backend in BACKENDS and path.stem.endswith(f"-{backend}"):
+                results.setdefault(name, []).append(FlightFigures.from_summary(backend, json.loads(path.read_text())))
+    order = {b: i for i, b in enumerate(BACKENDS)}
+    return {
+        name: sorted(flights, key=lambda f: order[f.backend])
+        for name, flights in sorted(results.items(), key=lambda item: SHIPPED.index(item[0]) if item[0] in SHIPPED else 99)
+    }
+
+
+def results_section(results: dict[str, list[FlightFigures]], replay_rows: list[tuple[str, float, float]]) -> str:
+    """The markdown section of docs/results.md: the replay of PX4's step response and the backends side by side."""
+    from swarmctl.compare import _machine
+
+    replay = "\n".join(
+        [f"| {'phase'} | velocity RMS (m/s) |", "|---|---|"]
+        + [f"| {name} | {v:.3f} |" for name, v, _ in replay_rows]
+    )
+    return f"""{RESULTS_BEGIN}
+## The PX4 model against real PX4 SITL
+
+Machine: {_machine()}. Real PX4: PX4-Autopilot main (v1.18-dev), SIH quadrotor, headless, 4 instances on this
+machine, flown over MAVSDK 4.x. Regenerate with
+`python -m swarmctl.fidelity --missions --flights 5 --results docs/` (with `PX4_DIR` set; about an hour), or
+from kept flights with `--from DIR ... --results docs/`.
+
+PX4's recorded answer to offboard velocity steps and a chirp, replayed through the model
+(`python -m swarmctl.fidelity`): the model's velocity against PX4's, per phase of the recording.
+
+{replay}
+
+The shipped missions on every backend from the same spawn (the mission's `spawn` about its `origin`; the mock
+and `swarmctl sim` with PX4 SITL's estimator drift, 0.2 m/s). Per formation step: the median over the flights,
+the worst in brackets; the last columns are the ratio of each backend's median to real PX4's.
+
+{format_comparison(results, markdown=True)}
+{RESULTS_END}"""
+
+
+def write_results_section(docs: Path, section: str) -> Path:
+    """Put ``section`` into ``docs/results.md``, replacing the one there (or at the end)."""
+    path = docs / "results.md"
+    text = path.read_text() if path.exists() else "# Results\n"
+    if RESULTS_BEGIN in text and RESULTS_END in text:
+        before, rest = text.split(RESULTS_BEGIN, 1)
+        after = rest.split(RESULTS_END, 1)[1]
+        text = before + section + after
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    path.write_text(text)
+    return path
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m swarmctl.fidelity", description=__doc__.split("\n\n")[0])
     parser.add_argument("recording", nargs="?", type=Path, default=DEFAULT_RECORDING)
@@ -328,8 +432,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="estimator drift of the mock and the simulator, m/s")
     parser.add_argument("--px4-dir", type=Path, default=os.environ.get("PX4_DIR") or None)
     parser.add_argument("--out", type=Path, help="keep every flight's mission copy and summary here")
+    parser.add_argument("--from", dest="saved", type=Path, nargs="+", help="show flights kept by --out instead")
+    parser.add_argument("--results", type=Path, metavar="DOCS", help="write the section of DOCS/results.md")
     args = parser.parse_args(argv)
     try:
+        if args.saved:
+            results = load_saved(args.saved)
+            if not results:
+                raise ConfigError(f"--from: no kept flights in {', '.join(map(str, args.saved))}")
+            print(format_comparison(results))
+            if args.results:
+                rows = phase_errors(load_recording(args.recording), DynamicsParams())
+                print(f"wrote {write_results_section(args.results, results_section(results, rows))}")
+            return 0
         if args.missions is not None:
             backends = [b.strip() for b in args.backends.split(",") if b.strip()]
             unknown = sorted(set(backends) - set(BACKENDS))
@@ -346,6 +461,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError(f"--missions: no mission {', '.join(missing)} in {PROJECT / 'missions'}")
             results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, args.out)
             print(format_comparison(results))
+            if args.results:
+                rows = phase_errors(load_recording(args.recording), DynamicsParams())
+                print(f"wrote {write_results_section(args.results, results_section(results, rows))}")
             return 0
         recording = load_recording(args.recording)
         params = DynamicsParams()

@@ -40,3 +40,32 @@ def test_a_file_that_is_not_a_recording_is_one_clear_error(tmp_path: Path, capsy
         load_recording(bad)
     assert main([str(tmp_path / "missing.csv")]) == 2
     assert "cannot read the recording" in capsys.readouterr().err
+
+
+def test_kept_flights_make_the_side_by_side_table_and_the_results_section(tmp_path: Path) -> None:
+    import json
+
+    from swarmctl.fidelity import RESULTS_BEGIN, load_saved, results_section, write_results_section
+
+    def summary(settle: list[float | None], overshoot: float) -> dict[str, object]:
+        steps = [{"kind": "formation", "settle_time_s": s, "overshoot_m": overshoot, "rms_error_m": 0.05} for s in settle]
+        return {"outcome": "completed", "steps": [{"kind": "takeoff"}, *steps], "min_separation_m": 1.5, "collisions": 0}
+
+    for backend, k, settle in (("px4", 0, [2.0, 4.0]), ("px4", 1, [3.0, None]), ("sim", 0, [1.5, 2.0])):
+        folder = tmp_path / "kept" / f"{backend}-{k}"
+        folder.mkdir(parents=True)
+        (folder / f"tour-{backend}.json").write_text(json.dumps(summary(settle, 0.2)))
+    results = load_saved([tmp_path / "kept"])
+    assert [f.backend for f in results["tour"]] == ["sim", "px4", "px4"]  # mock, sim, then real PX4
+    section = results_section(results, [("all", 0.066, 0.5)])
+    row = next(line for line in section.splitlines() if line.startswith("| tour | sim"))
+    # settle ratio of the medians: 1.5 / 2.5; the second step never settled in one PX4 flight: no ratio
+    assert "| 0.60 |" in row
+    assert "never" in next(line for line in section.splitlines() if line.startswith("| tour | px4"))
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "results.md").write_text("# Results\n\nkept text\n")
+    write_results_section(docs, section)
+    write_results_section(docs, section)  # replaced, not appended twice
+    text = (docs / "results.md").read_text()
+    assert text.count(RESULTS_BEGIN) == 1 and "kept text" in text
