@@ -203,7 +203,8 @@ def _mission_copy(name: str, directory: Path, drift: float) -> tuple[Path, dict[
 
 
 def _fly(mission: Path, out: Path, args: Sequence[str]) -> dict[str, object]:
-    cmd = [sys.executable, "-m", "swarmctl", "fly", str(mission), "--quiet", "--summary", str(out), *args]
+    log = out.with_suffix("")
+    cmd = [sys.executable, "-m", "swarmctl", "fly", str(mission), "--quiet", "--summary", str(out), "--log", str(log), *args]
     subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False, env=_ENV)
     if not out.exists():
         raise ConfigError(f"{mission.name}: the flight wrote no summary ({' '.join(cmd)})")
@@ -265,11 +266,12 @@ def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir:
 
 
 def _aggregate(values: Sequence[tuple[float | None, ...]]) -> list[tuple[float | None, float | None]]:
-    """Per formation step over flights: (median, worst) of the values; None where any flight has none."""
+    """Per formation step over flights: (median, worst) of the values; None where a flight never settled."""
     steps = max((len(v) for v in values), default=0)
     out: list[tuple[float | None, float | None]] = []
     for k in range(steps):
-        column = [v[k] if k < len(v) else None for v in values]
+        # Flights that ended before step k (an abort) are not in its figures; their outcome is in the table.
+        column = [v[k] for v in values if k < len(v)]
         if any(c is None for c in column):
             out.append((None, None))
         else:

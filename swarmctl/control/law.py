@@ -134,11 +134,15 @@ class FormationLaw:
             mask = np.asarray(active, dtype=bool)
             if mask.shape != (n,):
                 raise ConfigError(f"active must have shape ({n},), got {mask.shape}")
-        # Eq. 17 on where the vehicles will be when this command acts (a controller that models PX4's delay and
-        # lag predicts it; the others, and the paper's ADRC, give the measured positions): on real PX4 the push
-        # computed from the measured positions came a delay late and pairs under repulsion swung into each other.
+        # Eq. 17 at where the vehicles will be when this command acts (a controller that models PX4's delay and
+        # lag predicts it; the others, and the paper's ADRC, give the measured positions): computed at the
+        # measured positions, the push came a delay late on real PX4 and pairs under repulsion swung into each
+        # other. Vehicles out of the loop (lost, landed, held) stay obstacles where the caller says they are.
         predict = getattr(self.controller, "predict", None)
-        v_rep = repulsion_velocity(measured if predict is None else predict(measured), self.repulsion, mask)
+        at = measured
+        if predict is not None:
+            at = predict(measured) if mask is None else np.where(mask[:, None], predict(measured), measured)
+        v_rep = repulsion_velocity(at, self.repulsion, mask)
         # The controller adds the repulsion after its own limit (eq. 19 on eq. 16), the law limits the sum.
         total = self.controller.step(desired, measured, v_rep)
         v_pos = total - getattr(self.controller, "added_extra", v_rep)

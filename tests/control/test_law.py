@@ -113,3 +113,23 @@ def test_compute_then_commit_feeds_the_observer_what_was_sent():
 
     assert np.abs(run(0.0)).max() < 0.05
     assert np.abs(run(1.0)).max() > 1.0  # committing the law's own command: the clamp looks like a disturbance
+
+
+def test_repulsion_acts_at_the_predicted_positions_of_active_vehicles_only() -> None:
+    from swarmctl.control.adrc import AdrcController, AdrcParams
+    from swarmctl.control.law import FormationLaw
+    from swarmctl.control.repulsion import RepulsionParams, repulsion_velocity
+
+    class Ahead(AdrcController):
+        def predict(self, measured: np.ndarray) -> np.ndarray:
+            return measured + np.array([1.0, 0.0, 0.0])  # everyone 1 m further north
+
+    params = AdrcParams()
+    repulsion = RepulsionParams()
+    here = np.array([[0.0, 0.0, -5.0], [2.0, 0.0, -5.0], [4.0, 0.0, -5.0]])
+    law = FormationLaw(Ahead(params, 0.05, 3), repulsion, params.u_max)
+    active = np.array([True, True, False])
+    out = law.compute(here, here, active)
+    at = here + np.where(active[:, None], [1.0, 0.0, 0.0], 0.0)
+    assert np.allclose(out.repulsion, repulsion_velocity(at, repulsion, active))
+    assert not np.allclose(out.repulsion, repulsion_velocity(here, repulsion, active))
