@@ -196,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "validate":
             from swarmctl.mission import validate_command
 
+            _check_vehicles(args.vehicles)
             return max(validate_command(path, args.vehicles) for path in args.mission)
         if args.command == "bench":
             from swarmctl.bench import main as bench_main
@@ -239,7 +240,79 @@ def _backend_choice(args: argparse.Namespace) -> tuple[str, list[str]]:
         raise ConfigError("--backend mavsdk needs the vehicles: --connect URL (one per vehicle) or --px4 N")
     if backend == "mock" and urls:
         raise ConfigError("--connect/--px4 fly real or simulated PX4 through MAVSDK; drop --backend mock")
+    if urls:
+        from swarmctl.vehicles.mavsdk import parse_connection_url
+
+        seen: dict[object, str] = {}
+        for url in urls:  # malformed or repeated URLs are refused before anything is opened
+            endpoint = parse_connection_url(url)
+            if endpoint in seen:
+                raise ConfigError(f"--connect {url}: {endpoint} is also given as {seen[endpoint]!r}; one per vehicle")
+            seen[endpoint] = url
     return backend, urls
+
+
+MAX_SEED = 2**32 - 1
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """Refuse, before anything connects, an output the flight could not write at its end: ``--log DIR`` must
+    be (or become) a writable directory, ``--summary FILE`` a writable file that is not a directory.
+
+    The checks write: the log directory is created, and a probe file is made and removed in it, since
+    permissions alone do not tell (root may write almost anywhere by mode, yet not into /proc).
+    """
+    log = getattr(args, "log", None)
+    summary = getattr(args, "summary", None)
+    if log is not None:
+        _check_directory(Path(log), "--log")
+    if summary is not None:
+        path = Path(summary)
+        if summary == "" or path.is_dir() or summary.endswith("/"):
+            raise ConfigError(f"--summary {summary}: is a directory; allowed: a file name, e.g. summary.json")
+        if path.exists():
+            try:
+                with open(path, "a"):
+                    pass
+            except OSError as exc:
+                raise ConfigError(f"--summary {summary}: cannot write ({_reason(exc)}); allowed: a writable file") from None
+        else:
+            _check_directory(path.parent, f"--summary {summary}: its directory")
+        if log is not None and path.resolve() in {(Path(log) / n).resolve() for n in ("ticks.csv", "events.csv")}:
+            raise ConfigError(f"--summary {summary}: is a file of the --log directory; allowed: another file")
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
+
+
+def _check_directory(path: Path, what: str) -> None:
+    """``path`` exists (created if missing) as a directory in which files can be created; else ConfigError."""
+    import tempfile
+
+    shown = what if what.endswith("directory") else f"{what} {path}"
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{shown}: is not a directory; allowed: a directory (created if missing)")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".swarmctl-probe-"):
+            pass
+    except OSError as exc:
+        raise ConfigError(
+            f"{shown}: cannot write there ({_reason(exc)}); allowed: a writable directory"
+        ) from None
+
+
+def _check_vehicles(vehicles: int | None) -> None:
+    from swarmctl.mission import MAX_VEHICLES
+
+    if vehicles is not None and not 1 <= vehicles <= MAX_VEHICLES:
+        raise ConfigError(f"--vehicles {vehicles}: out of range; allowed: an integer 1..{MAX_VEHICLES}")
+
+
+def _check_seed(seed: int | None) -> None:
+    if seed is not None and not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"--seed {seed}: out of range; allowed: an integer 0..{MAX_SEED}")
 
 
 def _fly(args: argparse.Namespace) -> int:
@@ -248,6 +321,7 @@ def _fly(args: argparse.Namespace) -> int:
 
     if args.plot and not args.log:
         raise ConfigError("--plot draws the figures from the flight log: give --log DIR too")
+    _check_seed(args.seed)
     backend, urls = _backend_choice(args)
     try:
         speed = clock.parse_speed(args.speed)
@@ -265,6 +339,7 @@ def _fly(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         mission = replace(mission, seed=args.seed)
+    check_outputs(args)
     if args.interactive:
         from swarmctl.shell import shell_main
 
@@ -313,6 +388,8 @@ def _shell(args: argparse.Namespace) -> int:
         raise ConfigError(f"--speed: {exc}") from None
     if backend != "mock" and speed != 1.0:
         raise ConfigError("--speed: only the mock backend can fly faster than real time; use --speed 1")
+    _check_vehicles(args.vehicles)
+    check_outputs(args)
     return shell_main(args, backend, urls, speed)
 
 

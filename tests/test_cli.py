@@ -31,6 +31,18 @@ def swarmctl(*args: str) -> subprocess.CompletedProcess[str]:
         (["fly", "missions/nope.yaml"], "cannot read"),
         (["fly", MISSION, "--plot"], "--log"),
         (["sim", "--vehicles", "0"], "--vehicles"),
+        (["fly", MISSION, "--speed", "max", "--summary", "missions"], "--summary missions: is a directory"),
+        (["fly", MISSION, "--speed", "max", "--summary", "/proc/x.json"], "--summary /proc/x.json"),
+        (["fly", MISSION, "--speed", "max", "--log", "README.md"], "--log README.md: is not a directory"),
+        (["fly", MISSION, "--speed", "max", "--log", "/proc/nope"], "--log /proc/nope: cannot write"),
+        (["fly", MISSION, "--speed", "max", "--seed", "-5"], "--seed -5"),
+        (["fly", MISSION, "--speed", "max", "--seed", str(2**40)], "--seed"),
+        (["fly", MISSION, "--speed", "max", "--interactive", "--summary", "missions"], "--summary missions"),
+        (["shell", "--speed", "max", "--summary", "/proc/x.json"], "--summary /proc/x.json"),
+        (["shell", "--speed", "max", "--log", "/proc/nope"], "--log /proc/nope"),
+        (["shell", "--vehicles", "0"], "--vehicles 0"),
+        (["validate", MISSION, "--vehicles", "0"], "--vehicles 0"),
+        (["fly", MISSION, "--connect", "udpin://0.0.0.0:99999"], "99999"),
     ],
 )
 def test_bad_command_lines_give_one_line_and_exit_2(args, fragment):
