@@ -85,6 +85,21 @@ DEFAULT_SPAWN_SPACING_M = 3.0
 DEFAULT_CONNECT_TIMEOUT_S = 30.0
 DEFAULT_TAKEOFF_TIMEOUT_S = 60.0
 DEFAULT_LAND_TIMEOUT_S = 90.0
+PX4_TAKEOFF_SPEED_MPS = 1.5  # MPC_TKO_SPEED: PX4 climbs this fast in its takeoff mode
+PX4_LAND_SPEED_MPS = 0.7  # MPC_LAND_SPEED: and descends this fast in its land mode (the slowest case)
+
+
+def default_timeouts(altitude_m: float) -> tuple[float, float]:
+    """The default takeoff and land timeouts for a flight that reaches ``altitude_m``: the defaults above, or
+    twice (takeoff) and one and a half times (land) the time PX4 needs at its own climb and descent speeds, plus
+    30 s for arming and mode changes, whichever is longer."""
+    takeoff = max(DEFAULT_TAKEOFF_TIMEOUT_S, 30.0 + 2.0 * altitude_m / PX4_TAKEOFF_SPEED_MPS)
+    land = max(DEFAULT_LAND_TIMEOUT_S, 30.0 + 1.5 * altitude_m / PX4_LAND_SPEED_MPS)
+    return math.ceil(takeoff), math.ceil(land)
+
+MAX_FILE_BYTES = 512 * 1024  # a 1000-vehicle custom formation is about 25 kB; PyYAML reads ~250 kB/s
+MAX_NESTING = 32  # the deepest place of the format (a polygon point, a polar slot) is 5 levels down
+MAX_VERTICAL_SPEED_MPS = 3.0  # PX4 MPC_Z_VEL_MAX_UP default
 STEP_KINDS = ("takeoff", "formation", "hold", "move", "altitude", "land")
 # Coincident slots: closer than this is the same point for any vehicle.
 _COINCIDENT_M = 1e-6
@@ -294,14 +309,7 @@ def load_mission(path: str | Path, vehicles_available: int | None = None) -> Mis
     ``vehicles_available`` is the number of connections given on the command line (None: not checked).
     """
     source = str(path)
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        # No line to point at: the file itself is the problem.
-        reason = exc.strerror or type(exc).__name__
-        raise MissionError(
-            f"{source}: cannot read mission file ({reason}); allowed: a readable YAML file"
-        ) from exc
+    data = _read_bounded(source)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -311,6 +319,38 @@ def load_mission(path: str | Path, vehicles_available: int | None = None) -> Mis
             "allowed: UTF-8 text"
         ) from exc
     return parse_mission(text, source=source, vehicles_available=vehicles_available)
+
+
+def _read_bounded(source: str) -> bytes:
+    """The bytes of a regular file of at most MAX_FILE_BYTES; a FIFO, a device or a directory is refused without
+    reading it (opened non-blocking, so that a FIFO with no writer cannot hang the check)."""
+    import os
+    import stat
+
+    def refuse(what: str, allowed: str = "a readable YAML file") -> NoReturn:
+        # No line to point at: the file itself is the problem.
+        raise MissionError(f"{source}: {what}; allowed: {allowed}")
+
+    try:
+        fd = os.open(source, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        refuse(f"cannot read mission file ({exc.strerror or type(exc).__name__})")
+    try:
+        with os.fdopen(fd, "rb") as f:
+            info = os.fstat(f.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                kind = "a directory" if stat.S_ISDIR(info.st_mode) else (
+                    "a FIFO" if stat.S_ISFIFO(info.st_mode) else "a device or socket")
+                refuse(f"cannot read mission file (it is {kind}, not a regular file)")
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        refuse(f"cannot read mission file ({exc.strerror or type(exc).__name__})")
+    if len(data) > MAX_FILE_BYTES:
+        refuse(
+            f"the mission file is larger than {MAX_FILE_BYTES // 1024} KiB",
+            f"a mission file of at most {MAX_FILE_BYTES // 1024} KiB",
+        )
+    return data
 
 
 def parse_mission(text: str, source: str = "<string>", vehicles_available: int | None = None) -> Mission:
@@ -448,6 +488,49 @@ class _Range:
 _ANY = _Range()
 _POSITIVE = _Range(0.0, low_open=True)
 
+CONTROLLER_BOUNDS: dict[str, _Range] = {
+    # ADRC (swarmctl.control.adrc.AdrcParams)
+    "r": _Range(0.0, 20.0, low_open=True),  # m/s^2: TD acceleration; PX4 flies at most ~15 m/s^2 horizontally
+    "h0": _Range(0.0, 10.0, low_open=True),  # s: TD filter step
+    "w0": _Range(0.0, 200.0, low_open=True),  # rad/s: ESO bandwidth (the rate bounds it further: w0*dt < 2)
+    "b": _Range(0.1, 10.0),  # a velocity setpoint moves the position at about that velocity: b near 1
+    "m": _Range(0.0, 100.0, low_open=True),  # 1/s: NLSEF gain
+    "alpha": _Range(0.0, 1.0, low_open=True, high_open=True),
+    "delta": _Range(0.0, 10.0, low_open=True),  # m: fal linear zone
+    "velocity_lag_s": _Range(0.0, 5.0),  # s: PX4's velocity loop lags some 0.1-0.5 s
+    # P and PID (swarmctl.control.baselines)
+    "kp": _Range(0.0, 100.0, low_open=True),  # 1/s
+    "ki": _Range(0.0, 100.0),  # 1/s^2
+    "kd": _Range(0.0, 100.0),  # dimensionless (m/s per m/s)
+    "tracking_time_s": _Range(0.0, 60.0, low_open=True),
+    # every controller
+    "u_max_xy": _Range(0.0, MAX_SPEED_MPS, low_open=True),  # m/s: PX4 MPC_XY_VEL_MAX
+    "u_max_z": _Range(0.0, MAX_VERTICAL_SPEED_MPS, low_open=True),  # m/s: PX4 MPC_Z_VEL_MAX_UP
+}
+"""The physical range of every controller parameter a mission may set (per axis for per-axis gains)."""
+
+
+class _TooDeep(Exception):
+    def __init__(self, line: int) -> None:
+        super().__init__(line)
+        self.line = line
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with a bound on nesting: the composer recurses once per level, so 1000 nested
+    brackets would end in a RecursionError."""
+
+    _depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: int) -> yaml.Node | None:
+        self._depth += 1
+        try:
+            if self._depth > MAX_NESTING:
+                raise _TooDeep(self.peek_event().start_mark.line + 1)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
 
 class _Reader:
     """Typed access to YAML nodes; every failure becomes a one-line MissionError at the node's line."""
@@ -461,8 +544,14 @@ class _Reader:
         raise MissionError(f"{self.source}:{line}: {_one_line(what)}; allowed: {_one_line(allowed)}")
 
     def compose(self, text: str) -> yaml.Node:
+        if len(text) > MAX_FILE_BYTES:
+            self.fail(1, f"the mission is longer than {MAX_FILE_BYTES // 1024} KiB",
+                      f"a mission of at most {MAX_FILE_BYTES // 1024} KiB")
         try:
-            node = yaml.compose(text, Loader=yaml.SafeLoader)
+            node = yaml.compose(text, Loader=_BoundedLoader)
+        except _TooDeep as exc:
+            self.fail(exc.line, f"the YAML is nested more than {MAX_NESTING} levels deep",
+                      f"at most {MAX_NESTING} levels of lists and mappings")
         except yaml.MarkedYAMLError as exc:
             raise MissionError(
                 f"{self.source}:{_yaml_error_text(exc)}; "
@@ -671,6 +760,8 @@ class _MissionParser:
     def __init__(self, reader: _Reader, vehicles_available: int | None) -> None:
         self.r = reader
         self.vehicles_available = vehicles_available
+        self.u_max_xy = MAX_SPEED_MPS
+        """The controller's horizontal command limit, once the controller is read: no move may be faster."""
 
     def parse(self, root: yaml.Node) -> Mission:
         r = self.r
@@ -721,8 +812,10 @@ class _MissionParser:
             get("spawn"), collision_distance_m, get("collision_distance_m")
         )
         seed = 0 if (n := get("seed")) is None else r.integer(n, "seed", _Range(0, 2**32 - 1))
-        connect_s, takeoff_s, land_s = self._timeouts(get("timeouts"))
+        self.u_max_xy = float(controller_params.u_max_xy)
         steps = self._steps(top["steps"].value, vehicles, altitude_m, collision_distance_m)
+        highest = max([altitude_m, *(s.altitude_m for s in steps if isinstance(s, (TakeoffStep, AltitudeStep)))])
+        connect_s, takeoff_s, land_s = self._timeouts(get("timeouts"), highest)
         safety = self._safety(get("safety"))
         faults = self._faults(get("faults"), vehicles)
 
@@ -844,17 +937,18 @@ class _MissionParser:
         per_axis = isinstance(default, tuple) or any(
             option is tuple or typing.get_origin(option) is tuple for option in options
         )
+        bounds = CONTROLLER_BOUNDS.get(path.removeprefix("controller."), _ANY)
         if per_axis and isinstance(node, yaml.SequenceNode):
-            return self.r.vector(node, path, 3, "north, east, down", _ANY)
+            return self.r.vector(node, path, 3, "north, east, down", bounds)
         if declared is int or (
             declared is None and isinstance(default, int) and not isinstance(default, bool)
         ):
-            return self.r.integer(node, path, _ANY)
+            return self.r.integer(node, path, bounds)
         value = self.r.scalar(node, path)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             allowed = "a number or a list of 3 numbers [north, east, down]" if per_axis else "a number"
             self.r.fail(node, f"{path}: expected a number, got {_type_name(node, value)}", allowed)
-        return self.r.number(node, path, _ANY)
+        return self.r.number(node, path, bounds)
 
     def _build(self, make: Any, where: yaml.Node | int, path: str, owner: str) -> Any:
         """Call a parameter constructor; its ConfigError/ValueError/TypeError becomes a MissionError at ``where``."""
@@ -1062,18 +1156,26 @@ class _MissionParser:
             faults.append(FaultSpec(_line_of(item), at_s, vehicle, kind, duration, command, times, velocity))
         return tuple(faults)
 
-    def _timeouts(self, node: yaml.Node | None) -> tuple[float, float, float]:
-        values = {
-            "connect_s": DEFAULT_CONNECT_TIMEOUT_S,
-            "takeoff_s": DEFAULT_TAKEOFF_TIMEOUT_S,
-            "land_s": DEFAULT_LAND_TIMEOUT_S,
-        }
+    def _timeouts(self, node: yaml.Node | None, highest_m: float) -> tuple[float, float, float]:
+        takeoff_s, land_s = default_timeouts(highest_m)
+        values = {"connect_s": DEFAULT_CONNECT_TIMEOUT_S, "takeoff_s": takeoff_s, "land_s": land_s}
         if node is not None:
             m = self.r.mapping(
                 node, "timeouts", tuple(values), what="{connect_s: s, takeoff_s: s, land_s: s}"
             )
             for key, entry in m.items():
                 values[key] = self.r.number(entry.value, f"timeouts.{key}", _DURATION)
+                # A timeout shorter than PX4 needs at its own speed can only fail the flight.
+                speed = {"takeoff_s": PX4_TAKEOFF_SPEED_MPS, "land_s": PX4_LAND_SPEED_MPS}.get(key)
+                if speed is not None and values[key] < highest_m / speed:
+                    verb = "climb to" if key == "takeoff_s" else "land from"
+                    self.r.fail(
+                        entry.value,
+                        f"timeouts.{key}: {values[key]:g} s is too short to {verb} {highest_m:g} m at PX4's "
+                        f"{speed:g} m/s ({highest_m / speed:.0f} s at least)",
+                        f"at least {math.ceil(highest_m / speed)} s, or leave it out (default here: "
+                        f"{takeoff_s if key == 'takeoff_s' else land_s:g} s)",
+                    )
         return values["connect_s"], values["takeoff_s"], values["land_s"]
 
     # -- steps -------------------------------------------------------------------------------------------------
@@ -1333,7 +1435,17 @@ class _MissionParser:
                     m["waypoints"].value, f"{path}.waypoints: the list is empty", "at least one [north, east]"
                 )
             waypoints = tuple(r.point(item, f"{path}.waypoints[{i}]") for i, item in enumerate(items))
-        speed = r.number(m["speed_mps"].value, f"{path}.speed_mps", _Range(0.0, MAX_SPEED_MPS, low_open=True))
+        speed_node = m["speed_mps"].value
+        speed = r.number(speed_node, f"{path}.speed_mps", _Range(0.0, MAX_SPEED_MPS, low_open=True))
+        u_max = self.u_max_xy
+        if speed > u_max:
+            # The slots would move faster than any vehicle is allowed to fly: the formation falls behind for good.
+            r.fail(
+                speed_node,
+                f"{path}.speed_mps: {speed:g} m/s is faster than the controller's command limit u_max_xy "
+                f"({u_max:g} m/s), so the formation could not follow the leader",
+                f"speed_mps <= {u_max:g} (or raise controller.u_max_xy)",
+            )
         return MoveStep(line, waypoints, speed)
 
     def _altitude(self, params: yaml.Node, path: str, line: int) -> AltitudeStep:

@@ -357,6 +357,7 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 run.outcome = "interrupted"
                 run.error = f"interrupted by {interrupted[0]}"
                 run.close_steps()
+                run.event("interrupt", f"{run.error}: {'landing' if interrupt_action == 'land' else 'holding'} every vehicle")
                 await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)  # first; then tell
                 run.event("abort", f"{run.error}: {interrupt_action} every vehicle")
                 code = EXIT_CODES.get(interrupted[0], 130)

@@ -146,3 +146,24 @@ def test_signal_in_flight_lands_the_swarm_and_keeps_the_log(tmp_path, sig, expec
     rows = text.strip().splitlines()
     assert len(rows) - 1 == data["loop"]["ticks"] * data["vehicles"]
     assert "abort" in events.read_text()
+    # The operator is told at once what is being done, long before touchdown; then the result.
+    rows = list(csv.DictReader(events.open()))
+    said = [float(r["t_s"]) for r in rows if r["kind"] == "interrupt"]
+    done = [float(r["t_s"]) for r in rows if r["kind"] == "abort"]
+    assert said and done and said[0] < done[0] - 3.0, rows[-3:]
+    name = sig.name
+    lines = err.splitlines()
+    told = next(i for i, line in enumerate(lines) if f"interrupted by {name}: landing every vehicle" in line)
+    result = next(i for i, line in enumerate(lines) if line.startswith("tour: interrupted"))
+    assert told < result
+
+
+def test_a_mission_at_the_altitude_ceiling_flies_within_its_derived_timeouts(tmp_path):
+    mission = tmp_path / "high.yaml"
+    mission.write_text(
+        "name: high\nvehicles: 2\naltitude_m: 120\nsteps:\n  - takeoff\n  - formation: {shape: row}\n"
+        "  - hold: {duration_s: 2}\n  - land\n"
+    )
+    code, summary = fly(tmp_path, mission)
+    assert code == 0, summary["error"]
+    assert summary["outcome"] == "completed" and summary["all_landed"] is True
