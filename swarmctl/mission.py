@@ -1129,10 +1129,16 @@ class _MissionParser:
             vnode = m["vehicle"].value
             raw = r.scalar(vnode, f"{path}.vehicle")
             names = [f"uav{k + 1}" for k in range(vehicles)]
+            allowed = f"a vehicle name uav1..uav{vehicles} or its number 1..{vehicles}"
             if isinstance(raw, str) and raw in names:
                 vehicle = names.index(raw)
+            elif isinstance(raw, bool) or not isinstance(raw, (str, int)):
+                r.fail(vnode, f"{path}.vehicle: expected a vehicle, got {_type_name(vnode, raw)}", allowed)
+            elif isinstance(raw, str) or not 1 <= raw <= vehicles:
+                r.fail(vnode, f"{path}.vehicle: {_shown(raw)} is not a vehicle of this mission "
+                       f"({vehicles} vehicle{'s' if vehicles != 1 else ''})", allowed)
             else:
-                vehicle = r.integer(vnode, f"{path}.vehicle", _Range(1, vehicles)) - 1
+                vehicle = raw - 1
             kind = r.choice(m["kind"].value, f"{path}.kind", FAULT_KINDS, "a fault")
             duration = r.number(m["duration_s"].value, f"{path}.duration_s", _DURATION) if "duration_s" in m else None
             command = times = velocity = None
@@ -1335,7 +1341,7 @@ class _MissionParser:
                     f"distance ({collision_distance_m:g} m)",
                     "spacing_m > collision_distance_m",
                 )
-            # The shape itself may refuse this many vehicles (every named shape needs at least two).
+            # The shape itself may refuse this many vehicles.
             self._build(
                 lambda: formation_module.formation_offsets(shape, vehicles, spacing),
                 m["shape"].value,

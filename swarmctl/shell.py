@@ -55,10 +55,12 @@ from swarmctl.mission import (
     Mission,
     MoveStep,
     TakeoffStep,
+    default_timeouts,
     load_mission,
     parse_mission,
 )
 from swarmctl.replay import EXIT_CODES, MissionRun, cancel_on_signals, safe_action
+from swarmctl.vehicles.base import LandedState
 
 __all__ = [
     "COMMANDS",
@@ -736,6 +738,27 @@ class Shell:
             raise CommandError(f"{name}: no formation yet: give one first (formation SHAPE)")
         return self.formation
 
+    def _airborne(self) -> list[Any]:
+        """Vehicles that telemetry shows in the air (unknown is not in the air: no sample yet, or a dead link)."""
+        flying = (LandedState.TAKING_OFF, LandedState.IN_AIR, LandedState.LANDING)
+        return [v for v in self.fleet.vehicles if v.telemetry.in_air or v.telemetry.landed_state in flying]
+
+    def _all_landed(self) -> bool:
+        return not self._airborne()
+
+    def _airborne_text(self) -> str:
+        up = self._airborne()
+        modes = sorted({v.telemetry.flight_mode.value for v in up})
+        return f"{len(up)} of {len(self.fleet.vehicles)} vehicles still airborne (PX4 flies them, {', '.join(modes)})"
+
+    @property
+    def shown_state(self) -> str:
+        """The state for the operator: the shell's own, except that "ground" is only said when every vehicle has
+        landed (after a failed flight PX4 may still be bringing them down)."""
+        if self.state == "ground" and not self._all_landed():
+            return f"ground expected, but {self._airborne_text()}"
+        return self.state
+
     @property
     def mission_running(self) -> bool:
         return self.mission_task is not None and not self.mission_task.done()
@@ -780,7 +803,7 @@ class Shell:
         command's line number) goes into the steps it makes, as a mission file's line does.
         """
         if isinstance(command, Status):
-            self.write(format_status(self.fleet, self.formation, self.state, self._mission_text()))
+            self.write(format_status(self.fleet, self.formation, self.shown_state, self._mission_text()))
             return None
         if isinstance(command, Help):
             self.write(help_text(command.topic))
@@ -836,11 +859,16 @@ class Shell:
         if isinstance(command, Takeoff):
             if self.state != "ground":
                 raise CommandError(f"takeoff: already {self.state}")
+            if not self._all_landed():
+                raise CommandError(f"takeoff: {self._airborne_text()}; wait until every vehicle has landed")
             previous = self._take_over()
             altitude = command.altitude_m if command.altitude_m is not None else mission.altitude_m
             self.state = "taking off"
             return self._step(TakeoffStep(line, altitude), previous, text=f"takeoff {altitude:g}")
         if isinstance(command, Land):
+            if self.state == "ground" and self._all_landed():
+                self.write("land: already on the ground; nothing to do")
+                return None
             self._require_flying("land")
             previous = self._take_over()
             self.state = "landing"
@@ -865,6 +893,12 @@ class Shell:
             self._require_formation("move")
             previous = self._take_over()
             speed = command.speed_mps if command.speed_mps is not None else DEFAULT_MOVE_SPEED_MPS
+            u_max = mission.controller_params.u_max_xy
+            if speed > u_max:
+                raise CommandError(
+                    f"move: speed {speed:g} m/s is faster than the command limit u_max_xy ({u_max:g} m/s): the "
+                    f"formation could not follow the leader; allowed: <= {u_max:g} m/s"
+                )
             move = MoveStep(line, ((command.north_m, command.east_m),), speed)
             text = f"move {command.north_m:g} {command.east_m:g} speed {speed:g}"
             if self.background and self._move_task is not None and not self._move_task.done():
@@ -911,6 +945,12 @@ class Shell:
                 text = f"repulsion gain {command.gain:g}"
             else:
                 assert command.safe_distance_m is not None
+                collision = self.run.mission.collision_distance_m
+                if command.safe_distance_m <= collision:
+                    raise CommandError(
+                        f"safe {command.safe_distance_m:g} m is not above the collision distance "
+                        f"({collision:g} m): vehicles would touch before they repel; allowed: > {collision:g} m"
+                    )
                 new = dataclasses.replace(old, safe_distance_m=command.safe_distance_m)
                 text = f"repulsion safe {command.safe_distance_m:g}"
         except ConfigError as exc:
@@ -1010,6 +1050,14 @@ class Shell:
             index = len(run.mission.steps) - 1
         run.begin_step(index, step)
         kind = step.kind
+        if kind in ("takeoff", "altitude"):
+            # Typed altitudes go up to the ceiling: the timeouts must let PX4 climb there and land from there.
+            takeoff_s, land_s = default_timeouts(step.altitude_m)
+            m = run.mission
+            if takeoff_s > m.takeoff_timeout_s or land_s > m.land_timeout_s:
+                run.mission = dataclasses.replace(
+                    m, takeoff_timeout_s=max(takeoff_s, m.takeoff_timeout_s), land_timeout_s=max(land_s, m.land_timeout_s)
+                )
         await run.execute(step)
         if kind == "takeoff":
             self.state = "flying"
@@ -1304,9 +1352,13 @@ class InputInterrupted(Exception):
     """Ctrl-C typed at the prompt: the session ends as on SIGINT."""
 
 
-def _printer(stream: Any) -> Callable[[str], None]:
+def _printer(stream: Any = None) -> Callable[[str], None]:
+    """Print one message a line to ``stream``; None: to whatever ``sys.stdout`` is at the time of printing, so
+    that inside prompt_toolkit's ``patch_stdout`` messages go above the prompt and the status bar, not over
+    them."""
+
     def write(text: str) -> None:
-        print(text, file=stream, flush=True)
+        print(text, file=sys.stdout if stream is None else stream, flush=True)
 
     return write
 
@@ -1342,7 +1394,7 @@ def shell_main(
             log = FlightLog(args.log, [v.name for v in swarm.vehicles])
             try:
                 fleet = build_fleet(base, swarm.vehicles, log)
-                write = _printer(sys.stdout)
+                write = _printer()
                 run = MissionRun(base, fleet, backend, on_event=write)
                 source: Any
                 if terminal:
@@ -1351,7 +1403,7 @@ def shell_main(
                     shells: list[Shell] = []
 
                     def toolbar() -> str:
-                        return status_line(fleet, shells[0].formation, shells[0].state) if shells else ""
+                        return status_line(fleet, shells[0].formation, shells[0].shown_state) if shells else ""
 
                     source = PromptSource(toolbar, history_path())
                     with patch_stdout():

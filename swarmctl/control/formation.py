@@ -1,4 +1,5 @@
-"""Formation shapes as slot offsets around the virtual leader (eq. 2), for any number of vehicles N >= 2.
+"""Formation shapes as slot offsets around the virtual leader (eq. 2), for any number of vehicles N >= 1 (one
+vehicle of any shape flies on the leader itself).
 
 Formation frame: x forward (north at heading 0), y right (east at heading 0), z down; offsets are centred on
 the virtual leader (their mean is zero) and flat (z = 0). ``desired_positions`` turns the offsets by the
@@ -123,17 +124,20 @@ _BUILDERS = {
 
 def formation_offsets(shape: str, n: int, spacing: float) -> np.ndarray:
     """(n, 3) slot offsets of ``shape`` in the formation frame, centred on the virtual leader, numbered by the
-    module's rule. ConfigError for an unknown shape, n < 2 or a spacing that is not a finite number > 0."""
+    module's rule. One vehicle sits on the leader, whatever the shape. ConfigError for an unknown shape, n < 1
+    or a spacing that is not a finite number > 0."""
     if shape not in _BUILDERS:
         raise ConfigError(f"formation shape must be one of {', '.join(SHAPES)}, got {shape!r}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
-        raise ConfigError(f"a formation needs an integer number of vehicles >= 2, got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ConfigError(f"a formation needs an integer number of vehicles >= 1, got {n!r}")
     if (
         isinstance(spacing, bool)
         or not isinstance(spacing, (int, float, np.floating, np.integer))
         or not (math.isfinite(spacing) and spacing > 0)
     ):
         raise ConfigError(f"formation spacing must be a finite distance > 0 m, got {spacing!r}")
+    if n == 1:
+        return np.zeros((1, 3))
     return _number_left_to_right(_BUILDERS[shape](int(n), float(spacing)))
 
 

@@ -140,7 +140,7 @@ def test_custom_offsets_validation() -> None:
     ("args", "match"),
     [
         (("hexagon", 4, 2.0), "shape"),
-        (("row", 1, 2.0), "vehicles"),
+        (("row", 0, 2.0), "vehicles"),
         (("row", 4, 0.0), "spacing"),
         (("row", 4, float("nan")), "spacing"),
     ],
@@ -148,3 +148,8 @@ def test_custom_offsets_validation() -> None:
 def test_bad_formation_arguments(args: tuple[str, int, float], match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         formation_offsets(*args)
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_one_vehicle_of_any_shape_flies_on_the_leader(shape: str) -> None:
+    np.testing.assert_array_equal(formation_offsets(shape, 1, 3.0), np.zeros((1, 3)))

@@ -120,3 +120,19 @@ def test_a_move_slower_than_the_command_limit_is_accepted_and_a_raised_limit_all
     assert parse_mission(text).steps[2].speed_mps == 8.0  # type: ignore[union-attr]
     with pytest.raises(MissionError, match="faster than the controller's command limit u_max_xy"):
         parse_mission(text.replace("u_max_xy: 8", "u_max_xy: 3"))
+
+
+def test_a_named_shape_of_one_vehicle_is_well_defined() -> None:
+    text = "name: one\nvehicles: 1\nsteps:\n  - takeoff\n  - formation: {shape: triangle}\n  - land\n"
+    assert parse_mission(text).steps[1].shape == "triangle"  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize("vehicle", ["uav9", "9", "0", "drone2"])
+def test_a_fault_on_a_vehicle_that_does_not_exist_names_the_allowed_forms(vehicle: str) -> None:
+    text = (f"name: x\nvehicles: 4\nsteps: [takeoff, land]\nfaults:\n  - {{at_s: 1, vehicle: {vehicle}, "
+            "kind: kill}\n")
+    with pytest.raises(MissionError) as caught:
+        parse_mission(text, source="f.yaml")
+    message = str(caught.value)
+    assert message.startswith("f.yaml:5: faults[0].vehicle: ") and "is not a vehicle of this mission" in message
+    assert message.endswith("allowed: a vehicle name uav1..uav4 or its number 1..4")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import math
 import re
@@ -16,6 +17,7 @@ import numpy as np
 from swarmctl.cli import main
 from swarmctl.clock import now
 from swarmctl.control.formation import formation_offsets
+from swarmctl.errors import SwarmError
 from swarmctl.replay import MissionRun, build_fleet
 from swarmctl.shell import ListSource, Shell, run_session, shell_mission
 from swarmctl.vehicles.base import FlightMode
@@ -354,3 +356,70 @@ def test_status_table_has_a_row_per_vehicle_and_the_swarm_lines(run_sim):
     assert table[5].startswith("swarm: flying; formation wedge 3 m, heading 0 deg, fixed") and "settled yes" in table[5]
     assert table[6].startswith("separation: now ")
     assert table[7].startswith("loop: ") and "20.0 Hz" in table[7]
+
+
+def test_repulsion_safe_distance_at_or_below_the_collision_distance_is_refused(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line("repulsion safe 0.1", "error")
+        assert out[-1] == (
+            "error: repulsion: safe 0.1 m is not above the collision distance (1 m): vehicles would touch before "
+            "they repel; allowed: > 1 m"
+        )
+        assert shell.fleet.law.repulsion.safe_distance_m == 2.2
+        await shell.handle_line("repulsion safe 1.5", "error")
+        assert shell.fleet.law.repulsion.safe_distance_m == 1.5
+
+    with_shell(run_sim, body)
+
+
+def test_land_on_the_ground_says_so_and_a_move_faster_than_the_limit_is_refused(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line("land", "error")
+        assert out[-1] == "land: already on the ground; nothing to do"
+        await shell.handle_line("takeoff", "error")
+        await shell.handle_line("formation row", "error")
+        await shell.handle_line("move 50 0 speed 10", "error")
+        assert out[-1].startswith("error: move: speed 10 m/s is faster than the command limit u_max_xy (3 m/s)")
+
+    with_shell(run_sim, body, background=False)
+
+
+def test_after_a_failed_flight_status_shows_the_vehicles_still_coming_down(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line("takeoff 30", "error")
+        assert shell.state == "flying"
+        # The flight fails and the landing outlasts its timeout: PX4 is still bringing the vehicles down.
+        shell.run.mission = dataclasses.replace(shell.run.mission, land_timeout_s=3.0)
+        await shell._flight_error(SwarmError("the test failed the flight"), "error")
+        await shell.handle_line("status", "error")
+        assert "swarm: ground expected, but 4 of 4 vehicles still airborne (PX4 flies them, LAND)" in out[-1]
+        await shell.handle_line("takeoff", "error")
+        assert out[-1].startswith("error: takeoff: 4 of 4 vehicles still airborne")
+        await until(lambda: all(v.telemetry.landed for v in shell.fleet.vehicles))
+        await shell.handle_line("status", "error")
+        assert "swarm: ground" in out[-1] and "expected" not in out[-1]
+
+    with_shell(run_sim, body, background=False)
+
+
+def test_a_shell_takeoff_to_the_ceiling_gets_timeouts_long_enough_to_come_back(run_sim):
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line("takeoff 120", "error")
+        assert shell.state == "flying", out
+        await shell.handle_line("land", "error")
+        assert out[-1] == "landed", out
+
+    with_shell(run_sim, body, background=False)
+
+
+def test_messages_go_to_the_stdout_of_the_moment(monkeypatch, capsys):
+    """prompt_toolkit's patch_stdout replaces sys.stdout while the prompt is open: messages must follow it."""
+    import io
+
+    from swarmctl.shell import _printer
+
+    write = _printer()
+    patched = io.StringIO()
+    monkeypatch.setattr(sys, "stdout", patched)
+    write("airborne: every vehicle holds")
+    assert patched.getvalue() == "airborne: every vehicle holds\n"
