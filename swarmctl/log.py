@@ -72,9 +72,15 @@ class FlightLog:
             return
         table = np.round(np.hstack([position, velocity, desired, command, disturbance, repulsion]), 4)
         ts = f"{t - self.t0:.3f}"
+        rows: list[list[object]] = table.tolist()
+        unknown = np.isnan(table)
+        if unknown.any():  # not known (no slot, no telemetry yet): an empty cell, as pandas reads it
+            cells = table.astype(object)
+            cells[unknown] = ""
+            rows = cells.tolist()
         try:
             self._tick_writer.writerows(
-                [ts, name, step, *row] for name, row in zip(self.names, table.tolist())
+                [ts, name, step, *row] for name, row in zip(self.names, rows)
             )
         except OSError as exc:
             self._failed(exc)

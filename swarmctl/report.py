@@ -124,11 +124,14 @@ class SeparationTracker:
     min_separation_m: float = math.inf
     min_pair: tuple[int, int] | None = None
     events: list[dict[str, object]] = field(default_factory=list)
+    """One per collision: when it began (``t_s``), the pair, and the closest distance while it lasted."""
     _close: set[tuple[int, int]] = field(default_factory=set)
+    _open: dict[tuple[int, int], dict[str, object]] = field(default_factory=dict)
 
     def restart(self) -> None:
         """A new flight: no pair is close yet."""
         self._close = set()
+        self._open = {}
 
     def update(self, t: float, positions: np.ndarray) -> list[tuple[int, int]]:
         """Record this tick; returns the pairs that just came closer than the collision distance."""
@@ -148,23 +151,45 @@ class SeparationTracker:
         close_now = {(int(i[c]), int(j[c])) for c in close}
         new = sorted(close_now - self._close)
         for a, b in new:
-            dist = float(np.linalg.norm(positions[a] - positions[b]))
-            self.events.append(
-                {"t_s": round(t, 3), "vehicles": [self.names[a], self.names[b]], "distance_m": round(dist, 3)}
-            )
+            event: dict[str, object] = {"t_s": round(t, 3), "vehicles": [self.names[a], self.names[b]]}
+            self.events.append(event)
+            self._open[(a, b)] = event
+        for c in close:  # every pair still close: the event's distance is the closest so far
+            pair = (int(i[c]), int(j[c]))
+            event = self._open[pair]
+            dist = round(float(d[c]), 3)
+            if dist < float(event.get("distance_m", math.inf)):  # type: ignore[arg-type]
+                event["distance_m"] = dist
+        self._open = {pair: event for pair, event in self._open.items() if pair in close_now}
         self._close = close_now
         return new
 
 
 @dataclass
 class LoopStats:
+    """The control loop's figures. ``overruns`` counts the ticks that did not keep the period: deadlines that
+    passed before the loop got to them (the ticker's count, set by the fleet), or, where more, ticks whose own
+    compute took longer than the period (in simulated time no deadline is ever missed, yet such a tick could
+    not keep the rate in real time)."""
+
     rate_hz: float
     ticks: int = 0
-    overruns: int = 0
+    late: int = 0
+    """Deadlines missed, as the ticker counts them."""
+    slow: int = 0
+    """Ticks whose compute time exceeded the period."""
     stalls: int = 0
     periods_s: list[float] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
     _last: float | None = None
+
+    @property
+    def overruns(self) -> int:
+        return max(self.late, self.slow)
+
+    @overruns.setter
+    def overruns(self, value: int) -> None:
+        self.late = value
 
     def restart(self) -> None:
         """A new flight: the gap to its first tick is not a loop period."""
@@ -175,6 +200,8 @@ class LoopStats:
             self.periods_s.append(t - self._last)
         self._last = t
         self.compute_s.append(compute_s)
+        if compute_s > 1.0 / self.rate_hz:
+            self.slow += 1
         self.ticks += 1
 
     def as_dict(self) -> dict[str, object]:

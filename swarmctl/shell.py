@@ -635,6 +635,10 @@ class Shell:
         self.failed: str | None = None
         """The last flight error (the swarm was landed because of it)."""
         self.quit_request: Quit | None = None
+        self.completed_missions: list[str] = []
+        """Missions flown to their last step."""
+        self.taken_over: list[str] = []
+        """Missions a flying command took over, as ``<name> at step <k/n>``."""
         self._resume = asyncio.Event()
         self._resume.set()
         self._tasks: set[asyncio.Task[None]] = set()
@@ -783,6 +787,7 @@ class Shell:
         assert task is not None
         task.cancel()
         self.write(f"taking over: mission {self.mission_name} stopped at step {self.mission_step}")
+        self.taken_over.append(f"{self.mission_name} at step {self.mission_step}")
         self.run.event("command", f"mission {self.mission_name} taken over at step {self.mission_step}")
         self.mission_task = None
         self._resume.set()
@@ -1023,6 +1028,7 @@ class Shell:
             elif step.kind == "land":
                 self.state = "landing"
             await self._carry_out(step, None if record else index)
+        self.completed_missions.append(mission.name)
         self.write(f"mission {mission.name}: completed ({total} steps)")
         self.run.event("mission", f"mission {mission.name} completed")
 
@@ -1314,6 +1320,9 @@ async def run_session(
                 write(f"{run.error}: landing every vehicle")
             else:
                 run.outcome = "aborted" if shell.failed else "completed"
+                if mission is not None and not shell.failed and mission.name not in shell.completed_missions:
+                    # fly --interactive: the session ended well, but the mission itself did not fly to its end.
+                    run.outcome = "taken over" if shell.taken_over else "stopped"
                 run.error = shell.failed
                 code = 1 if shell.failed else 0
                 if shell.leave_flying:

@@ -167,3 +167,15 @@ def test_a_mission_at_the_altitude_ceiling_flies_within_its_derived_timeouts(tmp
     code, summary = fly(tmp_path, mission)
     assert code == 0, summary["error"]
     assert summary["outcome"] == "completed" and summary["all_landed"] is True
+
+
+def test_ticks_csv_leaves_unknown_values_empty_as_documented(tmp_path):
+    log = tmp_path / "log"
+    code, _ = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", "--log", str(log))
+    assert code == 0
+    text = (log / "ticks.csv").read_text()
+    assert "nan" not in text.lower()
+    rows = list(csv.DictReader(text.splitlines()))
+    landing = [r for r in rows if r["xd"] == ""]
+    assert landing, "the rows after land have no desired position"
+    assert all(r["dist_x"] == "" and float(r["x"]) == float(r["x"]) for r in landing)

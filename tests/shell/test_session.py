@@ -254,6 +254,7 @@ def test_run_mission_from_the_shell_skips_its_takeoff_when_flying(run_sim):
     assert [s["formation"] for s in formations] == ["wedge", "column"]
     assert all(s["t_settled_s"] is not None for s in formations)
     assert summary["collisions"] == 0 and summary["all_landed"] is True
+    assert summary["outcome"] == "completed"
 
 
 def test_run_refuses_a_mission_for_another_swarm_size(run_sim, tmp_path):
@@ -331,6 +332,7 @@ def test_fly_interactive_flies_the_mission_and_takes_commands(tmp_path, monkeypa
     summary = json.loads(summary_path.read_text())
     assert summary["mission"] == "fig12-wedge-to-column-repulsion" and len(summary["steps"]) == 8
     assert summary["collisions"] == 0 and summary["all_landed"] is True
+    assert summary["outcome"] == "completed"
 
 
 def test_shell_refuses_more_vehicles_than_connections(capsys):
@@ -423,3 +425,17 @@ def test_messages_go_to_the_stdout_of_the_moment(monkeypatch, capsys):
     monkeypatch.setattr(sys, "stdout", patched)
     write("airborne: every vehicle holds")
     assert patched.getvalue() == "airborne: every vehicle holds\n"
+
+
+def test_fly_interactive_reports_a_taken_over_mission_as_taken_over(tmp_path, monkeypatch, capsys):
+    script = tmp_path / "script.txt"
+    script.write_text("sleep 8\nformation row\nwait settled\n")
+    summary_path = tmp_path / "s.json"
+    with open(script) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        code = main(["fly", str(FIG12), "--interactive", "--speed", "max", "--summary", str(summary_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "taking over: mission fig12-wedge-to-column-repulsion stopped at step" in out
+    assert json.loads(summary_path.read_text())["outcome"] == "taken over"
+    assert "fig12-wedge-to-column-repulsion: taken over in" in out
