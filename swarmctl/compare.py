@@ -97,7 +97,13 @@ def load_mission(path: str | Path) -> Mission:
     return load(path)
 
 
-ROOT = Path(__file__).resolve().parents[1]
+def shipped(name: str | Path) -> Path:
+    """A shipped mission by its file name (or ``missions/<name>``): from a checkout or an installed wheel."""
+    from swarmctl.mission import shipped_missions_dir
+
+    return shipped_missions_dir() / Path(name).name
+
+
 DEFAULT_MISSIONS = (
     "missions/fig09-row-keeping.yaml",
     "missions/fig10-triangle-to-wedge.yaml",
@@ -376,8 +382,8 @@ def compare(
 
 def _mission_path(mission: str | Path) -> Path:
     path = Path(mission)
-    if not path.is_file() and (ROOT / path).is_file():
-        path = ROOT / path
+    if not path.is_file() and path.parts[:1] == ("missions",) and len(path.parts) == 2:
+        path = shipped(path)
     return path
 
 
@@ -633,7 +639,7 @@ def write_results(docs: Path | str, quick_bench: bool = False, jobs: int = 2) ->
         # The paper's wedge -> column pair, and a Fig. 7-like per-axis plot of the colliding vehicle.
         reports = {}
         for stem in ("fig11-wedge-to-column", "fig12-wedge-to-column-repulsion"):
-            mission = load_mission(ROOT / "missions" / f"{stem}.yaml")
+            mission = load_mission(shipped(f"{stem}.yaml"))
             fly_variant(mission, "adrc", TUNED_GAINS["adrc"], CONDITIONS["still"], logs / stem)
             reports[stem] = plot_log(logs / stem, logs / f"{stem}-figures")
             _copy_figures(reports[stem].files, figures, f"{stem.split('-')[0]}-")
@@ -652,8 +658,8 @@ def write_results(docs: Path | str, quick_bench: bool = False, jobs: int = 2) ->
 
 def _extra_measurements() -> dict[str, Any]:
     """Flights the discussion quotes: wind3 at the default limit; PID without back-calculation."""
-    fig09 = load_mission(ROOT / DEFAULT_MISSIONS[0])
-    fig12 = load_mission(ROOT / DEFAULT_MISSIONS[2])
+    fig09 = load_mission(shipped(DEFAULT_MISSIONS[0]))
+    fig12 = load_mission(shipped(DEFAULT_MISSIONS[2]))
     wind3_default = replace(CONDITIONS["wind3"], name="wind3-limit3", u_max_xy=None)
     limited = [fly_variant(fig09, kind, TUNED_GAINS[kind], wind3_default) for kind in CONTROLLER_KINDS]
     pid = TUNED_GAINS["pid"]

@@ -18,6 +18,7 @@ import dataclasses
 import datetime
 import difflib
 import math
+import os
 import re
 import sys
 import types
@@ -60,6 +61,7 @@ __all__ = [
     "TakeoffStep",
     "load_mission",
     "parse_mission",
+    "shipped_missions_dir",
     "validate_command",
 ]
 
@@ -321,10 +323,37 @@ def load_mission(path: str | Path, vehicles_available: int | None = None) -> Mis
     return parse_mission(text, source=source, vehicles_available=vehicles_available)
 
 
+SHIPPED_MISSIONS_ENV = "SWARMCTL_MISSIONS"
+
+
+def shipped_missions_dir() -> Path:
+    """The directory of the missions that ship with swarmctl (``swarmctl compare`` flies them).
+
+    In order: ``$SWARMCTL_MISSIONS``; ``missions/`` of a source checkout (the directory above the package); the
+    copy an installed wheel puts under ``<prefix>/share/swarmctl/missions``. ConfigError naming every place
+    looked at when none has them.
+    """
+    import sysconfig
+
+    marker = "fig09-row-keeping.yaml"
+    places: list[Path] = []
+    if os.environ.get(SHIPPED_MISSIONS_ENV):
+        places.append(Path(os.environ[SHIPPED_MISSIONS_ENV]))
+    places.append(Path(__file__).resolve().parent.parent / "missions")
+    for prefix in dict.fromkeys([sysconfig.get_path("data"), sys.prefix, sys.base_prefix]):
+        places.append(Path(prefix) / "share" / "swarmctl" / "missions")
+    for place in places:
+        if (place / marker).is_file():
+            return place
+    raise ConfigError(
+        "cannot find the shipped missions (looked in " + ", ".join(str(p) for p in places) + f"); allowed: set "
+        f"{SHIPPED_MISSIONS_ENV} to a directory holding them, or give the mission files on the command line"
+    )
+
+
 def _read_bounded(source: str) -> bytes:
     """The bytes of a regular file of at most MAX_FILE_BYTES; a FIFO, a device or a directory is refused without
     reading it (opened non-blocking, so that a FIFO with no writer cannot hang the check)."""
-    import os
     import stat
 
     def refuse(what: str, allowed: str = "a readable YAML file") -> NoReturn:
