@@ -30,7 +30,7 @@ from swarmctl.clock import Ticker, now
 from swarmctl.control.assignment import assign_slots
 from swarmctl.control.formation import SHAPES, desired_positions, formation_offsets
 from swarmctl.control.law import FormationLaw
-from swarmctl.errors import BackendError, CommandRefused, ConnectError, SafetyAbort, SwarmError
+from swarmctl.errors import BackendError, CommandRefused, ConfigError, ConnectError, SafetyAbort, SwarmError
 from swarmctl.log import FlightLog
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
@@ -104,7 +104,7 @@ class FleetSettings:
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 50.0:
-            raise ValueError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
+            raise ConfigError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
 
 
 @dataclass(frozen=True)
@@ -132,7 +132,7 @@ class Fleet:
         safety: SafetyPolicy | None = None,
     ) -> None:
         if not vehicles:
-            raise ValueError("a fleet needs at least one vehicle")
+            raise ConfigError("a fleet needs at least one vehicle")
         self.vehicles = list(vehicles)
         self.names = [v.name for v in self.vehicles]
         self.law = law
@@ -216,6 +216,9 @@ class Fleet:
             pending = [by_name[r.name] for r in failed]
             await asyncio.sleep(self.settings.retry_backoff_s * (2**attempt))
         detail = "; ".join(str(r.error) for r in failed)
+        if what == "connect" and any(isinstance(r.error, ConfigError) for r in failed):
+            # Bad input found at connect (a port in use, an origin far from a vehicle): still bad input, exit 2.
+            raise ConfigError(f"connect failed for {', '.join(r.name for r in failed)}: {detail}")
         if what == "connect":
             error_type: type[BackendError] = ConnectError
         elif all(isinstance(r.error, CommandRefused) for r in failed):

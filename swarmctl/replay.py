@@ -36,7 +36,7 @@ from swarmctl.clock import now
 from swarmctl.control import formation as formations
 from swarmctl.control.assignment import assign_slots
 from swarmctl.control.law import FormationLaw, make_controller
-from swarmctl.errors import CommandRefused, SafetyAbort, SwarmError
+from swarmctl.errors import CommandRefused, ConfigError, SafetyAbort, SwarmError
 from swarmctl.fleet import Fleet, FleetSettings, FormationTarget
 from swarmctl.log import FlightLog
 from swarmctl.mission import Mission
@@ -370,7 +370,7 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 run.close_steps()
                 await run.fleet.secure(action, run.mission.land_timeout_s)  # first; then tell
                 run.event("abort", f"aborted: {exc}; {action} every vehicle")
-                code = 1
+                code = 2 if isinstance(exc, ConfigError) else 1  # bad input found at connect: nothing flew
     finally:
         run.t_end = now()
         await run.fleet.stop_loop()

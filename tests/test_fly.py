@@ -179,3 +179,42 @@ def test_ticks_csv_leaves_unknown_values_empty_as_documented(tmp_path):
     landing = [r for r in rows if r["xd"] == ""]
     assert landing, "the rows after land have no desired position"
     assert all(r["dist_x"] == "" and float(r["x"]) == float(r["x"]) for r in landing)
+
+
+def test_bad_input_found_at_connect_stays_bad_input_exit_2(tmp_path, monkeypatch, capsys):
+    from swarmctl.errors import ConfigError
+    from swarmctl.vehicles import mock
+
+    original = mock.mock_swarm_for
+
+    def busy(mission, settings=None):
+        swarm = original(mission, settings)
+
+        async def connect(timeout_s: float) -> None:
+            raise ConfigError("cannot listen on udpin://0.0.0.0:14542: UDP port 14542 is already in use")
+
+        swarm.vehicles[2].connect = connect
+        return swarm
+
+    monkeypatch.setattr(mock, "mock_swarm_for", busy)
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml")
+    assert code == 2
+    assert summary["error"].startswith("connect failed for uav3: cannot listen on")
+    assert summary["loop"]["ticks"] == 0
+
+
+def test_mock_and_fleet_settings_errors_are_in_the_exception_tree():
+    from swarmctl.errors import ConfigError
+    from swarmctl.fleet import Fleet, FleetSettings
+    from swarmctl.vehicles.mock import MockSettings, MockSwarm, spawn_positions
+
+    with pytest.raises(ConfigError):
+        MockSwarm(0)
+    with pytest.raises(ConfigError):
+        Fleet([], law=None)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        FleetSettings(rate_hz=500.0)
+    with pytest.raises(ConfigError):
+        MockSettings(offboard_loss_action="RTL")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        spawn_positions(3, "ring", 3.0)

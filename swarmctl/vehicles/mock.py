@@ -31,7 +31,7 @@ import numpy as np
 
 from swarmctl.clock import now
 from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindParams
-from swarmctl.errors import CommandRefused, CommandTimeout, ConnectError
+from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
 from swarmctl.vehicles.base import EMPTY_TELEMETRY, FlightMode, LandedState, Telemetry
 
 __all__ = ["COMMANDS", "MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
@@ -66,9 +66,9 @@ class MockSettings:
     def __post_init__(self) -> None:
         for name in ("physics_rate_hz", "telemetry_rate_hz", "command_timeout_s", "offboard_loss_timeout_s"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"MockSettings.{name} must be > 0")
+                raise ConfigError(f"MockSettings.{name} must be > 0")
         if self.offboard_loss_action not in (FlightMode.HOLD, FlightMode.LAND):
-            raise ValueError("MockSettings.offboard_loss_action must be HOLD or LAND")
+            raise ConfigError("MockSettings.offboard_loss_action must be HOLD or LAND")
 
 
 def spawn_positions(n: int, layout: str = "grid", spacing_m: float = 3.0) -> np.ndarray:
@@ -81,7 +81,7 @@ def spawn_positions(n: int, layout: str = "grid", spacing_m: float = 3.0) -> np.
         cols = math.ceil(math.sqrt(n))
         cells = [(k // cols, k % cols) for k in range(n)]
     else:
-        raise ValueError(f"spawn layout {layout!r} is not allowed; use grid, row or column")
+        raise ConfigError(f"spawn layout {layout!r} is not allowed; use grid, row or column")
     grid = np.array(cells, dtype=float) * spacing_m
     grid -= grid.mean(axis=0)
     # NED: rows of the grid go south (behind the leader), columns east.
@@ -224,7 +224,7 @@ class MockVehicle:
         if kind == "refuse":
             command = str(options.get("command"))
             if command not in COMMANDS:
-                raise ValueError(f"refuse: command {command!r} is not one of {', '.join(COMMANDS)}")
+                raise ConfigError(f"refuse: command {command!r} is not one of {', '.join(COMMANDS)}")
             times = options.get("times", 1_000_000)
             self.refusals[command] = int(times) if isinstance(times, (int, float, str)) else 1_000_000
         elif kind == "gust":
@@ -238,7 +238,7 @@ class MockVehicle:
         elif kind in ("never_connect", "drop_link", "freeze_telemetry", "nan_telemetry", "kill"):
             self.faults[kind] = options
         else:
-            raise ValueError(f"unknown fault {kind!r}")
+            raise ConfigError(f"unknown fault {kind!r}")
 
     # -- internals -------------------------------------------------------------------------------------
 
@@ -368,12 +368,12 @@ class MockSwarm:
         names: list[str] | None = None,
     ) -> None:
         if n < 1:
-            raise ValueError("a mock swarm needs at least one vehicle")
+            raise ConfigError("a mock swarm needs at least one vehicle")
         self.settings = settings or MockSettings()
         rng = np.random.default_rng(seed)
         positions = spawn_positions(n) if spawn is None else np.asarray(spawn, dtype=float)
         if positions.shape != (n, 3):
-            raise ValueError(f"spawn positions must have shape ({n}, 3), got {positions.shape}")
+            raise ConfigError(f"spawn positions must have shape ({n}, 3), got {positions.shape}")
         self.dynamics = PointMassDynamics(
             positions, params=self.settings.dynamics, wind=self.settings.wind, rng=rng
         )
