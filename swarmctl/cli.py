@@ -410,11 +410,12 @@ async def _fly_backend(
     backend: str, urls: list[str], mission: Any, args: argparse.Namespace, progress: Progress,
     summary: dict[str, object],
 ) -> int:
-    from swarmctl.log import FlightLog
+    from swarmctl.log import FlightLog, console_listener
     from swarmctl.replay import MissionRun, build_fleet, fly_mission
 
     async with open_backend(backend, urls, mission) as swarm:
         log = FlightLog(args.log, [v.name for v in swarm.vehicles])
+        log.listener = console_listener(progress.event)
         try:
             fleet = build_fleet(mission, swarm.vehicles, log)
             fleet.on_tick = progress.tick

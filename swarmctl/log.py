@@ -17,12 +17,13 @@ from __future__ import annotations
 import csv
 import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
-__all__ = ["EVENT_COLUMNS", "TICK_COLUMNS", "FlightLog"]
+__all__ = ["CONSOLE_EVENT_KINDS", "EVENT_COLUMNS", "TICK_COLUMNS", "FlightLog", "console_listener"]
 
 logger = logging.getLogger(__name__)
 
@@ -30,6 +31,27 @@ TICK_COLUMNS = (
     ["t_s", "vehicle", "step", "x", "y", "z", "vx", "vy", "vz", "xd", "yd", "zd", "cmd_x", "cmd_y", "cmd_z", "dist_x", "dist_y", "dist_z", "rep_x", "rep_y", "rep_z"]
 )
 EVENT_COLUMNS = ["t_s", "kind", "vehicles", "text"]
+CONSOLE_EVENT_KINDS = frozenset({
+    "telemetry_stale", "link_lost", "bad_telemetry", "rejoin", "rejoin_failed", "geofence", "bad_command",
+    "loop_stall", "separation_breach", "collision", "retry", "error",
+})
+"""Incidents the operator is shown as they happen (the fleet writes them to the log; steps are shown anyway)."""
+
+
+def console_listener(write: Callable[[str], None]) -> Callable[[dict[str, object]], None]:
+    """A :attr:`FlightLog.listener` that writes every incident as one line: ``[t s] vehicles: what: action``."""
+
+    def listen(record: dict[str, object]) -> None:
+        if record["kind"] in CONSOLE_EVENT_KINDS:
+            vehicles = record["vehicles"]
+            text = str(record["text"])
+            if record["kind"] == "collision":
+                text = f"collision: {text}"  # the text names the pair
+            elif isinstance(vehicles, list) and vehicles:
+                text = f"{' '.join(str(v) for v in vehicles)}: {text}"
+            write(f"[{float(record['t_s']):7.2f} s] {text}")  # type: ignore[arg-type]
+
+    return listen
 
 
 class FlightLog:
@@ -44,6 +66,8 @@ class FlightLog:
         """Why the log stopped writing (a full disk), or None."""
         self.t0 = 0.0
         """Times are written relative to this (the mission's start)."""
+        self.listener: Callable[[dict[str, object]], None] | None = None
+        """Called with every event's record as it is logged (the console shows incidents through it)."""
         self._ticks: TextIO | None = None
         self._events: TextIO | None = None
         self._last_flush = time.monotonic()
@@ -89,8 +113,13 @@ class FlightLog:
 
     def event(self, t: float, kind: str, text: str, vehicles: list[str] | tuple[str, ...] = ()) -> None:
         t -= self.t0
-        record = {"t_s": round(t, 3), "kind": kind, "vehicles": list(vehicles), "text": text}
+        record: dict[str, object] = {"t_s": round(t, 3), "kind": kind, "vehicles": list(vehicles), "text": text}
         self.events.append(record)
+        if self.listener is not None:
+            try:
+                self.listener(record)
+            except Exception as exc:  # noqa: BLE001 - showing an incident must never stop the flight
+                logger.warning("could not show the %s event: %r", kind, exc)
         if self._events is not None:
             try:
                 self._event_writer.writerow([f"{t:.3f}", kind, " ".join(vehicles), text])

@@ -1380,7 +1380,7 @@ def shell_main(
 
     from swarmctl import clock
     from swarmctl.cli import _print_result, open_backend
-    from swarmctl.log import FlightLog
+    from swarmctl.log import FlightLog, console_listener
     from swarmctl.replay import build_fleet
 
     terminal = sys.stdin.isatty() and sys.stdout.isatty()
@@ -1404,6 +1404,7 @@ def shell_main(
             try:
                 fleet = build_fleet(base, swarm.vehicles, log)
                 write = _printer()
+                log.listener = console_listener(write)
                 run = MissionRun(base, fleet, backend, on_event=write)
                 source: Any
                 if terminal:

@@ -218,3 +218,23 @@ def test_mock_and_fleet_settings_errors_are_in_the_exception_tree():
         MockSettings(offboard_loss_action="RTL")  # type: ignore[arg-type]
     with pytest.raises(ConfigError):
         spawn_positions(3, "ring", 3.0)
+
+
+def test_incidents_are_console_lines_as_they_happen(tmp_path, capsys):
+    mission = tmp_path / "faulty.yaml"
+    mission.write_text(
+        "name: faulty\nvehicles: 4\nsafety: {on_vehicle_lost: continue}\nsteps:\n  - takeoff\n"
+        "  - formation: {shape: row}\n  - hold: {duration_s: 20}\n  - land\n"
+        "faults:\n  - {at_s: 8, vehicle: uav3, kind: drop_link, duration_s: 4}\n"
+    )
+    summary = tmp_path / "s.json"
+    code = main(["fly", str(mission), "--speed", "max", "--summary", str(summary)])
+    assert code == 0
+    lines = capsys.readouterr().err.splitlines()
+    stale = next(i for i, line in enumerate(lines) if "uav3: telemetry stale: vehicle holds" in line)
+    land = next(i for i, line in enumerate(lines) if "step 4/4 land" in line)
+    assert stale < land  # shown when it happened, between the step lines
+    shown = {line.split("] ", 1)[1] for line in lines if line.startswith("[")}
+    for incident in json.loads(summary.read_text())["incidents"]:
+        vehicles = " ".join(incident["vehicles"])
+        assert f"{vehicles}: {incident['kind'].replace('_', ' ')}: {incident['action']}" in shown
