@@ -13,6 +13,7 @@ import logging
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -419,6 +420,7 @@ async def _fly_backend(
         try:
             fleet = build_fleet(mission, swarm.vehicles, log)
             fleet.on_tick = progress.tick
+            fleet.on_connect_progress = connect_reporter(progress.event, backend, urls)
             run = MissionRun(mission, fleet, backend, on_event=progress.event)
             progress.run = run
             code = await fly_mission(run, interrupt_action=args.on_interrupt)
@@ -426,6 +428,28 @@ async def _fly_backend(
         finally:
             log.close()
     return code
+
+
+def connect_reporter(
+    write: Callable[[str], None], backend: str, urls: list[str]
+) -> Callable[[list[str], list[str]], None]:
+    """The line a connect still waiting shows: ``2/4 connected; waiting for uav3 on udp 14542, ...``."""
+
+    def where(name: str) -> str:
+        index = int(name.removeprefix("uav")) - 1 if name.removeprefix("uav").isdigit() else -1
+        if backend == "mock" or not 0 <= index < len(urls):
+            return name
+        from swarmctl.vehicles.mavsdk import parse_connection_url
+
+        endpoint = parse_connection_url(urls[index])
+        kind = endpoint.kind.split("-")[0]
+        return f"{name} on {kind} {endpoint.port}" if endpoint.port else f"{name} on {endpoint}"
+
+    def report(connected: list[str], waiting: list[str]) -> None:
+        total = len(connected) + len(waiting)
+        write(f"{len(connected)}/{total} connected; waiting for {', '.join(where(n) for n in waiting)}")
+
+    return report
 
 
 def _print_result(summary: dict[str, Any], stream: TextIO) -> None:

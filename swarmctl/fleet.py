@@ -91,6 +91,10 @@ class FormationTarget:
         return bool(self.path)
 
 
+CONNECT_PROGRESS_S = 3.0
+"""How often a connect still waiting says which vehicles it waits for."""
+
+
 @dataclass(frozen=True)
 class FleetSettings:
     rate_hz: float = 20.0
@@ -135,6 +139,8 @@ class Fleet:
             raise ConfigError("a fleet needs at least one vehicle")
         self.vehicles = list(vehicles)
         self.names = [v.name for v in self.vehicles]
+        self.on_connect_progress: Callable[[list[str], list[str]], None] | None = None
+        """Told, while connecting, which vehicles are up and which are still awaited (see :meth:`connect`)."""
         self.law = law
         self.settings = settings or FleetSettings()
         self.log = log or FlightLog(None, self.names)
@@ -229,12 +235,32 @@ class Fleet:
         raise error_type(f"{what} failed{tries} for {', '.join(r.name for r in failed)}: {detail}")
 
     async def connect(self, timeout_s: float) -> None:
-        """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies)."""
+        """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies).
+
+        While some are still missing, ``on_connect_progress(connected, waiting)`` (names) is called every
+        ``CONNECT_PROGRESS_S`` seconds."""
+        connected: list[str] = []
+
+        async def one(v: Vehicle) -> None:
+            await v.connect(timeout_s)
+            connected.append(v.name)
+
+        async def report() -> None:
+            while True:
+                await asyncio.sleep(CONNECT_PROGRESS_S)
+                if self.on_connect_progress is not None:
+                    self.on_connect_progress(list(connected), [n for n in self.names if n not in connected])
+
+        reporter = asyncio.create_task(report(), name="connect-progress")
         try:
-            await self.each_or_raise("connect", lambda v: v.connect(timeout_s))
+            await self.each_or_raise("connect", one)
         except SwarmError:
             await self.each(lambda v: v.disconnect())
             raise
+        finally:
+            reporter.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await reporter
         self.log.event(now(), "connected", f"{len(self.vehicles)} vehicles ready", self.names)
 
     async def takeoff(self, altitude_m: float, timeout_s: float) -> None:

@@ -1379,7 +1379,7 @@ def shell_main(
     import json
 
     from swarmctl import clock
-    from swarmctl.cli import _print_result, open_backend
+    from swarmctl.cli import _print_result, connect_reporter, open_backend
     from swarmctl.log import FlightLog, console_listener
     from swarmctl.replay import build_fleet
 
@@ -1405,6 +1405,7 @@ def shell_main(
                 fleet = build_fleet(base, swarm.vehicles, log)
                 write = _printer()
                 log.listener = console_listener(write)
+                fleet.on_connect_progress = connect_reporter(write, backend, urls)
                 run = MissionRun(base, fleet, backend, on_event=write)
                 source: Any
                 if terminal:

@@ -238,3 +238,30 @@ def test_incidents_are_console_lines_as_they_happen(tmp_path, capsys):
     for incident in json.loads(summary.read_text())["incidents"]:
         vehicles = " ".join(incident["vehicles"])
         assert f"{vehicles}: {incident['kind'].replace('_', ' ')}: {incident['action']}" in shown
+
+
+def test_a_connect_still_waiting_says_which_vehicles_it_waits_for(tmp_path, monkeypatch, capsys):
+    from swarmctl.vehicles import mock
+
+    original = mock.mock_swarm_for
+
+    def failing(mission, settings=None):
+        swarm = original(mission, settings)
+        swarm.vehicles[2].inject("never_connect")
+        return swarm
+
+    monkeypatch.setattr(mock, "mock_swarm_for", failing)
+    code = main(["fly", str(ROOT / "missions" / "fig09-row-keeping.yaml"), "--speed", "max"])
+    assert code == 1
+    lines = capsys.readouterr().err.splitlines()
+    waiting = [line for line in lines if line == "3/4 connected; waiting for uav3"]
+    assert len(waiting) >= 5  # every 3 s of the 30 s connect timeout
+
+
+def test_connect_progress_names_the_port_of_each_vehicle_awaited():
+    from swarmctl.cli import connect_reporter
+
+    out: list[str] = []
+    urls = ["udpin://0.0.0.0:14540", "udpin://0.0.0.0:14541", "udpin://0.0.0.0:14542", "udpin://0.0.0.0:14543"]
+    connect_reporter(out.append, "mavsdk", urls)(["uav1", "uav2"], ["uav3", "uav4"])
+    assert out == ["2/4 connected; waiting for uav3 on udp 14542, uav4 on udp 14543"]
