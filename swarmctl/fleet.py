@@ -139,6 +139,8 @@ class Fleet:
             raise ConfigError("a fleet needs at least one vehicle")
         self.vehicles = list(vehicles)
         self.names = [v.name for v in self.vehicles]
+        self._yaw_deg = 0.0
+        """The yaw every setpoint asks for: the formation's heading (kept while landing or holding)."""
         self.on_connect_progress: Callable[[list[str], list[str]], None] | None = None
         """Told, while connecting, which vehicles are up and which are still awaited (see :meth:`connect`)."""
         self.law = law
@@ -612,7 +614,7 @@ class Fleet:
                 await release
         try:
             async with asyncio.timeout(5.0):
-                await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
+                await vehicle.set_velocity_ned((0.0, 0.0, 0.0), self.setpoint_yaw_deg)
                 await vehicle.start_offboard()
         except (TimeoutError, BackendError) as exc:
             self.log.event(now(), "rejoin_failed", str(exc), [vehicle.name])
@@ -713,9 +715,18 @@ class Fleet:
             v = self._commands[k]
             try:
                 async with asyncio.timeout(self.settings.send_timeout_s):
-                    await vehicle.set_velocity_ned((float(v[0]), float(v[1]), float(v[2])), 0.0)
+                    await vehicle.set_velocity_ned((float(v[0]), float(v[1]), float(v[2])), self.setpoint_yaw_deg)
             except (TimeoutError, BackendError) as exc:
                 logger.debug("%s: setpoint not sent: %r", vehicle.name, exc)
+
+    @property
+    def setpoint_yaw_deg(self) -> float:
+        """Every vehicle faces the formation's heading (0 north, 90 east); a station-keeping target (after
+        takeoff, while securing) keeps the last one, so nothing turns on its way down."""
+        target = self.target
+        if target is not None and target.fixed_positions is None:
+            self._yaw_deg = float(target.heading_deg)
+        return self._yaw_deg
 
     @property
     def min_separation_m(self) -> float:

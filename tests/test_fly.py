@@ -265,3 +265,27 @@ def test_connect_progress_names_the_port_of_each_vehicle_awaited():
     urls = ["udpin://0.0.0.0:14540", "udpin://0.0.0.0:14541", "udpin://0.0.0.0:14542", "udpin://0.0.0.0:14543"]
     connect_reporter(out.append, "mavsdk", urls)(["uav1", "uav2"], ["uav3", "uav4"])
     assert out == ["2/4 connected; waiting for uav3 on udp 14542, uav4 on udp 14543"]
+
+
+def test_setpoint_yaw_follows_the_formation_heading(tmp_path, monkeypatch):
+    from swarmctl.vehicles import mock
+
+    yaws: list[float] = []
+    original = mock.MockVehicle.set_velocity_ned
+
+    async def recording(self, velocity_ned, yaw_deg):
+        yaws.append(yaw_deg)
+        await original(self, velocity_ned, yaw_deg)
+
+    monkeypatch.setattr(mock.MockVehicle, "set_velocity_ned", recording)
+    mission = tmp_path / "heading.yaml"
+    mission.write_text(
+        "name: heading\nvehicles: 3\nsteps:\n  - takeoff\n  - formation: {shape: row, heading_deg: 90}\n"
+        "  - hold: {duration_s: 3}\n  - formation: {shape: row, heading_deg: -45}\n  - hold: {duration_s: 3}\n"
+        "  - land\n"
+    )
+    code, _ = fly(tmp_path, mission)
+    assert code == 0
+    assert 90.0 in yaws and -45.0 in yaws
+    assert yaws.index(-45.0) > yaws.index(90.0)
+    assert yaws[-1] == -45.0  # landing keeps the last heading
