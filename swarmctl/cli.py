@@ -331,6 +331,8 @@ def _fly(args: argparse.Namespace) -> int:
     if backend != "mock" and speed != 1.0:
         raise ConfigError("--speed: only the mock backend can fly faster than real time; use --speed 1")
     mission = load_mission(args.mission, vehicles_available=len(urls) if urls else None)
+    for warning in mission.warnings:
+        print(warning, file=sys.stderr)
     if backend != "mock" and mission.faults:
         raise ConfigError(
             f"{mission.source}:{mission.faults[0].line}: faults: can only be injected into the mock swarm; "

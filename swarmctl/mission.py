@@ -295,6 +295,8 @@ class Mission:
     steps: tuple[Step, ...]
     safety: SafetyPolicy = dataclasses.field(default_factory=SafetyPolicy)
     faults: tuple[FaultSpec, ...] = ()
+    warnings: tuple[str, ...] = ()
+    """Limits that contradict each other but are still safe to fly (``<file>:<line>: warning: ...``)."""
 
     @property
     def period_s(self) -> float:
@@ -402,6 +404,8 @@ def validate_command(path: str, vehicles_available: int | None = None) -> int:
     except MissionError as exc:
         print(str(exc), file=sys.stderr)
         return exc.exit_code
+    for warning in mission.warnings:
+        print(warning, file=sys.stderr)
     print(f"{path}: ok ({mission.name}, {mission.vehicles} vehicles, {len(mission.steps)} steps)")
     return 0
 
@@ -789,6 +793,8 @@ class _MissionParser:
     def __init__(self, reader: _Reader, vehicles_available: int | None) -> None:
         self.r = reader
         self.vehicles_available = vehicles_available
+        self.warnings: list[str] = []
+        """Contradictions that are still safe to fly: said, not refused."""
         self.u_max_xy = MAX_SPEED_MPS
         """The controller's horizontal command limit, once the controller is read: no move may be faster."""
 
@@ -846,6 +852,8 @@ class _MissionParser:
         highest = max([altitude_m, *(s.altitude_m for s in steps if isinstance(s, (TakeoffStep, AltitudeStep)))])
         connect_s, takeoff_s, land_s = self._timeouts(get("timeouts"), highest)
         safety = self._safety(get("safety"))
+        if safety.geofence is not None:
+            self._check_fence(steps, safety.geofence)
         faults = self._faults(get("faults"), vehicles)
 
         return Mission(
@@ -874,6 +882,7 @@ class _MissionParser:
             steps=steps,
             safety=safety,
             faults=faults,
+            warnings=tuple(self.warnings),
         )
 
     # -- sections ----------------------------------------------------------------------------------------------
@@ -1212,6 +1221,29 @@ class _MissionParser:
                         f"{takeoff_s if key == 'takeoff_s' else land_s:g} s)",
                     )
         return values["connect_s"], values["takeoff_s"], values["land_s"]
+
+    def _check_fence(self, steps: Sequence[Step], fence: Geofence) -> None:
+        """Steps that would fly the swarm out of its own geofence contradict it: refused at the step's line."""
+        import numpy as np
+
+        for index, step in enumerate(steps):
+            path = f"steps[{index}].{step.kind}"
+            if isinstance(step, (TakeoffStep, AltitudeStep)) and step.altitude_m > fence.ceiling_m:
+                self.r.fail(
+                    step.line,
+                    f"{path}: {step.altitude_m:g} m is above the geofence ceiling ({fence.ceiling_m:g} m)",
+                    f"altitudes up to safety.geofence.ceiling_m ({fence.ceiling_m:g} m)",
+                )
+            if isinstance(step, MoveStep):
+                for north, east in step.waypoints:
+                    point = np.array([[north, east, -min(fence.ceiling_m, 1.0)]])
+                    if not bool(fence.inside(point)[0]):
+                        # Still safe (the fence clamps every setpoint), so a warning: a rehearsal may mean it.
+                        self.warnings.append(
+                            f"{self.r.source}:{step.line}: warning: {path}: the leader leaves the geofence at "
+                            f"[{north:g}, {east:g}]; the fence will hold the vehicles back"
+                        )
+                        break
 
     # -- steps -------------------------------------------------------------------------------------------------
 

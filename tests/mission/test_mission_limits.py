@@ -136,3 +136,14 @@ def test_a_fault_on_a_vehicle_that_does_not_exist_names_the_allowed_forms(vehicl
     message = str(caught.value)
     assert message.startswith("f.yaml:5: faults[0].vehicle: ") and "is not a vehicle of this mission" in message
     assert message.endswith("allowed: a vehicle name uav1..uav4 or its number 1..4")
+
+
+def test_a_move_out_of_the_geofence_is_a_warning_since_the_fence_holds_the_vehicles(capsys) -> None:
+    text = ("name: x\nvehicles: 2\nsafety: {geofence: {radius_m: 9, ceiling_m: 10}}\nsteps:\n  - takeoff\n"
+            "  - formation: {shape: row}\n  - move: {to: [12, 0], speed_mps: 2}\n  - land\n")
+    mission = parse_mission(text, source="w.yaml")
+    assert mission.warnings == (
+        "w.yaml:7: warning: steps[2].move: the leader leaves the geofence at [12, 0]; the fence will hold the "
+        "vehicles back",
+    )
+    assert parse_mission(text.replace("[12, 0]", "[5, 0]")).warnings == ()
