@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import re
@@ -174,10 +175,12 @@ def read_log(directory: Path | str) -> FlightData:
         )
     numeric_columns = [k for k, name in enumerate(TICK_COLUMNS) if name != "vehicle"]
     vehicle_column = TICK_COLUMNS.index("vehicle")
+    # An empty cell is a value not known (no slot while landing): NaN here.
+    text = re.sub(r"(?<=,)(?=,|\r?$)", "nan", ticks_path.read_text(), flags=re.MULTILINE)
     try:
-        numbers = np.loadtxt(ticks_path, delimiter=",", skiprows=1, usecols=numeric_columns, ndmin=2)
+        numbers = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, usecols=numeric_columns, ndmin=2)
         vehicles = np.loadtxt(
-            ticks_path, delimiter=",", skiprows=1, usecols=[vehicle_column], dtype=str, ndmin=1
+            io.StringIO(text), delimiter=",", skiprows=1, usecols=[vehicle_column], dtype=str, ndmin=1
         )
     except ValueError as exc:
         raise ConfigError(
