@@ -474,9 +474,9 @@ class Fleet:
                     self.safety.note_blind(last_tick + period, t)
                 last_tick = t
                 self.stats.overruns = ticker.overruns
-                started = time.perf_counter()
+                started, started_cpu = time.perf_counter(), time.thread_time()
                 self._tick(t, period, stalled=stalled)
-                self.stats.record(now(), time.perf_counter() - started)
+                self.stats.record(now(), time.perf_counter() - started, time.thread_time() - started_cpu)
                 self._streaming.set()
         except asyncio.CancelledError:
             raise

@@ -367,10 +367,11 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 run.outcome = "aborted"
                 run.error = str(exc)
                 action = safe_action(exc, run.fleet.safety.policy)
+                bad_input = isinstance(exc, ConfigError) and not run.fleet.airborne  # found at connect: nothing flew
                 run.close_steps()
                 await run.fleet.secure(action, run.mission.land_timeout_s)  # first; then tell
                 run.event("abort", f"aborted: {exc}; {action} every vehicle")
-                code = 2 if isinstance(exc, ConfigError) else 1  # bad input found at connect: nothing flew
+                code = 2 if bad_input else 1
     finally:
         run.t_end = now()
         await run.fleet.stop_loop()

@@ -177,7 +177,7 @@ class LoopStats:
     late: int = 0
     """Deadlines missed, as the ticker counts them."""
     slow: int = 0
-    """Ticks whose compute time exceeded the period."""
+    """Ticks whose own compute (CPU time where known) exceeded the period."""
     stalls: int = 0
     periods_s: list[float] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
@@ -195,12 +195,15 @@ class LoopStats:
         """A new flight: the gap to its first tick is not a loop period."""
         self._last = None
 
-    def record(self, t: float, compute_s: float) -> None:
+    def record(self, t: float, compute_s: float, cpu_s: float | None = None) -> None:
+        """One tick at ``t``: its compute time (wall) and, if known, the CPU time it used; a tick is slow when
+        its CPU time (else its compute time) exceeds the period. CPU time, since a tick descheduled by a busy
+        machine did not itself take long."""
         if self._last is not None:
             self.periods_s.append(t - self._last)
         self._last = t
         self.compute_s.append(compute_s)
-        if compute_s > 1.0 / self.rate_hz:
+        if (compute_s if cpu_s is None else cpu_s) > 1.0 / self.rate_hz:
             self.slow += 1
         self.ticks += 1
 
