@@ -30,9 +30,11 @@ class Terminal:
         master, slave = pty.openpty()
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 160, 0, 0))
         env = dict(os.environ, TERM="xterm", SWARMCTL_HISTORY=str(tmp_path / "history"), HOME=str(tmp_path))
+        # The pseudo-terminal becomes the child's controlling terminal, as a real one is: while prompt_toolkit
+        # prints a message above the prompt the terminal is briefly in cooked mode, where Ctrl-C is SIGINT.
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "swarmctl", *args], stdin=slave, stdout=slave, stderr=slave, env=env, cwd=ROOT,
-            start_new_session=True,
+            start_new_session=True, preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),
         )
         os.close(slave)
         self.master = master
