@@ -266,6 +266,8 @@ def check_outputs(args: argparse.Namespace) -> None:
     log = getattr(args, "log", None)
     summary = getattr(args, "summary", None)
     if log is not None:
+        if not log.strip():
+            raise ConfigError("--log: the directory name is empty; allowed: a directory (created if missing)")
         _check_directory(Path(log), "--log")
     if summary is not None:
         path = Path(summary)

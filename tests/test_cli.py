@@ -41,6 +41,7 @@ def swarmctl(*args: str) -> subprocess.CompletedProcess[str]:
         (["shell", "--speed", "max", "--summary", "/proc/x.json"], "--summary /proc/x.json"),
         (["shell", "--speed", "max", "--log", "/proc/nope"], "--log /proc/nope"),
         (["shell", "--vehicles", "0"], "--vehicles 0"),
+        (["fly", MISSION, "--speed", "max", "--log", ""], "--log: the directory name is empty"),
         (["validate", MISSION, "--vehicles", "0"], "--vehicles 0"),
         (["fly", MISSION, "--connect", "udpin://0.0.0.0:99999"], "99999"),
     ],

@@ -43,8 +43,8 @@ def missions(root: Path) -> st.SearchStrategy[str]:
 def output_paths(root: Path) -> st.SearchStrategy[str]:
     # Fresh names are numbered by the draw so that a written file is seen as this run's.
     return st.one_of(
-        st.sampled_from([str(root / "a_dir"), str(root / "a_file"), "/proc/nope", "/proc/x.json", "", "/",
-                         str(root / "a_file" / "below"), "/dev/null"]),
+        st.sampled_from([str(root / "a_dir"), str(root / "a_file"), "/proc/nope", "/proc/x.json", "", " ",
+                         "relative-out", str(root / "a_file" / "below"), "/dev/null"]),
         st.integers(0, 10**9).map(lambda k: str(root / "out" / f"new-{k}")),
     )
 
@@ -114,8 +114,9 @@ def run(argv: list[str], stdin_path: Path) -> tuple[int, str]:
 def test_any_command_line_ends_with_a_documented_exit_code_and_no_traceback(place: Path, data: st.DataObject) -> None:
     argv = data.draw(command_lines(place))
     summaries = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--summary"]
-    before = {s: Path(s).exists() for s in summaries}
-    code, text = run(argv, place / "empty.txt")
+    before = {s: (place / s).exists() for s in summaries}
+    with contextlib.chdir(place):  # relative paths land in the fuzz directory, never in the checkout
+        code, text = run(argv, place / "empty.txt")
     assert code in (0, 1, 2), (argv, code, text)
     assert "Traceback" not in text, (argv, text)
     if code == 2:
@@ -124,5 +125,5 @@ def test_any_command_line_ends_with_a_documented_exit_code_and_no_traceback(plac
         usage = any(line.startswith("usage:") for line in lines)
         assert usage or len(lines) == 1, (argv, text)  # one line, or argparse's usage and its error
         for summary in summaries:  # bad input: nothing flew, nothing was written
-            if not before[summary] and summary not in ("", "/dev/null"):
-                assert not Path(summary).is_file(), (argv, text)
+            if not before[summary] and summary.strip() and summary != "/dev/null":
+                assert not (place / summary).is_file(), (argv, text)

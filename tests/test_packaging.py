@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -45,8 +46,15 @@ def test_no_missions_anywhere_is_one_clear_error(tmp_path, monkeypatch):
 
 
 def test_the_wheel_carries_the_shipped_missions(tmp_path):
+    # Built from a copy: a build writes build/ and *.egg-info/ next to the sources, never into the checkout.
+    source = tmp_path / "source"
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, source / name)
+    for name in ("swarmctl", "missions"):
+        shutil.copytree(ROOT / name, source / name, ignore=shutil.ignore_patterns("__pycache__"))
     result = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp_path), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp_path), str(source)],
         capture_output=True, text=True, timeout=240, check=False,
     )
     wheels = list(tmp_path.glob("swarmctl-*.whl"))
