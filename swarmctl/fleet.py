@@ -34,6 +34,7 @@ from swarmctl.errors import (
     BackendError,
     CommandRefused,
     CommandTimeout,
+    ConfigError,
     ConnectError,
     SafetyAbort,
     SwarmError,
@@ -100,6 +101,10 @@ class FormationTarget:
         return bool(self.path)
 
 
+CONNECT_PROGRESS_S = 3.0
+"""How often a connect still waiting says which vehicles it waits for."""
+
+
 @dataclass(frozen=True)
 class FleetSettings:
     rate_hz: float = 20.0
@@ -113,7 +118,7 @@ class FleetSettings:
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 50.0:
-            raise ValueError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
+            raise ConfigError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
 
 
 @dataclass(frozen=True)
@@ -141,9 +146,13 @@ class Fleet:
         safety: SafetyPolicy | None = None,
     ) -> None:
         if not vehicles:
-            raise ValueError("a fleet needs at least one vehicle")
+            raise ConfigError("a fleet needs at least one vehicle")
         self.vehicles = list(vehicles)
         self.names = [v.name for v in self.vehicles]
+        self._yaw_deg = 0.0
+        """The yaw every setpoint asks for: the formation's heading (kept while landing or holding)."""
+        self.on_connect_progress: Callable[[list[str], list[str]], None] | None = None
+        """Told, while connecting, which vehicles are up and which are still awaited (see :meth:`connect`)."""
         self.law = law
         self.settings = settings or FleetSettings()
         self.log = log or FlightLog(None, self.names)
@@ -226,6 +235,9 @@ class Fleet:
             pending = [by_name[r.name] for r in failed]
             await asyncio.sleep(self.settings.retry_backoff_s * (2**attempt))
         detail = "; ".join(_reason(r) for r in failed)
+        if what == "connect" and any(isinstance(r.error, ConfigError) for r in failed):
+            # Bad input found at connect (a port in use, an origin far from a vehicle): still bad input, exit 2.
+            raise ConfigError(f"connect failed for {', '.join(r.name for r in failed)}: {detail}")
         if what == "connect":
             error_type: type[BackendError] = ConnectError
         elif all(isinstance(r.error, CommandRefused) for r in failed):
@@ -236,12 +248,30 @@ class Fleet:
         raise error_type(f"{what} failed{tries} for {', '.join(r.name for r in failed)}: {detail}")
 
     async def connect(self, timeout_s: float) -> None:
-        """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies)."""
+        """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies).
+
+        While some are still missing, ``on_connect_progress(connected, waiting)`` (names) is called every
+        ``CONNECT_PROGRESS_S`` seconds."""
+        connected: list[str] = []
+
+        async def one(v: Vehicle) -> None:
+            await v.connect(timeout_s)
+            connected.append(v.name)
+
+        async def report() -> None:
+            while True:
+                await asyncio.sleep(CONNECT_PROGRESS_S)
+                if self.on_connect_progress is not None:
+                    self.on_connect_progress(list(connected), [n for n in self.names if n not in connected])
+
+        reporter = asyncio.create_task(report(), name="connect-progress")
         try:
-            await self.each_or_raise("connect", lambda v: v.connect(timeout_s))
+            await self.each_or_raise("connect", one)
         except SwarmError:
             await self.each(lambda v: v.disconnect())
             raise
+        finally:
+            await cancel_and_wait([reporter])
         self.log.event(now(), "connected", f"{len(self.vehicles)} vehicles ready", self.names)
 
     async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
@@ -479,9 +509,9 @@ class Fleet:
                     self.safety.note_blind(last_tick + period, t)
                 last_tick = t
                 self.stats.overruns = ticker.overruns
-                started = time.perf_counter()
+                started, started_cpu = time.perf_counter(), time.thread_time()
                 self._tick(t, period, stalled=stalled)
-                self.stats.record(now(), time.perf_counter() - started)
+                self.stats.record(now(), time.perf_counter() - started, time.thread_time() - started_cpu)
                 self._streaming.set()
         except asyncio.CancelledError:
             raise
@@ -636,7 +666,7 @@ class Fleet:
             await cancel_and_wait([release])
         try:
             async with asyncio.timeout(5.0):
-                await vehicle.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
+                await vehicle.set_velocity_ned((0.0, 0.0, 0.0), self.setpoint_yaw_deg)
                 await vehicle.start_offboard()
         except (TimeoutError, BackendError) as exc:
             self.log.event(now(), "rejoin_failed", describe_error(exc), [vehicle.name])
@@ -757,9 +787,18 @@ class Fleet:
             v = self._commands[k]
             try:
                 async with asyncio.timeout(self.settings.send_timeout_s):
-                    await vehicle.set_velocity_ned((float(v[0]), float(v[1]), float(v[2])), 0.0)
+                    await vehicle.set_velocity_ned((float(v[0]), float(v[1]), float(v[2])), self.setpoint_yaw_deg)
             except (TimeoutError, BackendError) as exc:
                 logger.debug("%s: setpoint not sent: %r", vehicle.name, exc)
+
+    @property
+    def setpoint_yaw_deg(self) -> float:
+        """Every vehicle faces the formation's heading (0 north, 90 east); a station-keeping target (after
+        takeoff, while securing) keeps the last one, so nothing turns on its way down."""
+        target = self.target
+        if target is not None and target.fixed_positions is None:
+            self._yaw_deg = float(target.heading_deg)
+        return self._yaw_deg
 
     @property
     def min_separation_m(self) -> float:

@@ -36,7 +36,7 @@ from swarmctl.clock import now
 from swarmctl.control import formation as formations
 from swarmctl.control.assignment import assign_slots
 from swarmctl.control.law import FormationLaw, make_controller
-from swarmctl.errors import CommandRefused, SafetyAbort, SwarmError, describe_error
+from swarmctl.errors import CommandRefused, ConfigError, SafetyAbort, SwarmError, describe_error
 from swarmctl.fleet import Fleet, FleetSettings, FormationTarget, secure_text
 from swarmctl.log import FlightLog
 from swarmctl.mission import Mission
@@ -374,6 +374,7 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 run.outcome = "interrupted"
                 run.error = f"interrupted by {interrupted[0]}"
                 run.close_steps()
+                run.event("interrupt", f"{run.error}: {'landing' if interrupt_action == 'land' else 'holding'} every vehicle")
                 results = await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)  # first; then tell
                 run.event("abort", f"{run.error}: {secure_text(interrupt_action, results, run.fleet.names)}")
                 code = EXIT_CODES.get(interrupted[0], 130)
@@ -383,10 +384,11 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 run.outcome = "aborted"
                 run.error = describe_error(exc)
                 action = safe_action(exc, run.fleet.safety.policy)
+                bad_input = isinstance(exc, ConfigError) and not run.fleet.airborne  # found at connect: nothing flew
                 run.close_steps()
                 results = await run.fleet.secure(action, run.mission.land_timeout_s)  # first; then tell
                 run.event("abort", f"aborted: {run.error}; {secure_text(action, results, run.fleet.names)}")
-                code = 1
+                code = 2 if bad_input else 1
     finally:
         run.t_end = now()
         await run.fleet.stop_loop()

@@ -146,3 +146,146 @@ def test_signal_in_flight_lands_the_swarm_and_keeps_the_log(tmp_path, sig, expec
     rows = text.strip().splitlines()
     assert len(rows) - 1 == data["loop"]["ticks"] * data["vehicles"]
     assert "abort" in events.read_text()
+    # The operator is told at once what is being done, long before touchdown; then the result.
+    rows = list(csv.DictReader(events.open()))
+    said = [float(r["t_s"]) for r in rows if r["kind"] == "interrupt"]
+    done = [float(r["t_s"]) for r in rows if r["kind"] == "abort"]
+    assert said and done and said[0] < done[0] - 3.0, rows[-3:]
+    name = sig.name
+    lines = err.splitlines()
+    told = next(i for i, line in enumerate(lines) if f"interrupted by {name}: landing every vehicle" in line)
+    result = next(i for i, line in enumerate(lines) if line.startswith("tour: interrupted"))
+    assert told < result
+
+
+def test_a_mission_at_the_altitude_ceiling_flies_within_its_derived_timeouts(tmp_path):
+    mission = tmp_path / "high.yaml"
+    mission.write_text(
+        "name: high\nvehicles: 2\naltitude_m: 120\nsteps:\n  - takeoff\n  - formation: {shape: row}\n"
+        "  - hold: {duration_s: 2}\n  - land\n"
+    )
+    code, summary = fly(tmp_path, mission)
+    assert code == 0, summary["error"]
+    assert summary["outcome"] == "completed" and summary["all_landed"] is True
+
+
+def test_ticks_csv_leaves_unknown_values_empty_as_documented(tmp_path):
+    log = tmp_path / "log"
+    code, _ = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", "--log", str(log))
+    assert code == 0
+    text = (log / "ticks.csv").read_text()
+    assert "nan" not in text.lower()
+    rows = list(csv.DictReader(text.splitlines()))
+    landing = [r for r in rows if r["xd"] == ""]
+    assert landing, "the rows after land have no desired position"
+    assert all(r["dist_x"] == "" and float(r["x"]) == float(r["x"]) for r in landing)
+
+
+def test_bad_input_found_at_connect_stays_bad_input_exit_2(tmp_path, monkeypatch, capsys):
+    from swarmctl.errors import ConfigError
+    from swarmctl.vehicles import mock
+
+    original = mock.mock_swarm_for
+
+    def busy(mission, settings=None):
+        swarm = original(mission, settings)
+
+        async def connect(timeout_s: float) -> None:
+            raise ConfigError("cannot listen on udpin://0.0.0.0:14542: UDP port 14542 is already in use")
+
+        swarm.vehicles[2].connect = connect
+        return swarm
+
+    monkeypatch.setattr(mock, "mock_swarm_for", busy)
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml")
+    assert code == 2
+    assert summary["error"].startswith("connect failed for uav3: uav3: cannot listen on")
+    assert summary["loop"]["ticks"] == 0
+
+
+def test_mock_and_fleet_settings_errors_are_in_the_exception_tree():
+    from swarmctl.errors import ConfigError
+    from swarmctl.fleet import Fleet, FleetSettings
+    from swarmctl.vehicles.mock import MockSettings, MockSwarm, spawn_positions
+
+    with pytest.raises(ConfigError):
+        MockSwarm(0)
+    with pytest.raises(ConfigError):
+        Fleet([], law=None)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        FleetSettings(rate_hz=500.0)
+    with pytest.raises(ConfigError):
+        MockSettings(offboard_loss_action="RTL")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        spawn_positions(3, "ring", 3.0)
+
+
+def test_incidents_are_console_lines_as_they_happen(tmp_path, capsys):
+    mission = tmp_path / "faulty.yaml"
+    mission.write_text(
+        "name: faulty\nvehicles: 4\nsafety: {on_vehicle_lost: continue}\nsteps:\n  - takeoff\n"
+        "  - formation: {shape: row}\n  - hold: {duration_s: 20}\n  - land\n"
+        "faults:\n  - {at_s: 8, vehicle: uav3, kind: drop_link, duration_s: 4}\n"
+    )
+    summary = tmp_path / "s.json"
+    code = main(["fly", str(mission), "--speed", "max", "--summary", str(summary)])
+    assert code == 0
+    lines = capsys.readouterr().err.splitlines()
+    stale = next(i for i, line in enumerate(lines) if "uav3: telemetry stale: vehicle holds" in line)
+    land = next(i for i, line in enumerate(lines) if "step 4/4 land" in line)
+    assert stale < land  # shown when it happened, between the step lines
+    shown = {line.split("] ", 1)[1] for line in lines if line.startswith("[")}
+    for incident in json.loads(summary.read_text())["incidents"]:
+        vehicles = " ".join(incident["vehicles"])
+        assert f"{vehicles}: {incident['kind'].replace('_', ' ')}: {incident['action']}" in shown
+
+
+def test_a_connect_still_waiting_says_which_vehicles_it_waits_for(tmp_path, monkeypatch, capsys):
+    from swarmctl.vehicles import mock
+
+    original = mock.mock_swarm_for
+
+    def failing(mission, settings=None):
+        swarm = original(mission, settings)
+        swarm.vehicles[2].inject("never_connect")
+        return swarm
+
+    monkeypatch.setattr(mock, "mock_swarm_for", failing)
+    code = main(["fly", str(ROOT / "missions" / "fig09-row-keeping.yaml"), "--speed", "max"])
+    assert code == 1
+    lines = capsys.readouterr().err.splitlines()
+    waiting = [line for line in lines if line == "3/4 connected; waiting for uav3"]
+    assert len(waiting) >= 5  # every 3 s of the 30 s connect timeout
+
+
+def test_connect_progress_names_the_port_of_each_vehicle_awaited():
+    from swarmctl.cli import connect_reporter
+
+    out: list[str] = []
+    urls = ["udpin://0.0.0.0:14540", "udpin://0.0.0.0:14541", "udpin://0.0.0.0:14542", "udpin://0.0.0.0:14543"]
+    connect_reporter(out.append, "mavsdk", urls)(["uav1", "uav2"], ["uav3", "uav4"])
+    assert out == ["2/4 connected; waiting for uav3 on udp 14542, uav4 on udp 14543"]
+
+
+def test_setpoint_yaw_follows_the_formation_heading(tmp_path, monkeypatch):
+    from swarmctl.vehicles import mock
+
+    yaws: list[float] = []
+    original = mock.MockVehicle.set_velocity_ned
+
+    async def recording(self, velocity_ned, yaw_deg):
+        yaws.append(yaw_deg)
+        await original(self, velocity_ned, yaw_deg)
+
+    monkeypatch.setattr(mock.MockVehicle, "set_velocity_ned", recording)
+    mission = tmp_path / "heading.yaml"
+    mission.write_text(
+        "name: heading\nvehicles: 3\nsteps:\n  - takeoff\n  - formation: {shape: row, heading_deg: 90}\n"
+        "  - hold: {duration_s: 3}\n  - formation: {shape: row, heading_deg: -45}\n  - hold: {duration_s: 3}\n"
+        "  - land\n"
+    )
+    code, _ = fly(tmp_path, mission)
+    assert code == 0
+    assert 90.0 in yaws and -45.0 in yaws
+    assert yaws.index(-45.0) > yaws.index(90.0)
+    assert yaws[-1] == -45.0  # landing keeps the last heading

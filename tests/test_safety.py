@@ -505,18 +505,20 @@ def test_a_loop_dying_on_its_first_tick_reports_its_own_error_at_once(tmp_path, 
 
 
 def test_a_takeoff_that_times_out_says_why_for_each_vehicle(tmp_path, monkeypatch):
+    # The timeout is long enough for PX4's climb speed (shorter ones are refused); these vehicles climb slower.
+    monkeypatch.setattr(mock, "_TAKEOFF_SPEED", 0.2)
     code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
         name: slow-takeoff
         vehicles: 3
         altitude_m: 10
-        timeouts: {takeoff_s: 2}
+        timeouts: {takeoff_s: 20}
         steps: [takeoff, land]
         """)
     assert code == 1
     error = summary["error"]
     assert "takeoff failed" in error
     for name in ("uav1", "uav2", "uav3"):
-        assert f"{name}: takeoff to 10 m not done within 2 s" in error, error
+        assert f"{name}: takeoff to 10 m not done within 20 s" in error, error
     assert "; ;" not in error and not error.endswith(": ")
     aborted = [e["text"] for e in summary["events"] if e["kind"] == "abort"]
     assert aborted and "aborted: ;" not in aborted[0] and "takeoff to 10 m" in aborted[0]
