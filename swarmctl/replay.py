@@ -50,6 +50,8 @@ __all__ = ["MissionRun", "build_fleet", "fly_mission"]
 logger = logging.getLogger(__name__)
 
 _TARGET_CHANGING = ("formation", "move", "altitude", "land")
+LANDING_ALTITUDE_M = 1.5
+"""A landing first brings the formation down to this height (metres) under formation control."""
 
 
 def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | None = None) -> Fleet:
@@ -237,9 +239,29 @@ class MissionRun:
             target.leader[2] = -step.altitude_m
             fleet.settle.reset()
         elif kind == "land":
+            await self._descend_in_formation()
             await fleet.land(mission.land_timeout_s)
         else:  # pragma: no cover - the mission loader admits only the kinds above
             raise SwarmError(f"unknown step kind {kind!r}")
+
+    async def _descend_in_formation(self) -> None:
+        """Bring the formation down to LANDING_ALTITUDE_M under formation control before PX4 lands it.
+
+        PX4's Land mode holds each vehicle on its own drifting estimate: on real PX4 SITL vehicles wandered up to
+        1.5 m sideways during a 5 m landing, and two of thirty flights had a pair closer than the collision
+        distance after the formation had been held clean. Descending in formation keeps the slots and the
+        repulsion in force until PX4 has only the last metre and a half to fly."""
+        fleet = self.fleet
+        target = fleet.target
+        if target is None or fleet.monitoring or not fleet.airborne or target.altitude_m <= LANDING_ALTITUDE_M:
+            return
+        u_max_z = float(np.asarray(self.mission.controller_params.u_max, dtype=float)[2])
+        timeout = (target.altitude_m - LANDING_ALTITUDE_M) / u_max_z * 2.0 + 5.0
+        self.event("descend", f"descending in formation to {LANDING_ALTITUDE_M:g} m before landing")
+        target.altitude_m = LANDING_ALTITUDE_M
+        target.leader[2] = -LANDING_ALTITUDE_M
+        if not await fleet.wait_settled(timeout):
+            self.event("unsettled", f"not settled at {LANDING_ALTITUDE_M:g} m within {timeout:.0f} s; landing")
 
     def _require_target(self) -> FormationTarget:
         if self.fleet.target is None:
