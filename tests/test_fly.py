@@ -289,3 +289,19 @@ def test_setpoint_yaw_follows_the_formation_heading(tmp_path, monkeypatch):
     assert 90.0 in yaws and -45.0 in yaws
     assert yaws.index(-45.0) > yaws.index(90.0)
     assert yaws[-1] == -45.0  # landing keeps the last heading
+
+
+def test_a_landing_descends_in_formation_before_px4_lands(tmp_path):
+    import csv
+
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig10-triangle-to-wedge.yaml", "--log", str(tmp_path / "log"))
+    assert code == 0
+    kinds = [e["kind"] for e in summary["events"]]
+    assert kinds.index("descend") < kinds.index("land")
+    t_land = next(e["t_s"] for e in summary["events"] if e["kind"] == "land")
+    rows = list(csv.DictReader((tmp_path / "log" / "ticks.csv").open()))
+    before = [r for r in rows if t_land - 0.2 <= float(r["t_s"]) <= t_land]
+    assert {r["vehicle"] for r in before} == {"uav1", "uav2", "uav3", "uav4"}
+    # every vehicle is at about 1.5 m, in its slot, when PX4 is told to land
+    assert all(abs(-float(r["z"]) - 1.5) < 0.3 for r in before)
+    assert all(r["xd"] != "" and abs(float(r["x"]) - float(r["xd"])) < 0.3 for r in before)
