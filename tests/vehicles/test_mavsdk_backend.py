@@ -63,6 +63,16 @@ async def one_connected_vehicle(
         yield sim.vehicles[0], vehicle
 
 
+
+def px4_step_response(seconds: float) -> tuple[float, float]:
+    """Velocity and distance after ``seconds`` of a 1 m/s setpoint from a hover, as PX4's loop flies it."""
+    from swarmctl.control.dynamics import PointMassDynamics
+
+    dyn = PointMassDynamics(np.array([[0.0, 0.0, -10.0]]))
+    for _ in range(round(seconds / 0.01)):
+        dyn.step(np.array([[1.0, 0.0, 0.0]]), 0.01)
+    return float(dyn.velocity[0, 0]), float(dyn.position[0, 0])
+
 def truth_in_common_frame(sim: SimSwarm, origin: GeoPoint) -> np.ndarray:
     return geodetic_to_ned([GeoPoint(*v.global_position) for v in sim.vehicles], origin)
 
@@ -117,13 +127,15 @@ async def test_swarm_flies_in_the_common_frame() -> None:
         np.testing.assert_allclose(
             telemetry_positions(vehicles), truth_in_common_frame(sim, swarm.origin), atol=0.5
         )
+        # What PX4's velocity loop (the simulator's model) flies in that time from a hover, for the tolerances.
+        velocity_1, distance_1 = px4_step_response(streamed_s)
         velocities = np.array([v.telemetry.velocity_ned for v in vehicles])
-        np.testing.assert_allclose(velocities, np.tile([1.0, -0.5, 0.0], (n, 1)), atol=0.15)
+        np.testing.assert_allclose(velocities, np.tile([velocity_1, -0.5 * velocity_1, 0.0], (n, 1)), atol=0.15)
         moved = telemetry_positions(vehicles) - before
-        # Everyone moved the same way, north-west-ish, by the streamed time x (1, -0.5) minus the velocity lag.
+        # Everyone moved the same way, north-west-ish, as far as PX4's loop flies a (1, -0.5) m/s setpoint.
         np.testing.assert_allclose(moved - moved.mean(axis=0), 0.0, atol=0.1)
-        assert streamed_s - 1.0 < moved[0, 0] < streamed_s + 0.1
-        assert -(streamed_s + 0.1) / 2 < moved[0, 1] < -(streamed_s - 1.0) / 2
+        assert distance_1 - 0.4 < moved[0, 0] < distance_1 + 0.3
+        assert -(distance_1 + 0.3) / 2 < moved[0, 1] < -(distance_1 - 0.4) / 2
 
         await stream(vehicles, (0.0, 0.0, 0.0), 1.0)
         await vehicles[2].stop_offboard()
