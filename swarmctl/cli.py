@@ -93,6 +93,24 @@ def _add_backend_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_view_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--view", nargs="?", const="127.0.0.1:0", metavar="HOST:PORT",
+        help="serve a live web view of the swarm (default 127.0.0.1 and a free port; the URL is printed)",
+    )
+    parser.add_argument(
+        "--view-public", action="store_true", help="allow --view to bind an address other than loopback"
+    )
+
+
+def _check_view(args: argparse.Namespace) -> None:
+    """A bad or non-loopback --view (without --view-public) is refused before anything connects."""
+    if getattr(args, "view", None) is not None:
+        from swarmctl.view.server import check_bind, parse_view_address
+
+        check_bind(parse_view_address(args.view), args.view_public)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="swarmctl",
@@ -120,6 +138,7 @@ def _parser() -> argparse.ArgumentParser:
         "--interactive", action="store_true",
         help="fly the mission with the shell's prompt: pause, resume, or take over with any command",
     )
+    _add_view_arguments(fly)
 
     shell = sub.add_parser(
         "shell", help="fly the swarm by hand: an interactive command shell (or a script on stdin)",
@@ -136,6 +155,7 @@ def _parser() -> argparse.ArgumentParser:
         "--speed", default="1",
         help="simulated time factor for the mock backend with scripted input: a number >= 1, or 'max'",
     )
+    _add_view_arguments(shell)
     fly.add_argument(
         "--plot", action="store_true", help="at the end of the flight, draw the figures into the --log DIR"
     )
@@ -265,7 +285,8 @@ def _fly(args: argparse.Namespace) -> int:
         from dataclasses import replace
 
         mission = replace(mission, seed=args.seed)
-    if args.interactive:
+    _check_view(args)
+    if args.interactive or args.view is not None:  # the page's commands go through the shell's session
         from swarmctl.shell import shell_main
 
         return shell_main(args, backend, urls, speed, mission)
@@ -307,6 +328,7 @@ def _shell(args: argparse.Namespace) -> int:
     from swarmctl.shell import shell_main
 
     backend, urls = _backend_choice(args)
+    _check_view(args)
     try:
         speed = clock.parse_speed(args.speed)
     except ValueError as exc:

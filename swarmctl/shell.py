@@ -664,6 +664,19 @@ class Shell:
         else:
             await self._guarded(action, label)
 
+    def run_line(self, line: str, label: str) -> str | None:
+        """Carry out a line from elsewhere (the web view) as a typed one: the same parsing, checks and steps; a
+        long command runs in the background. Returns the error (also written, nothing sent), or None."""
+        try:
+            command = parse_command(line)
+            action = None if command is None else self.prepare(command)
+        except CommandError as exc:
+            self.write(f"{label}: {exc}")
+            return str(exc)
+        if action is not None:
+            self.spawn(self._guarded(action, label))
+        return None
+
     def spawn(self, coro: Coroutine[Any, Any, None]) -> asyncio.Task[None]:
         """A command in the background; the shell owns it (``close`` awaits it) and reads how it ended."""
         task = asyncio.create_task(coro)
@@ -1369,8 +1382,10 @@ def shell_main(
     from swarmctl.cli import _print_result, open_backend
     from swarmctl.log import FlightLog
     from swarmctl.replay import build_fleet
+    from swarmctl.view.server import WatchSource, attaching, start_view
 
-    terminal = sys.stdin.isatty() and sys.stdout.isatty()
+    watch_only = mission is not None and not getattr(args, "interactive", False)  # fly --view: the page commands, no prompt
+    terminal = sys.stdin.isatty() and sys.stdout.isatty() and not watch_only
     if terminal and speed != 1.0:
         raise ConfigError("--speed: faster than real time only for scripted input (stdin not a terminal)")
     if mission is None:
@@ -1388,10 +1403,12 @@ def shell_main(
     async def session() -> int:
         async with open_backend(backend, urls, base) as swarm:
             log = FlightLog(args.log, [v.name for v in swarm.vehicles])
+            view = None
             try:
                 fleet = build_fleet(base, swarm.vehicles, log)
                 write = _printer(sys.stdout)
                 run = MissionRun(base, fleet, backend, on_event=write)
+                view = await start_view(args, run, write)  # None without --view
                 source: Any
                 if terminal:
                     from prompt_toolkit.patch_stdout import patch_stdout
@@ -1403,15 +1420,21 @@ def shell_main(
 
                     source = PromptSource(toolbar, history_path())
                     with patch_stdout():
-                        code = await run_session(run, source, write, mission=mission, on_shell=shells.append)
+                        code = await run_session(run, source, write, mission=mission,
+                                                 on_shell=attaching(shells.append, view))
+                elif watch_only:
+                    source = WatchSource()
+                    code = await run_session(run, source, write, mission=mission, on_shell=attaching(source, view))
                 else:
                     source = ScriptSource(sys.stdin)
                     try:
-                        code = await run_session(run, source, write, mission=mission)
+                        code = await run_session(run, source, write, mission=mission, on_shell=attaching(view))
                     finally:
                         source.close()
                 summary.update(run.summary())
             finally:
+                if view is not None:
+                    await view.close()
                 log.close()
         return code
 
