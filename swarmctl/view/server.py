@@ -292,19 +292,21 @@ class ViewServer:
             viewer.offer(json.dumps({"type": "state", **self.frame()}, separators=(",", ":")))
         self.viewers.add(viewer)
         sender = asyncio.create_task(viewer.send_forever(), name="view-sender")
-        self._senders.add(sender)
+        reader = asyncio.create_task(_read_until_closed(ws), name="view-reader")
+        self._senders.update((sender, reader))
         try:
-            async for message in ws:  # the page sends nothing we need; reading notices a close at once
-                if message.type in (WSMsgType.ERROR, WSMsgType.CLOSE):
-                    break
-                if sender.done():
-                    break
+            # Ends when the page goes away (the reader sees the close) or a send fails or is stuck beyond
+            # send_timeout_s (a browser that stopped reading): that viewer is cut off, nobody else waits.
+            await asyncio.wait({sender, reader}, return_when=asyncio.FIRST_COMPLETED)
         finally:
             self.viewers.discard(viewer)
-            sender.cancel()
-            with contextlib.suppress(BaseException):
-                await sender
-            self._senders.discard(sender)
+            stuck = sender.done() and not sender.cancelled() and sender.exception() is not None
+            for task in (sender, reader):
+                task.cancel()
+            await asyncio.gather(sender, reader, return_exceptions=True)
+            self._senders.difference_update((sender, reader))
+            if stuck and request.transport is not None:
+                request.transport.abort()
         return ws
 
     async def _command(self, request: web.Request) -> web.StreamResponse:
@@ -329,6 +331,13 @@ class ViewServer:
         if error is not None:
             return web.json_response({"ok": False, "error": error}, status=422)
         return web.json_response({"ok": True, "line": line})
+
+
+async def _read_until_closed(ws: web.WebSocketResponse) -> None:
+    """The page sends nothing we need; reading notices its close at once."""
+    async for message in ws:
+        if message.type in (WSMsgType.ERROR, WSMsgType.CLOSE):
+            return
 
 
 _CSP = (
