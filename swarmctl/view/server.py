@@ -191,9 +191,9 @@ class ViewServer:
         app.router.add_get("/ws", self._websocket)
         app.router.add_post("/api/command", self._command)
         app.router.add_static("/static/", str(static))
-        self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=1.0)
         await self._runner.setup()
-        site = web.TCPSite(self._runner, self.address.host, self.address.port, shutdown_timeout=1.0)
+        site = web.TCPSite(self._runner, self.address.host, self.address.port)
         try:
             await site.start()
         except OSError as exc:
