@@ -22,7 +22,7 @@ FLAGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
     "--disable-extensions", "--remote-allow-origins=*", "--remote-debugging-port=0",
-    "--window-size=1280,800",
+    "--window-size=1200,680",
 ]
 
 
@@ -126,6 +126,7 @@ async def chromium(url: str, binary: str):
         page = Page(ws)
         await page.call("Page.enable")
         await page.call("Runtime.enable")
+        await page.call("Emulation.setDeviceMetricsOverride", width=1200, height=680, deviceScaleFactor=1, mobile=False)
         # confirm() must not block a headless run: answer the one question land asks
         await page.call("Page.addScriptToEvaluateOnNewDocument", source="window.confirm = () => true;")
         await page.evaluate("window.confirm = () => true")
