@@ -116,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hold", type=float, default=10.0, help="seconds of each hold in the mission")
     parser.add_argument("--viewers", type=int, default=3, help="viewers in the second flight (one stops reading)")
     parser.add_argument("--view-rate", type=float, default=5.0, help="frames a second pushed to each viewer")
+    parser.add_argument("--repeat", type=int, default=1, help="fly each case this many times, alternating")
     parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     parser.add_argument("--viewers-of", metavar="URL", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -123,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         asyncio.run(_viewers(args.viewers_of, args.viewers))
         return 0
     rows = []
-    for viewers in (0, args.viewers):
+    for viewers in (0, args.viewers) * max(args.repeat, 1):
         rows.append(clock.run(_fly(args.vehicles, args.rate, args.hold, viewers, args.view_rate), 1.0))
     print(f"mock swarm, N = {args.vehicles}, {args.rate:g} Hz, real time; view pushes {args.view_rate:g} frames/s")
     print(f"{'viewers':>8} {'ticks':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'overruns':>8} {'stalls':>6}"
@@ -131,8 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"{r['viewers']:>8} {r['ticks']:>6} {r['period_p50_ms']:>7} {r['period_p99_ms']:>7} "
               f"{r['period_max_ms']:>7} {r['overruns']:>8} {r['stalls']:>6} {r['compute_p99_us']:>14}")
-    with_view = rows[1]
-    if "frames_published" in with_view:
+    for with_view in rows[1::2]:
+        if "frames_published" not in with_view:
+            continue
         print(
             f"view: {with_view['frames_published']} frames of {with_view['frame_bytes']} bytes published; "
             f"readers received {with_view.get('readers', {}).get('frames_received')}; at the end "

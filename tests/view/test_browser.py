@@ -85,6 +85,18 @@ async def test_page_draws_the_flight_and_clicks_a_formation_change(tmp_path: Pat
             assert shot.stat().st_size > 10_000
             if os.environ.get("SWARMCTL_VIEW_SCREENSHOT"):
                 await page.screenshot(Path(os.environ["SWARMCTL_VIEW_SCREENSHOT"]))
+
+            # land asks once (and sends nothing when the answer is no); abort is one click, no question
+            await page.evaluate("window.asked = 0; window.confirm = () => { window.asked += 1; return false; }")
+            await page.click_element("#btn-land")
+            await asyncio.sleep(0.5)
+            assert await page.evaluate("[window.asked, window.swarmView.replies.length]") == [1, 1]
+            await _wait_for(page, "!window.swarmView.state.moving", 60)  # the script's move has ended
+            await page.click_element("#btn-abort")
+            reply = await _wait_for(page, "window.swarmView.replies.length > 1 && window.swarmView.replies[1]")
+            assert reply == {"line": "abort", "status": 200, "ok": True}, reply
+            assert await page.evaluate("window.asked") == 1
+            await _wait_for(page, "window.swarmView.state.state === 'ground'", 60)
         proc.stdin.close()  # end of input: the session lands the swarm and exits 0
         async with asyncio.timeout(60):
             code = await proc.wait()
@@ -104,4 +116,6 @@ async def test_page_draws_the_flight_and_clicks_a_formation_change(tmp_path: Pat
     # the page's command is logged like a typed one, in the flight log's events.csv
     events = (tmp_path / "log" / "events.csv").read_text()
     assert "command,,formation column spacing 4 heading 0 assign fixed" in events, events
+    assert "command,,abort" in events and "abort,,abort: every vehicle lands now" in events, events
+    assert "command,,land" not in events  # the land the operator declined was never sent
     assert summary["outcome"] == "completed" and summary["all_landed"]
