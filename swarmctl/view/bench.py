@@ -53,6 +53,8 @@ async def _fly(n: int, rate_hz: float, hold_s: float, viewers: int, view_rate_hz
                 seen = {
                     "frames_published": view.frames,
                     "viewers_connected_at_end": len(view.viewers),
+                    "viewers_cut_off": view.cut_off,
+                    "frames_dropped": view.dropped + sum(v.dropped for v in view.viewers),
                     "frame_bytes": len(json.dumps({"type": "state", **view.frame()}, separators=(",", ":"))),
                     "per_viewer": [{"sent": v.sent, "dropped": v.dropped} for v in view.viewers],
                 }
@@ -139,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
             f"view: {with_view['frames_published']} frames of {with_view['frame_bytes']} bytes published; "
             f"readers received {with_view.get('readers', {}).get('frames_received')}; at the end "
             f"{with_view['viewers_connected_at_end']} viewers connected, per viewer (sent, dropped): "
-            f"{[(v['sent'], v['dropped']) for v in with_view['per_viewer']]}"
+            f"{[(v['sent'], v['dropped']) for v in with_view['per_viewer']]}; {with_view['viewers_cut_off']} "
+            f"cut off (stuck for 10 s), {with_view['frames_dropped']} frames dropped in all"
         )
     if args.json:
         with open(args.json, "w") as f:

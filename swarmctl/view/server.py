@@ -168,6 +168,10 @@ class ViewServer:
         self.shell: Any = None
         self.viewers: set[_Viewer] = set()
         self.frames = 0
+        self.dropped = 0
+        """Frames dropped for viewers that have gone (each viewer counts its own while it is connected)."""
+        self.cut_off = 0
+        """Viewers cut off because a send was stuck for ``send_timeout_s``."""
         self.trails = Trails(len(run.fleet.vehicles))
         self.port = 0
         self._runner: web.AppRunner | None = None
@@ -282,6 +286,7 @@ class ViewServer:
             return web.Response(status=403, text="bad or missing token\n")
         ws = web.WebSocketResponse(heartbeat=None, max_msg_size=4096)
         await ws.prepare(request)
+        _small_buffers(request)
         viewer = _Viewer(ws, self.queue_frames, self.send_timeout_s)
         hello = {
             "type": "hello", "vehicles": [v.name for v in self.run.fleet.vehicles], "commands": list(PAGE_COMMANDS),
@@ -305,8 +310,11 @@ class ViewServer:
                 task.cancel()
             await asyncio.gather(sender, reader, return_exceptions=True)
             self._senders.difference_update((sender, reader))
-            if stuck and request.transport is not None:
-                request.transport.abort()
+            self.dropped += viewer.dropped
+            if stuck:
+                self.cut_off += 1
+                if request.transport is not None:
+                    request.transport.abort()
         return ws
 
     async def _command(self, request: web.Request) -> web.StreamResponse:
@@ -331,6 +339,22 @@ class ViewServer:
         if error is not None:
             return web.json_response({"ok": False, "error": error}, status=422)
         return web.json_response({"ok": True, "line": line})
+
+
+SEND_BUFFER_BYTES = 32 * 1024
+
+
+def _small_buffers(request: web.Request) -> None:
+    """Keep only a few frames in flight per viewer (the kernel would otherwise hold megabytes of stale frames
+    for a tab that stopped reading): past them, a stuck viewer's sender waits and its queue drops old frames."""
+    transport = request.transport
+    if transport is None:
+        return
+    with contextlib.suppress(OSError, AttributeError, NotImplementedError):
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+        transport.set_write_buffer_limits(high=SEND_BUFFER_BYTES)
 
 
 async def _read_until_closed(ws: web.WebSocketResponse) -> None:

@@ -108,8 +108,8 @@ def test_commands_need_the_token_and_take_the_shells_path() -> None:
     assert r["state"]["type"] == "state" and len(r["state"]["vehicles"]) == 4
     assert any(line.startswith("view: formation: 'wege' is not a formation") for line in out)
     # one step and one command event, exactly as a typed `formation column spacing 4` makes
-    kinds = [(s.kind, s.formation) for s in run.steps]
-    assert kinds.count(("formation", "column")) == 1 and len(kinds) == 4, kinds  # takeoff, sleep, column, land
+    kinds = [s.kind for s in run.steps]
+    assert kinds == ["takeoff", "formation", "land"], kinds  # (sleep is no step); nothing refused made one
     commands = [e["text"] for e in run.fleet.log.events if e["kind"] == "command"]
     assert "formation column spacing 4 heading 0 assign fixed" in commands
 
@@ -261,3 +261,49 @@ def test_fly_with_a_view_flies_the_mission_to_its_end(tmp_path: Path) -> None:
     data = json.loads(summary.read_text())
     assert data["outcome"] == "completed" and data["all_landed"]
     assert [s["formation"] for s in data["steps"] if s["kind"] == "formation"] == ["triangle", "wedge"]
+
+
+def test_fly_view_taken_over_from_the_page_ends_when_the_page_lands() -> None:
+    """``fly --view``: the page's hold takes the mission over; the flight goes on until the page lands it."""
+    from swarmctl.mission import load_mission
+    from swarmctl.view.server import WatchSource
+
+    mission = load_mission(ROOT / "missions" / "tour.yaml")
+    replies: list[tuple[int, dict]] = []
+    out: list[str] = []
+    times: dict[str, float] = {}
+
+    async def go() -> tuple[int, MissionRun]:
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            view = ViewServer(run, ViewAddress("127.0.0.1", 0))
+            await view.start()
+            source = WatchSource()
+
+            async def page() -> None:
+                async with aiohttp.ClientSession() as session:
+                    await until(lambda: view.shell is not None and view.shell.state == "flying"
+                                and run.fleet.target is not None and run.fleet.target.shape != "hold")
+                    replies.append(await post(session, view, "hold", view.token))
+                    times["hold"] = clock.now()
+                    await asyncio.sleep(5.0)  # taken over: the flight waits for the page, it does not end
+                    times["still_flying"] = float(view.shell.state == "flying")
+                    replies.append(await post(session, view, "land", view.token))
+
+            talking = asyncio.create_task(page())
+            try:
+                code = await run_session(run, source, out.append, mission=mission, handle_signals=False,
+                                         on_shell=attaching(source, view))
+                await talking
+            finally:
+                await view.close()
+            return code, run
+
+    code, run = clock.run(go(), 20.0)
+    assert code == 0, out
+    assert [r[0] for r in replies] == [200, 200], replies
+    assert times["still_flying"] == 1.0
+    assert any(line.startswith("taking over: mission tour stopped at step") for line in out), out
+    summary = run.summary()
+    assert summary["all_landed"] and summary["outcome"] == "completed"
+    assert summary["steps"][-1]["kind"] == "land"
