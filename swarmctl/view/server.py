@@ -205,12 +205,7 @@ class ViewServer:
             raise ConfigError(
                 f"--view {self.address.host}:{self.address.port}: cannot listen there: {exc.strerror or exc}"
             ) from None
-        server = site._server  # the asyncio server: the port really bound (0 asks for a free one)
-        sockets = getattr(server, "sockets", None) or []
-        for sock in sockets:
-            if sock.family in (socket.AF_INET, socket.AF_INET6):
-                self.port = int(sock.getsockname()[1])
-                break
+        self.port = int(self._runner.addresses[0][1])  # the port really bound (0 asks for a free one)
         self._publisher = asyncio.create_task(self._publish_forever(), name="view-publisher")
         return self.url
 
