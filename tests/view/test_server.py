@@ -305,5 +305,6 @@ def test_fly_view_taken_over_from_the_page_ends_when_the_page_lands() -> None:
     assert times["still_flying"] == 1.0
     assert any(line.startswith("taking over: mission tour stopped at step") for line in out), out
     summary = run.summary()
-    assert summary["all_landed"] and summary["outcome"] == "completed"
+    # a mission taken over from the page is reported as such, as one taken over at the prompt is
+    assert summary["all_landed"] and summary["outcome"] == "taken over"
     assert summary["steps"][-1]["kind"] == "land"
