@@ -152,8 +152,8 @@ CONDITIONS: dict[str, Condition] = {
 # Chosen by `python -m swarmctl.compare --tune` (the search and its table are in docs/results.md).
 TUNED_GAINS: dict[str, ControllerParams] = {
     "adrc": AdrcParams(),
-    "p": PParams(kp=1.8),
-    "pid": PidParams(kp=2.0, ki=0.3, kd=0.2),
+    "p": PParams(kp=1.0),
+    "pid": PidParams(kp=2.0, ki=0.1, kd=0.2),
 }
 
 TABLE_COLUMNS = (
