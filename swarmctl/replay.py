@@ -250,16 +250,25 @@ class MissionRun:
         PX4's Land mode holds each vehicle on its own drifting estimate: on real PX4 SITL vehicles wandered up to
         1.5 m sideways during a 5 m landing, and two of thirty flights had a pair closer than the collision
         distance after the formation had been held clean. Descending in formation keeps the slots and the
-        repulsion in force until PX4 has only the last metre and a half to fly."""
+        repulsion in force until PX4 has only the last metre and a half to fly. The height is in the swarm's
+        common frame, like every formation altitude: measured from the frame's origin, not from each
+        vehicle's own ground."""
         fleet = self.fleet
         target = fleet.target
         if target is None or fleet.monitoring or not fleet.airborne or target.altitude_m <= LANDING_ALTITUDE_M:
             return
         u_max_z = float(np.asarray(self.mission.controller_params.u_max, dtype=float)[2])
-        timeout = (target.altitude_m - LANDING_ALTITUDE_M) / u_max_z * 2.0 + 5.0
+        # PX4 descends no faster than MPC_Z_VEL_MAX_DN (1.5 m/s by default) whatever is asked of it.
+        timeout = (target.altitude_m - LANDING_ALTITUDE_M) / min(u_max_z, 1.5) * 2.0 + 5.0
         self.event("descend", f"descending in formation to {LANDING_ALTITUDE_M:g} m before landing")
+        # The leader stops where it is (a move still under way would drag the descent along its path).
+        target.path.clear()
+        target.speed_mps = 0.0
         target.altitude_m = LANDING_ALTITUDE_M
         target.leader[2] = -LANDING_ALTITUDE_M
+        if target.fixed_positions is not None:  # holding where the takeoff left them: descend there
+            target.fixed_positions = target.fixed_positions.copy()
+            target.fixed_positions[:, 2] = -LANDING_ALTITUDE_M
         if not await fleet.wait_settled(timeout):
             self.event("unsettled", f"not settled at {LANDING_ALTITUDE_M:g} m within {timeout:.0f} s; landing")
 

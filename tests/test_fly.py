@@ -305,3 +305,21 @@ def test_a_landing_descends_in_formation_before_px4_lands(tmp_path):
     # every vehicle is at about 1.5 m, in its slot, when PX4 is told to land
     assert all(abs(-float(r["z"]) - 1.5) < 0.3 for r in before)
     assert all(r["xd"] != "" and abs(float(r["x"]) - float(r["xd"])) < 0.3 for r in before)
+
+
+def test_a_landing_right_after_takeoff_descends_where_the_vehicles_hold(tmp_path):
+    import csv
+    import textwrap
+
+    mission = tmp_path / "m.yaml"
+    mission.write_text(textwrap.dedent("""\
+        name: takeoff-land
+        vehicles: 3
+        altitude_m: 6
+        steps: [takeoff, {hold: {duration_s: 2}}, land]
+        """))
+    code, summary = fly(tmp_path, mission, "--log", str(tmp_path / "log"))
+    assert code == 0
+    t_land = next(e["t_s"] for e in summary["events"] if e["kind"] == "land")
+    rows = [r for r in csv.DictReader((tmp_path / "log" / "ticks.csv").open()) if t_land - 0.2 <= float(r["t_s"]) <= t_land]
+    assert rows and all(abs(-float(r["z"]) - 1.5) < 0.3 for r in rows)

@@ -500,6 +500,7 @@ class AdrcController:
         if self._loop is not None:
             self._loop_state = self._loop.steady_state(self._velocity)
         self._pending = deque(np.zeros_like(y) for _ in range(self._delay_ticks))
+        self.added_extra = np.zeros_like(y)
         self._initialised = True
 
     def step(
