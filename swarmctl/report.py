@@ -15,7 +15,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LoopStats", "SeparationTracker", "SettleTracker", "StepMetrics", "percentile"]
+__all__ = ["LoopStats", "SeparationTracker", "SettleTracker", "StepMetrics", "min_separation", "percentile"]
+
+
+def min_separation(positions: np.ndarray) -> float:
+    """The smallest distance between two vehicles with finite positions (N, 3); NaN with fewer than two."""
+    finite = positions[np.all(np.isfinite(positions), axis=1)]
+    if len(finite) < 2:
+        return math.nan
+    i, j = np.triu_indices(len(finite), 1)
+    return float(np.min(np.linalg.norm(finite[i] - finite[j], axis=1)))
 
 
 def percentile(values: list[float], q: float) -> float | None:

@@ -61,6 +61,7 @@ from swarmctl.mission import (
     parse_mission,
 )
 from swarmctl.replay import EXIT_CODES, MissionRun, cancel_on_signals, safe_action
+from swarmctl.report import min_separation
 from swarmctl.tasks import cancel_and_wait, wait_done
 from swarmctl.vehicles.base import LandedState
 
@@ -527,13 +528,6 @@ def _loop_rate_hz(fleet: Any) -> float:
     return 1.0 / float(np.mean(periods)) if periods else math.nan
 
 
-def _separation_now(positions: np.ndarray) -> float:
-    finite = positions[np.all(np.isfinite(positions), axis=1)]
-    if len(finite) < 2:
-        return math.nan
-    i, j = np.triu_indices(len(finite), 1)
-    return float(np.min(np.linalg.norm(finite[i] - finite[j], axis=1)))
-
 
 def _formation_text(formation: FormationStep | None, target: Any) -> str:
     if target is None:
@@ -581,7 +575,7 @@ def format_status(fleet: Any, formation: FormationStep | None, state: str, missi
     )
     flight_min = fleet.min_separation_m
     lines.append(
-        f"separation: now {_separation_now(fleet.positions):.2f} m, flight minimum "
+        f"separation: now {min_separation(fleet.positions):.2f} m, flight minimum "
         f"{'n/a' if math.isinf(flight_min) else f'{flight_min:.2f} m'}; collisions {len(fleet.separation.events)}"
     )
     stats = fleet.stats
@@ -602,7 +596,7 @@ def status_line(fleet: Any, formation: FormationStep | None, state: str) -> str:
     settled = fleet.settle.settled and state == "flying"
     return (
         f" {state} | formation {shape} | settled {'yes' if settled else 'no'} | "
-        f"min sep {_separation_now(fleet.positions):.2f} m | loop {_loop_rate_hz(fleet):.1f} Hz, "
+        f"min sep {min_separation(fleet.positions):.2f} m | loop {_loop_rate_hz(fleet):.1f} Hz, "
         f"{fleet.stats.ticks} ticks"
     )
 

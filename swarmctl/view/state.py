@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from swarmctl.clock import now
+from swarmctl.report import min_separation
 
 __all__ = ["Trails", "snapshot"]
 
@@ -111,7 +112,7 @@ def snapshot(run: Any, shell: Any, trails: Trails) -> dict[str, Any]:
         "moving": bool(target is not None and target.moving),
         "settled": settled,
         "min_sep": _num(fleet.min_separation_m),
-        "min_sep_now": _num(_min_distance(positions)),
+        "min_sep_now": _num(min_separation(positions)),
         "safe_m": safe_m,
         "collision_m": collision_m,
         "close_pairs": now_sep,
@@ -127,10 +128,3 @@ def snapshot(run: Any, shell: Any, trails: Trails) -> dict[str, Any]:
         "vehicles": vehicles,
     }
 
-
-def _min_distance(positions: np.ndarray) -> float:
-    finite = positions[np.all(np.isfinite(positions), axis=1)]
-    if len(finite) < 2:
-        return math.nan
-    i, j = np.triu_indices(len(finite), 1)
-    return float(np.min(np.linalg.norm(finite[i] - finite[j], axis=1)))
