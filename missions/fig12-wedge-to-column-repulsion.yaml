@@ -8,6 +8,7 @@ rate_hz: 20
 altitude_m: 5.0
 leader: [0.0, 0.0]
 controller: {kind: adrc}
+avoidance: paper        # the paper's method exactly: eq. 17-19, unplanned steps
 repulsion: {enabled: true, gain: 3.0, safe_distance_m: 2.2, max_speed_mps: null, horizontal_only: true}
 collision_distance_m: 1.0
 settle: {tolerance_m: 0.3, dwell_s: 1.0}

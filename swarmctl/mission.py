@@ -48,6 +48,7 @@ if TYPE_CHECKING:
     from swarmctl.control.repulsion import RepulsionParams
 
 __all__ = [
+    "AVOIDANCE_MODES",
     "FAULT_KINDS",
     "AltitudeStep",
     "FaultSpec",
@@ -102,6 +103,8 @@ def default_timeouts(altitude_m: float) -> tuple[float, float]:
 MAX_FILE_BYTES = 512 * 1024  # a 1000-vehicle custom formation is about 25 kB; PyYAML reads ~250 kB/s
 MAX_NESTING = 32  # the deepest place of the format (a polygon point, a polar slot) is 5 levels down
 MAX_VERTICAL_SPEED_MPS = 3.0  # PX4 MPC_Z_VEL_MAX_UP default
+AVOIDANCE_MODES = ("planned", "paper")
+"""``planned``: every transition planned collision-free plus the reactive safety layer; ``paper``: eq. 17-19."""
 STEP_KINDS = ("takeoff", "formation", "hold", "move", "altitude", "land")
 # Coincident slots: closer than this is the same point for any vehicle.
 _COINCIDENT_M = 1e-6
@@ -296,6 +299,11 @@ class Mission:
     steps: tuple[Step, ...]
     safety: SafetyPolicy = dataclasses.field(default_factory=SafetyPolicy)
     faults: tuple[FaultSpec, ...] = ()
+    avoidance: str = "planned"
+    """``planned`` (planned transitions and the safety layer, the default) or ``paper`` (eq. 17-19 only)."""
+    expect_collisions: bool = False
+    """The mission is meant to collide (the paper's Fig. 11): a collision does not fail the flight or the
+    pre-flight check."""
     warnings: tuple[str, ...] = ()
     """Limits that contradict each other but are still safe to fly (``<file>:<line>: warning: ...``)."""
 
@@ -769,6 +777,8 @@ _TOP_KEYS = (
     "leader",
     "controller",
     "repulsion",
+    "avoidance",
+    "expect_collisions",
     "collision_distance_m",
     "settle",
     "wind",
@@ -841,6 +851,8 @@ class _MissionParser:
         leader = (0.0, 0.0) if (n := get("leader")) is None else r.point(n, "leader")
         controller_kind, controller_params = self._controller(get("controller"), rate_node, rate_hz)
         repulsion = self._repulsion(get("repulsion"))
+        avoidance = "planned" if (n := get("avoidance")) is None else r.choice(n, "avoidance", AVOIDANCE_MODES, "an avoidance mode")
+        expect_collisions = False if (n := get("expect_collisions")) is None else r.boolean(n, "expect_collisions")
         collision_distance_m = self._number_or(
             get("collision_distance_m"),
             "collision_distance_m",
@@ -890,6 +902,8 @@ class _MissionParser:
             steps=steps,
             safety=safety,
             faults=faults,
+            avoidance=avoidance,
+            expect_collisions=expect_collisions,
             warnings=tuple(self.warnings),
         )
 
