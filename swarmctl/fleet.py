@@ -17,6 +17,7 @@ command), and the stall is counted. A non-finite number never reaches a vehicle.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 import time
@@ -24,12 +25,14 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.distance import pdist
 
 from swarmctl.clock import Ticker, now
 from swarmctl.control.assignment import assign_slots
 from swarmctl.control.clearance import clearance, clearing_shift
 from swarmctl.control.formation import SHAPES, desired_positions, formation_offsets, rotation_about_down
 from swarmctl.control.law import FormationLaw
+from swarmctl.control.planner import PlannerParams, TransitionPlan, plan_transition
 from swarmctl.errors import (
     BackendError,
     CommandRefused,
@@ -73,8 +76,12 @@ class FormationTarget:
     """The spacing of a named shape (to rebuild it for fewer vehicles when one is lost)."""
     stations: np.ndarray | None = None
     """(N, 3), NaN where unused: a vehicle with a finite row keeps that point instead of a slot (a lost one)."""
+    plan: TransitionPlan | None = None
+    """The planned transition into these slots (``avoidance: planned``), flown in the leader's frame."""
+    plan_elapsed_s: float = 0.0
 
-    def desired(self) -> np.ndarray:
+    def goal(self) -> np.ndarray:
+        """Where every vehicle's slot is now (eq. 2): what the formation is judged against."""
         if self.fixed_positions is not None:
             return self.fixed_positions
         slots = self.offsets[self.assignment]
@@ -82,6 +89,30 @@ class FormationTarget:
         if self.stations is not None:
             desired = np.where(np.isfinite(self.stations), self.stations, desired)
         return desired
+
+    def desired(self) -> np.ndarray:
+        """Where every vehicle should be now: its slot, or its point on the planned transition into it."""
+        plan = self.plan
+        if plan is None or self.fixed_positions is not None:
+            return self.goal()
+        along = plan.offsets_at(self.plan_elapsed_s)
+        desired = desired_positions(self.leader, along, self.heading_deg)
+        desired[:, 2] = -self.altitude_m + along[:, 2]
+        if self.stations is not None:
+            desired = np.where(np.isfinite(self.stations), self.stations, desired)
+        return desired
+
+    @property
+    def in_transition(self) -> bool:
+        return self.plan is not None
+
+    def advance(self, dt: float) -> None:
+        """The leader along its path and the planned transition by ``dt``; a finished plan is dropped."""
+        self.advance_leader(dt)
+        if self.plan is not None:
+            self.plan_elapsed_s += dt
+            if self.plan_elapsed_s >= self.plan.duration_s:
+                self.plan = None
 
     def advance_leader(self, dt: float) -> None:
         travel = self.speed_mps * dt
@@ -144,9 +175,12 @@ class Fleet:
         log: FlightLog | None = None,
         on_tick: Callable[[Fleet], None] | None = None,
         safety: SafetyPolicy | None = None,
+        planner: PlannerParams | None = None,
     ) -> None:
         if not vehicles:
             raise ConfigError("a fleet needs at least one vehicle")
+        self.planner = planner
+        """How formation changes are planned (``avoidance: planned``); None: the paper's unplanned steps."""
         self.vehicles = list(vehicles)
         self.names = [v.name for v in self.vehicles]
         self._yaw_deg = 0.0
@@ -301,7 +335,7 @@ class Fleet:
         self.monitoring = False
         if not self._tasks:
             self._reset_for_flight()
-            self.law.controller.reset(self._snapshot()[0])
+            self.law.reset(*self._snapshot())
             self._tasks = [asyncio.create_task(self._control_loop(), name="control-loop")]
             self._tasks += [
                 asyncio.create_task(self._sender(k), name=f"setpoints-{v.name}") for k, v in enumerate(self.vehicles)
@@ -536,12 +570,13 @@ class Fleet:
         # after skipped deadlines the leader still moves at its speed: advance by the time really elapsed
         elapsed = dt if self._last_tick_t is None else max(0.0, t - self._last_tick_t)
         self._last_tick_t = t
-        target.advance_leader(elapsed)
+        target.advance(elapsed)
         desired = target.desired()
+        goal = target.goal() if target.plan is not None else desired
         active = self.safety.active
         measured = self.safety.obstacle_positions(t, positions)
         measured = np.where(np.isfinite(measured), measured, desired)
-        out = self.law.compute(desired, measured, active)
+        out = self.law.compute(desired, measured, active, velocities)
         command = out.command
         fence = self.safety.policy.geofence
         if fence is not None:
@@ -567,7 +602,8 @@ class Fleet:
         self.positions = positions
         # A vehicle out of the formation has no slot to be judged by: it counts neither for settling nor error.
         watched = np.where(active[:, None], positions, np.nan)
-        self.errors = np.linalg.norm(desired - watched, axis=1)
+        # Judged against the slots, not the plan's moving points: a formation settles once it is there.
+        self.errors = np.linalg.norm(goal - watched, axis=1)
         self.settle.update(t, self.errors)
         for pair in self.separation.update(t - self.t0, measured):
             a, b = self.names[pair[0]], self.names[pair[1]]
@@ -578,7 +614,7 @@ class Fleet:
             if hold and self._abort is None:
                 self._abort = SafetyAbort(f"{a} and {b} came {dist:.2f} m apart: holding every vehicle", "hold")
         for observer in self.observers:
-            observer(t, watched, desired)
+            observer(t, watched, goal)
         self.log.tick(t, self.step_index, positions, velocities, desired, command, out.disturbance, out.repulsion)
         if self.on_tick is not None:
             self.on_tick(self)
@@ -705,6 +741,58 @@ class Fleet:
             target.assignment = assignment
         target.stations = stations if (~active).any() else None
         self.settle.reset()
+
+    def plan_transition(self) -> TransitionPlan | None:
+        """Plan the way into the current target's slots from where the vehicles are (``avoidance: planned``).
+
+        Planned in the formation's frame for the vehicles in the loop; the others are obstacles where they were
+        last seen. The safety layer's stop distance is fitted to the new formation: never more than half way
+        from the collision distance to its closest pair of slots, so that it does not push neighbours off them."""
+        target = self.target
+        if self.planner is None or target is None or target.fixed_positions is not None:
+            return None
+        active = self.safety.active
+        idx = np.nonzero(active)[0]
+        if len(idx) == 0:
+            return None
+        positions = self.safety.obstacle_positions(now(), self._snapshot()[0])
+        goal_ned = target.goal()
+        positions = np.where(np.isfinite(positions), positions, goal_ned)
+        turn = rotation_about_down(target.heading_deg)
+        relative = positions - target.leader
+        relative[:, 2] = positions[:, 2] + target.altitude_m
+        frame = relative @ turn  # NED -> formation frame (the inverse rotation)
+        goal = np.zeros_like(frame)
+        goal[:, :2] = target.offsets[target.assignment][:, :2]
+        goal[~active] = frame[~active]
+        params = self.planner
+        leader_speed = float(target.speed_mps) if target.moving else 0.0
+        u_max_xy = float(self.law.u_max[0])
+        speed = max(0.5, min(params.speed_mps, 0.8 * u_max_xy - leader_speed))
+        if speed != params.speed_mps:
+            params = dataclasses.replace(params, speed_mps=speed)
+        plan = plan_transition(frame[idx], goal[idx], params, obstacles=frame[~active])
+        start, end = frame.copy(), goal.copy()
+        start[idx], end[idx] = plan.start, plan.goal
+        layer = np.zeros(len(frame))
+        layer[idx] = plan.layer
+        target.plan = dataclasses.replace(plan, start=start, goal=end, layer=layer)
+        target.plan_elapsed_s = 0.0
+        self._fit_safety_layer(goal[idx])
+        return target.plan
+
+    def _fit_safety_layer(self, slots: np.ndarray) -> None:
+        layer = self.law.safety_layer
+        if layer is None:
+            return
+        collision = self.settings.collision_distance_m
+        tightest = float(np.min(pdist(slots[:, :2]), initial=math.inf)) if len(slots) > 1 else math.inf
+        stop = min(collision + self.STOP_MARGIN_M, collision + 0.5 * max(tightest - collision, 0.0))
+        layer.params = dataclasses.replace(layer.params, stop_distance_m=max(stop, 1e-3))
+
+    STOP_MARGIN_M = 0.25
+    """The safety layer keeps pairs able to stop this far outside the collision distance (tight formations:
+    less, see :meth:`_fit_safety_layer`)."""
 
     def _clear_of_lost(
         self, target: FormationTarget, offsets: np.ndarray, slots: np.ndarray, lost: np.ndarray

@@ -812,6 +812,7 @@ class _MissionParser:
         self.vehicles_available = vehicles_available
         self.warnings: list[str] = []
         """Contradictions that are still safe to fly: said, not refused."""
+        self.avoidance = "planned"
         self.u_max_xy = MAX_SPEED_MPS
         """The controller's horizontal command limit, once the controller is read: no move may be faster."""
 
@@ -852,6 +853,7 @@ class _MissionParser:
         controller_kind, controller_params = self._controller(get("controller"), rate_node, rate_hz)
         repulsion = self._repulsion(get("repulsion"))
         avoidance = "planned" if (n := get("avoidance")) is None else r.choice(n, "avoidance", AVOIDANCE_MODES, "an avoidance mode")
+        self.avoidance = avoidance
         expect_collisions = False if (n := get("expect_collisions")) is None else r.boolean(n, "expect_collisions")
         collision_distance_m = self._number_or(
             get("collision_distance_m"),
@@ -1413,7 +1415,9 @@ class _MissionParser:
         heading = 0.0
         if "heading_deg" in m:
             heading = r.number(m["heading_deg"].value, f"{path}.heading_deg", _Range(-360.0, 360.0))
-        assignment = "fixed"
+        # Planned transitions are collision-free by construction with the optimal assignment; the paper's
+        # method keeps slot k with vehicle k.
+        assignment = "optimal" if self.avoidance == "planned" else "fixed"
         if "assignment" in m:
             assignment = r.choice(m["assignment"].value, f"{path}.assignment", assignments, "an assignment")
 

@@ -34,8 +34,11 @@ import numpy as np
 
 from swarmctl.clock import now
 from swarmctl.control import formation as formations
+from swarmctl.control.adrc import AdrcParams
 from swarmctl.control.assignment import assign_slots
+from swarmctl.control.barrier import BarrierParams, SafetyLayer
 from swarmctl.control.law import FormationLaw, make_controller
+from swarmctl.control.planner import PlannerParams, TransitionPlan
 from swarmctl.errors import CommandRefused, ConfigError, SafetyAbort, SwarmError, describe_error
 from swarmctl.fleet import Fleet, FleetSettings, FormationTarget, secure_text
 from swarmctl.log import FlightLog
@@ -59,14 +62,25 @@ def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | 
     n = len(vehicles)
     controller = make_controller(mission.controller_kind, mission.controller_params, dt, n)
     u_max = np.asarray(mission.controller_params.u_max, dtype=float)
-    law = FormationLaw(controller, mission.repulsion, u_max)
+    safety_layer = planner = None
+    if mission.avoidance == "planned":
+        loop = mission.controller_params if isinstance(mission.controller_params, AdrcParams) else AdrcParams()
+        collision = mission.collision_distance_m
+        safety_layer = SafetyLayer(BarrierParams(stop_distance_m=collision + Fleet.STOP_MARGIN_M), loop, dt, n)
+        planner = PlannerParams(
+            speed_mps=0.7 * float(u_max[0]),
+            climb_speed_mps=min(1.0, 0.8 * float(u_max[2])),
+            clearance_m=collision + 0.5,
+            layer_spacing_m=max(2.0, 2.0 * collision),
+        )
+    law = FormationLaw(controller, mission.repulsion, u_max, safety_layer)
     settings = FleetSettings(
         rate_hz=mission.rate_hz,
         collision_distance_m=mission.collision_distance_m,
         settle_tolerance_m=mission.settle_tolerance_m,
         settle_dwell_s=mission.settle_dwell_s,
     )
-    return Fleet(vehicles, law, settings, log, safety=mission.safety)
+    return Fleet(vehicles, law, settings, log, safety=mission.safety, planner=planner)
 
 
 @dataclass
@@ -303,6 +317,9 @@ class MissionRun:
         fleet.set_target(new)
         if not fleet.safety.active.all():
             fleet.reassign()  # a vehicle was lost earlier: the new formation has one slot fewer
+        plan = fleet.plan_transition()
+        if plan is not None:
+            self.event("plan", _plan_text(plan))
 
     def summary(self) -> dict[str, object]:
         fleet = self.fleet
@@ -337,6 +354,15 @@ class MissionRun:
             "log_error": fleet.log.error,
             "events": fleet.log.events[-200:],
         }
+
+
+def _plan_text(plan: TransitionPlan) -> str:
+    text = f"planned transition: {plan.duration_s:.1f} s"
+    if not math.isinf(plan.closest_m):
+        text += f", closest {plan.closest_m:.2f} m"
+    if plan.layers:
+        text += f"; {int((plan.layer > 0).sum())} vehicles cross higher, on {plan.layers} layer(s)"
+    return text
 
 
 def _path_length(start: np.ndarray, path: list[np.ndarray]) -> float:

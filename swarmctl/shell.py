@@ -960,7 +960,7 @@ class Shell:
             heading = command.heading_deg if command.heading_deg is not None else (
                 current.heading_deg if current is not None else 0.0
             )
-            assignment = command.assignment or "fixed"
+            assignment = command.assignment or ("optimal" if self.run.mission.avoidance == "planned" else "fixed")
             self._check_spacing("formation", command.shape, spacing)
             return FormationStep(line, command.shape, spacing, heading, assignment, None)
         name = "spacing" if isinstance(command, Spacing) else "heading"

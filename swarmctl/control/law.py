@@ -4,6 +4,7 @@
     v_pos     = controller.step(desired, measured, v_rep)    ADRC (or P / PID) per axis, limited (eq. 16),
                                                              plus v_rep (eq. 19)
     command   = clip(v_pos, -u_max, u_max)                   the limit of eq. 16 on the sum
+    command   = safety_layer.filter(command)                 planned avoidance only: every pair can still stop
     controller.commit(applied)                               the ESO learns what was actually applied
 
 Committing the final command matters for ADRC: its observer then attributes the repulsion to the input, not
@@ -22,6 +23,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from swarmctl.control.adrc import AdrcController, AdrcParams, check_states
+from swarmctl.control.barrier import SafetyLayer
 from swarmctl.control.baselines import PController, PidController, PidParams, PParams
 from swarmctl.control.repulsion import RepulsionParams, remove_approach, repulsion_velocity
 from swarmctl.errors import ConfigError
@@ -99,7 +101,13 @@ class LawOutput:
 class FormationLaw:
     """Eq. 19 + eq. 16 over all vehicles at once; one ``step`` per tick from one snapshot of positions."""
 
-    def __init__(self, controller: Controller, repulsion: RepulsionParams, u_max: np.ndarray) -> None:
+    def __init__(
+        self,
+        controller: Controller,
+        repulsion: RepulsionParams,
+        u_max: np.ndarray,
+        safety_layer: SafetyLayer | None = None,
+    ) -> None:
         if not isinstance(repulsion, RepulsionParams):
             raise ConfigError(f"repulsion must be RepulsionParams, got {type(repulsion).__name__}")
         limit = np.asarray(u_max, dtype=float)
@@ -110,20 +118,43 @@ class FormationLaw:
         self.controller = controller
         self.repulsion = repulsion
         self.u_max = np.broadcast_to(limit, (3,)).copy()
+        self.safety_layer = safety_layer
+        """The reactive safety layer after the limit (``avoidance: planned``); None: the paper's law."""
 
-    def step(self, desired: np.ndarray, measured: np.ndarray, active: np.ndarray | None = None) -> LawOutput:
+    def step(
+        self,
+        desired: np.ndarray,
+        measured: np.ndarray,
+        active: np.ndarray | None = None,
+        velocities: np.ndarray | None = None,
+    ) -> LawOutput:
         """One tick: desired slot positions and measured positions (N, 3) -> :class:`LawOutput`, committed."""
-        out = self.compute(desired, measured, active)
+        out = self.compute(desired, measured, active, velocities)
         self.commit(out.command)
         return out
 
     def commit(self, applied: np.ndarray) -> None:
         """Tell the controller the command really sent this tick (its observer's input for the next one)."""
         self.controller.commit(np.asarray(applied, dtype=float))
+        if self.safety_layer is not None:
+            self.safety_layer.commit(np.asarray(applied, dtype=float))
 
-    def compute(self, desired: np.ndarray, measured: np.ndarray, active: np.ndarray | None = None) -> LawOutput:
+    def reset(self, measured: np.ndarray, velocities: np.ndarray | None = None) -> None:
+        """Start the controller (and the safety layer's model of PX4's loop) at the vehicles' current state."""
+        self.controller.reset(measured)
+        if self.safety_layer is not None:
+            self.safety_layer.reset(velocities)
+
+    def compute(
+        self,
+        desired: np.ndarray,
+        measured: np.ndarray,
+        active: np.ndarray | None = None,
+        velocities: np.ndarray | None = None,
+    ) -> LawOutput:
         """One tick without committing: the caller sends a command (this one, or a safe change of it) and then
-        calls :meth:`commit` with what it sent, before the next ``compute``."""
+        calls :meth:`commit` with what it sent, before the next ``compute``. ``velocities`` (N, 3), the measured
+        ones, feed the safety layer (the obstacles' motion, and its estimate of PX4's loop)."""
         measured = np.asarray(measured, dtype=float)
         if measured.ndim != 2:
             raise ConfigError(f"measured must have shape (N, 3), got {measured.shape}")
@@ -149,6 +180,12 @@ class FormationLaw:
         command = np.clip(total, -self.u_max, self.u_max)
         if self.repulsion.enabled and self.repulsion.approach_filter:
             command = remove_approach(measured, command, self.repulsion.safe_distance_m)
+        if self.safety_layer is not None:
+            # After the limit and at the predicted positions: the command is what will be sent, the positions
+            # where the vehicles are when PX4 acts on it. The observer is then committed this command.
+            command = self.safety_layer.filter(
+                at, command, self.u_max, velocities=velocities, active=mask, obstacle_velocities=velocities
+            )
         if mask is not None:
             command[~mask] = 0.0
         return LawOutput(

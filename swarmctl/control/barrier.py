@@ -1,0 +1,228 @@
+"""The reactive safety layer: the smallest change to the velocity commands that keeps every pair able to stop.
+
+It runs after the formation law (ADRC or P/PID, repulsion, limit) and before the command is sent, in the manner
+of the safety barrier certificates of Wang, Ames and Egerstedt (2017), written for velocity setpoints and PX4's
+velocity loop instead of acceleration inputs.
+
+For a pair at distance ``d`` (``n`` the unit vector from j to i), the commands close the gap at
+``c = -n . (u_i + w_i - u_j - w_j)``, where ``w`` is the drift each vehicle flies on top of its command (the
+controller's disturbance estimate: wind PX4's loop does not reject). Between a changed setpoint and PX4 acting
+on it pass ``response_s`` (delay, attitude lag); after that each vehicle can brake at ``max_accel_mps2``, a pair
+of two vehicles in the loop at twice that. So the pair can still stop outside ``stop_distance_m`` if
+
+    c <= v_allow(g),   g = d - stop_distance_m,   v_allow(g) * tau + v_allow(g)^2 / (2 a) = g   (g >= 0)
+
+and ``v_allow(g) = g / tau`` below it (a pair already inside must open). This is the barrier condition: a
+half-space in the pair's two commands. Each violated one is met with the smallest change, split equally between
+two vehicles in the loop; a vehicle out of the loop (lost, landed, held) is an obstacle that keeps its velocity,
+and the vehicle in the loop takes the whole change. Vehicles with several neighbours satisfy all their
+constraints by averaged projections (a few sweeps, each vectorised over every pair), interleaved with the
+command limit, so the result stays within it.
+
+Pairs are found within the distance at which two vehicles at the command limit could still need to brake,
+with all-pairs distances for small N and a KD-tree from ``KDTREE_MIN_VEHICLES`` on (see ``repulsion``).
+
+The margins were chosen on the PX4 model (:mod:`swarmctl.control.dynamics`) so that a head-on pair closing at
+2 x 3 m/s stops outside the collision distance (tests/control/test_barrier.py). Pure numpy, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmctl.control.adrc import AdrcParams, Px4VelocityLoopModel
+from swarmctl.control.repulsion import repulsion_pairs
+from swarmctl.errors import ConfigError
+
+__all__ = ["BarrierParams", "SafetyLayer", "allowed_closing_speed", "safe_commands"]
+
+
+@dataclass(frozen=True)
+class BarrierParams:
+    """The reactive safety layer's model of braking: distance kept, deceleration, response time."""
+
+    enabled: bool = True
+    stop_distance_m: float = 1.2
+    """Every pair is kept able to stop at least this far apart (the collision distance plus a margin)."""
+    max_accel_mps2: float = 2.0
+    """Deceleration each vehicle is counted on for once PX4 acts (PX4's velocity P term gives more: margin)."""
+    response_s: float = 0.45
+    """Time from a changed setpoint to PX4 braking on it: link and setpoint delay plus the attitude lag."""
+    sweeps: int = 6
+    """Projection sweeps per tick (a vehicle with many neighbours needs more than one)."""
+
+    def __post_init__(self) -> None:
+        for name in ("stop_distance_m", "max_accel_mps2", "response_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"barrier {name} must be a finite number > 0, got {value!r}")
+        if not (isinstance(self.sweeps, int) and 1 <= self.sweeps <= 100):
+            raise ConfigError(f"barrier sweeps must be an integer 1..100, got {self.sweeps!r}")
+
+    def reach_m(self, closing_speed_mps: float) -> float:
+        """The distance at which a pair closing at ``closing_speed_mps`` must start braking."""
+        a = 2.0 * self.max_accel_mps2
+        v = closing_speed_mps
+        return self.stop_distance_m + v * self.response_s + v * v / (2.0 * a)
+
+
+def allowed_closing_speed(gap: np.ndarray, accel: np.ndarray, response_s: float) -> np.ndarray:
+    """The fastest closing speed from which a pair ``gap`` metres outside its stop distance still stops there:
+    the root of ``v*tau + v^2/(2a) = gap``; ``gap/tau`` (negative: opening) inside it."""
+    g = np.asarray(gap, dtype=float)
+    a = np.asarray(accel, dtype=float)
+    tau = response_s
+    outside = a * (np.sqrt(tau * tau + 2.0 * np.maximum(g, 0.0) / a) - tau)
+    return np.where(g >= 0.0, outside, g / tau)
+
+
+class SafetyLayer:
+    """The barrier filter for ``n`` vehicles at step ``dt``, with its estimate of each vehicle's PX4 loop.
+
+    What a setpoint does depends on PX4's velocity integral: after flying at 3 m/s against drag, a zero
+    setpoint still leaves the vehicle coasting at about 1 m/s for seconds. So the layer predicts the velocity
+    each vehicle will have ``response_s`` after a setpoint (``v = free + gain * setpoint`` per axis, from the
+    PX4 loop model of :class:`~swarmctl.control.adrc.Px4VelocityLoopModel`, its integral estimated from the
+    setpoints sent and the velocities measured) and constrains that; the setpoint it chooses may point
+    backwards to brake against the integral."""
+
+    def __init__(self, params: BarrierParams, loop: AdrcParams, dt: float, n: int) -> None:
+        self.params = params
+        self.n = n
+        self._tick = Px4VelocityLoopModel(loop, dt)
+        self._ahead = Px4VelocityLoopModel(loop, params.response_s)
+        self._state = np.zeros((n, 3, 4))
+        self._applied = np.zeros((n, 3))
+        self.changed_pairs = 0
+        """How many pairs the last :meth:`filter` changed a command for."""
+
+    def reset(self, velocities: np.ndarray | None = None) -> None:
+        v = np.zeros((self.n, 3)) if velocities is None else np.where(np.isfinite(velocities), velocities, 0.0)
+        self._state = self._tick.steady_state(v)
+        self._applied = np.zeros((self.n, 3))
+
+    def commit(self, applied: np.ndarray) -> None:
+        """The setpoints really sent this tick (the integral estimate's input)."""
+        self._applied = np.where(np.isfinite(applied), applied, 0.0)
+
+    def _observe(self, velocities: np.ndarray | None) -> None:
+        self._state = self._tick.step(self._state, self._applied)
+        if velocities is not None:
+            # PX4 integrates its own velocity estimate, which is what telemetry reports: keep the model on it.
+            measured = np.isfinite(velocities)
+            self._state[..., 0] = np.where(measured, velocities, self._state[..., 0])
+
+    def filter(
+        self,
+        positions: np.ndarray,
+        commands: np.ndarray,
+        u_max: np.ndarray,
+        *,
+        velocities: np.ndarray | None = None,
+        drift: np.ndarray | None = None,
+        active: np.ndarray | None = None,
+        obstacle_velocities: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The commands (N, 3) changed as little as the barrier condition needs (see the module docstring)."""
+        self._observe(velocities)
+        zero = np.zeros((self.n, 3))
+        free = self._ahead.velocity(self._ahead.step(self._state, zero))
+        gain = self._ahead.velocity(self._ahead.step(np.zeros_like(self._state), np.ones((self.n, 3))))
+        out, changed = safe_commands(
+            positions, commands, self.params, u_max, free=free, gain=gain[0] if self.n else None, drift=drift,
+            active=active, obstacle_velocities=obstacle_velocities,
+        )
+        self.changed_pairs = changed
+        return out
+
+
+def safe_commands(
+    positions: np.ndarray,
+    commands: np.ndarray,
+    params: BarrierParams,
+    u_max: np.ndarray,
+    *,
+    free: np.ndarray | None = None,
+    gain: np.ndarray | None = None,
+    drift: np.ndarray | None = None,
+    active: np.ndarray | None = None,
+    obstacle_velocities: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
+    """The commands (N, 3) changed as little as the barrier condition needs, and how many pairs it changed.
+
+    ``positions`` (N, 3): where the vehicles are (or will be when the command acts); ``commands``: the law's
+    velocity setpoints. The velocity a vehicle flies for setpoint ``u`` is ``free + gain * u`` (per axis;
+    default ``free`` 0, ``gain`` 1: it flies its setpoint) plus ``drift`` (default zero). ``active``: vehicles
+    in the loop (default all); ``obstacle_velocities``: the velocity of the others (default zero). Non-finite
+    positions are ignored. ``u_max`` (3,) bounds the result per axis, like the law's limit.
+    """
+    p = np.asarray(positions, dtype=float)
+    u = np.array(commands, dtype=float, copy=True)
+    n = len(p)
+    if not params.enabled or n < 2:
+        return u, 0
+    limit = np.broadcast_to(np.asarray(u_max, dtype=float), (3,))
+    g = np.ones(3) if gain is None else np.asarray(gain, dtype=float)
+    base = np.zeros((n, 3)) if free is None else np.where(np.isfinite(free), free, 0.0)
+    if drift is not None:
+        base = base + np.where(np.isfinite(drift), drift, 0.0)
+    mask = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    known = np.all(np.isfinite(p), axis=1)
+    if known.sum() < 2:
+        return u, 0
+    # Obstacles fly what they were last seen flying; vehicles in the loop what their setpoint makes them fly.
+    other = np.zeros((n, 3)) if obstacle_velocities is None else np.where(
+        np.isfinite(obstacle_velocities), obstacle_velocities, 0.0
+    )
+    flown = np.where(mask[:, None], base + g * u, other)
+    fastest = max(float(np.max(np.linalg.norm(flown[known], axis=1), initial=0.0)), float(np.linalg.norm(limit)))
+    reach = params.reach_m(2.0 * fastest)
+    index = np.nonzero(known)[0]
+    pairs = repulsion_pairs(p[index], reach)
+    if len(pairs) == 0:
+        return u, 0
+    i, j = index[pairs[:, 0]], index[pairs[:, 1]]
+    keep = mask[i] | mask[j]  # two obstacles: nothing to command
+    i, j = i[keep], j[keep]
+    if len(i) == 0:
+        return u, 0
+    diff = p[i] - p[j]
+    d = np.linalg.norm(diff, axis=1)
+    coincident = d < 1e-6
+    normal = diff / np.where(coincident, 1.0, d)[:, None]
+    normal[coincident] = np.array([1.0, 0.0, 0.0])
+    both = mask[i] & mask[j]
+    # Two vehicles in the loop brake together; against an obstacle only one does.
+    accel = np.where(both, 2.0, 1.0) * params.max_accel_mps2
+    allowed = allowed_closing_speed(d - params.stop_distance_m, accel, params.response_s)
+    share_i = np.where(both, 0.5, np.where(mask[i], 1.0, 0.0))
+    share_j = np.where(both, 0.5, np.where(mask[j], 1.0, 0.0))
+    # A setpoint change du changes the velocity flown by gain*du: the smallest du for a velocity change along
+    # the normal is along gain*normal, scaled by 1/|gain*normal|^2.
+    scaled = g * normal
+    scaled /= np.maximum(np.einsum("ij,ij->i", scaled, scaled), 1e-12)[:, None]
+    changed = np.zeros(len(i), dtype=bool)
+    for _ in range(params.sweeps):
+        vi = np.where(mask[i, None], base[i] + g * u[i], other[i])
+        vj = np.where(mask[j, None], base[j] + g * u[j], other[j])
+        closing = -np.einsum("ij,ij->i", normal, vi - vj)
+        excess = closing - allowed
+        violated = excess > 1e-9
+        if not violated.any():
+            break
+        changed |= violated
+        push = np.where(violated, excess, 0.0)[:, None] * scaled
+        delta = np.zeros((n, 3))
+        count = np.zeros(n)
+        np.add.at(delta, i, share_i[:, None] * push)
+        np.add.at(delta, j, -share_j[:, None] * push)
+        np.add.at(count, i, violated & (share_i > 0))
+        np.add.at(count, j, violated & (share_j > 0))
+        # Averaged projections: a vehicle pushed by k pairs at once takes the mean of their pushes, which
+        # converges to a command meeting all of them without overshooting any.
+        u += delta / np.maximum(count, 1.0)[:, None]
+        u = np.clip(u, -limit, limit)
+    return u, int(changed.sum())
