@@ -121,6 +121,8 @@ def test_transformation_missions_match_the_paper(stem: str, shapes: list[str], r
     mission = load_mission(MISSIONS / f"{stem}.yaml")
     assert [f.shape for f in formations(mission)] == shapes
     assert all(f.assignment == "fixed" for f in formations(mission))
+    assert mission.avoidance == "paper"  # the paper's method exactly, pinned by the mission
+    assert mission.expect_collisions is (stem == "fig11-wedge-to-column")
     assert mission.repulsion.enabled is repulsion
     assert mission.leader == (0.0, 0.0)
     assert not any(isinstance(s, MoveStep) for s in mission.steps)
@@ -318,8 +320,22 @@ def test_every_step_form_with_lines_and_descriptions() -> None:
 
 
 def test_named_formation_defaults() -> None:
+    # Planned avoidance (the default) plans each change with the optimal assignment; the paper keeps slot k
+    # with vehicle k.
     step = parse(with_steps("takeoff", "formation: {shape: circle}", "land")).steps[1]
-    assert step == FormationStep(5, "circle", 3.0, 0.0, "fixed", None)
+    assert step == FormationStep(5, "circle", 3.0, 0.0, "optimal", None)
+    paper = parse(with_steps("takeoff", "formation: {shape: circle}", "land", header="name: t\nvehicles: 4\navoidance: paper\n"))
+    assert paper.avoidance == "paper"
+    assert paper.steps[1] == FormationStep(6, "circle", 3.0, 0.0, "fixed", None)
+
+
+def test_avoidance_and_expected_collisions_are_read_and_checked() -> None:
+    mission = parse(with_steps("takeoff", "land", header="name: t\nvehicles: 2\nexpect_collisions: true\n"))
+    assert (mission.avoidance, mission.expect_collisions) == ("planned", True)
+    with pytest.raises(MissionError, match=r"m.yaml:3: avoidance: 'paperr' is not an avoidance mode .*allowed: planned, paper"):
+        parse(with_steps("takeoff", "land", header="name: t\nvehicles: 2\navoidance: paperr\n"))
+    with pytest.raises(MissionError, match=r"m.yaml:3: expect_collisions"):
+        parse(with_steps("takeoff", "land", header="name: t\nvehicles: 2\nexpect_collisions: 3\n"))
 
 
 def test_polar_slots_follow_eq_2() -> None:
@@ -332,7 +348,7 @@ def test_polar_slots_follow_eq_2() -> None:
         assert north == pytest.approx(want_n, abs=1e-12) and east == pytest.approx(want_e, abs=1e-12)
     # The closest pair: (0, 3) and (3, 0) or (-3, 0), 3 * sqrt(2) apart; (0, -2) to (±3, 0) is sqrt(13).
     assert step.spacing_m == pytest.approx(math.sqrt(13.0))
-    assert step.describe() == "custom formation of 4 slots, heading 0 deg, fixed assignment"
+    assert step.describe() == "custom formation of 4 slots, heading 0 deg, optimal assignment"
 
 
 def test_cartesian_slots_are_kept_as_given() -> None:
@@ -346,7 +362,7 @@ def test_cartesian_slots_are_kept_as_given() -> None:
         "custom",
         pytest.approx(3 * math.sqrt(2)),
         90.0,
-        "fixed",
+        "optimal",  # the default under planned avoidance
         ((3.0, 0.0), (0.0, 3.0), (-3.0, 0.0), (0.0, -3.0)),
     )
 
