@@ -3,8 +3,9 @@
 - per step: when it started, when the formation settled (every vehicle within ``tolerance`` of its slot for
   ``dwell`` seconds; the time reported is when that window began), the RMS slot error after settling, the
   maximum slot error, and the overshoot (how far any vehicle went past its slot along its approach direction);
-- for the flight: minimum separation while airborne, and collisions: each time a pair comes closer than the
-  collision distance counts once (until that pair is apart again);
+- for the flight: minimum separation while airborne; collisions: each time a pair comes closer than the
+  collision distance counts once (until that pair is apart again); near misses: each time a pair comes closer
+  than the near-miss distance without colliding counts once (until it is a little farther apart again);
 - for the loop: period and compute-time percentiles, ticks and overruns.
 """
 
@@ -15,7 +16,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LoopStats", "SeparationTracker", "SettleTracker", "StepMetrics", "min_separation", "percentile"]
+__all__ = [
+    "NEAR_MISS_HYSTERESIS_M",
+    "NEAR_MISS_MARGIN_M",
+    "LoopStats",
+    "SeparationTracker",
+    "SettleTracker",
+    "StepMetrics",
+    "min_separation",
+    "percentile",
+]
+
+NEAR_MISS_MARGIN_M = 0.5
+"""A pair within this much of the collision distance is a near miss, by default (see the mission format)."""
+NEAR_MISS_HYSTERESIS_M = 0.1
+"""A near miss ends once the pair is this much beyond the near-miss distance: a pair hovering at the threshold
+is one near miss, not one per tick."""
 
 
 def min_separation(positions: np.ndarray) -> float:
@@ -126,52 +142,107 @@ class StepMetrics:
 
 @dataclass
 class SeparationTracker:
-    """Minimum pairwise distance and collision events (a pair closer than ``collision_distance_m``)."""
+    """Minimum pairwise distance, collisions (a pair closer than ``collision_distance_m``) and near misses (a
+    pair closer than ``near_miss_m``, ``collision_distance_m + NEAR_MISS_MARGIN_M`` unless given).
+
+    Both are episodes, one event each: a collision lasts while the pair stays closer than the collision distance;
+    a near miss begins below ``near_miss_m`` and lasts until the pair is ``hysteresis_m`` beyond it (or no longer
+    seen). A near miss that comes within the collision distance is a collision, not a near miss as well: its
+    near-miss event is withdrawn (the console line said so when it began, which was true then)."""
 
     collision_distance_m: float
     names: list[str]
+    near_miss_m: float | None = None
+    hysteresis_m: float = NEAR_MISS_HYSTERESIS_M
     min_separation_m: float = math.inf
     min_pair: tuple[int, int] | None = None
     events: list[dict[str, object]] = field(default_factory=list)
     """One per collision: when it began (``t_s``), the pair, and the closest distance while it lasted."""
-    _close: set[tuple[int, int]] = field(default_factory=set)
-    _open: dict[tuple[int, int], dict[str, object]] = field(default_factory=dict)
+    near_miss_events: list[dict[str, object]] = field(default_factory=list)
+    """One per near miss that did not become a collision: when it began, the pair, and the closest distance."""
+    new_near_misses: list[tuple[int, int]] = field(default_factory=list)
+    """The pairs whose near miss began at the last :meth:`update` (not those that collided at once)."""
+    _pairs: tuple[np.ndarray, np.ndarray] = field(default_factory=lambda: (np.zeros(0, int), np.zeros(0, int)))
+    _close: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    _near: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    _closest: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Per pair: the closest distance of its current collision or near miss."""
+    _open: dict[int, dict[str, object]] = field(default_factory=dict)
+    """Pair index -> its collision event, while it lasts."""
+    _open_near: dict[int, dict[str, object] | None] = field(default_factory=dict)
+    """Pair index -> its near-miss event while it lasts (None once it became a collision)."""
+
+    def __post_init__(self) -> None:
+        if self.near_miss_m is None:
+            self.near_miss_m = self.collision_distance_m + NEAR_MISS_MARGIN_M
 
     def restart(self) -> None:
         """A new flight: no pair is close yet."""
-        self._close = set()
+        self._close = np.zeros(0, bool)
+        self._near = np.zeros(0, bool)
         self._open = {}
+        self._open_near = {}
+        self.new_near_misses = []
+
+    def _pair_indices(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        if len(self._pairs[0]) != n * (n - 1) // 2:
+            self._pairs = np.triu_indices(n, 1)
+        if len(self._close) != len(self._pairs[0]):
+            p = len(self._pairs[0])
+            self._close, self._near, self._closest = np.zeros(p, bool), np.zeros(p, bool), np.full(p, np.inf)
+            self._open, self._open_near = {}, {}
+        return self._pairs
+
+    def _event(self, t: float, k: int, distance: float) -> dict[str, object]:
+        a, b = int(self._pairs[0][k]), int(self._pairs[1][k])
+        return {"t_s": round(t, 3), "vehicles": [self.names[a], self.names[b]], "distance_m": round(distance, 3)}
 
     def update(self, t: float, positions: np.ndarray) -> list[tuple[int, int]]:
-        """Record this tick; returns the pairs that just came closer than the collision distance."""
+        """Record this tick; returns the pairs that just came closer than the collision distance (the pairs whose
+        near miss just began are in :attr:`new_near_misses`)."""
+        self.new_near_misses = []
         n = positions.shape[0]
         if n < 2:
             return []
-        i, j = np.triu_indices(n, 1)
+        i, j = self._pair_indices(n)
         d = np.linalg.norm(positions[i] - positions[j], axis=1)
         ok = np.isfinite(d)
-        if not ok.any():
-            return []
-        k = int(np.argmin(np.where(ok, d, np.inf)))
-        if d[k] < self.min_separation_m:
-            self.min_separation_m = float(d[k])
-            self.min_pair = (int(i[k]), int(j[k]))
-        close = np.nonzero(d < self.collision_distance_m)[0]
-        close_now = {(int(i[c]), int(j[c])) for c in close}
-        new = sorted(close_now - self._close)
-        for a, b in new:
-            event: dict[str, object] = {"t_s": round(t, 3), "vehicles": [self.names[a], self.names[b]]}
+        if ok.any():
+            k = int(np.argmin(np.where(ok, d, np.inf)))
+            if d[k] < self.min_separation_m:
+                self.min_separation_m = float(d[k])
+                self.min_pair = (int(i[k]), int(j[k]))
+        assert self.near_miss_m is not None
+        close = d < self.collision_distance_m  # NaN compares False: a pair no longer seen is apart
+        near = (d < self.near_miss_m) | (self._near & (d < self.near_miss_m + self.hysteresis_m)) | close
+        began = close & ~self._close
+        began_near = near & ~self._near
+        self._closest[began | began_near] = np.inf
+        closer = near & (d < self._closest)
+        self._closest = np.where(closer, d, self._closest)
+        for c in np.nonzero(began_near)[0]:
+            event = None if close[c] else self._event(t, int(c), float(d[c]))
+            self._open_near[int(c)] = event
+            if event is not None:
+                self.near_miss_events.append(event)
+                self.new_near_misses.append((int(i[c]), int(j[c])))
+        for c in np.nonzero(began)[0]:
+            self._open[int(c)] = event = self._event(t, int(c), float(d[c]))
             self.events.append(event)
-            self._open[(a, b)] = event
-        for c in close:  # every pair still close: the event's distance is the closest so far
-            pair = (int(i[c]), int(j[c]))
-            event = self._open[pair]
-            dist = round(float(d[c]), 3)
-            if dist < float(event.get("distance_m", math.inf)):  # type: ignore[arg-type]
-                event["distance_m"] = dist
-        self._open = {pair: event for pair, event in self._open.items() if pair in close_now}
-        self._close = close_now
-        return new
+            withdrawn = self._open_near.get(int(c))
+            if withdrawn is not None:  # the near miss came within the collision distance: it is a collision
+                self.near_miss_events = [e for e in self.near_miss_events if e is not withdrawn]
+                self._open_near[int(c)] = None
+        for c in np.nonzero(closer)[0]:  # a pair still close: its event's distance is the closest so far
+            for event in (self._open.get(int(c)), self._open_near.get(int(c))):
+                if event is not None:
+                    event["distance_m"] = round(float(d[c]), 3)
+        for c in np.nonzero(self._close & ~close)[0]:
+            self._open.pop(int(c), None)
+        for c in np.nonzero(self._near & ~near)[0]:
+            self._open_near.pop(int(c), None)
+        self._close, self._near = close, near
+        return [(int(i[c]), int(j[c])) for c in np.nonzero(began)[0]]
 
 
 @dataclass

@@ -29,3 +29,67 @@ def test_a_tick_descheduled_by_a_busy_machine_is_not_slow_by_its_cpu_time() -> N
     stats.record(0.0, 0.2, cpu_s=0.001)  # 200 ms of wall time, 1 ms of its own CPU
     stats.record(0.05, 0.07, cpu_s=0.06)
     assert stats.overruns == 1
+
+
+def _fly_pair(tracker: SeparationTracker, gaps: list[float]) -> list[list[tuple[int, int]]]:
+    """Feed two vehicles ``gap`` apart at t = 0, 1, 2, ...; the near misses that began at each tick."""
+    began = []
+    for t, gap in enumerate(gaps):
+        tracker.update(float(t), np.array([[0.0, 0.0, -5.0], [gap, 0.0, -5.0]]))
+        began.append(list(tracker.new_near_misses))
+    return began
+
+
+def test_a_near_miss_is_one_event_per_episode_with_its_closest_distance() -> None:
+    tracker = SeparationTracker(collision_distance_m=1.0, names=["uav1", "uav2"], near_miss_m=1.5)
+    began = _fly_pair(tracker, [3.0, 1.4, 1.2, 1.3, 1.45, 2.0, 1.45, 3.0])
+    assert [(e["t_s"], e["vehicles"], e["distance_m"]) for e in tracker.near_miss_events] == [
+        (1.0, ["uav1", "uav2"], 1.2),
+        (6.0, ["uav1", "uav2"], 1.45),
+    ]
+    assert [k for k, pairs in enumerate(began) if pairs] == [1, 6] and began[1] == [(0, 1)]
+    assert tracker.events == []  # never within the collision distance
+
+
+def test_a_pair_hovering_at_the_near_miss_distance_is_one_near_miss() -> None:
+    # 1.49 / 1.52 / 1.48 ... crosses 1.5 m every tick, but never gets past 1.5 + the hysteresis (0.1 m)
+    tracker = SeparationTracker(collision_distance_m=1.0, names=["a", "b"], near_miss_m=1.5)
+    began = _fly_pair(tracker, [3.0, *[1.49, 1.52, 1.48, 1.57] * 5, 1.59])
+    assert len(tracker.near_miss_events) == 1 and sum(map(len, began)) == 1
+    assert tracker.near_miss_events[0]["distance_m"] == 1.48
+    # past the hysteresis it is over: the next approach is a new near miss
+    _fly_pair(tracker, [1.6, 1.45])
+    assert len(tracker.near_miss_events) == 2
+    assert tracker.hysteresis_m == 0.1
+
+
+def test_a_near_miss_that_collides_is_a_collision_only() -> None:
+    tracker = SeparationTracker(collision_distance_m=1.0, names=["uav1", "uav2"], near_miss_m=1.5)
+    began = _fly_pair(tracker, [3.0, 1.4, 0.9, 0.7, 1.2, 0.8, 1.3, 3.0])
+    assert tracker.near_miss_events == []  # withdrawn: the pair collided (twice) in that one episode
+    assert [(e["t_s"], e["distance_m"]) for e in tracker.events] == [(2.0, 0.7), (5.0, 0.8)]
+    assert began[1] == [(0, 1)]  # it was reported as a near miss when it began, which it was then
+    # straight from far apart into a collision: no near miss at all
+    tracker = SeparationTracker(collision_distance_m=1.0, names=["uav1", "uav2"])
+    began = _fly_pair(tracker, [3.0, 0.5, 3.0])
+    assert tracker.near_miss_m == 1.5  # the default: collision distance + 0.5 m
+    assert tracker.near_miss_events == [] and not any(began) and len(tracker.events) == 1
+
+
+def test_near_misses_of_many_pairs_and_a_vehicle_no_longer_seen() -> None:
+    names = ["uav1", "uav2", "uav3", "uav4"]
+    tracker = SeparationTracker(collision_distance_m=1.0, names=names, near_miss_m=2.0)
+    far = np.array([[0.0, 0.0, -5.0], [10.0, 0.0, -5.0], [20.0, 0.0, -5.0], [30.0, 0.0, -5.0]])
+    tracker.update(0.0, far)
+    close = far.copy()
+    close[1, 0] = 1.5  # uav2 beside uav1 (1.5 m); uav3 beside uav4 (1.8 m)
+    close[2, 0] = 28.2
+    tracker.update(1.0, close)
+    assert tracker.new_near_misses == [(0, 1), (2, 3)]
+    unseen = close.copy()
+    unseen[1] = np.nan  # uav2 is down (landed): its pair is over
+    tracker.update(2.0, unseen)
+    tracker.update(3.0, close)
+    assert tracker.new_near_misses == [(0, 1)]
+    assert [e["vehicles"] for e in tracker.near_miss_events] == [["uav1", "uav2"], ["uav3", "uav4"], ["uav1", "uav2"]]
+    assert tracker.min_separation_m == 1.5
