@@ -33,6 +33,7 @@ import yaml.constructor
 
 from swarmctl.control.dynamics import WindParams
 from swarmctl.errors import ConfigError, MissionError
+from swarmctl.report import NEAR_MISS_MARGIN_M
 from swarmctl.safety import (
     FENCE_ACTIONS,
     REFUSED_ACTIONS,
@@ -285,6 +286,8 @@ class Mission:
     controller_params: AdrcParams | PParams | PidParams
     repulsion: RepulsionParams
     collision_distance_m: float
+    near_miss_m: float
+    """A pair closer than this is a near miss: ``safety.near_miss_m``, or the default rule (see the format)."""
     settle_tolerance_m: float
     settle_dwell_s: float
     wind: WindParams
@@ -870,7 +873,8 @@ class _MissionParser:
         steps = self._steps(top["steps"].value, vehicles, altitude_m, collision_distance_m)
         highest = max([altitude_m, *(s.altitude_m for s in steps if isinstance(s, (TakeoffStep, AltitudeStep)))])
         connect_s, takeoff_s, land_s = self._timeouts(get("timeouts"), highest)
-        safety = self._safety(get("safety"))
+        safety, near_miss_node = self._safety(get("safety"))
+        near_miss_m = self._near_miss(near_miss_node, vehicles, collision_distance_m, spawn_spacing_m, steps)
         if safety.geofence is not None:
             self._check_fence(steps, safety.geofence)
         faults = self._faults(get("faults"), vehicles)
@@ -888,6 +892,7 @@ class _MissionParser:
             controller_params=controller_params,
             repulsion=repulsion,
             collision_distance_m=collision_distance_m,
+            near_miss_m=near_miss_m,
             settle_tolerance_m=settle_tolerance_m,
             settle_dwell_s=settle_dwell_s,
             wind=wind,
@@ -1136,26 +1141,58 @@ class _MissionParser:
             )
         return layout, spacing
 
-    def _safety(self, node: yaml.Node | None) -> SafetyPolicy:
+    def _safety(self, node: yaml.Node | None) -> tuple[SafetyPolicy, yaml.Node | None]:
+        """The safety policy, and the node of ``near_miss_m`` if given (resolved once the steps are known)."""
         if node is None:
-            return SafetyPolicy()
+            return SafetyPolicy(), None
         r = self.r
         keys = ("stale_s", "rejoin_after_s", "dead_reckoning_s", "on_vehicle_lost", "rejoin", "on_separation", "on_command_refused",
-                "geofence")
+                "geofence", "near_miss_m")
         m = r.mapping(node, "safety", keys, what="{stale_s, on_vehicle_lost, rejoin, on_separation, "
-                      "on_command_refused, geofence}")
+                      "on_command_refused, geofence, near_miss_m}")
         values: dict[str, Any] = {}
         choices = {"on_vehicle_lost": VEHICLE_LOST_ACTIONS, "rejoin": REJOIN_RULES,
                    "on_separation": SEPARATION_ACTIONS, "on_command_refused": REFUSED_ACTIONS}
+        near_miss_node = None
         for key, entry in m.items():
             path = f"safety.{key}"
-            if key in choices:
+            if key == "near_miss_m":
+                near_miss_node = entry.value
+            elif key in choices:
                 values[key] = r.choice(entry.value, path, choices[key], "an action")
             elif key == "geofence":
                 values[key] = self._geofence(entry.value)
             else:
                 values[key] = r.number(entry.value, path, _Range(0.0, 60.0, low_open=key == "stale_s"))
-        return self._build(lambda: SafetyPolicy(**values), node, "safety", "SafetyPolicy")
+        return self._build(lambda: SafetyPolicy(**values), node, "safety", "SafetyPolicy"), near_miss_node
+
+    def _near_miss(
+        self, node: yaml.Node | None, vehicles: int, collision_distance_m: float, spawn_spacing_m: float,
+        steps: Sequence[Step],
+    ) -> float:
+        """``safety.near_miss_m``, or by default the collision distance plus NEAR_MISS_MARGIN_M, but never more
+        than halfway from the collision distance to the smallest spacing the mission asks for (spawn, formation
+        steps): a formation held at its slots is not a near miss."""
+        spacings = [spawn_spacing_m, *(s.spacing_m for s in steps if isinstance(s, FormationStep))]
+        tightest = min(spacings) if vehicles >= 2 else math.inf  # one vehicle: no pair, no spacing
+        if node is None:
+            return min(collision_distance_m + NEAR_MISS_MARGIN_M, (collision_distance_m + tightest) / 2)
+        near_miss_m = self.r.number(node, "safety.near_miss_m", _Range(0.0, MAX_SPACING_M, low_open=True))
+        if near_miss_m <= collision_distance_m:
+            self.r.fail(
+                node,
+                f"safety.near_miss_m: {near_miss_m:g} m is not above the collision distance "
+                f"({collision_distance_m:g} m)",
+                f"a distance > collision_distance_m ({collision_distance_m:g} m) and <= {MAX_SPACING_M:g}",
+            )
+        if near_miss_m >= tightest:
+            # Still safe to fly, only noisy: every pair held at that spacing is one long near miss.
+            self.warnings.append(
+                f"{self.r.source}:{_line_of(node)}: warning: safety.near_miss_m: {near_miss_m:g} m is not below "
+                f"the smallest spacing the mission asks for ({tightest:g} m): vehicles held in their slots "
+                "count as near misses"
+            )
+        return near_miss_m
 
     def _geofence(self, node: yaml.Node) -> Geofence:
         r = self.r

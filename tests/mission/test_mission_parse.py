@@ -265,6 +265,69 @@ def test_mission_is_frozen() -> None:
         mission.vehicles = 5  # type: ignore[misc]
 
 
+def test_near_miss_distance_defaults_to_half_a_metre_beyond_the_collision_distance() -> None:
+    assert parse(MINIMAL).near_miss_m == 1.5  # 1 m + 0.5 m: the spawn spacing (3 m) leaves room for it
+    shipped = {p.stem: load_mission(p).near_miss_m for p in SHIPPED}
+    assert shipped["fig11-wedge-to-column"] == 1.5  # 2.5 m formations: halfway would be 1.75 m
+    loose = parse("name: t\nvehicles: 4\ncollision_distance_m: 2.0\nspawn: {spacing_m: 10}\n"
+                  "steps: [takeoff, {formation: {shape: row, spacing_m: 8}}, land]\n")
+    assert loose.near_miss_m == 2.5
+
+
+@pytest.mark.parametrize(
+    "header, formation, expected",
+    [
+        ("", "{shape: row, spacing_m: 1.4}", 1.2),  # halfway between 1 m and the row's 1.4 m
+        ("spawn: {spacing_m: 1.6}\n", "{shape: wedge, spacing_m: 3}", 1.3),  # the spawn is the tightest
+        ("", "{slots: [[0, 0], [0, 1.2], [0, 4], [0, 8]]}", 1.1),  # custom slots: their closest pair
+        ("", "{polar: [[0, 0], [1.6, 0], [5, 90], [5, -90]]}", 1.3),
+        ("collision_distance_m: 0.5\n", "{shape: row, spacing_m: 0.9}", 0.7),
+    ],
+)
+def test_near_miss_distance_stays_below_the_tightest_spacing_the_mission_asks_for(
+    header: str, formation: str, expected: float
+) -> None:
+    mission = parse("name: t\nvehicles: 4\n" + header + "steps:\n  - takeoff\n"
+                    f"  - formation: {{shape: row, spacing_m: 3}}\n  - formation: {formation}\n  - land\n")
+    assert mission.near_miss_m == pytest.approx(expected)
+    assert mission.near_miss_m > mission.collision_distance_m
+
+
+def test_one_vehicle_has_no_pair_to_space() -> None:
+    mission = parse("name: t\nvehicles: 1\nsteps: [takeoff, {formation: {slots: [[0, 0]]}}, land]\n")
+    assert mission.near_miss_m == 1.5
+
+
+def test_an_explicit_near_miss_distance_is_kept() -> None:
+    mission = parse("name: t\nvehicles: 4\nsafety: {near_miss_m: 2.2, on_separation: hold}\n"
+                    "steps: [takeoff, {formation: {shape: row, spacing_m: 2.5}}, land]\n")
+    assert mission.near_miss_m == 2.2 and mission.safety.on_separation == "hold" and mission.warnings == ()
+    # at or above the tightest spacing: still flown, but every pair in its slots is a near miss, and it says so
+    wide = parse("name: t\nvehicles: 4\nsafety:\n  near_miss_m: 2.5\n"
+                 "steps: [takeoff, {formation: {shape: row, spacing_m: 2.5}}, land]\n")
+    assert wide.near_miss_m == 2.5
+    assert wide.warnings == (
+        "m.yaml:4: warning: safety.near_miss_m: 2.5 m is not below the smallest spacing the mission asks for "
+        "(2.5 m): vehicles held in their slots count as near misses",
+    )
+
+
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("1.0", "m.yaml:5: safety.near_miss_m: 1 m is not above the collision distance (1 m); allowed: a distance "
+                "> collision_distance_m (1 m) and <= 100"),
+        ("0.5", "m.yaml:5: safety.near_miss_m: 0.5 m is not above the collision distance (1 m); allowed:"),
+        ("-1", "m.yaml:5: safety.near_miss_m: -1 is out of range; allowed:"),
+        ("near", "m.yaml:5: safety.near_miss_m: expected a number, got the string 'near'; allowed:"),
+    ],
+)
+def test_a_near_miss_distance_not_above_the_collision_distance_is_refused_at_its_line(value: str, message: str) -> None:
+    error = error_of(f"name: t\nvehicles: 4\ncollision_distance_m: 1.0\nsafety:\n  near_miss_m: {value}\n"
+                     "steps: [takeoff, land]\n")
+    assert error.startswith(message) and "\n" not in error
+
+
 # ---------------------------------------------------------------------------------------------- steps
 
 
