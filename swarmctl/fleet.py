@@ -109,6 +109,8 @@ CONNECT_PROGRESS_S = 3.0
 class FleetSettings:
     rate_hz: float = 20.0
     collision_distance_m: float = 1.0
+    near_miss_m: float | None = None
+    """A pair closer than this is a near miss (None: the collision distance plus NEAR_MISS_MARGIN_M)."""
     settle_tolerance_m: float = 0.3
     settle_dwell_s: float = 1.0
     command_retries: int = 3
@@ -119,6 +121,11 @@ class FleetSettings:
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 50.0:
             raise ConfigError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
+        if self.near_miss_m is not None and not self.near_miss_m > self.collision_distance_m:
+            raise ConfigError(
+                f"near_miss_m must be above the collision distance ({self.collision_distance_m:g} m), "
+                f"got {self.near_miss_m!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -161,7 +168,7 @@ class Fleet:
         self.target: FormationTarget | None = None
         self.step_index = 0
         self.stats = LoopStats(self.settings.rate_hz)
-        self.separation = SeparationTracker(self.settings.collision_distance_m, self.names)
+        self.separation = SeparationTracker(self.settings.collision_distance_m, self.names, self.settings.near_miss_m)
         self.settle = SettleTracker(self.settings.settle_tolerance_m, self.settings.settle_dwell_s)
         self.errors = np.full(n, np.nan)
         self.positions = np.full((n, 3), np.nan)
@@ -577,11 +584,19 @@ class Fleet:
             self._incident(t, "separation_breach", list(pair), "hold every vehicle" if hold else "logged")
             if hold and self._abort is None:
                 self._abort = SafetyAbort(f"{a} and {b} came {dist:.2f} m apart: holding every vehicle", "hold")
+        self._report_near_misses(t, measured)
         for observer in self.observers:
             observer(t, watched, desired)
         self.log.tick(t, self.step_index, positions, velocities, desired, command, out.disturbance, out.repulsion)
         if self.on_tick is not None:
             self.on_tick(self)
+
+    def _report_near_misses(self, t: float, positions: np.ndarray, where: str = "") -> None:
+        """One event per near miss that began at this tick, with the pair's distance now."""
+        for i, j in self.separation.new_near_misses:
+            a, b = self.names[i], self.names[j]
+            dist = float(np.linalg.norm(positions[i] - positions[j]))
+            self.log.event(t, "near_miss", f"{a} and {b} {dist:.2f} m apart{where}", [a, b])
 
     # -- safety ----------------------------------------------------------------------------------------
 
@@ -768,10 +783,13 @@ class Fleet:
         airborne = np.array([not v.telemetry.landed for v in self.vehicles])
         self._watch_links(t, positions)
         known = self.safety.obstacle_positions(t, positions)  # the same estimates as in formation flight
-        for pair in self.separation.update(t - self.t0, np.where(airborne[:, None], known, np.nan)):
+        seen = np.where(airborne[:, None], known, np.nan)
+        for pair in self.separation.update(t - self.t0, seen):
             a, b = self.names[pair[0]], self.names[pair[1]]
-            self.log.event(t, "collision", f"{a} and {b} too close while leaving the formation", [a, b])
+            dist = float(np.linalg.norm(seen[pair[0]] - seen[pair[1]]))
+            self.log.event(t, "collision", f"{a} and {b} {dist:.2f} m apart while leaving the formation", [a, b])
             self._incident(t, "separation_breach", list(pair), "logged")
+        self._report_near_misses(t, seen, " while leaving the formation")
         self.log.tick(t, self.step_index, positions, velocities, none, zeros, none, zeros)
         if self.on_tick is not None:
             self.on_tick(self)

@@ -7,9 +7,9 @@
 
 in the swarm's common NED frame (metres, m/s): position and velocity from telemetry, the desired slot position,
 the velocity command sent, the ESO's disturbance estimate and the repulsive velocity. ``<dir>/events.csv`` has
-``t_s, kind, vehicles, text``: step starts, formation changes, settling, collisions, faults, errors. Rows are
-buffered and flushed at least once a second of wall time and when the log closes, so an aborted flight keeps
-everything up to its last tick.
+``t_s, kind, vehicles, text``: step starts, formation changes, settling, collisions, near misses, faults,
+errors. Rows are buffered and flushed at least once a second of wall time and when the log closes, so an aborted
+flight keeps everything up to its last tick.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ TICK_COLUMNS = (
 EVENT_COLUMNS = ["t_s", "kind", "vehicles", "text"]
 CONSOLE_EVENT_KINDS = frozenset({
     "telemetry_stale", "link_lost", "bad_telemetry", "rejoin", "rejoin_failed", "geofence", "bad_command",
-    "loop_stall", "separation_breach", "collision", "retry", "error",
+    "loop_stall", "separation_breach", "collision", "near_miss", "retry", "error",
 })
 """Incidents the operator is shown as they happen (the fleet writes them to the log; steps are shown anyway)."""
 
@@ -45,8 +45,8 @@ def console_listener(write: Callable[[str], None]) -> Callable[[dict[str, object
         if record["kind"] in CONSOLE_EVENT_KINDS:
             vehicles = record["vehicles"]
             text = str(record["text"])
-            if record["kind"] == "collision":
-                text = f"collision: {text}"  # the text names the pair
+            if record["kind"] in ("collision", "near_miss"):
+                text = f"{str(record['kind']).replace('_', ' ')}: {text}"  # the text names the pair
             elif isinstance(vehicles, list) and vehicles:
                 text = f"{' '.join(str(v) for v in vehicles)}: {text}"
             write(f"[{float(record['t_s']):7.2f} s] {text}")  # type: ignore[arg-type]

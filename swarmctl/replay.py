@@ -63,6 +63,7 @@ def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | 
     settings = FleetSettings(
         rate_hz=mission.rate_hz,
         collision_distance_m=mission.collision_distance_m,
+        near_miss_m=mission.near_miss_m,
         settle_tolerance_m=mission.settle_tolerance_m,
         settle_dwell_s=mission.settle_dwell_s,
     )
@@ -324,6 +325,9 @@ class MissionRun:
             "collision_distance_m": self.mission.collision_distance_m,
             "collisions": len(fleet.separation.events),
             "collision_events": fleet.separation.events,
+            "near_miss_m": fleet.separation.near_miss_m,
+            "near_misses": len(fleet.separation.near_miss_events),
+            "near_miss_events": fleet.separation.near_miss_events,
             "nonfinite_commands_blocked": fleet.nonfinite_blocked,
             "geofence_clamps": fleet.geofence_clamps,
             "incidents": [i.as_dict() for i in fleet.safety.incidents],
