@@ -1,7 +1,9 @@
 """The ``swarmctl`` command line: fly, validate, sim, experiments, bench, plot, compare.
 
 Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 bad input (nothing flew),
-130 interrupted by Ctrl-C, 143 by SIGTERM. Errors are one line on stderr, never a traceback.
+3 the mission flew but vehicles collided and it did not expect them to (instead of 0 or 1), 130 interrupted by
+Ctrl-C, 143 by SIGTERM (decided in one place: :func:`swarmctl.replay.exit_code`). Errors are one line on stderr,
+never a traceback.
 """
 
 from __future__ import annotations
@@ -478,6 +480,20 @@ def connect_reporter(
     return report
 
 
+def _collisions_text(summary: dict[str, Any]) -> str:
+    """``collisions 1 (unexpected: exit 3)``, ``collisions 1 (expected)``, ``collisions 0``; then near misses."""
+    from swarmctl.replay import EXIT_CODES
+
+    collisions = summary["collisions"]
+    why = ""
+    if collisions and summary.get("unexpected_collisions"):
+        code = summary.get("exit_code")
+        why = f" (unexpected: exit {code})" if code == EXIT_CODES["collided"] else " (unexpected)"
+    elif collisions:
+        why = " (expected)"
+    return f"collisions {collisions}{why}; near misses {summary.get('near_misses', 0)}"
+
+
 def _print_result(summary: dict[str, Any], stream: TextIO) -> None:
     if not summary:
         return
@@ -487,7 +503,7 @@ def _print_result(summary: dict[str, Any], stream: TextIO) -> None:
     print(
         f"{summary['mission']}: {summary['outcome']} in {summary['duration_s']:.1f} s; "
         f"formations settled {settled}/{len(steps)}; min separation "
-        f"{'n/a' if sep is None else f'{sep:.2f} m'}; collisions {summary['collisions']}; "
+        f"{'n/a' if sep is None else f'{sep:.2f} m'}; {_collisions_text(summary)}; "
         f"all landed {'yes' if summary['all_landed'] else 'NO'}; loop {summary['loop']['ticks']} ticks, "
         f"{summary['loop']['overruns']} overruns",
         file=stream,

@@ -45,7 +45,7 @@ from swarmctl.safety import SafetyPolicy
 from swarmctl.tasks import cancel_and_wait, task_error
 from swarmctl.vehicles.base import Telemetry, Vehicle
 
-__all__ = ["MissionRun", "build_fleet", "fly_mission"]
+__all__ = ["EXIT_CODES", "MissionRun", "build_fleet", "exit_code", "fly_mission"]
 
 logger = logging.getLogger(__name__)
 
@@ -86,6 +86,10 @@ class MissionRun:
     t_end: float = 0.0
     final_telemetry: list[Telemetry] | None = None
     faults_injected: list[dict[str, object]] = field(default_factory=list)
+    expected_collisions: int = 0
+    """Collisions while the shell flew (``run``) a mission that expects them: they do not fail the session."""
+    exit_code: int | None = None
+    """Set by :func:`exit_code` when the flight (or session) has ended."""
     _open: list[StepMetrics] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -103,6 +107,13 @@ class MissionRun:
                 self.on_event(f"[{now() - self.t0:7.2f} s] {text}")
         except Exception as exc:  # noqa: BLE001 - reporting is best effort; flying safely is not
             logger.warning("could not report %s event: %r", kind, exc)
+
+    @property
+    def unexpected_collisions(self) -> int:
+        """Collisions the mission did not ask for (none when it sets ``expect_collisions``)."""
+        if self.mission.expect_collisions:
+            return 0
+        return max(0, len(self.fleet.separation.events) - self.expected_collisions)
 
     def close_steps(self) -> None:
         """No step is measured any more (securing the swarm changes the target, not the step's)."""
@@ -325,9 +336,12 @@ class MissionRun:
             "collision_distance_m": self.mission.collision_distance_m,
             "collisions": len(fleet.separation.events),
             "collision_events": fleet.separation.events,
+            "expect_collisions": self.mission.expect_collisions,
+            "unexpected_collisions": self.unexpected_collisions,
             "near_miss_m": fleet.separation.near_miss_m,
             "near_misses": len(fleet.separation.near_miss_events),
             "near_miss_events": fleet.separation.near_miss_events,
+            "exit_code": self.exit_code,
             "nonfinite_commands_blocked": fleet.nonfinite_blocked,
             "geofence_clamps": fleet.geofence_clamps,
             "incidents": [i.as_dict() for i in fleet.safety.incidents],
@@ -381,11 +395,22 @@ def cancel_on_signals(task: asyncio.Task[Any], enabled: bool = True) -> Iterator
             loop.remove_signal_handler(sig)
 
 
-EXIT_CODES = {"completed": 0, "aborted": 1, "SIGINT": 130, "SIGTERM": 143}
+EXIT_CODES = {"completed": 0, "aborted": 1, "bad input": 2, "collided": 3, "SIGINT": 130, "SIGTERM": 143}
+
+
+def exit_code(run: MissionRun, code: int) -> int:
+    """The one place that decides the exit code of a flight or a shell session, from ``code`` (how it ended:
+    0 completed, 1 aborted, 2 bad input, 130/143 interrupted): a flight that ended 0 or 1 with a collision its
+    mission did not expect exits 3 instead. Recorded on the run (the summary's ``exit_code``)."""
+    if code in (EXIT_CODES["completed"], EXIT_CODES["aborted"]) and run.unexpected_collisions:
+        code = EXIT_CODES["collided"]
+    run.exit_code = code
+    return code
 
 
 async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_action: str = "land") -> int:
-    """Fly ``run`` to the end and return the exit code (0 completed, 1 aborted, 130/143 interrupted).
+    """Fly ``run`` to the end and return the exit code (0 completed, 1 aborted, 2 bad input, 3 vehicles collided
+    and the mission did not expect it, 130/143 interrupted; see :func:`exit_code`).
 
     Whatever ends the flight (an error, SIGINT, SIGTERM), every vehicle is landed (or held, by
     ``interrupt_action``) before this returns, and the log is flushed. Cancelling the caller still secures the
@@ -430,4 +455,4 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
         run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]  # before disconnect forgets it
         await run.fleet.each(lambda v: v.disconnect())
         run.fleet.log.flush()
-    return code
+    return exit_code(run, code)

@@ -60,7 +60,7 @@ from swarmctl.mission import (
     load_mission,
     parse_mission,
 )
-from swarmctl.replay import EXIT_CODES, MissionRun, cancel_on_signals, safe_action
+from swarmctl.replay import EXIT_CODES, MissionRun, cancel_on_signals, exit_code, safe_action
 from swarmctl.report import min_separation
 from swarmctl.tasks import cancel_and_wait, wait_done
 from swarmctl.vehicles.base import LandedState
@@ -576,7 +576,8 @@ def format_status(fleet: Any, formation: FormationStep | None, state: str, missi
     flight_min = fleet.min_separation_m
     lines.append(
         f"separation: now {min_separation(fleet.positions):.2f} m, flight minimum "
-        f"{'n/a' if math.isinf(flight_min) else f'{flight_min:.2f} m'}; collisions {len(fleet.separation.events)}"
+        f"{'n/a' if math.isinf(flight_min) else f'{flight_min:.2f} m'}; collisions {len(fleet.separation.events)}, "
+        f"near misses {len(fleet.separation.near_miss_events)}"
     )
     stats = fleet.stats
     lines.append(
@@ -1048,6 +1049,14 @@ class Shell:
     async def _fly_mission(self, mission: Mission, record: bool, after: asyncio.Task[None] | None) -> None:
         if after is not None:
             await wait_done([after])  # the mission it takes over from stops first (our own cancel still stops us)
+        collisions = len(self.fleet.separation.events)
+        try:
+            await self._fly_mission_steps(mission, record)
+        finally:
+            if mission.expect_collisions:  # a mission meant to collide (fig11): its collisions fail nothing
+                self.run.expected_collisions += len(self.fleet.separation.events) - collisions
+
+    async def _fly_mission_steps(self, mission: Mission, record: bool) -> None:
         total = len(mission.steps)
         for index, step in enumerate(mission.steps):
             if not self._resume.is_set():
@@ -1323,8 +1332,9 @@ async def run_session(
     """Connect, read and carry out commands until ``quit`` or the end of input, then land; return the exit code.
 
     Exit codes: 0 (quit or end of input, the swarm landed), 1 (a flight error landed the swarm, an unexpected
-    error ended the session after landing it, or nothing could connect), 130 (Ctrl-C / SIGINT, also while
-    connecting), 143 (SIGTERM). ``mission``: fly it at once (``fly --interactive``).
+    error ended the session after landing it, or nothing could connect), 3 (instead of 0 or 1: vehicles
+    collided, and no mission flown expected it), 130 (Ctrl-C / SIGINT, also while connecting), 143 (SIGTERM).
+    ``mission``: fly it at once (``fly --interactive``).
     """
     shell = Shell(run, write, background=source.interactive)
     if on_shell is not None:
@@ -1405,7 +1415,7 @@ async def run_session(
             run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]
             await run.fleet.each(lambda v: v.disconnect())
             run.fleet.log.flush()
-    return code
+    return exit_code(run, code)
 
 
 class _StartFailed(Exception):
