@@ -307,16 +307,16 @@ def test_an_explicit_near_miss_distance_is_kept() -> None:
                  "steps: [takeoff, {formation: {shape: row, spacing_m: 2.5}}, land]\n")
     assert wide.near_miss_m == 2.5
     assert wide.warnings == (
-        "m.yaml:4: warning: safety.near_miss_m: 2.5 m is not below the smallest spacing the mission asks for "
-        "(2.5 m): vehicles held in their slots count as near misses",
+        ("m.yaml:4: warning: safety.near_miss_m: 2.5 m is not below the smallest spacing the mission asks for "
+         "(2.5 m): vehicles held in their slots count as near misses"),
     )
 
 
 @pytest.mark.parametrize(
     "value, message",
     [
-        ("1.0", "m.yaml:5: safety.near_miss_m: 1 m is not above the collision distance (1 m); allowed: a distance "
-                "> collision_distance_m (1 m) and <= 100"),
+        ("1.0", ("m.yaml:5: safety.near_miss_m: 1 m is not above the collision distance (1 m); allowed: a distance "
+                 "> collision_distance_m (1 m) and <= 100")),
         ("0.5", "m.yaml:5: safety.near_miss_m: 0.5 m is not above the collision distance (1 m); allowed:"),
         ("-1", "m.yaml:5: safety.near_miss_m: -1 is out of range; allowed:"),
         ("near", "m.yaml:5: safety.near_miss_m: expected a number, got the string 'near'; allowed:"),
