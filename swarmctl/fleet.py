@@ -183,11 +183,10 @@ class Fleet:
         on_tick: Callable[[Fleet], None] | None = None,
         safety: SafetyPolicy | None = None,
         planner: PlannerParams | None = None,
+        avoidance: str | None = None,
     ) -> None:
         if not vehicles:
             raise ConfigError("a fleet needs at least one vehicle")
-        self.planner = planner
-        """How formation changes are planned (``avoidance: planned``); None: the paper's unplanned steps."""
         self.vehicles = list(vehicles)
         self.names = [v.name for v in self.vehicles]
         self._yaw_deg = 0.0
@@ -195,6 +194,12 @@ class Fleet:
         self.on_connect_progress: Callable[[list[str], list[str]], None] | None = None
         """Told, while connecting, which vehicles are up and which are still awaited (see :meth:`connect`)."""
         self.law = law
+        self._planner_params = planner
+        self._safety_layer = law.safety_layer
+        self.planner: PlannerParams | None = None
+        """How formation changes are planned (``avoidance: planned``); None: the paper's unplanned steps."""
+        self.avoidance = "paper"
+        self.set_avoidance(avoidance or ("planned" if planner is not None else "paper"))
         self.settings = settings or FleetSettings()
         self.log = log or FlightLog(None, self.names)
         self.on_tick = on_tick
@@ -756,6 +761,19 @@ class Fleet:
             target.assignment = assignment
         target.stations = stations if (~active).any() else None
         self.settle.reset()
+
+    def set_avoidance(self, mode: str) -> None:
+        """``planned``: plan every formation change and run the safety layer; ``paper``: eq. 17-19 only."""
+        if mode not in ("planned", "paper"):
+            raise ConfigError(f"avoidance must be planned or paper, got {mode!r}")
+        if mode == "planned" and (self._planner_params is None or self._safety_layer is None):
+            raise ConfigError("avoidance planned needs a planner and a safety layer (build the fleet with both)")
+        if mode == "planned" and self.law.safety_layer is None and self._safety_layer is not None:
+            # Switched on in flight: the layer's model of PX4's loop starts from the velocities flown now.
+            self._safety_layer.reset(self._snapshot()[1] if self.vehicles else None)
+        self.avoidance = mode
+        self.planner = self._planner_params if mode == "planned" else None
+        self.law.safety_layer = self._safety_layer if mode == "planned" else None
 
     def plan_transition(self) -> TransitionPlan | None:
         """Plan the way into the current target's slots from where the vehicles are (``avoidance: planned``).

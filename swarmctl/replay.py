@@ -62,17 +62,16 @@ def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | 
     n = len(vehicles)
     controller = make_controller(mission.controller_kind, mission.controller_params, dt, n)
     u_max = np.asarray(mission.controller_params.u_max, dtype=float)
-    safety_layer = planner = None
-    if mission.avoidance == "planned":
-        loop = mission.controller_params if isinstance(mission.controller_params, AdrcParams) else AdrcParams()
-        collision = mission.collision_distance_m
-        safety_layer = SafetyLayer(BarrierParams(stop_distance_m=collision + Fleet.STOP_MARGIN_M), loop, dt, n)
-        planner = PlannerParams(
-            speed_mps=0.7 * float(u_max[0]),
-            climb_speed_mps=min(1.0, 0.8 * float(u_max[2])),
-            clearance_m=collision + 0.5,
-            layer_spacing_m=max(2.0, 2.0 * collision),
-        )
+    # Both parts of planned avoidance are built whatever the mission says, so a shell can switch it in flight.
+    loop = mission.controller_params if isinstance(mission.controller_params, AdrcParams) else AdrcParams()
+    collision = mission.collision_distance_m
+    safety_layer = SafetyLayer(BarrierParams(stop_distance_m=collision + Fleet.STOP_MARGIN_M), loop, dt, n)
+    planner = PlannerParams(
+        speed_mps=0.7 * float(u_max[0]),
+        climb_speed_mps=min(1.0, 0.8 * float(u_max[2])),
+        clearance_m=collision + 0.5,
+        layer_spacing_m=max(2.0, 2.0 * collision),
+    )
     law = FormationLaw(controller, mission.repulsion, u_max, safety_layer)
     settings = FleetSettings(
         rate_hz=mission.rate_hz,
@@ -81,7 +80,8 @@ def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | 
         settle_tolerance_m=mission.settle_tolerance_m,
         settle_dwell_s=mission.settle_dwell_s,
     )
-    return Fleet(vehicles, law, settings, log, safety=mission.safety, planner=planner)
+    return Fleet(vehicles, law, settings, log, safety=mission.safety, planner=planner,
+                 avoidance=mission.avoidance)
 
 
 @dataclass

@@ -43,6 +43,7 @@ from swarmctl.control.formation import SHAPES, formation_offsets
 from swarmctl.errors import ConfigError, SwarmError, describe_error
 from swarmctl.fleet import secure_text
 from swarmctl.mission import (
+    AVOIDANCE_MODES,
     DEFAULT_SPACING_M,
     MAX_ALTITUDE_M,
     MAX_DISTANCE_M,
@@ -69,6 +70,7 @@ __all__ = [
     "COMMANDS",
     "Abort",
     "Altitude",
+    "Avoidance",
     "Command",
     "CommandError",
     "CommandSpec",
@@ -149,6 +151,13 @@ class Altitude:
 
 
 @dataclass(frozen=True)
+class Avoidance:
+    """``planned`` (planned transitions and the safety layer) or ``paper`` (eq. 17-19 on unplanned steps)."""
+
+    mode: str
+
+
+@dataclass(frozen=True)
 class Repulsion:
     """Exactly one of the fields is set: on/off, a new gain G, or a new safe distance L_safe."""
 
@@ -223,7 +232,7 @@ class Quit:
 
 
 Command = (
-    Takeoff | Formation | Spacing | Heading | Move | Altitude | Repulsion | Hold | Land | Abort | Status
+    Takeoff | Formation | Spacing | Heading | Move | Altitude | Repulsion | Avoidance | Hold | Land | Abort | Status
     | RunMission | Pause | Resume | WaitSettled | WaitMission | Sleep | Log | Help | Quit
 )
 
@@ -254,6 +263,10 @@ COMMANDS: dict[str, CommandSpec] = {
         ),
         CommandSpec("altitude", "altitude ALT", "change the formation's common altitude to ALT m"),
         CommandSpec("repulsion", "repulsion on|off|gain G|safe D", "switch the virtual repulsion, or set G or L_safe"),
+        CommandSpec(
+            "avoidance", "avoidance planned|paper",
+            "planned: plan each formation change and brake in time (default); paper: eq. 17-19 only",
+        ),
         CommandSpec("hold", "hold", "stop the virtual leader where it is; the formation holds"),
         CommandSpec("land", "land", "land every vehicle and wait for touchdown"),
         CommandSpec("abort", "abort", "every vehicle lands now (no confirmation); stops any mission"),
@@ -441,6 +454,11 @@ def parse_command(line: str) -> Command | None:
         return Altitude(_number(name, "ALT", _one(name, args, "ALT"), 0.0, MAX_ALTITUDE_M, unit="m"))
     if name == "repulsion":
         return _parse_repulsion(args)
+    if name == "avoidance":
+        mode = _one(name, args, "planned or paper")
+        if mode not in AVOIDANCE_MODES:
+            raise _fail(name, f"{mode!r} is not an avoidance mode{_suggest(mode, AVOIDANCE_MODES)}")
+        return Avoidance(mode)
     if name == "run":
         return RunMission(_one(name, args, "MISSION (a mission file)"))
     if name == "wait":
@@ -482,6 +500,7 @@ def help_text(topic: str | None = None) -> str:
 
 _WORD_ARGUMENTS: dict[str, tuple[str, ...]] = {
     "repulsion": ("on", "off", "gain", "safe"),
+    "avoidance": AVOIDANCE_MODES,
     "log": ("on", "off"),
     "help": tuple(COMMANDS),
     "quit": ("--leave-flying",),
@@ -584,7 +603,7 @@ def format_status(fleet: Any, formation: FormationStep | None, state: str, missi
         f"loop: {stats.ticks} ticks, {_loop_rate_hz(fleet):.1f} Hz (target {stats.rate_hz:g} Hz), "
         f"{stats.overruns} overruns, {stats.stalls} stalls; repulsion "
         f"{'on' if fleet.law.repulsion.enabled else 'off'} (gain {fleet.law.repulsion.gain:g}, "
-        f"safe {fleet.law.repulsion.safe_distance_m:g} m); tick log {'on' if fleet.log.enabled else 'off'}"
+        f"safe {fleet.law.repulsion.safe_distance_m:g} m); avoidance {fleet.avoidance}; tick log {'on' if fleet.log.enabled else 'off'}"
     )
     return "\n".join(lines)
 
@@ -856,6 +875,14 @@ class Shell:
         if isinstance(command, Repulsion):
             self._repulsion(command)
             return None
+        if isinstance(command, Avoidance):
+            self.fleet.set_avoidance(command.mode)
+            self._log_command(f"avoidance {command.mode}")
+            self.write(f"avoidance {command.mode}" + (
+                ": the next formation change is planned, the safety layer is on" if command.mode == "planned"
+                else ": the paper's eq. 17-19 only, unplanned steps, fixed assignment by default"
+            ))
+            return None
         if isinstance(command, Pause):
             if not self.mission_running:
                 raise CommandError("pause: no mission is running (run MISSION starts one)")
@@ -961,7 +988,7 @@ class Shell:
             heading = command.heading_deg if command.heading_deg is not None else (
                 current.heading_deg if current is not None else 0.0
             )
-            assignment = command.assignment or ("optimal" if self.run.mission.avoidance == "planned" else "fixed")
+            assignment = command.assignment or ("optimal" if self.fleet.avoidance == "planned" else "fixed")
             self._check_spacing("formation", command.shape, spacing)
             return FormationStep(line, command.shape, spacing, heading, assignment, None)
         name = "spacing" if isinstance(command, Spacing) else "heading"

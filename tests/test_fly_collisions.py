@@ -153,7 +153,10 @@ def test_fly_interactive_exits_3_on_an_unexpected_collision(tmp_path, monkeypatc
     assert ("(unexpected: exit 3)" if not expect else "(expected)") in lines[-1]
 
 
-BY_HAND = "repulsion off\ntakeoff\nformation wedge spacing 2.5\nwait settled\nformation column spacing 2.5\nwait settled\nland\n"
+BY_HAND = (
+    "avoidance paper\nrepulsion off\ntakeoff\nformation wedge spacing 2.5\nwait settled\n"
+    "formation column spacing 2.5\nwait settled\nland\n"
+)
 
 
 def test_a_shell_session_whose_vehicles_collide_exits_3(tmp_path, monkeypatch, capsys):
@@ -177,7 +180,7 @@ def test_a_shell_run_of_a_mission_that_expects_its_collision_does_not_fail_the_s
     mission = tmp_path / "crossing.yaml"
     mission.write_text(CROSSING + "expect_collisions: true\n")
     script = tmp_path / "script.txt"
-    script.write_text(f"repulsion off\nrun {mission}\n")
+    script.write_text(f"avoidance paper\nrepulsion off\nrun {mission}\n")
     with open(script) as stdin:
         monkeypatch.setattr(sys, "stdin", stdin)
         code = main(["shell", "--backend", "mock", "--vehicles", "4", "--speed", "max"])
@@ -194,3 +197,17 @@ def test_fleet_settings_refuse_a_near_miss_distance_within_the_collision_distanc
     with pytest.raises(ConfigError, match="near_miss_m must be above the collision distance"):
         FleetSettings(collision_distance_m=1.0, near_miss_m=1.0)
     assert FleetSettings(collision_distance_m=1.0, near_miss_m=1.2).near_miss_m == 1.2
+
+
+def test_the_same_session_with_planned_avoidance_does_not_collide(tmp_path, monkeypatch, capsys):
+    """The shell flies planned avoidance unless told otherwise: the crossing typed by hand is planned clear."""
+    script = tmp_path / "script.txt"
+    script.write_text(BY_HAND.replace("avoidance paper\n", "") + "status\n")
+    summary_path = tmp_path / "s.json"
+    with open(script) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        code = main(["shell", "--backend", "mock", "--vehicles", "4", "--speed", "max", "--summary", str(summary_path)])
+    out = capsys.readouterr().out
+    summary = json.loads(summary_path.read_text())
+    assert code == 0 and summary["collisions"] == 0 and summary["min_separation_m"] >= 1.5
+    assert "planned transition" in out and "avoidance planned" in out

@@ -113,7 +113,7 @@ def test_scripted_session_through_a_pipe(tmp_path):
     events = (log / "events.csv").read_text().splitlines()
     commands = [line for line in events if ",command," in line]
     assert [c.split(",", 3)[3] for c in commands][:4] == [
-        "takeoff 5", "formation wedge spacing 3 heading 0 assign fixed",
+        "takeoff 5", "formation wedge spacing 3 heading 0 assign optimal",
         "formation column spacing 3 heading 0 assign optimal", "move 10 0 speed 2",
     ]
     times = [float(c.split(",")[0]) for c in commands]
@@ -355,7 +355,7 @@ def test_status_table_has_a_row_per_vehicle_and_the_swarm_lines(run_sim):
         assert cells[1] == "OFFBOARD" and cells[2] == "yes"
         assert math.isclose(float(cells[5]), 5.0, abs_tol=0.3)  # altitude, positive up
         assert float(cells[6]) <= 0.3  # settled: every slot error within the tolerance
-    assert table[5].startswith("swarm: flying; formation wedge 3 m, heading 0 deg, fixed") and "settled yes" in table[5]
+    assert table[5].startswith("swarm: flying; formation wedge 3 m, heading 0 deg, optimal") and "settled yes" in table[5]
     assert table[6].startswith("separation: now ")
     assert table[7].startswith("loop: ") and "20.0 Hz" in table[7]
 
