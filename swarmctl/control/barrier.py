@@ -64,9 +64,13 @@ class BarrierParams:
 
     def reach_m(self, closing_speed_mps: float) -> float:
         """The distance at which a pair closing at ``closing_speed_mps`` must start braking."""
-        a = 2.0 * self.max_accel_mps2
+        return float(self.reach_m_array(np.asarray(closing_speed_mps, dtype=float)))
+
+    def reach_m_array(self, closing_speed_mps: np.ndarray) -> np.ndarray:
+        """:meth:`reach_m` for an array of closing speeds (against an obstacle only one vehicle brakes)."""
+        a = self.max_accel_mps2
         v = closing_speed_mps
-        return self.stop_distance_m + v * self.response_s + v * v / (2.0 * a)
+        return self.stop_distance_m + v * self.response_s + v * v / (2.0 * a) + 1e-9
 
 
 def allowed_closing_speed(gap: np.ndarray, accel: np.ndarray, response_s: float) -> np.ndarray:
@@ -178,19 +182,21 @@ def safe_commands(
         np.isfinite(obstacle_velocities), obstacle_velocities, 0.0
     )
     flown = np.where(mask[:, None], base + g * u, other)
-    fastest = max(float(np.max(np.linalg.norm(flown[known], axis=1), initial=0.0)), float(np.linalg.norm(limit)))
-    reach = params.reach_m(2.0 * fastest)
+    speed = np.linalg.norm(flown, axis=1)
+    fastest = float(np.max(speed[known], initial=0.0))
     index = np.nonzero(known)[0]
-    pairs = repulsion_pairs(p[index], reach)
+    pairs = repulsion_pairs(p[index], params.reach_m(2.0 * fastest))
     if len(pairs) == 0:
         return u, 0
     i, j = index[pairs[:, 0]], index[pairs[:, 1]]
-    keep = mask[i] | mask[j]  # two obstacles: nothing to command
-    i, j = i[keep], j[keep]
-    if len(i) == 0:
-        return u, 0
     diff = p[i] - p[j]
     d = np.linalg.norm(diff, axis=1)
+    # A pair matters if it could need to brake at the speeds flown now: closing at most |v_i| + |v_j|. (Pairs
+    # the corrections of this tick bring into reach are found on the next tick, one period later.)
+    keep = (mask[i] | mask[j]) & (d < params.reach_m_array(speed[i] + speed[j]))
+    i, j, diff, d = i[keep], j[keep], diff[keep], d[keep]
+    if len(i) == 0:
+        return u, 0
     coincident = d < 1e-6
     normal = diff / np.where(coincident, 1.0, d)[:, None]
     normal[coincident] = np.array([1.0, 0.0, 0.0])
@@ -215,12 +221,12 @@ def safe_commands(
             break
         changed |= violated
         push = np.where(violated, excess, 0.0)[:, None] * scaled
-        delta = np.zeros((n, 3))
-        count = np.zeros(n)
-        np.add.at(delta, i, share_i[:, None] * push)
-        np.add.at(delta, j, -share_j[:, None] * push)
-        np.add.at(count, i, violated & (share_i > 0))
-        np.add.at(count, j, violated & (share_j > 0))
+        wi = share_i[:, None] * push
+        wj = share_j[:, None] * push
+        delta = np.stack(
+            [np.bincount(i, wi[:, k], n) - np.bincount(j, wj[:, k], n) for k in range(3)], axis=1
+        )
+        count = np.bincount(i, violated & (share_i > 0), n) + np.bincount(j, violated & (share_j > 0), n)
         # Averaged projections: a vehicle pushed by k pairs at once takes the mean of their pushes, which
         # converges to a command meeting all of them without overshooting any.
         u += delta / np.maximum(count, 1.0)[:, None]

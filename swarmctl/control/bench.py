@@ -1,10 +1,12 @@
 """Benchmark of one control tick: ``python -m swarmctl.control.bench [--repeats K]``.
 
 Prints p50 and p99 (microseconds) of one :class:`~swarmctl.control.law.FormationLaw` step (ADRC + repulsion +
-limit) and of the repulsion alone, for N = 4, 10, 100, 1000 and 10000 vehicles flying a grid formation
+limit), of the repulsion alone and of the reactive safety layer alone (random commands up to the limit, so that
+many pairs need braking), for N = 4, 10, 100, 1000 and 10000 vehicles flying a grid formation
 (spacing 2.5 m, positions jittered by 0.4 m so that some pairs are inside the safe distance). The repulsion
 is timed with both pair searches (all-pairs distances up to N = 1000, and the KD-tree) to justify
-:data:`~swarmctl.control.repulsion.KDTREE_MIN_VEHICLES`. Targets: N = 1000 under 1 ms, N = 10000 under 10 ms.
+:data:`~swarmctl.control.repulsion.KDTREE_MIN_VEHICLES`. Targets: the law at N = 1000 under 1 ms, N = 10000 under
+10 ms; the safety layer at N = 100 under 1 ms, N = 1000 under 10 ms.
 
 This module reads the wall clock (``time.perf_counter_ns``) and prints; the control code it measures does not.
 """
@@ -18,6 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 from swarmctl.control.adrc import AdrcController, AdrcParams
+from swarmctl.control.barrier import BarrierParams, SafetyLayer
 from swarmctl.control.formation import desired_positions, formation_offsets
 from swarmctl.control.law import FormationLaw
 from swarmctl.control.repulsion import KDTREE_MIN_VEHICLES, RepulsionParams, repulsion_velocity
@@ -57,8 +60,12 @@ def bench_size(n: int, repeats: int, rng: np.random.Generator) -> dict[str, tupl
     controller.reset(measured)
     law = FormationLaw(controller, repulsion, params.u_max)
     reps = max(20, repeats // max(1, n // 1000))
+    layer = SafetyLayer(BarrierParams(), params, dt, n)
+    layer.reset()
+    commands = rng.uniform(-1.0, 1.0, measured.shape) * params.u_max
     out: dict[str, tuple[float, float] | None] = {
         "law": percentiles_us(lambda: law.step(desired, measured), reps),
+        "safety_layer": percentiles_us(lambda: layer.filter(measured, commands, params.u_max), reps),
         "repulsion": percentiles_us(lambda: repulsion_velocity(measured, repulsion), reps),
         "all_pairs": None,
         "kdtree": percentiles_us(lambda: repulsion_velocity(measured, repulsion, method="kdtree"), reps),
@@ -79,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
     print(f"one control tick, microseconds p50 / p99 (KD-tree from N >= {KDTREE_MIN_VEHICLES})")
-    header = f"{'N':>6s} {'law step':>17s} {'repulsion':>17s} {'all-pairs':>17s} {'KD-tree':>17s}"
+    header = (
+        f"{'N':>6s} {'law step':>17s} {'safety layer':>17s} {'repulsion':>17s} {'all-pairs':>17s} {'KD-tree':>17s}"
+    )
     print(header)
     print("-" * len(header))
 
@@ -89,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     for n in args.sizes:
         figures = bench_size(n, args.repeats, rng)
         print(
-            f"{n:6d} {cell(figures['law'])} {cell(figures['repulsion'])} {cell(figures['all_pairs'])} "
+            f"{n:6d} {cell(figures['law'])} {cell(figures['safety_layer'])} {cell(figures['repulsion'])} "
+            f"{cell(figures['all_pairs'])} "
             f"{cell(figures['kdtree'])}"
         )
     return 0
