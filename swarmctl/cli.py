@@ -161,9 +161,17 @@ def _parser() -> argparse.ArgumentParser:
         "--plot", action="store_true", help="at the end of the flight, draw the figures into the --log DIR"
     )
 
-    validate = sub.add_parser("validate", help="check a mission file without flying")
+    validate = sub.add_parser(
+        "validate", help="check a mission file without flying: its syntax, then its predicted flight",
+        description="Check mission files without flying: the syntax and limits, then the pre-flight prediction "
+        "(the plan flown on the PX4-like model: closest approach per step). Exit 2 if a file is invalid, or if "
+        "its prediction comes closer than collision_distance_m and it does not declare expect_collisions: true.",
+    )
     validate.add_argument("mission", nargs="+")
     validate.add_argument("--vehicles", type=int, help="number of vehicles available (connections)")
+    validate.add_argument(
+        "--no-predict", action="store_true", help="check the syntax and limits only (no prediction)"
+    )
 
     # Listed for --help only: main() hands their arguments to their own parsers.
     sub.add_parser("sim", help="run N PX4-like MAVLink vehicles (see `swarmctl sim --help`)", add_help=False)
@@ -215,10 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "shell":
             return _shell(args)
         if args.command == "validate":
-            from swarmctl.mission import validate_command
-
-            _check_vehicles(args.vehicles)
-            return max(validate_command(path, args.vehicles) for path in args.mission)
+            return _validate(args)
         if args.command == "bench":
             from swarmctl.bench import main as bench_main
 
@@ -387,6 +392,30 @@ def _fly(args: argparse.Namespace) -> int:
     if args.plot:
         _plot_flight(args, mission)
     return code
+
+
+def _validate(args: argparse.Namespace) -> int:
+    """``swarmctl validate``: each file's ok line (or its error), then its prediction unless ``--no-predict``."""
+    from swarmctl.mission import validate_command
+
+    _check_vehicles(args.vehicles)
+    return max(validate_command(path, args.vehicles, None if args.no_predict else _predicted) for path in args.mission)
+
+
+def _predicted(mission: Any) -> int:
+    """The prediction of a valid mission: a line per step, the verdict; 2 (and the refusal line) on a conflict."""
+    from swarmctl.preflight import predict
+
+    prediction = predict(mission)
+    print("\n".join(prediction.step_lines()))
+    warning = prediction.incomplete()
+    if warning is not None:
+        print(warning, file=sys.stderr)
+    print(f"  {prediction.verdict()}")
+    if prediction.refused:
+        print(prediction.refusal(), file=sys.stderr)
+        return 2
+    return 0
 
 
 def _plot_flight(args: argparse.Namespace, mission: Any) -> None:

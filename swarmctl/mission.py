@@ -23,7 +23,7 @@ import re
 import sys
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, Union
@@ -406,8 +406,13 @@ def parse_mission(text: str, source: str = "<string>", vehicles_available: int |
     return _MissionParser(reader, vehicles_available).parse(root)
 
 
-def validate_command(path: str, vehicles_available: int | None = None) -> int:
-    """``swarmctl validate``: print ``<file>: ok (...)`` and return 0, or print the one-line error and return 2."""
+def validate_command(
+    path: str, vehicles_available: int | None = None, then: Callable[[Mission], int] | None = None
+) -> int:
+    """``swarmctl validate``: print ``<file>: ok (...)`` and return 0, or print the one-line error and return 2.
+
+    ``then``, when given, is called with the valid mission after the ok line, and its exit code is returned
+    (the CLI's pre-flight prediction)."""
     try:
         mission = load_mission(path, vehicles_available=vehicles_available)
     except MissionError as exc:
@@ -416,7 +421,7 @@ def validate_command(path: str, vehicles_available: int | None = None) -> int:
     for warning in mission.warnings:
         print(warning, file=sys.stderr)
     print(f"{path}: ok ({mission.name}, {mission.vehicles} vehicles, {len(mission.steps)} steps)")
-    return 0
+    return 0 if then is None else then(mission)
 
 
 # --------------------------------------------------------------------------------------------------- YAML nodes

@@ -8,8 +8,12 @@ from pathlib import Path
 
 import pytest
 
+from swarmctl.cli import main
 from swarmctl.mission import load_mission, parse_mission
 from swarmctl.preflight import planned_mission, predict
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG09 = ROOT / "missions" / "fig09-row-keeping.yaml"
 
 # Fig. 11 of the paper without its expect_collisions: wedge -> column, fixed slots, no repulsion.
 CONFLICT = textwrap.dedent("""\
@@ -43,6 +47,12 @@ def conflict_prediction(conflict_path: Path):
     return predict(load_mission(conflict_path))
 
 
+def expected_path(tmp_path: Path) -> Path:
+    path = tmp_path / "expected.yaml"
+    path.write_text(CONFLICT.replace("avoidance: paper\n", "avoidance: paper\nexpect_collisions: true\n"))
+    return path
+
+
 def test_the_prediction_finds_the_wedge_to_column_conflict_in_the_column_step(conflict_prediction):
     p = conflict_prediction
     assert p.outcome == "completed" and p.error is None
@@ -57,6 +67,51 @@ def test_the_prediction_finds_the_wedge_to_column_conflict_in_the_column_step(co
     assert step.t_end_s == p.steps[7].t_start_s  # until the landing
     # Before the column step nothing comes close (the wedge from a row in slot order crosses no paths).
     assert all(s.closest.distance_m > 1.5 for s in p.steps[:4])
+
+
+def test_validate_refuses_the_conflicting_mission_with_one_line_and_exit_2(conflict_path, capsys):
+    code = main(["validate", str(conflict_path)])
+    out, err = capsys.readouterr()
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    line = lines[0]
+    assert line.startswith(f"{conflict_path}: step 5 (formation column): uav1 and uav2 predicted 0.")
+    assert "closer than collision_distance_m 1" in line and "expect_collisions: true" in line
+    assert "Traceback" not in err
+    # stdout: the ok line, a line per step, the verdict
+    assert out.splitlines()[0].startswith(f"{conflict_path}: ok (wedge-to-column-conflict, 4 vehicles, 8 steps)")
+    assert sum(1 for s in out.splitlines() if s.startswith("  step ")) == 8
+    assert "  step 5 formation column: closest 0." in out and "conflict: step 5" in out
+
+
+def test_validate_passes_the_same_conflict_when_the_mission_expects_it(tmp_path, capsys):
+    code = main(["validate", str(expected_path(tmp_path))])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert err == ""
+    assert "conflict: step 5 (formation column): uav1 and uav2" in out and "expected (expect_collisions: true)" in out
+
+
+def test_validate_of_fig09_passes_with_a_line_per_step(capsys):
+    code = main(["validate", str(FIG09)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith(f"{FIG09}: ok (fig09-row-keeping, 4 vehicles, 5 steps)")
+    steps = load_mission(FIG09).steps
+    assert len(lines) == 1 + len(steps) + 1
+    for k, line in enumerate(lines[1:-1]):
+        assert line.startswith(f"  step {k + 1} ") and ": closest " in line and " m (uav" in line
+    assert lines[2].startswith("  step 2 formation row: closest ")
+    assert lines[-1].startswith("  no conflict: closest approach ")
+
+
+def test_validate_no_predict_checks_the_syntax_only(conflict_path, capsys):
+    code = main(["validate", "--no-predict", str(conflict_path)])
+    out, err = capsys.readouterr()
+    assert code == 0 and err == ""
+    assert out.strip().splitlines() == [f"{conflict_path}: ok (wedge-to-column-conflict, 4 vehicles, 8 steps)"]
 
 
 def test_the_plan_has_no_gusts_noise_drift_or_faults_but_keeps_the_mean_wind():
