@@ -1,7 +1,8 @@
 """The ``swarmctl`` command line: fly, validate, sim, experiments, bench, plot, compare.
 
-Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 bad input (nothing flew),
-130 interrupted by Ctrl-C, 143 by SIGTERM. Errors are one line on stderr, never a traceback.
+Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 bad input, or a plan the
+pre-flight check refuses (:mod:`swarmctl.preflight`; nothing flew), 130 interrupted by Ctrl-C, 143 by SIGTERM.
+Errors are one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -138,6 +139,11 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument(
         "--interactive", action="store_true",
         help="fly the mission with the shell's prompt: pause, resume, or take over with any command",
+    )
+    fly.add_argument(
+        "--no-preflight", action="store_true",
+        help="skip the pre-flight conflict check (the mission's plan predicted on the PX4-like model before "
+        "anything connects); for users who know what they are doing: a plan that collides then flies",
     )
     _add_view_arguments(fly)
 
@@ -371,6 +377,8 @@ def _fly(args: argparse.Namespace) -> int:
         mission = replace(mission, seed=args.seed)
     check_outputs(args)
     _check_view(args)
+    if not args.no_preflight and not _preflight(mission, args.quiet):
+        return 2
     if args.interactive or args.view is not None:  # the page's commands go through the shell's session
         from swarmctl.shell import shell_main
 
@@ -392,6 +400,23 @@ def _fly(args: argparse.Namespace) -> int:
     if args.plot:
         _plot_flight(args, mission)
     return code
+
+
+def _preflight(mission: Any, quiet: bool) -> bool:
+    """``fly``'s pre-flight check, before anything connects: predict the plan, say the result in one line; on a
+    conflict the mission does not expect, print the one refusal line and return False (nothing flies)."""
+    from swarmctl.preflight import predict
+
+    prediction = predict(mission)
+    warning = prediction.incomplete()
+    if warning is not None:
+        print(warning, file=sys.stderr)
+    if prediction.refused:
+        print(prediction.refusal(), file=sys.stderr)
+        return False
+    if not quiet:
+        print(f"pre-flight: {prediction.verdict()}", file=sys.stderr)
+    return True
 
 
 def _validate(args: argparse.Namespace) -> int:

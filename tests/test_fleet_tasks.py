@@ -80,7 +80,7 @@ def test_a_setpoint_sender_that_dies_stops_the_flight_and_lands(tmp_path, monkey
         vehicles: 3
         steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 30}}, land]
         """))
-    code = main(["fly", str(path), "--speed", "max", "--quiet", "--summary", str(tmp_path / "s.json")])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--no-preflight", "--summary", str(tmp_path / "s.json")])
     summary = json.loads((tmp_path / "s.json").read_text())
     assert code == 1
     assert "setpoints-uav2 failed" in summary["error"] and "encoder fault" in summary["error"], summary["error"]

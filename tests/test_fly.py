@@ -20,6 +20,11 @@ MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 COLLIDING = {"fig11-wedge-to-column.yaml"}
 
 
+NO_PREFLIGHT = "--no-preflight"
+"""Tests about something else than the pre-flight check skip it, explicitly (tests/test_preflight.py tests it);
+the shipped missions are flown with it, as users fly them."""
+
+
 def fly(tmp_path: Path, mission: Path, *extra: str) -> tuple[int, dict]:
     summary = tmp_path / "summary.json"
     code = main(["fly", str(mission), "--speed", "max", "--quiet", "--summary", str(summary), *extra])
@@ -90,7 +95,7 @@ def test_vehicle_that_never_comes_up_aborts_before_takeoff(tmp_path, monkeypatch
         return swarm
 
     monkeypatch.setattr(mock, "mock_swarm_for", failing)
-    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml")
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", NO_PREFLIGHT)
     assert code == 1
     assert "uav3" in summary["error"]
     assert all(not v["armed"] for v in summary["final"].values())
@@ -108,7 +113,7 @@ def test_offboard_refused_leaves_every_vehicle_landed(tmp_path, monkeypatch):
         return swarm
 
     monkeypatch.setattr(mock, "mock_swarm_for", refusing)
-    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml")
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", NO_PREFLIGHT)
     assert code == 1
     assert "uav2" in summary["error"] and "offboard" in summary["error"]
     assert summary["all_landed"] is True
@@ -120,7 +125,7 @@ def test_signal_in_flight_lands_the_swarm_and_keeps_the_log(tmp_path, sig, expec
     summary = tmp_path / "summary.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "swarmctl", "fly", str(ROOT / "missions" / "tour.yaml"), "--speed", "4",
-         "--log", str(log), "--summary", str(summary)],
+         "--log", str(log), "--summary", str(summary), NO_PREFLIGHT],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
@@ -164,14 +169,14 @@ def test_a_mission_at_the_altitude_ceiling_flies_within_its_derived_timeouts(tmp
         "name: high\nvehicles: 2\naltitude_m: 120\nsteps:\n  - takeoff\n  - formation: {shape: row}\n"
         "  - hold: {duration_s: 2}\n  - land\n"
     )
-    code, summary = fly(tmp_path, mission)
+    code, summary = fly(tmp_path, mission, NO_PREFLIGHT)
     assert code == 0, summary["error"]
     assert summary["outcome"] == "completed" and summary["all_landed"] is True
 
 
 def test_ticks_csv_leaves_unknown_values_empty_as_documented(tmp_path):
     log = tmp_path / "log"
-    code, _ = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", "--log", str(log))
+    code, _ = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", "--log", str(log), NO_PREFLIGHT)
     assert code == 0
     text = (log / "ticks.csv").read_text()
     assert "nan" not in text.lower()
@@ -197,7 +202,7 @@ def test_bad_input_found_at_connect_stays_bad_input_exit_2(tmp_path, monkeypatch
         return swarm
 
     monkeypatch.setattr(mock, "mock_swarm_for", busy)
-    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml")
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", NO_PREFLIGHT)
     assert code == 2
     assert summary["error"].startswith("connect failed for uav3: uav3: cannot listen on")
     assert summary["loop"]["ticks"] == 0
@@ -228,7 +233,7 @@ def test_incidents_are_console_lines_as_they_happen(tmp_path, capsys):
         "faults:\n  - {at_s: 8, vehicle: uav3, kind: drop_link, duration_s: 4}\n"
     )
     summary = tmp_path / "s.json"
-    code = main(["fly", str(mission), "--speed", "max", "--summary", str(summary)])
+    code = main(["fly", str(mission), "--speed", "max", "--summary", str(summary), NO_PREFLIGHT])
     assert code == 0
     lines = capsys.readouterr().err.splitlines()
     stale = next(i for i, line in enumerate(lines) if "uav3: telemetry stale: vehicle holds" in line)
@@ -251,7 +256,7 @@ def test_a_connect_still_waiting_says_which_vehicles_it_waits_for(tmp_path, monk
         return swarm
 
     monkeypatch.setattr(mock, "mock_swarm_for", failing)
-    code = main(["fly", str(ROOT / "missions" / "fig09-row-keeping.yaml"), "--speed", "max"])
+    code = main(["fly", str(ROOT / "missions" / "fig09-row-keeping.yaml"), "--speed", "max", NO_PREFLIGHT])
     assert code == 1
     lines = capsys.readouterr().err.splitlines()
     waiting = [line for line in lines if line == "3/4 connected; waiting for uav3"]
@@ -284,7 +289,7 @@ def test_setpoint_yaw_follows_the_formation_heading(tmp_path, monkeypatch):
         "  - hold: {duration_s: 3}\n  - formation: {shape: row, heading_deg: -45}\n  - hold: {duration_s: 3}\n"
         "  - land\n"
     )
-    code, _ = fly(tmp_path, mission)
+    code, _ = fly(tmp_path, mission, NO_PREFLIGHT)  # the prediction's vehicles would be recorded too
     assert code == 0
     assert 90.0 in yaws and -45.0 in yaws
     assert yaws.index(-45.0) > yaws.index(90.0)
@@ -294,7 +299,9 @@ def test_setpoint_yaw_follows_the_formation_heading(tmp_path, monkeypatch):
 def test_a_landing_descends_in_formation_before_px4_lands(tmp_path):
     import csv
 
-    code, summary = fly(tmp_path, ROOT / "missions" / "fig10-triangle-to-wedge.yaml", "--log", str(tmp_path / "log"))
+    code, summary = fly(
+        tmp_path, ROOT / "missions" / "fig10-triangle-to-wedge.yaml", "--log", str(tmp_path / "log"), NO_PREFLIGHT
+    )
     assert code == 0
     kinds = [e["kind"] for e in summary["events"]]
     assert kinds.index("descend") < kinds.index("land")
@@ -318,7 +325,7 @@ def test_a_landing_right_after_takeoff_descends_where_the_vehicles_hold(tmp_path
         altitude_m: 6
         steps: [takeoff, {hold: {duration_s: 2}}, land]
         """))
-    code, summary = fly(tmp_path, mission, "--log", str(tmp_path / "log"))
+    code, summary = fly(tmp_path, mission, "--log", str(tmp_path / "log"), NO_PREFLIGHT)
     assert code == 0
     t_land = next(e["t_s"] for e in summary["events"] if e["kind"] == "land")
     rows = [r for r in csv.DictReader((tmp_path / "log" / "ticks.csv").open()) if t_land - 0.2 <= float(r["t_s"]) <= t_land]

@@ -3,6 +3,7 @@ that collides (exit 2, one line, nothing flies) unless the mission expects it, a
 
 from __future__ import annotations
 
+import json
 import textwrap
 from pathlib import Path
 
@@ -53,6 +54,20 @@ def expected_path(tmp_path: Path) -> Path:
     return path
 
 
+def refuse_connecting(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """Record (and stop) any attempt to open a backend: a refused flight must never get there."""
+    import swarmctl.cli
+
+    opened: list[str] = []
+
+    def opening(backend, urls, mission):
+        opened.append(backend)
+        raise AssertionError("a backend was opened")
+
+    monkeypatch.setattr(swarmctl.cli, "open_backend", opening)
+    return opened
+
+
 def test_the_prediction_finds_the_wedge_to_column_conflict_in_the_column_step(conflict_prediction):
     p = conflict_prediction
     assert p.outcome == "completed" and p.error is None
@@ -67,6 +82,20 @@ def test_the_prediction_finds_the_wedge_to_column_conflict_in_the_column_step(co
     assert step.t_end_s == p.steps[7].t_start_s  # until the landing
     # Before the column step nothing comes close (the wedge from a row in slot order crosses no paths).
     assert all(s.closest.distance_m > 1.5 for s in p.steps[:4])
+
+
+def test_the_prediction_is_the_fleet_s_own_separation_in_a_flight_without_randomness(
+    tmp_path, conflict_path, conflict_prediction, monkeypatch
+):
+    """The mission has no noise, gusts or faults, so flying it on the mock swarm is the prediction itself:
+    the flight's measured minimum separation is the predicted closest approach (and --no-preflight flies)."""
+    summary = tmp_path / "s.json"
+    code = main(["fly", str(conflict_path), "--speed", "max", "--quiet", "--no-preflight", "--summary", str(summary)])
+    flown = json.loads(summary.read_text())
+    assert code == 0 and flown["outcome"] == "completed"
+    assert flown["collisions"] >= 1
+    assert flown["min_separation_m"] == pytest.approx(conflict_prediction.closest.distance_m, abs=1e-4)
+    assert flown["collision_events"][0]["vehicles"] == list(conflict_prediction.closest.pair)
 
 
 def test_validate_refuses_the_conflicting_mission_with_one_line_and_exit_2(conflict_path, capsys):
@@ -112,6 +141,63 @@ def test_validate_no_predict_checks_the_syntax_only(conflict_path, capsys):
     out, err = capsys.readouterr()
     assert code == 0 and err == ""
     assert out.strip().splitlines() == [f"{conflict_path}: ok (wedge-to-column-conflict, 4 vehicles, 8 steps)"]
+
+
+def test_fly_refuses_the_conflicting_mission_before_anything_connects(tmp_path, conflict_path, monkeypatch, capsys):
+    opened = refuse_connecting(monkeypatch)
+    summary, log = tmp_path / "s.json", tmp_path / "log"
+    code = main(["fly", str(conflict_path), "--speed", "max", "--summary", str(summary), "--log", str(log)])
+    out, err = capsys.readouterr()
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{conflict_path}: step 5 (formation column): uav1 and uav2")
+    assert "takeoff" not in (out + err).lower() and "connected" not in err
+    assert opened == []
+    assert not summary.exists() and not (log / "ticks.csv").exists()
+
+
+MAVSDK = [a for k in range(4) for a in ("--connect", f"udpin://0.0.0.0:{14601 + k}")]
+
+
+@pytest.mark.parametrize("extra", [["--speed", "max", "--interactive"], MAVSDK], ids=["interactive", "mavsdk"])
+def test_fly_refuses_it_interactively_and_on_mavsdk_too(conflict_path, monkeypatch, capsys, extra):
+    opened = refuse_connecting(monkeypatch)
+    code = main(["fly", str(conflict_path), *extra])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and opened == []
+    assert len(lines) == 1 and lines[0].startswith(f"{conflict_path}: step 5 (formation column): uav1 and uav2")
+
+
+def test_fly_says_the_prediction_in_one_line_before_the_flight_and_predicts_once(tmp_path, monkeypatch, capsys):
+    import swarmctl.preflight
+
+    calls: list[str] = []
+    original = swarmctl.preflight.predict
+
+    def counting(mission, log_dir=None):
+        calls.append(mission.name)
+        return original(mission, log_dir)
+
+    monkeypatch.setattr(swarmctl.preflight, "predict", counting)
+    log = tmp_path / "log"
+    code = main(["fly", str(FIG09), "--speed", "max", "--log", str(log), "--plot"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert calls == ["fig09-row-keeping"]
+    lines = err.splitlines()
+    said = [k for k, line in enumerate(lines) if line.startswith("pre-flight: no conflict: closest approach ")]
+    first_step = next(k for k, line in enumerate(lines) if "step 1/5 takeoff" in line)
+    assert len(said) == 1 and said[0] < first_step
+    assert "(uav" in lines[said[0]]
+
+
+def test_fly_with_an_expected_conflict_flies(tmp_path, capsys):
+    summary = tmp_path / "s.json"
+    code = main(["fly", str(expected_path(tmp_path)), "--speed", "max", "--summary", str(summary)])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "pre-flight: conflict: step 5 (formation column)" in err and "expected (expect_collisions: true)" in err
+    assert json.loads(summary.read_text())["collisions"] >= 1
 
 
 def test_the_plan_has_no_gusts_noise_drift_or_faults_but_keeps_the_mean_wind():

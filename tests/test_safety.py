@@ -46,7 +46,7 @@ def fly(tmp_path: Path, monkeypatch, name: str, extra: str) -> tuple[int, dict, 
 
     monkeypatch.setattr(mock, "mock_swarm_for", capture)
     log = tmp_path / "log"
-    code = main(["fly", str(path), "--speed", "max", "--quiet", "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--no-preflight", "--log", str(log), "--summary", str(tmp_path / "s.json")])
     summary = json.loads((tmp_path / "s.json").read_text())
     with open(log / "ticks.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -161,7 +161,7 @@ def test_geofence_keeps_a_moving_formation_inside(tmp_path, monkeypatch):
           - land
         """))
     log = tmp_path / "log"
-    code = main(["fly", str(path), "--speed", "max", "--quiet", "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--no-preflight", "--log", str(log), "--summary", str(tmp_path / "s.json")])
     summary = json.loads((tmp_path / "s.json").read_text())
     assert code == 0 and summary["all_landed"]
     assert summary["geofence_clamps"] > 0
@@ -176,7 +176,7 @@ def test_separation_breach_can_hold_the_swarm(tmp_path, monkeypatch):
     text = (root / "missions" / "fig11-wedge-to-column.yaml").read_text()
     path = tmp_path / "fig11-hold.yaml"
     path.write_text(text.replace("steps:", "safety: {on_separation: hold}\nsteps:", 1))
-    code = main(["fly", str(path), "--speed", "max", "--quiet", "--summary", str(tmp_path / "s.json")])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--no-preflight", "--summary", str(tmp_path / "s.json")])
     summary = json.loads((tmp_path / "s.json").read_text())
     assert code == 1
     assert "separation_breach" in [i["kind"] for i in summary["incidents"]]
@@ -328,7 +328,7 @@ def run_with_law(monkeypatch, tmp_path, corrupt):
     monkeypatch.setattr(mock, "mock_swarm_for", lambda m, s=None: swarms.append(original(m, s)) or swarms[-1])
     root = Path(__file__).resolve().parents[1]
     log = tmp_path / "log"
-    code = main(["fly", str(root / "missions" / "fig09-row-keeping.yaml"), "--speed", "max", "--quiet",
+    code = main(["fly", str(root / "missions" / "fig09-row-keeping.yaml"), "--speed", "max", "--quiet", "--no-preflight",
                  "--log", str(log), "--summary", str(tmp_path / "s.json")])
     summary = json.loads((tmp_path / "s.json").read_text())
     with open(log / "ticks.csv", newline="") as f:
@@ -372,7 +372,7 @@ def fly_text(tmp_path, monkeypatch, text, *extra):
     swarms: list[mock.MockSwarm] = []
     original = mock.mock_swarm_for
     monkeypatch.setattr(mock, "mock_swarm_for", lambda m, s=None: swarms.append(original(m, s)) or swarms[-1])
-    code = main(["fly", str(path), "--speed", "max", "--quiet", "--summary", str(tmp_path / "s.json"), *extra])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--no-preflight", "--summary", str(tmp_path / "s.json"), *extra])
     return code, json.loads((tmp_path / "s.json").read_text()), swarms[0]
 
 
@@ -480,7 +480,7 @@ def test_geofence_clamping_does_not_wind_up_the_disturbance_estimate(tmp_path):
           - land
         """))
     log = tmp_path / "log"
-    code = main(["fly", str(path), "--speed", "max", "--quiet", "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--no-preflight", "--log", str(log), "--summary", str(tmp_path / "s.json")])
     summary = json.loads((tmp_path / "s.json").read_text())
     assert code == 0 and summary["all_landed"], summary["error"]
     with open(log / "ticks.csv", newline="") as f:
@@ -601,7 +601,7 @@ def test_a_new_formation_keeps_clear_of_a_lost_vehicle(tmp_path, monkeypatch):
     original = mock.mock_swarm_for
     monkeypatch.setattr(mock, "mock_swarm_for", lambda m, s=None: swarms.append(original(m, s)) or swarms[-1])
     log = tmp_path / "log"
-    code = main(["fly", str(path), "--speed", "max", "--quiet", "--log", str(log), "--summary", str(tmp_path / "s.json")])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--no-preflight", "--log", str(log), "--summary", str(tmp_path / "s.json")])
     summary = json.loads((tmp_path / "s.json").read_text())
     assert "link_lost" in [i["kind"] for i in summary["incidents"]]
     with open(log / "ticks.csv", newline="") as f:
