@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import logging
 import math
@@ -177,6 +178,10 @@ def _parser() -> argparse.ArgumentParser:
     validate.add_argument("--vehicles", type=int, help="number of vehicles available (connections)")
     validate.add_argument(
         "--no-predict", action="store_true", help="check the syntax and limits only (no prediction)"
+    )
+    validate.add_argument(
+        "--plot", metavar="DIR",
+        help="draw the predicted flight into DIR: its log and figures (a subdirectory per file if several)",
     )
 
     # Listed for --help only: main() hands their arguments to their own parsers.
@@ -424,19 +429,47 @@ def _validate(args: argparse.Namespace) -> int:
     from swarmctl.mission import validate_command
 
     _check_vehicles(args.vehicles)
-    return max(validate_command(path, args.vehicles, None if args.no_predict else _predicted) for path in args.mission)
+    if args.plot is not None:
+        if args.no_predict:
+            raise ConfigError("--plot draws the predicted flight; allowed: --plot DIR without --no-predict")
+        if not args.plot.strip():
+            raise ConfigError("--plot: the directory name is empty; allowed: a directory (created if missing)")
+        _check_directory(Path(args.plot), "--plot")
+    codes = []
+    used: set[str] = set()
+    for k, path in enumerate(args.mission):
+        plot_dir = None
+        if args.plot is not None and len(args.mission) > 1:  # one subdirectory per file, named after it
+            name = Path(path).stem or "mission"
+            name = name if name not in used else f"{name}-{k + 1}"
+            used.add(name)
+            plot_dir = Path(args.plot) / name
+        elif args.plot is not None:
+            plot_dir = Path(args.plot)
+        check = None if args.no_predict else functools.partial(_predicted, plot_dir=plot_dir)
+        codes.append(validate_command(path, args.vehicles, check))
+    return max(codes)
 
 
-def _predicted(mission: Any) -> int:
-    """The prediction of a valid mission: a line per step, the verdict; 2 (and the refusal line) on a conflict."""
+def _predicted(mission: Any, plot_dir: Path | None = None) -> int:
+    """The prediction of a valid mission: a line per step, the verdict (and with ``plot_dir`` its log and
+    figures there); 2 and the refusal line on a conflict the mission does not expect."""
     from swarmctl.preflight import predict
 
-    prediction = predict(mission)
+    prediction = predict(mission, log_dir=plot_dir)
     print("\n".join(prediction.step_lines()))
     warning = prediction.incomplete()
     if warning is not None:
         print(warning, file=sys.stderr)
     print(f"  {prediction.verdict()}")
+    if plot_dir is not None:
+        from swarmctl.preview import plot_prediction
+
+        try:
+            for figure in plot_prediction(prediction, mission, plot_dir):
+                print(f"  {figure}")
+        except ConfigError as exc:  # e.g. the prediction ended before the formation loop ran
+            print(f"swarmctl: no figures: {exc}", file=sys.stderr)
     if prediction.refused:
         print(prediction.refusal(), file=sys.stderr)
         return 2

@@ -200,6 +200,39 @@ def test_fly_with_an_expected_conflict_flies(tmp_path, capsys):
     assert json.loads(summary.read_text())["collisions"] >= 1
 
 
+def test_validate_plot_draws_the_predicted_flight(tmp_path, conflict_path, capsys):
+    out_dir = tmp_path / "preview"
+    code = main(["validate", str(conflict_path), "--plot", str(out_dir)])
+    out = capsys.readouterr().out
+    assert code == 2  # still refused; the figures show why
+    for name in ("transitions", "trajectories", "formation"):
+        png = out_dir / f"{name}.png"
+        assert png.is_file() and png.stat().st_size > 1000, name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert str(png) in out
+    assert (out_dir / "ticks.csv").is_file()  # the predicted flight's log: `swarmctl plot` draws it again
+    info = json.loads((out_dir / "mission.json").read_text())
+    assert info["collision_distance_m"] == 1.0 and info["wind_gust_std"] == 0.0
+
+
+def test_validate_plot_of_several_files_draws_each_into_its_own_directory(tmp_path, conflict_path, capsys):
+    out_dir = tmp_path / "preview"
+    assert main(["validate", str(FIG09), str(conflict_path), "--plot", str(out_dir)]) == 2  # the worst code
+    capsys.readouterr()
+    for name in ("fig09-row-keeping", "conflict"):
+        assert (out_dir / name / "transitions.png").stat().st_size > 1000
+        assert (out_dir / name / "ticks.csv").is_file()
+
+
+def test_validate_plot_refuses_no_predict_and_bad_directories(tmp_path, capsys):
+    assert main(["validate", str(FIG09), "--plot", str(tmp_path), "--no-predict"]) == 2
+    assert "--plot" in capsys.readouterr().err
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["validate", str(FIG09), "--plot", str(blocker)]) == 2
+    assert "is not a directory" in capsys.readouterr().err
+
+
 def test_the_plan_has_no_gusts_noise_drift_or_faults_but_keeps_the_mean_wind():
     mission = parse_mission(textwrap.dedent("""\
         name: windy
