@@ -413,12 +413,12 @@ def _preflight(mission: Any, quiet: bool) -> bool:
     from swarmctl.preflight import predict
 
     prediction = predict(mission)
+    if prediction.refused:  # the one line (a prediction cut short by the conflict itself needs no more)
+        print(prediction.refusal(), file=sys.stderr)
+        return False
     warning = prediction.incomplete()
     if warning is not None:
         print(warning, file=sys.stderr)
-    if prediction.refused:
-        print(prediction.refusal(), file=sys.stderr)
-        return False
     if not quiet:
         print(f"pre-flight: {prediction.verdict()}", file=sys.stderr)
     return True
@@ -459,7 +459,7 @@ def _predicted(mission: Any, plot_dir: Path | None = None) -> int:
     prediction = predict(mission, log_dir=plot_dir)
     print("\n".join(prediction.step_lines()))
     warning = prediction.incomplete()
-    if warning is not None:
+    if warning is not None and not prediction.refused:  # a refusal is one line (the step lines show the rest)
         print(warning, file=sys.stderr)
     print(f"  {prediction.verdict()}")
     if plot_dir is not None:

@@ -251,3 +251,18 @@ def test_the_plan_has_no_gusts_noise_drift_or_faults_but_keeps_the_mean_wind():
     assert (plan.steps, plan.controller_params, plan.repulsion, plan.avoidance) == (
         mission.steps, mission.controller_params, mission.repulsion, mission.avoidance
     )
+
+
+def test_a_prediction_cut_short_by_its_own_conflict_is_still_refused_in_one_line(tmp_path, monkeypatch, capsys):
+    """With on_separation: hold the safety policy stops the predicted flight at the conflict: still refused,
+    with the one line, and the steps after it are said not to be predicted."""
+    opened = refuse_connecting(monkeypatch)
+    path = tmp_path / "hold.yaml"
+    path.write_text(CONFLICT.replace("avoidance: paper\n", "avoidance: paper\nsafety: {on_separation: hold}\n"))
+    assert main(["validate", str(path)]) == 2
+    out, err = capsys.readouterr()
+    assert len(err.strip().splitlines()) == 1 and "step 5 (formation column): uav1 and uav2" in err
+    assert "  step 8 land: not predicted" in out
+    assert main(["fly", str(path), "--speed", "max"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "step 5 (formation column)" in err and opened == []
