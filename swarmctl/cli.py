@@ -1,15 +1,16 @@
 """The ``swarmctl`` command line: fly, validate, sim, experiments, bench, plot, compare.
 
-Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 bad input (nothing flew),
-3 the mission flew but vehicles collided and it did not expect them to (instead of 0 or 1), 130 interrupted by
-Ctrl-C, 143 by SIGTERM (decided in one place: :func:`swarmctl.replay.exit_code`). Errors are one line on stderr,
-never a traceback.
+Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 bad input, or a plan the
+pre-flight check refuses (:mod:`swarmctl.preflight`; nothing flew), 3 the mission flew but vehicles collided and it
+did not expect them to (instead of 0 or 1), 130 interrupted by Ctrl-C, 143 by SIGTERM (decided in one place:
+:func:`swarmctl.replay.exit_code`). Errors are one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import logging
 import math
@@ -141,6 +142,11 @@ def _parser() -> argparse.ArgumentParser:
         "--interactive", action="store_true",
         help="fly the mission with the shell's prompt: pause, resume, or take over with any command",
     )
+    fly.add_argument(
+        "--no-preflight", action="store_true",
+        help="skip the pre-flight conflict check (the mission's plan predicted on the PX4-like model before "
+        "anything connects); for users who know what they are doing: a plan that collides then flies",
+    )
     _add_view_arguments(fly)
 
     shell = sub.add_parser(
@@ -163,9 +169,21 @@ def _parser() -> argparse.ArgumentParser:
         "--plot", action="store_true", help="at the end of the flight, draw the figures into the --log DIR"
     )
 
-    validate = sub.add_parser("validate", help="check a mission file without flying")
+    validate = sub.add_parser(
+        "validate", help="check a mission file without flying: its syntax, then its predicted flight",
+        description="Check mission files without flying: the syntax and limits, then the pre-flight prediction "
+        "(the plan flown on the PX4-like model: closest approach per step). Exit 2 if a file is invalid, or if "
+        "its prediction comes closer than collision_distance_m and it does not declare expect_collisions: true.",
+    )
     validate.add_argument("mission", nargs="+")
     validate.add_argument("--vehicles", type=int, help="number of vehicles available (connections)")
+    validate.add_argument(
+        "--no-predict", action="store_true", help="check the syntax and limits only (no prediction)"
+    )
+    validate.add_argument(
+        "--plot", metavar="DIR",
+        help="draw the predicted flight into DIR: its log and figures (a subdirectory per file if several)",
+    )
 
     # Listed for --help only: main() hands their arguments to their own parsers.
     sub.add_parser("sim", help="run N PX4-like MAVLink vehicles (see `swarmctl sim --help`)", add_help=False)
@@ -217,10 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "shell":
             return _shell(args)
         if args.command == "validate":
-            from swarmctl.mission import validate_command
-
-            _check_vehicles(args.vehicles)
-            return max(validate_command(path, args.vehicles) for path in args.mission)
+            return _validate(args)
         if args.command == "bench":
             from swarmctl.bench import main as bench_main
 
@@ -368,6 +383,8 @@ def _fly(args: argparse.Namespace) -> int:
         mission = replace(mission, seed=args.seed)
     check_outputs(args)
     _check_view(args)
+    if not args.no_preflight and not _preflight(mission, args.quiet):
+        return 2
     if args.interactive or args.view is not None:  # the page's commands go through the shell's session
         from swarmctl.shell import shell_main
 
@@ -389,6 +406,75 @@ def _fly(args: argparse.Namespace) -> int:
     if args.plot:
         _plot_flight(args, mission)
     return code
+
+
+def _preflight(mission: Any, quiet: bool) -> bool:
+    """``fly``'s pre-flight check, before anything connects: predict the plan, say the result in one line; on a
+    conflict the mission does not expect, print the one refusal line and return False (nothing flies)."""
+    from swarmctl.preflight import predict
+
+    prediction = predict(mission)
+    if prediction.refused:  # the one line (a prediction cut short by the conflict itself needs no more)
+        print(prediction.refusal(), file=sys.stderr)
+        return False
+    warning = prediction.incomplete()
+    if warning is not None:
+        print(warning, file=sys.stderr)
+    if not quiet:
+        print(f"pre-flight: {prediction.verdict()}", file=sys.stderr)
+    return True
+
+
+def _validate(args: argparse.Namespace) -> int:
+    """``swarmctl validate``: each file's ok line (or its error), then its prediction unless ``--no-predict``."""
+    from swarmctl.mission import validate_command
+
+    _check_vehicles(args.vehicles)
+    if args.plot is not None:
+        if args.no_predict:
+            raise ConfigError("--plot draws the predicted flight; allowed: --plot DIR without --no-predict")
+        if not args.plot.strip():
+            raise ConfigError("--plot: the directory name is empty; allowed: a directory (created if missing)")
+        _check_directory(Path(args.plot), "--plot")
+    codes = []
+    used: set[str] = set()
+    for k, path in enumerate(args.mission):
+        plot_dir = None
+        if args.plot is not None and len(args.mission) > 1:  # one subdirectory per file, named after it
+            name = Path(path).stem or "mission"
+            name = name if name not in used else f"{name}-{k + 1}"
+            used.add(name)
+            plot_dir = Path(args.plot) / name
+        elif args.plot is not None:
+            plot_dir = Path(args.plot)
+        check = None if args.no_predict else functools.partial(_predicted, plot_dir=plot_dir)
+        codes.append(validate_command(path, args.vehicles, check))
+    return max(codes)
+
+
+def _predicted(mission: Any, plot_dir: Path | None = None) -> int:
+    """The prediction of a valid mission: a line per step, the verdict (and with ``plot_dir`` its log and
+    figures there); 2 and the refusal line on a conflict the mission does not expect."""
+    from swarmctl.preflight import predict
+
+    prediction = predict(mission, log_dir=plot_dir)
+    print("\n".join(prediction.step_lines()))
+    warning = prediction.incomplete()
+    if warning is not None and not prediction.refused:  # a refusal is one line (the step lines show the rest)
+        print(warning, file=sys.stderr)
+    print(f"  {prediction.verdict()}")
+    if plot_dir is not None:
+        from swarmctl.preview import plot_prediction
+
+        try:
+            for figure in plot_prediction(prediction, mission, plot_dir):
+                print(f"  {figure}")
+        except ConfigError as exc:  # e.g. the prediction ended before the formation loop ran
+            print(f"swarmctl: no figures: {exc}", file=sys.stderr)
+    if prediction.refused:
+        print(prediction.refusal(), file=sys.stderr)
+        return 2
+    return 0
 
 
 def _plot_flight(args: argparse.Namespace, mission: Any) -> None:

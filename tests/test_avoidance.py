@@ -26,7 +26,7 @@ def fly(tmp_path: Path, text: str) -> tuple[int, dict]:
     path = tmp_path / "m.yaml"
     path.write_text(text)
     summary = tmp_path / "s.json"
-    code = main(["fly", str(path), "--speed", "max", "--quiet", "--summary", str(summary)])
+    code = main(["fly", str(path), "--speed", "max", "--quiet", "--summary", str(summary), "--no-preflight"])
     return code, json.loads(summary.read_text())
 
 
@@ -63,12 +63,12 @@ def test_the_paper_missions_keep_the_paper_verdicts(tmp_path: Path) -> None:
     """avoidance: paper is the paper's method exactly: fig11 still collides, between the same pair, fig12 not."""
     summary = tmp_path / "s.json"
     main(["fly", str(ROOT / "missions" / "fig11-wedge-to-column.yaml"), "--speed", "max", "--quiet",
-          "--summary", str(summary)])
+          "--summary", str(summary), "--no-preflight"])
     fig11 = json.loads(summary.read_text())
     assert [e["vehicles"] for e in fig11["collision_events"]] == [["uav1", "uav2"]]
     assert not any(e["kind"] == "plan" for e in fig11["events"])
     main(["fly", str(ROOT / "missions" / "fig12-wedge-to-column-repulsion.yaml"), "--speed", "max", "--quiet",
-          "--summary", str(summary)])
+          "--summary", str(summary), "--no-preflight"])
     assert json.loads(summary.read_text())["collisions"] == 0
 
 
@@ -98,3 +98,14 @@ def test_a_conflicting_fixed_assignment_is_planned_over_an_altitude_layer(tmp_pa
     assert code == 0 and summary["collisions"] == 0
     assert summary["min_separation_m"] >= 1.5
     assert any("cross higher" in e["text"] for e in summary["events"] if e["kind"] == "plan")
+
+
+def test_the_pre_flight_check_passes_the_planned_case_and_refuses_the_paper_one(tmp_path: Path, capsys) -> None:
+    vehicles, formations = CASES["grid4"]
+    planned, paper = tmp_path / "planned.yaml", tmp_path / "paper.yaml"
+    planned.write_text(mission_text("grid4", vehicles, formations))
+    paper.write_text(mission_text("grid4", vehicles, formations, header="avoidance: paper\n"))
+    assert main(["validate", str(planned)]) == 0
+    assert main(["validate", str(paper)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"{paper}: step ") and "closer than collision_distance_m" in err[0]
