@@ -39,7 +39,8 @@ def fly(tmp_path: Path, text: str, *extra: str) -> tuple[int, dict]:
     mission = tmp_path / "mission.yaml"
     mission.write_text(text)
     summary = tmp_path / "summary.json"
-    code = main(["fly", str(mission), "--backend", "mock", "--speed", "max", "--summary", str(summary), *extra])
+    # The pre-flight check would refuse these colliding missions before takeoff; these tests are about flight.
+    code = main(["fly", str(mission), "--backend", "mock", "--speed", "max", "--no-preflight", "--summary", str(summary), *extra])
     return code, json.loads(summary.read_text())
 
 
@@ -128,7 +129,7 @@ def test_a_collision_that_aborts_the_flight_exits_3_not_1(tmp_path, capsys):
 def test_bad_input_keeps_exit_2(tmp_path, capsys):
     mission = tmp_path / "bad.yaml"
     mission.write_text(CROSSING.replace("steps:", "safety: {near_miss_m: 0.5}\nsteps:", 1))
-    code = main(["fly", str(mission), "--backend", "mock", "--speed", "max"])
+    code = main(["fly", str(mission), "--backend", "mock", "--speed", "max", "--no-preflight"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert err == [(f"swarmctl: {mission}:6: safety.near_miss_m: 0.5 m is not above the collision distance (1 m); "
@@ -143,7 +144,7 @@ def test_fly_interactive_exits_3_on_an_unexpected_collision(tmp_path, monkeypatc
     script.write_text("wait mission timeout 300\n")
     with open(script) as stdin:
         monkeypatch.setattr(sys, "stdin", stdin)
-        got = main(["fly", str(mission), "--interactive", "--backend", "mock", "--speed", "max"])
+        got = main(["fly", str(mission), "--interactive", "--backend", "mock", "--speed", "max", "--no-preflight"])
     lines = capsys.readouterr().out.splitlines()
     assert got == code
     collisions = shown(lines, "collision")

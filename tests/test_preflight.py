@@ -92,7 +92,7 @@ def test_the_prediction_is_the_fleet_s_own_separation_in_a_flight_without_random
     summary = tmp_path / "s.json"
     code = main(["fly", str(conflict_path), "--speed", "max", "--quiet", "--no-preflight", "--summary", str(summary)])
     flown = json.loads(summary.read_text())
-    assert code == 0 and flown["outcome"] == "completed"
+    assert code == 3 and flown["outcome"] == "completed"  # flew, and collided unexpectedly: exit 3
     assert flown["collisions"] >= 1
     assert flown["min_separation_m"] == pytest.approx(conflict_prediction.closest.distance_m, abs=1e-4)
     assert flown["collision_events"][0]["vehicles"] == list(conflict_prediction.closest.pair)
