@@ -801,7 +801,7 @@ class Fleet:
         params = self.planner
         leader_speed = float(target.speed_mps) if target.moving else 0.0
         u_max_xy = float(self.law.u_max[0])
-        speed = max(0.5, min(params.speed_mps, 0.8 * u_max_xy - leader_speed))
+        speed = max(0.5, min(params.speed_mps, 0.9 * u_max_xy - leader_speed))
         if speed != params.speed_mps:
             params = dataclasses.replace(params, speed_mps=speed)
         plan = plan_transition(frame[idx], goal[idx], params, obstacles=frame[~active])

@@ -67,7 +67,7 @@ def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | 
     collision = mission.collision_distance_m
     safety_layer = SafetyLayer(BarrierParams(stop_distance_m=collision + Fleet.STOP_MARGIN_M), loop, dt, n)
     planner = PlannerParams(
-        speed_mps=0.7 * float(u_max[0]),
+        speed_mps=0.9 * float(u_max[0]),
         climb_speed_mps=min(1.0, 0.8 * float(u_max[2])),
         clearance_m=collision + 0.5,
         layer_spacing_m=max(2.0, 2.0 * collision),

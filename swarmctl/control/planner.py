@@ -18,9 +18,9 @@ climb and descent are at least those at start and goal. A vehicle whose line pas
 layer 0. Layers are chosen over start delays because the guarantee then holds for any speed and any
 tracking lag along the lines, and costs only the climb of the vehicles in conflict (usually none).
 
-Timing: the longest line (or climb) flies a trapezoidal speed profile at ``speed_mps`` and ``accel_mps2``
-(what PX4's velocity loop follows closely), every other vehicle the same profile scaled to its own line, so
-all arrive together. Pure numpy, no I/O.
+Timing: the longest line (or climb) flies the fastest trapezoidal speed profile within ``speed_mps`` and
+``accel_mps2`` (what PX4's velocity loop and ADRC's tracking differentiator follow closely), every other vehicle
+the same profile scaled to its own line, so all arrive together. Pure numpy, no I/O.
 """
 
 from __future__ import annotations
@@ -32,7 +32,14 @@ import numpy as np
 
 from swarmctl.errors import ConfigError
 
-__all__ = ["PlannerParams", "TransitionPlan", "closest_approach", "plan_transition", "trapezoid_progress"]
+__all__ = [
+    "PlannerParams",
+    "TransitionPlan",
+    "closest_approach",
+    "plan_transition",
+    "profile_timing",
+    "trapezoid_progress",
+]
 
 
 @dataclass(frozen=True)
@@ -42,8 +49,8 @@ class PlannerParams:
     speed_mps: float = 2.0
     """Largest speed of any vehicle along its line, relative to the leader (below the command limit, so the
     controller has room to correct)."""
-    accel_mps2: float = 1.0
-    """Acceleration of the speed profile."""
+    accel_mps2: float = 1.5
+    """Acceleration of the speed profile (below the ADRC tracking differentiator's ``r``, 1.5, so it follows)."""
     climb_speed_mps: float = 1.0
     """Vertical speed into and out of an altitude layer."""
     clearance_m: float = 1.5
@@ -58,15 +65,15 @@ class PlannerParams:
                 raise ConfigError(f"planner {name} must be a finite number > 0, got {value!r}")
 
 
-def trapezoid_progress(t: float, duration: float) -> float:
-    """Fraction 0..1 of the way flown at ``t`` by a symmetric trapezoidal profile of ``duration``, whose
-    acceleration phases each take a quarter of it (the triangular profile is the limit of equal phases)."""
+def trapezoid_progress(t: float, duration: float, ramp: float | None = None) -> float:
+    """Fraction 0..1 of the way flown at ``t`` by a symmetric trapezoidal speed profile of ``duration`` whose
+    acceleration and braking each take ``ramp`` seconds (default: a quarter of the duration; at most half)."""
     if duration <= 0.0 or t >= duration:
         return 1.0
     if t <= 0.0:
         return 0.0
-    ramp = duration / 4.0
-    peak = 1.0 / (duration - ramp)  # area under the profile is 1: peak * (duration - ramp)
+    ramp = duration / 4.0 if ramp is None else min(max(ramp, 1e-9), duration / 2.0)
+    peak = 1.0 / (duration - ramp)  # the area under the profile is 1
     if t < ramp:
         return 0.5 * peak / ramp * t * t
     if t <= duration - ramp:
@@ -75,13 +82,16 @@ def trapezoid_progress(t: float, duration: float) -> float:
     return 1.0 - 0.5 * peak / ramp * left * left
 
 
-def _profile_duration(distance: float, speed: float, accel: float) -> float:
-    """The duration of :func:`trapezoid_progress` that flies ``distance`` within ``speed`` and ``accel``.
-
-    Its peak speed is ``4/3 * distance / T`` and its acceleration ``16/3 * distance / T^2``."""
+def profile_timing(distance: float, speed: float, accel: float) -> tuple[float, float]:
+    """(duration, ramp) of the fastest rest-to-rest profile over ``distance`` within ``speed`` and ``accel``:
+    a triangle (never reaching the speed) for short distances, else accelerate, cruise, brake."""
     if distance <= 0.0:
-        return 0.0
-    return max(4.0 * distance / (3.0 * speed), math.sqrt(16.0 * distance / (3.0 * accel)))
+        return 0.0, 0.0
+    if distance <= speed * speed / accel:
+        ramp = math.sqrt(distance / accel)
+        return 2.0 * ramp, ramp
+    ramp = speed / accel
+    return distance / speed + ramp, ramp
 
 
 def closest_approach(start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -121,6 +131,8 @@ class TransitionPlan:
     cross_s: float
     closest_m: float
     """The closest two vehicles come on the plan (inf for one vehicle)."""
+    climb_ramp_s: float = 0.0
+    cross_ramp_s: float = 0.0
 
     @property
     def duration_s(self) -> float:
@@ -136,13 +148,13 @@ class TransitionPlan:
         up = np.zeros_like(self.start)
         up[:, 2] = -self.layer
         if t < self.climb_s:
-            return self.start + trapezoid_progress(t, self.climb_s) * up
+            return self.start + trapezoid_progress(t, self.climb_s, self.climb_ramp_s) * up
         t -= self.climb_s
         if t < self.cross_s or self.climb_s == 0.0:
-            s = trapezoid_progress(t, self.cross_s)
+            s = trapezoid_progress(t, self.cross_s, self.cross_ramp_s)
             return self.start + up + s * (self.goal - self.start)
         t -= self.cross_s
-        return self.goal + (1.0 - trapezoid_progress(t, self.climb_s)) * up
+        return self.goal + (1.0 - trapezoid_progress(t, self.climb_s, self.climb_ramp_s)) * up
 
 
 def _colour(n: int, edges: np.ndarray, forced: np.ndarray) -> np.ndarray:
@@ -196,9 +208,9 @@ def plan_transition(
     layer_index = _colour(n, np.stack([i[conflict], j[conflict]], axis=1), forced)
     layer = layer_index * params.layer_spacing_m
     longest = float(np.max(np.linalg.norm(q - p, axis=1), initial=0.0))
-    cross_s = _profile_duration(longest, params.speed_mps, params.accel_mps2)
+    cross_s, cross_ramp_s = profile_timing(longest, params.speed_mps, params.accel_mps2)
     highest = float(np.max(layer, initial=0.0))
-    climb_s = _profile_duration(highest, params.climb_speed_mps, params.accel_mps2)
+    climb_s, climb_ramp_s = profile_timing(highest, params.climb_speed_mps, params.accel_mps2)
     same = layer_index[i] == layer_index[j]
     apart = np.abs(layer[i] - layer[j])
     planned = np.where(same, closest, np.minimum(np.maximum(closest, apart), ends))
@@ -209,4 +221,6 @@ def plan_transition(
         climb_s=climb_s,
         cross_s=cross_s,
         closest_m=float(np.min(planned, initial=math.inf)),
+        climb_ramp_s=climb_ramp_s,
+        cross_ramp_s=cross_ramp_s,
     )
