@@ -299,6 +299,8 @@ class MissionResult:
     """Per formation step flown: the distance between its nearest two slots."""
     sim_s: float
     wall_s: float
+    cpu_s: float
+    """CPU time of the flying process (on a shared machine a steadier figure than the wall time)."""
 
     @property
     def aborted(self) -> bool:
@@ -358,12 +360,12 @@ async def _fly(mission: Mission, swarm_context: Any, backend: str) -> dict[str, 
 
 def fly_mission_text(
     text: str, backend: str = "mock", urls: Sequence[str] = ()
-) -> tuple[dict[str, Any], float]:
-    """Fly a mission given as YAML text; returns (its summary, wall seconds). ``mock`` flies in simulated
-    time at maximum speed (as ``swarmctl fly --backend mock --speed max``); ``mavsdk`` flies in real time to
-    ``urls``."""
+) -> tuple[dict[str, Any], float, float]:
+    """Fly a mission given as YAML text; returns (its summary, wall seconds, CPU seconds of this process).
+    ``mock`` flies in simulated time at maximum speed (as ``swarmctl fly --backend mock --speed max``);
+    ``mavsdk`` flies in real time to ``urls``."""
     mission = parse_mission(text, source="<random mission>")
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     if backend == "mock":
         from swarmctl.vehicles.mock import mock_swarm_for
 
@@ -374,7 +376,7 @@ def fly_mission_text(
 
         swarm = MavsdkSwarm(list(urls), origin=GeoPoint(*ORIGIN))
         summary = asyncio.run(_fly(mission, swarm, "mavsdk"))
-    return summary, time.perf_counter() - started
+    return summary, time.perf_counter() - started, time.process_time() - cpu
 
 
 def _result(
@@ -384,6 +386,7 @@ def _result(
     backend: str,
     summary: dict[str, Any],
     wall: float,
+    cpu: float,
 ) -> MissionResult:
     steps = [s for s in summary["steps"] if s["kind"] == "formation"]
     sep = summary.get("min_separation_m")
@@ -405,14 +408,15 @@ def _result(
         spacing_m=tuple(f.spacing_m for f in draw.formations[: len(steps)]),
         sim_s=float(summary["duration_s"]),
         wall_s=round(wall, 3),
+        cpu_s=round(cpu, 3),
     )
 
 
 def _fly_job(job: tuple[int, int, tuple[int, int], str]) -> MissionResult:
     seed, index, vehicles, config = job
     draw = generate(seed, index, vehicles)
-    summary, wall = fly_mission_text(mission_text(draw, config))
-    return _result(draw, vehicles, config, "mock", summary, wall)
+    summary, wall, cpu = fly_mission_text(mission_text(draw, config))
+    return _result(draw, vehicles, config, "mock", summary, wall, cpu)
 
 
 def run_benchmark(
@@ -503,12 +507,12 @@ def fly_mavsdk(
             try:
                 time.sleep(0.5)
                 urls = px4_sitl_urls(draw.vehicles, base)
-                summary, wall = fly_mission_text(mission_text(draw, config), "mavsdk", urls)
+                summary, wall, cpu = fly_mission_text(mission_text(draw, config), "mavsdk", urls)
             except SwarmError as exc:  # the flight could not even start: one aborted mission, not a crash
-                summary, wall = _failed_summary(str(exc)), 0.0
+                summary, wall, cpu = _failed_summary(str(exc)), 0.0, 0.0
             finally:
                 _stop_sim(proc)
-            results.append(_result(draw, MAVSDK_VEHICLES, config, "mavsdk", summary, wall))
+            results.append(_result(draw, MAVSDK_VEHICLES, config, "mavsdk", summary, wall, cpu))
             _report(progress, len(results), len(indices) * len(configs))
     return results
 
@@ -723,8 +727,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         missions = len(results) // len(args.configs)
         low, high = args.vehicles
+        cpu = sum(r.cpu_s for r in results)
         print(f"mock, --speed max: {len(results)} flights of {missions} missions (seed {args.seed}, "
-              f"N {low}..{high}) in {time.perf_counter() - started:.0f} s of wall time\n")  # fmt: skip
+              f"N {low}..{high}) in {time.perf_counter() - started:.0f} s of wall time on {args.jobs} processes; "
+              f"CPU {cpu:.0f} s, {cpu / max(1, len(results)):.1f} s per flight\n")  # fmt: skip
         print(format_table(results))
     if args.mavsdk:
         sample = list(range(args.mavsdk)) if args.only is None else [args.only]
