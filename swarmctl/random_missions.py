@@ -292,7 +292,11 @@ class MissionResult:
     min_separation_m: float
     """NaN when the summary has none (the flight ended before two vehicles flew)."""
     collision_events: int
+    """Collisions as the summary counts them: a pair closer than the collision distance, once per approach."""
+    collision_pairs: int
+    """The distinct pairs that collided."""
     near_misses: int
+    """The distinct pairs that came closer than the collision distance + NEAR_MISS_MARGIN_M (collided or not)."""
     settle_s: tuple[float | None, ...]
     """Per formation step flown: its settle time, None where it never settled."""
     spacing_m: tuple[float, ...]
@@ -333,12 +337,19 @@ class _NearMisses:
         self.tracker.update(t - self.run.t0, positions)
 
 
+def _pairs(events: Sequence[Any]) -> int:
+    """The distinct pairs among separation events (``{"vehicles": [a, b], ...}``): a pair that hovers about the
+    threshold makes an event each time it comes back in, but it is one pair."""
+    return len({tuple(sorted(e["vehicles"])) for e in events if isinstance(e, dict) and "vehicles" in e})
+
+
 def _near_miss_count(summary: dict[str, Any], counted: int) -> int:
-    """The summary's own near-miss count where it has one (a number or a list of events), else ours."""
+    """The summary's own near misses where it has them (a count, or a list of events: their distinct pairs),
+    else ours (distinct pairs)."""
     given = summary.get("near_misses")
     if given is None:
         return counted
-    return len(given) if isinstance(given, list) else int(given)
+    return _pairs(given) if isinstance(given, list) else int(given)
 
 
 async def _fly(mission: Mission, swarm_context: Any, backend: str) -> dict[str, Any]:
@@ -354,7 +365,7 @@ async def _fly(mission: Mission, swarm_context: Any, backend: str) -> dict[str, 
         fleet.observers.append(near)
         await fly_mission(run, handle_signals=False)
         summary = run.summary()
-        summary["_near_misses_counted"] = len(near.tracker.events)
+        summary["_near_miss_pairs"] = _pairs(near.tracker.events)
         return summary
 
 
@@ -403,7 +414,8 @@ def _result(
         error=summary.get("error"),
         min_separation_m=math.nan if sep is None else float(sep),
         collision_events=int(summary["collisions"]),
-        near_misses=_near_miss_count(summary, int(summary.get("_near_misses_counted", 0))),
+        collision_pairs=_pairs(summary.get("collision_events") or []),
+        near_misses=_near_miss_count(summary, int(summary.get("_near_miss_pairs", 0))),
         settle_s=tuple(s.get("settle_time_s") for s in steps),
         spacing_m=tuple(f.spacing_m for f in draw.formations[: len(steps)]),
         sim_s=float(summary["duration_s"]),
@@ -530,8 +542,9 @@ TABLE_ROWS = (
     "aborted missions",
     "missions with collisions",
     "collision events",
+    "colliding pairs",
     "missions with near misses",
-    "near-miss events",
+    "near-miss pairs",
     "min separation: min (m)",
     "min separation: p1 (m)",
     "min separation: p5 (m)",
@@ -562,8 +575,9 @@ def summarise(results: Sequence[MissionResult]) -> dict[str, Any]:
         "aborted": sum(r.aborted for r in results),
         "missions_with_collisions": sum(r.collision_events > 0 for r in results),
         "collision_events": sum(r.collision_events for r in results),
+        "collision_pairs": sum(r.collision_pairs for r in results),
         "missions_with_near_misses": sum(r.near_misses > 0 for r in results),
-        "near_miss_events": sum(r.near_misses for r in results),
+        "near_miss_pairs": sum(r.near_misses for r in results),
         "min_separation_m": {f"p{q}" if q else "min": _percentile(seps, q) for q in (0, 1, 5, 50)},
         "settle_median_s": _percentile(settled, 50),
         "settle_p90_s": _percentile(settled, 90),
@@ -586,7 +600,7 @@ def _column(f: dict[str, Any]) -> list[str]:
     sep = f["min_separation_m"]
     return [
         str(f["missions"]), str(f["aborted"]), str(f["missions_with_collisions"]), str(f["collision_events"]),
-        str(f["missions_with_near_misses"]), str(f["near_miss_events"]),
+        str(f["collision_pairs"]), str(f["missions_with_near_misses"]), str(f["near_miss_pairs"]),
         *(_number(sep[q], 3) for q in ("min", "p1", "p5", "p50")),
         _number(f["settle_median_s"], 2), _number(f["settle_p90_s"], 2),
         f"{f['unsettled_steps']} of {f['unsettled_steps'] + f['settled_steps']}", str(f["unsettled_tight_steps"]),
@@ -618,22 +632,23 @@ def format_table(results: Sequence[MissionResult]) -> str:
 
 def _badness(r: MissionResult) -> tuple[float, ...]:
     sep = r.min_separation_m if math.isfinite(r.min_separation_m) else math.inf
-    return (-float(r.aborted), -r.collision_events, sep, -r.unsettled, -r.near_misses)
+    return (-float(r.aborted), -r.collision_pairs, -r.collision_events, sep, -r.unsettled, -r.near_misses)
 
 
 def format_worst(results: Sequence[MissionResult], k: int) -> str:
-    """The ``k`` worst flights (aborted first, then most collision events, then closest approach), each with
-    the command that flies it again."""
+    """The ``k`` worst flights (aborted first, then the most colliding pairs, collision events, the closest
+    approach), each with the command that flies it again."""
     worst = sorted(results, key=_badness)[:k]
-    header = (
-        "seed | index | config | backend | N | outcome | min sep (m) | collisions | near misses | unsettled"
-    )
-    lines = [f"| {header} | formations |", "|---:|---:|---|---|---:|---|---:|---:|---:|---:|---|"]
+    header = "seed | index | config | backend | N | outcome | min sep (m) | colliding pairs (events)"
+    lines = [
+        f"| {header} | near-miss pairs | unsettled | formations |",
+        "|---:|---:|---|---|---:|---|---:|---:|---:|---:|---|",
+    ]
     for r in worst:
         outcome = r.outcome if not r.error else f"{r.outcome}: {r.error}"
         lines.append(
             f"| {r.seed} | {r.index} | {r.config} | {r.backend} | {r.vehicles} | {outcome} "
-            f"| {_number(r.min_separation_m, 3)} | {r.collision_events} | {r.near_misses} "
+            f"| {_number(r.min_separation_m, 3)} | {r.collision_pairs} ({r.collision_events}) | {r.near_misses} "
             f"| {r.unsettled} of {len(r.settle_s)} | {', '.join(r.formations)} |"
         )
     lines.append("")

@@ -16,6 +16,7 @@ from swarmctl.random_missions import (
     TABLE_ROWS,
     MissionResult,
     _near_miss_count,
+    _pairs,
     format_table,
     format_worst,
     generate,
@@ -114,7 +115,7 @@ def test_a_tiny_benchmark_returns_what_the_table_needs():
         assert r.backend == "mock" and r.vehicles == draw.vehicles and 2 <= r.vehicles <= 4
         assert r.outcome == "completed" and r.error is None
         assert math.isfinite(r.min_separation_m) and r.min_separation_m > 0
-        assert r.collision_events >= 0 and r.near_misses >= 0
+        assert r.collision_events >= r.collision_pairs >= 0 and r.near_misses >= 0
         assert len(r.settle_s) == len(draw.formations) == len(r.spacing_m)
         assert all(s is None or s >= 0 for s in r.settle_s)
         assert r.sim_s > 0 and r.wall_s > 0 and r.cpu_s > 0
@@ -125,10 +126,14 @@ def test_a_tiny_benchmark_returns_what_the_table_needs():
     assert "| missions flown | 2 | 2 |" in table
 
 
-def test_the_summary_near_miss_count_is_used_when_it_has_one():
+def test_near_misses_and_collisions_count_distinct_pairs():
+    events = [{"t_s": 1.0, "vehicles": ["uav1", "uav2"]}, {"t_s": 2.0, "vehicles": ["uav2", "uav1"]},
+              {"t_s": 3.0, "vehicles": ["uav1", "uav3"]}]  # fmt: skip
+    assert _pairs(events) == 2  # uav1-uav2 came back in: one pair
+    # The summary's own near misses win over ours when it has them.
     assert _near_miss_count({}, 7) == 7
     assert _near_miss_count({"near_misses": 3}, 7) == 3
-    assert _near_miss_count({"near_misses": [{"t_s": 1.0}, {"t_s": 2.0}]}, 7) == 2
+    assert _near_miss_count({"near_misses": events}, 7) == 2
 
 
 def _fabricated(config: str, k: int, settle_scale: float) -> MissionResult:
@@ -139,6 +144,7 @@ def _fabricated(config: str, k: int, settle_scale: float) -> MissionResult:
         seed=9, index=k, vehicles_range=(2, 50), config=config, backend="mock", vehicles=4,
         formations=("row",) * len(settle), wind=False, outcome="aborted" if k == 7 else "completed",
         error=None, min_separation_m=0.5 + 0.01 * k, collision_events=3 if k % 10 == 0 else 0,
+        collision_pairs=2 if k % 10 == 0 else 0,
         near_misses=1 if k % 2 == 0 else 0, settle_s=settle, spacing_m=(3.0, 1.5 if k == 3 else 3.0)[: len(settle)],
         sim_s=1.0, wall_s=1.0, cpu_s=1.0,
     )  # fmt: skip
@@ -156,8 +162,9 @@ def test_the_table_prints_the_right_percentiles():
     assert rows["aborted missions"] == ["1", "1"]
     assert rows["missions with collisions"] == ["11", "11"]  # k = 0, 10, ..., 100
     assert rows["collision events"] == ["33", "33"]
+    assert rows["colliding pairs"] == ["22", "22"]
     assert rows["missions with near misses"] == ["51", "51"]  # even k
-    assert rows["near-miss events"] == ["51", "51"]
+    assert rows["near-miss pairs"] == ["51", "51"]
     assert rows["min separation: min (m)"] == ["0.500", "0.500"]
     assert rows["min separation: p1 (m)"] == ["0.510", "0.510"]
     assert rows["min separation: p5 (m)"] == ["0.550", "0.550"]
