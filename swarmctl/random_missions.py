@@ -11,14 +11,14 @@ alone, so any one of them can be flown again without the others (``--only INDEX`
 - N vehicles from the range given (the generator allows 2 ... 100);
 - a spawn layout (grid, row or column) with a spacing from just above the collision distance to 5 m;
 - 2 to 4 formation steps: any named shape (:data:`swarmctl.control.formation.SHAPES`) or custom slots
-  (``slots`` or ``polar``: a jittered grid, no two slots closer than the spacing), a spacing from just above the
-  collision distance to 5 m, a heading (a multiple of 45 degrees or any whole degree), fixed or optimal
-  assignment; each followed by ``hold: {until: settled}`` with a timeout from the distance to fly, and sometimes
-  by a short move of the leader (below the controller's command limit) and another settled hold;
+  (``slots`` or ``polar``: a jittered grid, no two slots closer than the spacing), a spacing from just above
+  the collision distance to 5 m, a heading (a multiple of 45 degrees or any whole degree), fixed or optimal
+  assignment; each followed by ``hold: {until: settled}`` with a timeout from the distance to fly, and
+  sometimes by a short move of the leader (below the controller's command limit) and another settled hold;
 - on some missions a steady wind, on some of those gusts too;
 - then ``land``.
 
-Each mission flies on the mock backend at ``--speed max`` (simulated time) under every configuration asked for:
+Each mission flies on the mock backend at ``--speed max`` (simulated time) under each configuration asked for:
 
 ``planned``
     the mission as drawn, every default kept (``avoidance`` defaults to ``planned``);
@@ -26,13 +26,17 @@ Each mission flies on the mock backend at ``--speed max`` (simulated time) under
     the baseline, today's unplanned optimal assignment: ``avoidance: paper`` and ``assignment: optimal`` on
     every formation step, repulsion at its default.
 
-The table gives, per configuration: missions flown and aborted; collisions (missions with any, and events); near
-misses (pairs coming closer than the collision distance plus :data:`NEAR_MISS_MARGIN_M`, each approach counted
-once, collisions included; from the flight summary's ``near_misses`` when it has one, else counted here on the
-positions the fleet sees during formation flight); the minimum separation over the missions (min, p1, p5,
-p50); the settle time of every formation step (median, p90 over the steps that settled) and the steps that never
-settled. ``--mavsdk K`` flies K missions of 4 to 10 vehicles over MAVSDK against ``swarmctl sim`` in real time
-(and the same K on the mock, side by side).
+The table (:data:`TABLE_ROWS`) gives, per configuration: missions flown and aborted; collisions (missions with
+any, the summary's events, and the distinct pairs that collided: a pair hovering about the collision distance
+makes an event each time it comes back in); near misses (missions with any, and the distinct pairs that came
+closer than the collision distance plus :data:`NEAR_MISS_MARGIN_M`, collided or not; the flight summary's
+``near_misses`` when it has one, else counted here on the positions the fleet sees in formation flight, so
+neighbours in a formation tighter than that count too); the minimum separation of the missions (min, p1, p5,
+p50); the settle time of the formation steps (median, p90 over those that settled), the steps that never
+settled, and how many of those were tighter than the repulsion's safe distance (the default repulsion pushes
+such neighbours off their slots); and the ratio of the median settle times, planned / paper. ``--worst K``
+lists the K worst flights with the command that flies each again. ``--mavsdk K`` flies missions 0 .. K-1 drawn
+with 4 to 10 vehicles over MAVSDK against ``swarmctl sim`` in real time, and the same missions on the mock.
 
 A benchmark, not a test: nothing here fails because a number is bad.
 """
@@ -90,8 +94,8 @@ ORIGIN = (47.397742, 8.545594, 488.0)
 """Every mission's ``origin`` (PX4 SITL's default home), so that the same text flies over MAVSDK too."""
 MAVSDK_VEHICLES = (4, 10)
 TIGHT_SPACING_M = RepulsionParams().safe_distance_m
-"""The default repulsion's safe distance: neighbours in slots closer than this are pushed apart by the repulsion
-(eq. 17-19), so a formation that tight may never settle within the tolerance under it."""
+"""The default repulsion's safe distance: neighbours in slots closer than this are pushed apart by the
+repulsion (eq. 17-19), so a formation that tight may never settle within the tolerance under it."""
 
 
 # --------------------------------------------------------------------------------------------------- generator
@@ -160,7 +164,7 @@ def _extent(offsets: np.ndarray) -> float:
 
 
 def generate(seed: int, index: int, vehicles: tuple[int, int] = (2, 50)) -> MissionDraw:
-    """Draw mission ``index`` of ``seed`` (from ``default_rng((seed, index))`` alone) with N in ``vehicles``."""
+    """Draw mission ``index`` of ``seed`` (from ``default_rng((seed, index))`` alone), N in ``vehicles``."""
     from swarmctl.control.formation import SHAPES, formation_offsets
     from swarmctl.vehicles.mock import spawn_positions
 
@@ -200,7 +204,7 @@ def generate(seed: int, index: int, vehicles: tuple[int, int] = (2, 50)) -> Miss
         else:
             offsets, custom = formation_offsets(kind, n, spacing)[:, :2], None
         after = _extent(offsets)
-        # 15 s to settle, plus the distance to fly at 2 m/s (the command limit is 3 m/s; repulsion slows down).
+        # 15 s to settle, plus the distance to fly at 2 m/s (the limit is 3 m/s; the repulsion slows down).
         timeout = float(math.ceil(15.0 + (before + after) / 2.0))
         before = after
         move_to = None
@@ -296,7 +300,7 @@ class MissionResult:
     collision_pairs: int
     """The distinct pairs that collided."""
     near_misses: int
-    """The distinct pairs that came closer than the collision distance + NEAR_MISS_MARGIN_M (collided or not)."""
+    """The distinct pairs closer than the collision distance + NEAR_MISS_MARGIN_M in formation flight."""
     settle_s: tuple[float | None, ...]
     """Per formation step flown: its settle time, None where it never settled."""
     spacing_m: tuple[float, ...]
@@ -338,8 +342,8 @@ class _NearMisses:
 
 
 def _pairs(events: Sequence[Any]) -> int:
-    """The distinct pairs among separation events (``{"vehicles": [a, b], ...}``): a pair that hovers about the
-    threshold makes an event each time it comes back in, but it is one pair."""
+    """The distinct pairs among separation events (``{"vehicles": [a, b], ...}``): a pair that hovers about
+    the threshold makes an event each time it comes back in, but it is one pair."""
     return len({tuple(sorted(e["vehicles"])) for e in events if isinstance(e, dict) and "vehicles" in e})
 
 
@@ -469,7 +473,8 @@ def _report(progress: Any, done: int, total: int) -> None:
 
 
 def _start_sim(draw: MissionDraw) -> tuple[subprocess.Popen[bytes], int]:
-    """``swarmctl sim`` with the vehicles where the mission's spawn puts them about :data:`ORIGIN`, its wind."""
+    """``swarmctl sim`` with the vehicles where the mission's spawn puts them about :data:`ORIGIN`, and its
+    wind."""
     from swarmctl.fidelity import PROJECT
     from swarmctl.frames import GeoPoint, ned_to_geodetic
     from swarmctl.sim.swarm import free_udp_port_block
@@ -603,13 +608,14 @@ def _column(f: dict[str, Any]) -> list[str]:
         str(f["collision_pairs"]), str(f["missions_with_near_misses"]), str(f["near_miss_pairs"]),
         *(_number(sep[q], 3) for q in ("min", "p1", "p5", "p50")),
         _number(f["settle_median_s"], 2), _number(f["settle_p90_s"], 2),
-        f"{f['unsettled_steps']} of {f['unsettled_steps'] + f['settled_steps']}", str(f["unsettled_tight_steps"]),
+        f"{f['unsettled_steps']} of {f['unsettled_steps'] + f['settled_steps']}",
+        str(f["unsettled_tight_steps"]),
     ]  # fmt: skip
 
 
 def format_table(results: Sequence[MissionResult]) -> str:
-    """A markdown table: :data:`TABLE_ROWS`, one column per configuration and backend (as first flown), and per
-    backend flown under both configurations the ratio of the median settle times, planned / paper."""
+    """A markdown table: :data:`TABLE_ROWS`, one column per configuration and backend (as first flown),
+    and per backend flown under both configurations the ratio of the median settle times, planned / paper."""
     figures = {key: summarise(rows) for key, rows in _groups(results).items()}
     columns = {key: _column(f) for key, f in figures.items()}
     lines = [
@@ -626,7 +632,9 @@ def format_table(results: Sequence[MissionResult]) -> str:
             continue
         a, b = planned["settle_median_s"], paper["settle_median_s"]
         ratio = "-" if a is None or not b else f"{a / b:.2f}"
-        lines.append(f"| median settle time, planned / paper ({backend}) | {ratio} |" + " |" * (len(figures) - 1))
+        lines.append(
+            f"| median settle time, planned / paper ({backend}) | {ratio} |" + " |" * (len(figures) - 1)
+        )
     return "\n".join(lines)
 
 
@@ -648,7 +656,8 @@ def format_worst(results: Sequence[MissionResult], k: int) -> str:
         outcome = r.outcome if not r.error else f"{r.outcome}: {r.error}"
         lines.append(
             f"| {r.seed} | {r.index} | {r.config} | {r.backend} | {r.vehicles} | {outcome} "
-            f"| {_number(r.min_separation_m, 3)} | {r.collision_pairs} ({r.collision_events}) | {r.near_misses} "
+            f"| {_number(r.min_separation_m, 3)} | {r.collision_pairs} ({r.collision_events}) "
+            f"| {r.near_misses} "
             f"| {r.unsettled} of {len(r.settle_s)} | {', '.join(r.formations)} |"
         )
     lines.append("")
@@ -682,21 +691,30 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m swarmctl.random_missions", description=(__doc__ or "").splitlines()[0]
     )
-    parser.add_argument("--count", type=int, default=40, help="missions to fly (indices 0..COUNT-1)")
+    parser.add_argument("--count", type=int, default=40, help="missions to fly, indices 0..COUNT-1 (40)")
     parser.add_argument(
-        "--vehicles", type=_vehicles, default=(2, 50), metavar="LOW..HIGH", help="N per mission"
+        "--vehicles", type=_vehicles, default=(2, 50), metavar="LOW..HIGH", help="N per mission (2..50)"
     )
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="flights in parallel")
-    parser.add_argument("--configs", type=_configs, default=CONFIGS, help="comma-separated: planned, paper")
+    parser.add_argument("--seed", type=int, default=1, help="(1)")
+    parser.add_argument(
+        "--jobs", type=int, default=min(2, os.cpu_count() or 1), help="flights in parallel (2)"
+    )
+    parser.add_argument("--configs", type=_configs, default=CONFIGS, help="comma-separated (planned,paper)")
     parser.add_argument("--json", metavar="FILE", help="write every flight's result as JSON")
     parser.add_argument("--worst", type=int, default=0, metavar="K", help="list the K worst flights")
-    parser.add_argument("--only", type=int, metavar="INDEX", help="fly only mission INDEX of the seed")
+    parser.add_argument(
+        "--only",
+        type=int,
+        metavar="INDEX",
+        help="fly only mission INDEX (with --mavsdk: of the MAVSDK sample)",
+    )
     parser.add_argument(
         "--write-mission", metavar="FILE", help="with --only: write its YAML (one file per config) and exit"
     )
-    parser.add_argument("--mavsdk", type=int, default=0, metavar="K",
-                        help="also fly K missions of 4-10 vehicles over MAVSDK, `swarmctl sim`")  # fmt: skip
+    parser.add_argument(
+        "--mavsdk", type=int, default=0, metavar="K",
+        help="also fly K missions of 4-10 vehicles over MAVSDK against `swarmctl sim`, in real time",
+    )  # fmt: skip
     return parser
 
 
@@ -744,8 +762,8 @@ def main(argv: list[str] | None = None) -> int:
         low, high = args.vehicles
         cpu = sum(r.cpu_s for r in results)
         print(f"mock, --speed max: {len(results)} flights of {missions} missions (seed {args.seed}, "
-              f"N {low}..{high}) in {time.perf_counter() - started:.0f} s of wall time on {args.jobs} processes; "
-              f"CPU {cpu:.0f} s, {cpu / max(1, len(results)):.1f} s per flight\n")  # fmt: skip
+              f"N {low}..{high}) in {time.perf_counter() - started:.0f} s of wall time on {args.jobs} "
+              f"processes; CPU {cpu:.0f} s, {cpu / max(1, len(results)):.1f} s per flight\n")  # fmt: skip
         print(format_table(results))
     if args.mavsdk:
         sample = list(range(args.mavsdk)) if args.only is None else [args.only]
