@@ -327,7 +327,7 @@ class MissionResult:
             f" --configs {self.config}"
         )
         # With --mavsdk, --only names a mission of the MAVSDK sample (N 4..10) and flies it on both backends.
-        return command + (" --mavsdk 1" if self.vehicles_range == MAVSDK_VEHICLES else "")
+        return command + (" --mavsdk 1" if self.backend == "mavsdk" else "")
 
 
 @dataclass
@@ -661,7 +661,7 @@ def format_worst(results: Sequence[MissionResult], k: int) -> str:
             f"| {r.unsettled} of {len(r.settle_s)} | {', '.join(r.formations)} |"
         )
     lines.append("")
-    lines += [f"    {r.reproduce()}" for r in worst]
+    lines += [f"    {command}" for command in dict.fromkeys(r.reproduce() for r in worst)]
     return "\n".join(lines)
 
 
