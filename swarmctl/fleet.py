@@ -768,6 +768,8 @@ class Fleet:
             raise ConfigError(f"avoidance must be planned or paper, got {mode!r}")
         if mode == "planned" and (self._planner_params is None or self._safety_layer is None):
             raise ConfigError("avoidance planned needs a planner and a safety layer (build the fleet with both)")
+        if mode == "paper":
+            self.law.repulsion_cap_m = None  # the paper's eq. 17 as configured
         if mode == "planned" and self.law.safety_layer is None and self._safety_layer is not None:
             # Switched on in flight: the layer's model of PX4's loop starts from the velocities flown now.
             self._safety_layer.reset(self._snapshot()[1] if self.vehicles else None)
@@ -815,6 +817,7 @@ class Fleet:
         return target.plan
 
     def _fit_safety_layer(self, slots: np.ndarray) -> None:
+        """Fit the safety layer's stop distance and the repulsion's reach to the formation's closest slots."""
         layer = self.law.safety_layer
         if layer is None:
             return
@@ -822,6 +825,13 @@ class Fleet:
         tightest = float(np.min(pdist(slots[:, :2]), initial=math.inf)) if len(slots) > 1 else math.inf
         stop = min(collision + self.STOP_MARGIN_M, collision + 0.5 * max(tightest - collision, 0.0))
         layer.params = dataclasses.replace(layer.params, stop_distance_m=max(stop, 1e-3))
+        # Eq. 17 pushes neighbours apart below the safe distance: in a formation tighter than that, it would hold
+        # every vehicle off its slot for good. The safety layer keeps such pairs apart instead.
+        cap = self.REPULSION_FRACTION * tightest
+        self.law.repulsion_cap_m = cap if cap < self.law.repulsion.safe_distance_m else None
+
+    REPULSION_FRACTION = 0.9
+    """Under planned avoidance the repulsion acts within at most this fraction of the closest slot spacing."""
 
     STOP_MARGIN_M = 0.25
     """The safety layer keeps pairs able to stop this far outside the collision distance (tight formations:

@@ -17,7 +17,7 @@ zero command but remain obstacles in the repulsion of the others.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -120,6 +120,9 @@ class FormationLaw:
         self.u_max = np.broadcast_to(limit, (3,)).copy()
         self.safety_layer = safety_layer
         """The reactive safety layer after the limit (``avoidance: planned``); None: the paper's law."""
+        self.repulsion_cap_m: float | None = None
+        """If set, eq. 17 acts within at most this distance (``avoidance: planned`` fits it to the formation, so
+        that neighbours in a formation tighter than the safe distance are not pushed off their slots)."""
 
     def step(
         self,
@@ -173,7 +176,10 @@ class FormationLaw:
         at = measured
         if predict is not None:
             at = predict(measured) if mask is None else np.where(mask[:, None], predict(measured), measured)
-        v_rep = repulsion_velocity(at, self.repulsion, mask)
+        repulsion = self.repulsion
+        if self.repulsion_cap_m is not None and self.repulsion_cap_m < repulsion.safe_distance_m:
+            repulsion = replace(repulsion, safe_distance_m=self.repulsion_cap_m)
+        v_rep = repulsion_velocity(at, repulsion, mask)
         # The controller adds the repulsion after its own limit (eq. 19 on eq. 16), the law limits the sum.
         total = self.controller.step(desired, measured, v_rep)
         v_pos = total - getattr(self.controller, "added_extra", v_rep)
