@@ -12,8 +12,8 @@ alone, so any one of them can be flown again without the others (``--only INDEX`
 - a spawn layout (grid, row or column) with a spacing from just above the collision distance to 5 m;
 - 2 to 4 formation steps: any named shape (:data:`swarmctl.control.formation.SHAPES`) or custom slots
   (``slots`` or ``polar``: a jittered grid, no two slots closer than the spacing), a spacing from just above
-  the collision distance to 5 m, a heading (a multiple of 45 degrees or any whole degree), fixed or optimal
-  assignment; each followed by ``hold: {until: settled}`` with a timeout from the distance to fly, and
+  the collision distance to 5 m, a heading (a multiple of 45 degrees or any whole degree), and the assignment
+  left to the default (half the steps), ``fixed`` or ``optimal``; each followed by ``hold: {until: settled}`` with a timeout from the distance to fly, and
   sometimes by a short move of the leader (below the controller's command limit) and another settled hold;
 - on some missions a steady wind, on some of those gusts too;
 - then ``land``.
@@ -196,7 +196,8 @@ def generate(seed: int, index: int, vehicles: tuple[int, int] = (2, 50)) -> Miss
             heading = float(45 * rng.integers(0, 8))
         else:
             heading = float(rng.integers(-180, 181))
-        assignment = str(rng.choice(["fixed", "optimal"]))
+        # "default": no assignment written, so the mission flies its mode's default (optimal when planned).
+        assignment = str(rng.choice(["default", "fixed", "optimal"], p=[0.5, 0.25, 0.25]))
         if kind in CUSTOM:
             offsets = np.round(_custom_offsets(rng, n, spacing), 3)
             custom: tuple[tuple[float, float], ...] | None = tuple((float(a), float(b)) for a, b in offsets)
@@ -227,7 +228,7 @@ def _point(p: Sequence[float]) -> str:
 
 
 def _formation_line(f: FormationDraw, assignment: str) -> str:
-    frame = f"heading_deg: {f.heading_deg:g}, assignment: {assignment}"
+    frame = f"heading_deg: {f.heading_deg:g}" + ("" if assignment == "default" else f", assignment: {assignment}")
     if f.kind == "slots":
         assert f.offsets is not None
         return f"  - formation: {{slots: [{', '.join(_point(o) for o in f.offsets)}], {frame}}}"
