@@ -102,6 +102,22 @@ class FormationTarget:
             desired = np.where(np.isfinite(self.stations), self.stations, desired)
         return desired
 
+    def desired_rate(self) -> np.ndarray | None:
+        """The velocity of :meth:`desired` while a planned transition is flown (its rate plus the leader's);
+        None otherwise (the slots step, and the controller arranges its own transition)."""
+        plan = self.plan
+        if plan is None or self.fixed_positions is not None:
+            return None
+        rate = plan.rates_at(self.plan_elapsed_s) @ rotation_about_down(self.heading_deg).T
+        if self.path and self.speed_mps > 0:
+            to_go = self.path[0][:2] - self.leader[:2]
+            dist = float(np.hypot(*to_go))
+            if dist > 0:
+                rate[:, :2] += to_go / dist * self.speed_mps
+        if self.stations is not None:
+            rate = np.where(np.isfinite(self.stations), 0.0, rate)
+        return np.asarray(rate)
+
     @property
     def in_transition(self) -> bool:
         return self.plan is not None
@@ -588,7 +604,7 @@ class Fleet:
         active = self.safety.active
         measured = self.safety.obstacle_positions(t, positions)
         measured = np.where(np.isfinite(measured), measured, desired)
-        out = self.law.compute(desired, measured, active, velocities)
+        out = self.law.compute(desired, measured, active, velocities, target.desired_rate())
         command = out.command
         fence = self.safety.policy.geofence
         if fence is not None:

@@ -504,12 +504,18 @@ class AdrcController:
         self._initialised = True
 
     def step(
-        self, reference: np.ndarray, measured: np.ndarray, extra: np.ndarray | None = None
+        self,
+        reference: np.ndarray,
+        measured: np.ndarray,
+        extra: np.ndarray | None = None,
+        reference_rate: np.ndarray | None = None,
     ) -> np.ndarray:
         """One sample: update the ESO (with the last committed command) and the TD; the limited command.
 
         ``extra`` (N, 3), a velocity asked on top of the position control (the repulsion), is added after the
-        limit (eq. 19); the law limits the sum."""
+        limit (eq. 19); the law limits the sum. ``reference_rate`` (N, 3): the reference is a planned transition
+        moving at this velocity; it is then the transition itself (v1 = reference, v2 = its rate), which is the
+        TD's job otherwise: arranging the transition process. None: the TD arranges it, as in the paper."""
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
         if not self._initialised:
@@ -529,9 +535,16 @@ class AdrcController:
         self._z1 = self._z1 + dt * (self._z2 - self._beta1 * error + self._b * self._velocity)
         self._z2 = self._z2 - dt * self._beta2 * error
 
-        fh = fhan(self._v1 - v, self._v2, self._r, self._h0)
-        self._v1 = self._v1 + dt * self._v2
-        self._v2 = self._v2 + dt * fh
+        if reference_rate is None:
+            fh = fhan(self._v1 - v, self._v2, self._r, self._h0)
+            self._v1 = self._v1 + dt * self._v2
+            self._v2 = self._v2 + dt * fh
+        else:
+            rate = check_states(reference_rate, self.n, "reference_rate")
+            fh = (rate - self._v2) / dt  # the plan's acceleration (a step where it starts: bounded by r below)
+            fh = np.clip(fh, -self._r, self._r)
+            self._v1 = v.copy()
+            self._v2 = rate.copy()
 
         # The lag feed-forward makes the modelled velocity, not just the command, follow v2: without it the
         # vehicle trails the TD by lag*acceleration and coasts past the target: the zero of

@@ -110,11 +110,17 @@ class PController:
             check_states(reference, self.n, "reference")
 
     def step(
-        self, reference: np.ndarray, measured: np.ndarray, extra: np.ndarray | None = None
+        self,
+        reference: np.ndarray,
+        measured: np.ndarray,
+        extra: np.ndarray | None = None,
+        reference_rate: np.ndarray | None = None,
     ) -> np.ndarray:
+        """``reference_rate`` (a planned, moving reference's velocity) is fed forward; None: a fixed reference."""
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
-        return add_extra(limit(self._kp * (v - y), self._u_max), extra, self.n)
+        ahead = 0.0 if reference_rate is None else check_states(reference_rate, self.n, "reference_rate")
+        return add_extra(limit(self._kp * (v - y) + ahead, self._u_max), extra, self.n)
 
     def commit(self, applied: np.ndarray) -> None:
         """A P controller has no state the applied command could correct; checks the shape."""
@@ -165,8 +171,13 @@ class PidController:
         self._initialised = True
 
     def step(
-        self, reference: np.ndarray, measured: np.ndarray, extra: np.ndarray | None = None
+        self,
+        reference: np.ndarray,
+        measured: np.ndarray,
+        extra: np.ndarray | None = None,
+        reference_rate: np.ndarray | None = None,
     ) -> np.ndarray:
+        """``reference_rate`` (a planned, moving reference's velocity) is fed forward; None: a fixed reference."""
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
         if not self._initialised:
@@ -179,6 +190,8 @@ class PidController:
         error = v - y
         rate = (y - self._last_measured) / dt
         unlimited = self._kp * error + self._integral - self._kd * rate
+        if reference_rate is not None:
+            unlimited = unlimited + check_states(reference_rate, self.n, "reference_rate")
         command = limit(unlimited, self._u_max)
         self._last_error = error
         self._last_measured = y

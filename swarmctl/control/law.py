@@ -50,7 +50,11 @@ class Controller(Protocol):
     def reset(self, measured: np.ndarray, reference: np.ndarray | None = None) -> None: ...
 
     def step(
-        self, reference: np.ndarray, measured: np.ndarray, extra: np.ndarray | None = None
+        self,
+        reference: np.ndarray,
+        measured: np.ndarray,
+        extra: np.ndarray | None = None,
+        reference_rate: np.ndarray | None = None,
     ) -> np.ndarray: ...
 
     def commit(self, applied: np.ndarray) -> None: ...
@@ -130,9 +134,10 @@ class FormationLaw:
         measured: np.ndarray,
         active: np.ndarray | None = None,
         velocities: np.ndarray | None = None,
+        desired_rate: np.ndarray | None = None,
     ) -> LawOutput:
         """One tick: desired slot positions and measured positions (N, 3) -> :class:`LawOutput`, committed."""
-        out = self.compute(desired, measured, active, velocities)
+        out = self.compute(desired, measured, active, velocities, desired_rate)
         self.commit(out.command)
         return out
 
@@ -154,10 +159,12 @@ class FormationLaw:
         measured: np.ndarray,
         active: np.ndarray | None = None,
         velocities: np.ndarray | None = None,
+        desired_rate: np.ndarray | None = None,
     ) -> LawOutput:
         """One tick without committing: the caller sends a command (this one, or a safe change of it) and then
         calls :meth:`commit` with what it sent, before the next ``compute``. ``velocities`` (N, 3), the measured
-        ones, feed the safety layer (the obstacles' motion, and its estimate of PX4's loop)."""
+        ones, feed the safety layer (the obstacles' motion, and its estimate of PX4's loop). ``desired_rate`` (N, 3):
+        the velocity of a planned, moving ``desired`` (``avoidance: planned``); None for slots that step."""
         measured = np.asarray(measured, dtype=float)
         if measured.ndim != 2:
             raise ConfigError(f"measured must have shape (N, 3), got {measured.shape}")
@@ -181,7 +188,7 @@ class FormationLaw:
             repulsion = replace(repulsion, safe_distance_m=self.repulsion_cap_m)
         v_rep = repulsion_velocity(at, repulsion, mask)
         # The controller adds the repulsion after its own limit (eq. 19 on eq. 16), the law limits the sum.
-        total = self.controller.step(desired, measured, v_rep)
+        total = self.controller.step(desired, measured, v_rep, desired_rate)
         v_pos = total - getattr(self.controller, "added_extra", v_rep)
         command = np.clip(total, -self.u_max, self.u_max)
         if self.repulsion.enabled and self.repulsion.approach_filter:

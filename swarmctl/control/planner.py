@@ -39,6 +39,7 @@ __all__ = [
     "plan_transition",
     "profile_timing",
     "trapezoid_progress",
+    "trapezoid_rate",
 ]
 
 
@@ -80,6 +81,19 @@ def trapezoid_progress(t: float, duration: float, ramp: float | None = None) -> 
         return 0.5 * peak * ramp + peak * (t - ramp)
     left = duration - t
     return 1.0 - 0.5 * peak / ramp * left * left
+
+
+def trapezoid_rate(t: float, duration: float, ramp: float | None = None) -> float:
+    """The time derivative of :func:`trapezoid_progress` (1/s)."""
+    if duration <= 0.0 or t <= 0.0 or t >= duration:
+        return 0.0
+    ramp = duration / 4.0 if ramp is None else min(max(ramp, 1e-9), duration / 2.0)
+    peak = 1.0 / (duration - ramp)
+    if t < ramp:
+        return peak / ramp * t
+    if t <= duration - ramp:
+        return peak
+    return peak / ramp * (duration - t)
 
 
 def profile_timing(distance: float, speed: float, accel: float) -> tuple[float, float]:
@@ -155,6 +169,18 @@ class TransitionPlan:
             return self.start + up + s * (self.goal - self.start)
         t -= self.cross_s
         return self.goal + (1.0 - trapezoid_progress(t, self.climb_s, self.climb_ramp_s)) * up
+
+    def rates_at(self, t: float) -> np.ndarray:
+        """(N, 3) the velocity of :meth:`offsets_at` at ``t`` (formation frame, m/s)."""
+        up = np.zeros_like(self.start)
+        up[:, 2] = -self.layer
+        if t < self.climb_s:
+            return trapezoid_rate(t, self.climb_s, self.climb_ramp_s) * up
+        t -= self.climb_s
+        if t < self.cross_s or self.climb_s == 0.0:
+            return trapezoid_rate(t, self.cross_s, self.cross_ramp_s) * (self.goal - self.start)
+        t -= self.cross_s
+        return -trapezoid_rate(t, self.climb_s, self.climb_ramp_s) * up
 
 
 def _colour(n: int, edges: np.ndarray, forced: np.ndarray) -> np.ndarray:

@@ -424,3 +424,21 @@ def test_repulsion_is_scaled_for_px4s_proportional_plateau() -> None:
     extra = np.array([[0.5, -0.5, 0.0]])
     ctl.step(here, here, extra)
     assert_allclose(ctl.added_extra, extra * np.array([(1.8 + 0.91) / 1.8, (1.8 + 0.91) / 1.8, 1.0]))
+
+
+def test_a_planned_reference_is_tracked_without_the_tds_lag() -> None:
+    """Given the plan's rate, ADRC takes the plan as its arranged transition (v1, v2) instead of letting fhan
+    chase it: on a 1 m/s ramp the reference it tracks is the ramp itself, not a lagging copy."""
+    from swarmctl.control.adrc import AdrcController, AdrcParams
+
+    dt, n, ticks = 0.05, 1, 40
+    planned, chasing = AdrcController(AdrcParams(), dt, n), AdrcController(AdrcParams(), dt, n)
+    for c in (planned, chasing):
+        c.reset(np.zeros((n, 3)))
+    for k in range(1, ticks + 1):
+        ref = np.array([[k * dt, 0.0, 0.0]])
+        planned.step(ref, ref, reference_rate=np.array([[1.0, 0.0, 0.0]]))
+        chasing.step(ref, ref)
+    assert planned.tracked_reference[0, 0] == pytest.approx(ticks * dt)
+    assert planned.reference_rate[0, 0] == pytest.approx(1.0)
+    assert ticks * dt - chasing.tracked_reference[0, 0] > 0.01  # fhan chasing the same ramp from rest trails it

@@ -157,3 +157,15 @@ def test_bad_input_is_refused() -> None:
 def test_one_vehicle_has_nobody_to_meet() -> None:
     plan = plan_transition(np.zeros((1, 3)), np.array([[3.0, 4.0, 0.0]]), PlannerParams())
     assert math.isinf(plan.closest_m) and plan.layers == 0 and plan.cross_s > 0
+
+
+def test_the_plan_rates_are_the_derivative_of_its_positions() -> None:
+    start = np.array([[0.0, 0.0, 0.0], [0.0, 6.0, 0.0], [10.0, 0.0, 0.0]])
+    goal = np.array([[0.0, 6.0, 0.0], [0.0, 0.0, 0.0], [4.0, 3.0, 0.0]])
+    plan = plan_transition(start, goal, PlannerParams())  # a swap: one layer, so every phase is there
+    assert plan.layers == 1
+    h = 1e-5
+    for t in np.linspace(0.01, plan.duration_s - 0.01, 97):
+        numeric = (plan.offsets_at(t + h) - plan.offsets_at(t - h)) / (2 * h)
+        np.testing.assert_allclose(plan.rates_at(float(t)), numeric, atol=1e-4)
+    assert np.all(plan.rates_at(0.0) == 0.0) and np.all(plan.rates_at(plan.duration_s + 1) == 0.0)
