@@ -688,11 +688,31 @@ def _configs(text: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(chosen))
 
 
+def _load_results(paths: Sequence[str]) -> list[MissionResult]:
+    """Flights saved by ``--json``, one list per file, as :class:`MissionResult`."""
+    out: list[MissionResult] = []
+    for path in paths:
+        try:
+            rows = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"--from {path}: cannot read it ({exc}); allowed: a file written by --json") from None
+        for row in rows:
+            for key in ("vehicles_range", "formations", "settle_s", "spacing_m"):
+                row[key] = tuple(row[key])
+            out.append(MissionResult(**row))
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m swarmctl.random_missions", description=(__doc__ or "").splitlines()[0]
     )
-    parser.add_argument("--count", type=int, default=40, help="missions to fly, indices 0..COUNT-1 (40)")
+    parser.add_argument("--count", type=int, default=40, help="missions to fly, indices FIRST..FIRST+COUNT-1 (40)")
+    parser.add_argument("--first", type=int, default=0, help="index of the first mission (0): runs in chunks")
+    parser.add_argument(
+        "--from", dest="saved", nargs="+", metavar="JSON",
+        help="print the table of flights saved with --json (several chunks together) instead of flying",
+    )
     parser.add_argument(
         "--vehicles", type=_vehicles, default=(2, 50), metavar="LOW..HIGH", help="N per mission (2..50)"
     )
@@ -736,7 +756,7 @@ def _write_missions(args: argparse.Namespace) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    for name in ("count", "worst", "mavsdk"):
+    for name in ("count", "first", "worst", "mavsdk"):
         if getattr(args, name) < 0:
             parser.error(f"--{name} {getattr(args, name)}: allowed: 0 or more")
     if args.jobs < 1:
@@ -751,11 +771,23 @@ def main(argv: list[str] | None = None) -> int:
     def progress(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
+    if args.saved:
+        try:
+            saved = _load_results(args.saved)
+        except ConfigError as exc:
+            print(str(exc), file=sys.stderr)
+            return 2
+        print(f"{len(saved)} saved flights from {len(args.saved)} file(s)\n")
+        print(format_table(saved))
+        if args.worst:
+            print(f"\nthe {args.worst} worst flights\n")
+            print(format_worst(saved, args.worst))
+        return 0
     results: list[MissionResult] = []
     # --only with --mavsdk names a mission of the MAVSDK sample (N 4..10): that one flies on both backends.
     if (args.count or args.only is not None) and not (args.mavsdk and args.only is not None):
         started = time.perf_counter()
-        indices = None if args.only is None else [args.only]
+        indices = list(range(args.first, args.first + args.count)) if args.only is None else [args.only]
         results = run_benchmark(
             args.count, args.vehicles, args.seed, args.configs, args.jobs, indices, progress
         )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import math
 from dataclasses import replace
 
@@ -203,3 +205,18 @@ def test_write_mission_writes_what_the_benchmark_flies(tmp_path, capsys):
         main(["--configs", "planned,nope"])
     with pytest.raises(SystemExit):
         main(["--write-mission", str(target)])  # which mission?
+
+
+def test_a_long_run_goes_in_chunks_and_their_saved_flights_print_one_table(tmp_path, capsys):
+    first, second = tmp_path / "a.json", tmp_path / "b.json"
+    assert main(["--vehicles", "2..3", "--count", "1", "--configs", "planned", "--jobs", "1", "--json", str(first)]) == 0
+    assert main(["--vehicles", "2..3", "--count", "1", "--first", "1", "--configs", "planned", "--jobs", "1",
+                 "--json", str(second)]) == 0
+    indices = [json.loads(p.read_text())[0]["index"] for p in (first, second)]
+    assert indices == [0, 1]
+    capsys.readouterr()
+    assert main(["--from", str(first), str(second)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("2 saved flights from 2 file(s)") and "| missions flown | 2 |" in out
+    assert main(["--from", str(tmp_path / "missing.json")]) == 2
+    assert "--from" in capsys.readouterr().err
