@@ -9,7 +9,8 @@ alone, so any one of them can be flown again without the others (``--only INDEX`
 :func:`swarmctl.mission.parse_mission`, so it passes the same validation as a mission file. A mission draws:
 
 - N vehicles from the range given (the generator allows 2 ... 100);
-- a spawn layout (grid, row or column) with a spacing from just above the collision distance to 5 m;
+- a spawn layout (grid, row or column) with a spacing from 2 m (:data:`SPAWN_FLOOR_M`: the takeoff is PX4's
+  own, before any formation control) to 5 m;
 - 2 to 4 formation steps: any named shape (:data:`swarmctl.control.formation.SHAPES`) or custom slots
   (``slots`` or ``polar``: a jittered grid, no two slots closer than the spacing), a spacing from just above
   the collision distance to 5 m, a heading (a multiple of 45 degrees or any whole degree), and the assignment
@@ -163,6 +164,10 @@ def _extent(offsets: np.ndarray) -> float:
     return float(np.max(np.hypot(offsets[:, 0], offsets[:, 1])))
 
 
+SPAWN_FLOOR_M = 2.0
+"""The closest spawn spacing drawn (metres): the takeoff is flown by PX4 alone, see :func:`generate`."""
+
+
 def generate(seed: int, index: int, vehicles: tuple[int, int] = (2, 50)) -> MissionDraw:
     """Draw mission ``index`` of ``seed`` (from ``default_rng((seed, index))`` alone), N in ``vehicles``."""
     from swarmctl.control.formation import SHAPES, formation_offsets
@@ -175,7 +180,10 @@ def generate(seed: int, index: int, vehicles: tuple[int, int] = (2, 50)) -> Miss
     lowest = SPACING_FLOOR * COLLISION_DISTANCE_M
     n = int(rng.integers(low, high + 1))
     layout = str(rng.choice(SPAWN_LAYOUTS))
-    spawn_spacing = _round(rng.uniform(lowest, MAX_SPACING_M), 2)
+    # The takeoff is PX4's own (AUTO.TAKEOFF, then Hold), before any formation control: vehicles standing just
+    # outside the collision distance can touch in it when gusts push each one its own way (the mock's gusts
+    # are independent per vehicle). Spawn spacing starts at SPAWN_FLOOR_M instead.
+    spawn_spacing = _round(rng.uniform(max(lowest, SPAWN_FLOOR_M), MAX_SPACING_M), 2)
     flight_seed = int(rng.integers(0, 2**32))
     wind_mean: tuple[float, float, float] | None = None
     gust_std = 0.0
