@@ -109,3 +109,22 @@ def test_the_pre_flight_check_passes_the_planned_case_and_refuses_the_paper_one(
     assert main(["validate", str(paper)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"{paper}: step ") and "closer than collision_distance_m" in err[0]
+
+
+def test_a_transition_past_a_lost_vehicle_keeps_clear_of_it(tmp_path: Path) -> None:
+    """uav3's link drops while a column holds; the row for the three left is planned around where uav3 was last
+    seen (the formation is shifted clear of it, a line through it would go over it), and nobody comes near."""
+    text = (
+        "name: lost-in-the-way\nvehicles: 4\nspawn: {layout: column, spacing_m: 3.0}\n"
+        "safety: {on_vehicle_lost: continue}\n"
+        "faults:\n  - {at_s: 12, vehicle: 3, kind: drop_link}\n"
+        "steps:\n  - takeoff\n  - formation: {shape: column}\n  - hold: {duration_s: 10}\n"
+        "  - formation: {shape: row}\n  - hold: {until: settled, timeout_s: 40}\n  - land\n"
+    )
+    code, summary = fly(tmp_path, text)
+    assert summary["collisions"] == 0, summary["collision_events"]
+    assert summary["min_separation_m"] >= 1.5  # the lost vehicle counts, where it is dead-reckoned to be
+    assert any(i["kind"] in ("link_lost", "telemetry_stale") and i["vehicles"] == ["uav3"] for i in summary["incidents"])
+    assert len([e for e in summary["events"] if e["kind"] == "plan"]) == 2
+    row = [s for s in summary["steps"] if s["kind"] == "formation"][1]
+    assert row["t_settled_s"] is not None
