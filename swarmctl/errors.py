@@ -41,7 +41,13 @@ class CommandRefused(BackendError):
 
 
 class CommandTimeout(BackendError):
-    """A vehicle did not answer a command within its timeout."""
+    """A vehicle did not answer a command, or did not do what it acknowledged, within its timeout."""
+
+
+class NoAnswer(CommandTimeout):
+    """A command was never acknowledged (MAVSDK's TIMEOUT, or our own bound on the request): it may not have
+    arrived at all, so asking again is safe. A command acknowledged but not carried out in time (a climb that
+    did not end) is a plain :class:`CommandTimeout`, never retried."""
 
 
 class SafetyAbort(SwarmError):

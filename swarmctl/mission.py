@@ -236,7 +236,8 @@ class LandStep:
 Step = TakeoffStep | FormationStep | HoldStep | MoveStep | AltitudeStep | LandStep
 
 FAULT_KINDS = (
-    "drop_link", "restore_link", "freeze_telemetry", "unfreeze_telemetry", "refuse", "nan_telemetry", "gust", "kill",
+    "drop_link", "restore_link", "freeze_telemetry", "unfreeze_telemetry", "refuse", "no_answer", "nan_telemetry",
+    "gust", "kill",
 )
 """Faults a mission can inject into simulated vehicles (the mock backend), to rehearse a failure."""
 
@@ -252,9 +253,9 @@ class FaultSpec:
     duration_s: float | None = None
     """For drop_link, freeze_telemetry, nan_telemetry and gust: undo it after this long (None: for good)."""
     command: str | None = None
-    """For refuse: arm, takeoff, start_offboard, stop_offboard, hold or land."""
+    """For refuse and no_answer: arm, takeoff, start_offboard, stop_offboard, hold or land."""
     times: int | None = None
-    """For refuse: how many times (None: every time)."""
+    """For refuse and no_answer: how many times (None: every time)."""
     velocity: tuple[float, float, float] | None = None
     """For gust: the drift velocity (north, east, down), m/s."""
 
@@ -1255,16 +1256,17 @@ class _MissionParser:
             kind = r.choice(m["kind"].value, f"{path}.kind", FAULT_KINDS, "a fault")
             duration = r.number(m["duration_s"].value, f"{path}.duration_s", _DURATION) if "duration_s" in m else None
             command = times = velocity = None
-            if kind == "refuse":
+            if kind in ("refuse", "no_answer"):
                 if "command" not in m:
-                    r.fail(item, f"{path}: a refuse fault needs a command", ", ".join(COMMANDS))
+                    r.fail(item, f"{path}: a {kind} fault needs a command", ", ".join(COMMANDS))
                 command = r.choice(m["command"].value, f"{path}.command", COMMANDS, "a command")
                 if "times" in m:
                     times = r.integer(m["times"].value, f"{path}.times", _Range(1, 1000))
             else:
                 for key in ("command", "times"):
                     if key in m:
-                        r.fail(m[key].key_node, f"{path}.{key}: only a refuse fault takes {key}", "kind: refuse")
+                        r.fail(m[key].key_node, f"{path}.{key}: only a refuse or no_answer fault takes {key}",
+                               "kind: refuse or no_answer")
             if kind == "gust":
                 north, east, down = (3.0, 0.0, 0.0) if "velocity" not in m else r.vector(
                     m["velocity"].value, f"{path}.velocity", 3, "north, east, down", _Range(-30.0, 30.0)

@@ -201,7 +201,7 @@ class MissionRun:
         timeline: list[tuple[float, int, str, dict[str, object], str, bool]] = []
         for f in self.mission.faults:
             options: dict[str, object] = {}
-            if f.kind == "refuse":
+            if f.kind in ("refuse", "no_answer"):
                 options = {"command": f.command, **({"times": f.times} if f.times else {})}
             elif f.kind == "gust":
                 options = {"velocity": f.velocity, "duration_s": f.duration_s or 2.0}

@@ -15,7 +15,8 @@ drives PX4 through MAVSDK:
 One physics task steps every vehicle together from one snapshot at ``physics_rate_hz`` (the dynamics are
 vectorised), so the order of vehicles never changes the result. Randomness comes only from ``seed``.
 Fault injection (:meth:`MockVehicle.inject`) covers: ``never_connect``, ``drop_link`` / ``restore_link``,
-``freeze_telemetry`` / ``unfreeze_telemetry``, ``refuse`` (a command name, some times), ``nan_telemetry``,
+``freeze_telemetry`` / ``unfreeze_telemetry``, ``refuse`` (a command name, some times), ``no_answer`` (the same,
+but the command is never acknowledged while the link stays up: a busy autopilot or ground core), ``nan_telemetry``,
 ``gust`` (a drift velocity for a duration) and ``kill``; ``clear`` (``fault=``) ends any of them.
 """
 
@@ -31,13 +32,13 @@ import numpy as np
 
 from swarmctl.clock import now
 from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindParams
-from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
+from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError, NoAnswer
 from swarmctl.vehicles.base import EMPTY_TELEMETRY, FlightMode, LandedState, Telemetry
 
 __all__ = ["COMMANDS", "MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
 
 COMMANDS = ("arm", "takeoff", "start_offboard", "stop_offboard", "hold", "land")
-"""Commands a ``refuse`` fault can name."""
+"""Commands a ``refuse`` or ``no_answer`` fault can name."""
 
 _HOLD_GAIN = 1.0  # 1/s: PX4-like position hold, a gentle P loop on position
 _TAKEOFF_SPEED = 1.5  # MPC_TKO_SPEED
@@ -115,6 +116,8 @@ class MockVehicle:
         self._pending: collections.deque[tuple[float, Telemetry]] = collections.deque()
         self.faults: dict[str, object] = {}
         self.refusals: dict[str, int] = {}
+        self.silences: dict[str, int] = {}
+        """Commands (``no_answer`` faults) left unanswered, how many more times."""
         self.nonfinite_setpoints = 0
 
     # -- the Vehicle interface -------------------------------------------------------------------------
@@ -220,13 +223,15 @@ class MockVehicle:
     # -- fault injection -------------------------------------------------------------------------------
 
     def inject(self, kind: str, **options: object) -> None:
-        """Inject a fault now. ``refuse`` takes ``command=`` (one of COMMANDS) and ``times=`` (default forever)."""
-        if kind == "refuse":
+        """Inject a fault now. ``refuse`` and ``no_answer`` take ``command=`` (one of COMMANDS) and ``times=``
+        (default forever)."""
+        if kind in ("refuse", "no_answer"):
             command = str(options.get("command"))
             if command not in COMMANDS:
-                raise ConfigError(f"refuse: command {command!r} is not one of {', '.join(COMMANDS)}")
+                raise ConfigError(f"{kind}: command {command!r} is not one of {', '.join(COMMANDS)}")
             times = options.get("times", 1_000_000)
-            self.refusals[command] = int(times) if isinstance(times, (int, float, str)) else 1_000_000
+            table = self.refusals if kind == "refuse" else self.silences
+            table[command] = int(times) if isinstance(times, (int, float, str)) else 1_000_000
         elif kind == "gust":
             velocity = np.asarray(options.get("velocity", (3.0, 0.0, 0.0)), dtype=float)
             duration = float(options.get("duration_s", 2.0))  # type: ignore[arg-type]
@@ -247,9 +252,11 @@ class MockVehicle:
 
     async def _command(self, command: str) -> None:
         settings = self._swarm.settings
-        if not self._link_up():
+        if not self._link_up() or self.silences.get(command, 0) > 0:
+            if self._link_up():
+                self.silences[command] -= 1
             await asyncio.sleep(settings.command_timeout_s)
-            raise CommandTimeout(f"{command}: no answer within {settings.command_timeout_s:g} s", self.name)
+            raise NoAnswer(f"{command}: no answer within {settings.command_timeout_s:g} s", self.name)
         await asyncio.sleep(settings.command_delay_s)
         if self.refusals.get(command, 0) > 0:
             self.refusals[command] -= 1
