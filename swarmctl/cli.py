@@ -530,7 +530,7 @@ async def _fly_backend(
 
     async with open_backend(backend, urls, mission) as swarm:
         log = FlightLog(args.log, [v.name for v in swarm.vehicles])
-        log.listener = console_listener(progress.event)
+        log.listener = console_listener(progress.event, log.names)
         try:
             fleet = build_fleet(mission, swarm.vehicles, log)
             fleet.on_tick = progress.tick
@@ -542,6 +542,13 @@ async def _fly_backend(
         finally:
             log.close()
     return code
+
+
+def _natural(name: str) -> tuple[str, int]:
+    """``uav2`` before ``uav10``: the order of the fleet's default names."""
+    stem = name.rstrip("0123456789")
+    digits = name[len(stem):]
+    return stem, int(digits) if digits else -1
 
 
 def connect_reporter(
@@ -560,8 +567,14 @@ def connect_reporter(
         return f"{name} on {kind} {endpoint.port}" if endpoint.port else f"{name} on {endpoint}"
 
     def report(connected: list[str], waiting: list[str]) -> None:
+        from swarmctl.plural import names_text
+
         total = len(connected) + len(waiting)
-        write(f"{len(connected)}/{total} connected; waiting for {', '.join(where(n) for n in waiting)}")
+        if len(waiting) > 3:  # short at any N: the names only (the ports follow from them)
+            awaited = names_text(waiting, sorted([*connected, *waiting], key=_natural))
+        else:
+            awaited = ", ".join(where(n) for n in waiting)
+        write(f"{len(connected)}/{total} connected; waiting for {awaited}")
 
     return report
 

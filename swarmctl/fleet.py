@@ -44,6 +44,16 @@ from swarmctl.errors import (
     describe_error,
 )
 from swarmctl.log import FlightLog
+from swarmctl.plural import (
+    DEFAULT_COMMAND_CONCURRENCY,
+    VehicleResult,
+    failure_text,
+    names_text,
+    reasons_text,
+    retryable,
+    run_each,
+    secure_text,
+)
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.tasks import cancel_and_wait
@@ -148,8 +158,13 @@ class FleetSettings:
     retry_backoff_s: float = 0.5
     offboard_confirm_s: float = 3.0
     send_timeout_s: float = 0.5
+    command_concurrency: int | None = None
+    """Commands (arm, land, hold, offboard start ...) in flight at once; None: as the backend says, see
+    :meth:`Fleet._command_limit`. The others wait their turn, and their own timeout starts when they are sent."""
 
     def __post_init__(self) -> None:
+        if self.command_concurrency is not None and self.command_concurrency < 1:
+            raise ConfigError(f"command_concurrency must be >= 1, got {self.command_concurrency!r}")
         if not 1.0 <= self.rate_hz <= 50.0:
             raise ConfigError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
         if self.near_miss_m is not None and not self.near_miss_m > self.collision_distance_m:
@@ -157,18 +172,6 @@ class FleetSettings:
                 f"near_miss_m must be above the collision distance ({self.collision_distance_m:g} m), "
                 f"got {self.near_miss_m!r}"
             )
-
-
-@dataclass(frozen=True)
-class VehicleResult:
-    """The outcome of a plural operation for one vehicle (None = ok)."""
-
-    name: str
-    error: BaseException | None
-
-    @property
-    def ok(self) -> bool:
-        return self.error is None
 
 
 class Fleet:
@@ -201,6 +204,16 @@ class Fleet:
         self.avoidance = "paper"
         self.set_avoidance(avoidance or ("planned" if planner is not None else "paper"))
         self.settings = settings or FleetSettings()
+        self.command_limit = self._command_limit()
+        declared = [getattr(v, "command_timeout_s", None) for v in self.vehicles]
+        own = max((float(d) for d in declared if isinstance(d, (int, float)) and math.isfinite(d)), default=0.0)
+        self._one_command_s = max(5.0, own + 4.0)
+        """The fleet's own bound on one vehicle's command outside a plural operation (a release, a re-admission,
+        a geofence landing): above the backend's bound for a busy swarm, plus a mode confirmation."""
+        """Commands in flight at once in a plural operation (see :meth:`each`)."""
+        self.command_records: list[dict[str, object]] = []
+        """Per vehicle, every plural command that failed or needed more than one attempt (the summary's
+        ``commands``): ``{t_s, command, vehicle, ok, attempts, error}``."""
         self.log = log or FlightLog(None, self.names)
         self.on_tick = on_tick
         n = len(self.vehicles)
@@ -247,51 +260,87 @@ class Fleet:
 
     # -- plural operations ----------------------------------------------------------------------------
 
+    def _command_limit(self) -> int:
+        """How many commands may be in flight at once: the settings', else the backend's (the smallest its
+        vehicles declare as ``command_concurrency``), else DEFAULT_COMMAND_CONCURRENCY."""
+        if self.settings.command_concurrency is not None:
+            return self.settings.command_concurrency
+        declared = [getattr(v, "command_concurrency", None) for v in self.vehicles]
+        sizes = [int(d) for d in declared if isinstance(d, int) and d >= 1]
+        return min(sizes) if sizes else DEFAULT_COMMAND_CONCURRENCY
+
     async def each(
-        self, operation: Callable[[Vehicle], Awaitable[object]], vehicles: Sequence[Vehicle] | None = None
+        self,
+        operation: Callable[[Vehicle], Awaitable[object]],
+        vehicles: Sequence[Vehicle] | None = None,
+        *,
+        what: str = "",
+        bounded: bool = True,
     ) -> list[VehicleResult]:
-        """Run ``operation`` on every vehicle concurrently; one result per vehicle, never raising."""
+        """Run ``operation`` on every vehicle (at most :attr:`command_limit` at once unless not ``bounded``: a
+        wait such as a climb must not hold a slot); one result per vehicle, never raising."""
         chosen = list(vehicles) if vehicles is not None else self.vehicles
-        outcomes = await asyncio.gather(*(operation(v) for v in chosen), return_exceptions=True)
-        results = []
-        for v, out in zip(chosen, outcomes):
-            if isinstance(out, BaseException) and not isinstance(out, Exception):
-                raise out  # CancelledError, KeyboardInterrupt: not a vehicle's failure
-            results.append(VehicleResult(v.name, out if isinstance(out, BaseException) else None))
-        return results
+        return await run_each(operation, chosen, self.command_limit if bounded else None, what)
 
     async def each_or_raise(
-        self, what: str, operation: Callable[[Vehicle], Awaitable[object]], retries: int = 0
-    ) -> None:
-        """Run on every vehicle, retrying refusals with backoff; raise naming every vehicle that still failed."""
+        self,
+        what: str,
+        operation: Callable[[Vehicle], Awaitable[object]],
+        retries: int = 0,
+        *,
+        bounded: bool = True,
+    ) -> list[VehicleResult]:
+        """Run on every vehicle, asking again (with backoff) only the ones that failed, while every failure may be
+        asked again (:func:`~swarmctl.plural.retryable`); raise one short line if some still failed.
+
+        Every vehicle that needed more than one attempt or failed is in :attr:`command_records` (the summary's
+        ``commands``) and in the log as a ``command`` event; the console sees one line per retry round."""
+        final: dict[str, VehicleResult] = {}
         pending = list(self.vehicles)
-        attempts = 0
+        by_name = {v.name: v for v in self.vehicles}
         for attempt in range(retries + 1):
-            attempts += 1
-            results = await self.each(operation, pending)
+            results = await self.each(operation, pending, what=what, bounded=bounded)
+            for r in results:
+                final[r.name] = dataclasses.replace(r, attempts=attempt + 1)
             failed = [r for r in results if not r.ok]
-            if not failed:
-                return
-            by_name = {v.name: v for v in pending}
-            retryable = [r for r in failed if isinstance(r.error, CommandRefused)]
-            if attempt == retries or len(retryable) < len(failed):
+            if not failed or attempt == retries or not all(retryable(r, by_name[r.name]) for r in failed):
                 break
-            for r in failed:
-                self.log.event(now(), "retry", f"{what}: {_reason(r)}; retrying", [r.name])
+            delay = self.settings.retry_backoff_s * (2**attempt)
+            self.log.event(
+                now(), "retry", f"{what}: {reasons_text(failed)}; asking again in {delay:g} s "
+                f"(attempt {attempt + 2} of {retries + 1})", [r.name for r in failed],
+            )
             pending = [by_name[r.name] for r in failed]
-            await asyncio.sleep(self.settings.retry_backoff_s * (2**attempt))
-        detail = "; ".join(_reason(r) for r in failed)
+            await asyncio.sleep(delay)
+        outcome = [final[n] for n in self.names]
+        self._record_commands(outcome)
+        failed = [r for r in outcome if not r.ok]
+        if not failed:
+            return outcome
+        text = failure_text(what, outcome, self.names)
         if what == "connect" and any(isinstance(r.error, ConfigError) for r in failed):
             # Bad input found at connect (a port in use, an origin far from a vehicle): still bad input, exit 2.
-            raise ConfigError(f"connect failed for {', '.join(r.name for r in failed)}: {detail}")
+            raise ConfigError(text)
         if what == "connect":
             error_type: type[BackendError] = ConnectError
         elif all(isinstance(r.error, CommandRefused) for r in failed):
             error_type = CommandRefused
         else:
             error_type = BackendError
-        tries = f" after {attempts} attempts" if attempts > 1 else ""
-        raise error_type(f"{what} failed{tries} for {', '.join(r.name for r in failed)}: {detail}")
+        raise error_type(text)
+
+    def _record_commands(self, results: Sequence[VehicleResult]) -> None:
+        """The per-vehicle detail of a plural command, for every vehicle that failed or needed more than one try:
+        into :attr:`command_records` and the log (``command`` events, not shown on the console)."""
+        t = now()
+        for r in results:
+            if r.ok and r.attempts <= 1:
+                continue
+            self.command_records.append(r.as_record(t - self.t0))
+            text = f"{r.command}: ok after {r.attempts} attempts" if r.ok else f"{r.command} failed: {r.reason()}"
+            if not r.ok and r.attempts > 1:
+                text += f" ({r.attempts} attempts)"
+            self.log.event(t, "command", text, [r.name])
 
     async def connect(self, timeout_s: float) -> None:
         """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies).
@@ -312,7 +361,7 @@ class Fleet:
 
         reporter = asyncio.create_task(report(), name="connect-progress")
         try:
-            await self.each_or_raise("connect", one)
+            await self.each_or_raise("connect", one, bounded=False)  # a wait: it must not hold a command slot
         except SwarmError:
             await self.each(lambda v: v.disconnect())
             raise
@@ -338,7 +387,8 @@ class Fleet:
                     v.name,
                 ) from None
 
-        await self.each_or_raise("takeoff", climb, retries)
+        # The climbs are waits, not commands: all together (a backend bounds its own requests, see each()).
+        await self.each_or_raise("takeoff", climb, retries, bounded=False)
         self.log.event(now(), "takeoff", f"all vehicles holding at {altitude_m:g} m", self.names)
 
     async def start_formation_control(self, target: FormationTarget) -> None:
@@ -384,15 +434,28 @@ class Fleet:
         self._releases.clear()
         self._last_tick_t = None
 
-    async def _confirm_mode(self, mode: FlightMode, timeout_s: float) -> None:
+    async def _confirm_mode(self, mode: FlightMode, timeout_s: float, command: str = "offboard start") -> None:
+        """Wait until telemetry shows every vehicle in ``mode``; else one short line (the modes seen, per vehicle
+        in :attr:`command_records`)."""
         deadline = now() + timeout_s
         while True:
-            wrong = [v.name for v in self.vehicles if v.telemetry.flight_mode is not mode]
+            wrong = [v for v in self.vehicles if v.telemetry.flight_mode is not mode]
             if not wrong:
                 return
             if now() >= deadline:
-                raise BackendError(f"{', '.join(wrong)} not in {mode.value} after {timeout_s:g} s")
+                break
             await asyncio.sleep(0.05)
+        results = [
+            VehicleResult(v.name, BackendError(f"mode {v.telemetry.flight_mode.value}, not {mode.value} after "
+                                               f"{timeout_s:g} s"), 1, command)
+            for v in wrong
+        ]
+        self._record_commands(results)
+        seen = sorted({v.telemetry.flight_mode.value for v in wrong})
+        raise BackendError(
+            f"{names_text([v.name for v in wrong], self.names)} not in {mode.value} after {timeout_s:g} s "
+            f"(seen: {', '.join(seen)})"
+        )
 
     def set_target(self, target: FormationTarget) -> None:
         self.target = target
@@ -447,7 +510,7 @@ class Fleet:
             if not flying:
                 return
             if now() >= deadline:
-                raise BackendError(f"{', '.join(flying)} not landed after {timeout_s:g} s")
+                raise BackendError(f"{names_text(flying, self.names)} not landed after {timeout_s:g} s")
             if check:
                 self.check()
             await asyncio.sleep(0.1)
@@ -471,17 +534,24 @@ class Fleet:
         outcome: dict[str, VehicleResult] = {}
         pending = list(self.vehicles)
         while pending:
-            for r in await self.each(operation, pending):
-                outcome[r.name] = r
+            failed = []
+            for r in await self.each(operation, pending, what=action):
+                tries = outcome[r.name].attempts + 1 if r.name in outcome else 1
+                outcome[r.name] = dataclasses.replace(r, attempts=tries)
                 if not r.ok:
-                    self.log.event(now(), "error", f"{action} failed: {r.error}", [r.name])
-            # A refusing vehicle is asked again (it keeps its setpoint stream meanwhile); an unreachable one
-            # cannot be helped from here, and PX4's own link-loss failsafe applies to it.
+                    failed.append(r)
+            # A refusing (or busy) vehicle is asked again (it keeps its setpoint stream meanwhile); an unreachable
+            # one cannot be helped from here, and PX4's own link-loss failsafe applies to it.
             pending = [v for v in pending if not outcome[v.name].ok and v.telemetry.connected]
-            if not pending or now() >= deadline:
+            again = bool(pending) and now() < deadline
+            if failed:  # one line for the round; the per-vehicle detail is recorded below
+                then = f"; asking {names_text([v.name for v in pending], self.names)} again" if again else ""
+                self.log.event(now(), "error", f"{action} failed: {reasons_text(failed)}{then}", [r.name for r in failed])
+            if not again:
                 break
             await asyncio.sleep(2.0)
         results = [outcome[v.name] for v in self.vehicles]
+        self._record_commands(results)
         self.log.event(now(), "secured", secure_text(action, results, self.names), self.names)
         self.monitoring = True
         if action == "land":
@@ -669,7 +739,7 @@ class Fleet:
             if policy.on_vehicle_lost == "continue" and self.safety.active.any():
                 self.reassign(rebuild=False)
             elif self._abort is None:
-                lost_names = ", ".join(self.names[i] for i in lost)
+                lost_names = names_text([self.names[i] for i in lost], self.names)
                 action = "land" if policy.on_vehicle_lost == "land" else "hold"
                 self._abort = SafetyAbort(f"{lost_names} lost: {action} every vehicle", action)
         rejoin = [i for i in rejoin if not self._grounded[i]]
@@ -705,7 +775,7 @@ class Fleet:
         vehicle = self.vehicles[i]
         while not self.safety.active[i] and self._in_offboard:
             try:
-                async with asyncio.timeout(3.0):
+                async with asyncio.timeout(self._one_command_s):
                     await vehicle.stop_offboard()
                 return
             except (TimeoutError, BackendError) as exc:
@@ -721,7 +791,7 @@ class Fleet:
             # a late stop_offboard from the release would undo this start: let it go first
             await cancel_and_wait([release])
         try:
-            async with asyncio.timeout(5.0):
+            async with asyncio.timeout(self._one_command_s):
                 await vehicle.set_velocity_ned((0.0, 0.0, 0.0), self.setpoint_yaw_deg)
                 await vehicle.start_offboard()
         except (TimeoutError, BackendError) as exc:
@@ -842,7 +912,7 @@ class Fleet:
         slots = desired_positions(target.leader, offsets, target.heading_deg, target.altitude_m)
         gap = clearance(slots, lost)
         text = (f"formation shifted {float(np.linalg.norm(shift)):.1f} m to keep {gap:.1f} m from the last known "
-                f"position of {', '.join(self.names[i] for i in np.nonzero(~self.safety.active)[0])}")
+                f"position of {names_text([self.names[i] for i in np.nonzero(~self.safety.active)[0]], self.names)}")
         self.log.event(now(), "clearance", text if gap >= distance else f"{text} (less than {distance:g} m)")
         return offsets, slots
 
@@ -868,7 +938,7 @@ class Fleet:
 
     async def _land_one(self, i: int) -> None:
         try:
-            async with asyncio.timeout(5.0):
+            async with asyncio.timeout(self._one_command_s):
                 await self.vehicles[i].land()
         except (TimeoutError, BackendError) as exc:
             self.log.event(now(), "error", f"land failed: {describe_error(exc)}", [self.names[i]])
@@ -931,48 +1001,3 @@ class Fleet:
     @property
     def formation_error_m(self) -> float:
         return float(np.nanmax(self.errors)) if np.isfinite(self.errors).any() else math.nan
-
-
-def _reason(result: VehicleResult) -> str:
-    """Why one vehicle failed, never empty, and naming the vehicle once."""
-    assert result.error is not None
-    text = describe_error(result.error)
-    return text if text.startswith(f"{result.name}:") else f"{result.name}: {text}"
-
-
-def _names_text(names: Sequence[str], order: Sequence[str]) -> str:
-    """``uav1-uav4`` for a run of three or more vehicles next to each other in ``order``, else a list."""
-    index = sorted(order.index(n) for n in names)
-    parts: list[str] = []
-    start = 0
-    for k in range(1, len(index) + 1):
-        if k == len(index) or index[k] != index[k - 1] + 1:
-            run = index[start:k]
-            if len(run) >= 3:
-                parts.append(f"{order[run[0]]}-{order[run[-1]]}")
-            else:
-                parts.extend(order[i] for i in run)
-            start = k
-    return ", ".join(parts)
-
-
-def secure_text(action: str, results: Sequence[VehicleResult], order: Sequence[str] | None = None) -> str:
-    """What securing really did, per vehicle: ``hold every vehicle``, or ``hold failed for uav1-uav4: no answer
-    (TIMEOUT)``, or ``land sent to uav1, uav2; land failed for uav3: ...`` (never a claim that did not hold)."""
-    if not results:
-        return "no vehicle was flying"
-    names = list(order) if order is not None else [r.name for r in results]
-    failed = [r for r in results if not r.ok]
-    if not failed:
-        return f"{action} every vehicle"
-    by_reason: dict[str, list[str]] = {}
-    for r in failed:
-        reason = _reason(r).removeprefix(f"{r.name}: ")
-        reason = reason.removeprefix(f"{action}: ")
-        by_reason.setdefault(reason, []).append(r.name)
-    parts = []
-    ok = [r.name for r in results if r.ok]
-    if ok:
-        parts.append(f"{action} sent to {_names_text(ok, names)}")
-    parts += [f"{action} failed for {_names_text(group, names)}: {reason}" for reason, group in by_reason.items()]
-    return "; ".join(parts)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import csv
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
@@ -38,8 +38,12 @@ CONSOLE_EVENT_KINDS = frozenset({
 """Incidents the operator is shown as they happen (the fleet writes them to the log; steps are shown anyway)."""
 
 
-def console_listener(write: Callable[[str], None]) -> Callable[[dict[str, object]], None]:
-    """A :attr:`FlightLog.listener` that writes every incident as one line: ``[t s] vehicles: what: action``."""
+def console_listener(
+    write: Callable[[str], None], order: Sequence[str] | None = None
+) -> Callable[[dict[str, object]], None]:
+    """A :attr:`FlightLog.listener` that writes every incident as one line: ``[t s] vehicles: what: action``,
+    the vehicles short at any N (``uav1-uav100 (100 vehicles)``, runs found in ``order``, the fleet's names)."""
+    from swarmctl.plural import names_text
 
     def listen(record: dict[str, object]) -> None:
         if record["kind"] in CONSOLE_EVENT_KINDS:
@@ -48,7 +52,7 @@ def console_listener(write: Callable[[str], None]) -> Callable[[dict[str, object
             if record["kind"] in ("collision", "near_miss"):
                 text = f"{str(record['kind']).replace('_', ' ')}: {text}"  # the text names the pair
             elif isinstance(vehicles, list) and vehicles:
-                text = f"{' '.join(str(v) for v in vehicles)}: {text}"
+                text = f"{names_text([str(v) for v in vehicles], order)}: {text}"
             write(f"[{float(record['t_s']):7.2f} s] {text}")  # type: ignore[arg-type]
 
     return listen

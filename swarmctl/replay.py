@@ -363,6 +363,7 @@ class MissionRun:
             "geofence_clamps": fleet.geofence_clamps,
             "incidents": [i.as_dict() for i in fleet.safety.incidents],
             "faults_injected": self.faults_injected,
+            "commands": fleet.command_records,
             "steps": [m.as_dict() for m in self.steps],
             "all_landed": all(t.landed and not t.armed for t in tel),
             "final": {
@@ -370,7 +371,8 @@ class MissionRun:
                 for v, t in zip(fleet.vehicles, tel)
             },
             "log_error": fleet.log.error,
-            "events": fleet.log.events[-200:],
+            # the per-vehicle command records are under "commands": at N = 100 they would push everything else out
+            "events": [e for e in fleet.log.events if e["kind"] != "command"][-200:],
         }
 
 

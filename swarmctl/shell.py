@@ -1499,7 +1499,7 @@ def shell_main(
             try:
                 fleet = build_fleet(base, swarm.vehicles, log)
                 write = _printer()
-                log.listener = console_listener(write)
+                log.listener = console_listener(write, log.names)
                 fleet.on_connect_progress = connect_reporter(write, backend, urls)
                 run = MissionRun(base, fleet, backend, on_event=write)
                 view = await start_view(args, run, write)  # None without --view

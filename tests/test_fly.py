@@ -204,7 +204,7 @@ def test_bad_input_found_at_connect_stays_bad_input_exit_2(tmp_path, monkeypatch
     monkeypatch.setattr(mock, "mock_swarm_for", busy)
     code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", NO_PREFLIGHT)
     assert code == 2
-    assert summary["error"].startswith("connect failed for uav3: uav3: cannot listen on")
+    assert summary["error"].startswith("connect failed for uav3: cannot listen on")  # the name once
     assert summary["loop"]["ticks"] == 0
 
 

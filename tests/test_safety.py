@@ -516,10 +516,15 @@ def test_a_takeoff_that_times_out_says_why_for_each_vehicle(tmp_path, monkeypatc
         """)
     assert code == 1
     error = summary["error"]
-    assert "takeoff failed" in error
-    for name in ("uav1", "uav2", "uav3"):
-        assert f"{name}: takeoff to 10 m not done within 20 s" in error, error
+    # One reason for all three (the same climb, the same height): said once, for the run of vehicles.
+    assert error.startswith("takeoff failed for uav1-uav3: takeoff to 10 m not done within 20 s (height "), error
     assert "; ;" not in error and not error.endswith(": ")
+    # Each vehicle's own detail is in the summary.
+    records = [r for r in summary["commands"] if r["command"] == "takeoff"]
+    assert [r["vehicle"] for r in records] == ["uav1", "uav2", "uav3"]
+    for r in records:
+        assert not r["ok"] and r["attempts"] == 1  # a climb that did not end is never asked again
+        assert r["error"].startswith(f"{r['vehicle']}: takeoff to 10 m not done within 20 s"), r
     aborted = [e["text"] for e in summary["events"] if e["kind"] == "abort"]
     assert aborted and "aborted: ;" not in aborted[0] and "takeoff to 10 m" in aborted[0]
     assert summary["all_landed"]

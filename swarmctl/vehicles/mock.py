@@ -130,6 +130,11 @@ class MockVehicle:
     def telemetry(self) -> Telemetry:
         return self._telemetry
 
+    @property
+    def command_concurrency(self) -> int:
+        """Every vehicle answers on its own (no shared core): a plural command goes to all at once."""
+        return len(self._swarm.vehicles)
+
     async def connect(self, timeout_s: float) -> None:
         self._swarm._ensure_running()
         st = self.state
