@@ -13,6 +13,20 @@ Shape (the facts behind it are measured on real PX4 SITL, see the project's PX4 
 - :class:`MavsdkVehicle` implements :class:`~swarmctl.vehicles.base.Vehicle`: one pump task per telemetry stream
   keeping the latest value; :attr:`MavsdkVehicle.telemetry` assembles a snapshot without awaiting.
 
+How one core queues commands (MAVSDK 4.x, read in its C++ core and measured on ``swarmctl sim``): a command
+(arm, land, hold, offboard start ...) is a blocking C call on one of our executor threads; it posts the
+COMMAND_LONG to the core's ONE I/O thread, which also parses every message of every vehicle. Each vehicle has
+its own command queue (one command of a kind at a time per vehicle), and every command waits ``timeout_s`` for
+its COMMAND_ACK (0.5 s by default), is sent again up to 3 times, and then fails as TIMEOUT: 2 s after it went
+out, however busy the core and the autopilots are. Results come back through the core's ONE callback thread,
+shared with every telemetry subscription. So a hundred commands sent at once all start their 2 s together, on a
+core (and a simulator) already busy with a hundred vehicles' streams: at N = 100 every land timed out. The swarm
+therefore (1) lets at most ``command_concurrency`` requests into the core at once (a semaphore; the others wait
+here, where their time does not count against MAVSDK's timeout, and our own bound starts only once a request
+is let in; setpoints never wait behind commands), and (2) sizes every bound for the swarm
+(:meth:`MavsdkTimeouts.for_swarm`): MAVSDK's wait per send (set on the core) and our bound on one request grow
+with the number of vehicles on the core.
+
 Frames: each PX4 instance's local NED origin is its own spawn point and HOME_POSITION moves (reset at arming,
 moved after landing), so positions come only from the GLOBAL position stream, projected into the swarm's common
 NED frame about one origin (:mod:`swarmctl.frames`): the mission origin when given, else the global position of
@@ -40,6 +54,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ctypes
+import dataclasses
 import errno
 import logging
 import math
@@ -65,6 +81,7 @@ from swarmctl.errors import (
     CommandTimeout,
     ConfigError,
     ConnectError,
+    NoAnswer,
     SwarmError,
 )
 from swarmctl.frames import GeoPoint, geodetic_to_ned
@@ -165,6 +182,23 @@ def parse_connection_url(url: str) -> ConnectionEndpoint:
     return ConnectionEndpoint(kind, host, port)
 
 
+PX4_LOCAL_PORT_OFFSET = 40
+"""PX4 SITL instance K (and ``swarmctl sim`` by default) binds its own end of the API link on 14580+K: the API
+port plus 40."""
+
+
+def _local_port_hint(port: int, endpoints: Sequence[ConnectionEndpoint]) -> str:
+    """Why a listen port of ours may be taken: it is the local port of the vehicle that sends to port - 40."""
+    ours = {e.port for e in endpoints if e.kind == "udp-listen"}
+    if port - PX4_LOCAL_PORT_OFFSET not in ours:
+        return ""
+    return (
+        f" (probably as the simulator's or PX4's own local port of the vehicle that sends to "
+        f"{port - PX4_LOCAL_PORT_OFFSET}: they bind API port + {PX4_LOCAL_PORT_OFFSET}, so more than "
+        f"{PX4_LOCAL_PORT_OFFSET} vehicles collide; start `swarmctl sim` with --local-base-port 0)"
+    )
+
+
 def _udp_port_in_use(host: str, port: int) -> bool:
     """True when another socket already holds the UDP port (the bind MAVSDK would do fails)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
@@ -188,7 +222,7 @@ def map_mavsdk_error(exc: BaseException, vehicle: str, what: str) -> SwarmError:
     """Our error for a MAVSDK exception raised while doing ``what`` on ``vehicle``; keeps MAVSDK's result name.
 
     ``ActionError`` / ``OffboardError`` / ``TelemetryError`` (anything with a ``.result`` enum): TIMEOUT ->
-    CommandTimeout, NO_SYSTEM / CONNECTION_ERROR -> BackendError (link), everything else (COMMAND_DENIED, BUSY,
+    NoAnswer (a CommandTimeout: never acknowledged, safe to ask again), NO_SYSTEM / CONNECTION_ERROR -> BackendError (link), everything else (COMMAND_DENIED, BUSY,
     NO_SETPOINT_SET, FAILED, ...) -> CommandRefused. ``MavsdkConnectionError``: BIND_ERROR -> ConfigError (port in
     use), a bad URL -> ConfigError, otherwise ConnectError.
     """
@@ -204,7 +238,7 @@ def map_mavsdk_error(exc: BaseException, vehicle: str, what: str) -> SwarmError:
     if name is None:
         return BackendError(f"{what} failed: {type(exc).__name__}: {exc}", vehicle)
     if name in _TIMEOUT_RESULTS:
-        return CommandTimeout(f"{what}: no answer ({name})", vehicle)
+        return NoAnswer(f"{what}: no answer ({name})", vehicle)
     if name in _LINK_RESULTS:
         return BackendError(f"{what} failed, link down: {name}", vehicle)
     return CommandRefused(f"{what} refused: {name}", vehicle)
@@ -217,11 +251,30 @@ async def mavsdk_errors(vehicle: str, what: str, timeout_s: float) -> AsyncItera
         async with asyncio.timeout(timeout_s):
             yield
     except TimeoutError as exc:
-        raise CommandTimeout(f"{what}: no answer within {timeout_s:g} s", vehicle) from exc
+        raise NoAnswer(f"{what}: no answer within {timeout_s:g} s", vehicle) from exc
     except MavsdkError as exc:
         raise map_mavsdk_error(exc, vehicle, what) from exc
     except (RuntimeError, ValueError) as exc:  # e.g. a plugin used after the core was destroyed
         raise BackendError(f"{what}: {exc}", vehicle) from exc
+
+
+def _set_core_timeout(core: Mavsdk, attempt_s: float) -> None:
+    """Set MAVSDK's wait per command send on the core (``mavsdk_set_timeout_s`` of the C API, which the Python
+    binding does not wrap). The one place that reaches into the binding: without the handle, MAVSDK keeps its
+    0.5 s, said in the log."""
+    if math.isclose(attempt_s, MAVSDK_ATTEMPT_S):
+        return
+    raw = getattr(core, "_mavsdk", None)
+    lib, handle = getattr(raw, "_lib", None), getattr(raw, "_handle", None)
+    setter = getattr(lib, "mavsdk_set_timeout_s", None)
+    if setter is None or not handle:
+        log.warning("cannot set MAVSDK's command timeout to %.2f s (binding changed): it stays %.1f s per send",
+                    attempt_s, MAVSDK_ATTEMPT_S)
+        return
+    setter.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    setter.restype = None
+    setter(handle, float(attempt_s))
+    log.info("MAVSDK's wait per command send: %.2f s (%d sends)", attempt_s, MAVSDK_SENDS)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -255,12 +308,32 @@ def _quiet_mavsdk_log(enable: bool) -> None:
 # Timeouts
 
 
+MAVSDK_SENDS = 4
+"""MAVSDK sends a command this many times (3 retries), waiting ``command_attempt_s`` after each, before TIMEOUT."""
+MAVSDK_ATTEMPT_S = 0.5
+"""MAVSDK's own wait for a COMMAND_ACK per send (its ``DEFAULT_TIMEOUT_S``)."""
+SMALL_SWARM = 10
+"""Up to this many vehicles on one core, MAVSDK's own timing and our 5 s bound hold (measured on PX4 SITL)."""
+ATTEMPT_PER_VEHICLE_S = 0.02
+"""Beyond SMALL_SWARM, each vehicle on the core adds this to the wait per send (its streams share the core's one
+I/O thread and the autopilots' or simulator's CPU with the acknowledgement): 2.3 s per send, 10.2 s per request
+at N = 100. A budget, to be calibrated on a full machine at N = 100."""
+DEFAULT_COMMAND_CONCURRENCY = 16
+"""Requests let into one core at once (see the module's docstring); the rest wait their turn in the swarm."""
+
+
 @dataclass(frozen=True)
 class MavsdkTimeouts:
-    """Bounds of every awaited step. PX4 acknowledges in milliseconds; MAVSDK retries a dead link for ~2 s."""
+    """Bounds of every awaited step. PX4 acknowledges in milliseconds; MAVSDK retries a dead link for ~2 s.
+
+    The defaults are for a small swarm; :class:`MavsdkSwarm` sizes them for its own (:meth:`for_swarm`) unless
+    it is given timeouts."""
 
     command_s: float = 5.0
-    """One MAVSDK request (arm, takeoff, land, hold, mode change, parameter set) until its answer."""
+    """One MAVSDK request (arm, takeoff, land, hold, mode change, parameter set) until its answer, from the
+    moment it is let into the core (not while it waits its turn)."""
+    command_attempt_s: float = MAVSDK_ATTEMPT_S
+    """MAVSDK's wait for an acknowledgement per send, set on the core (it sends MAVSDK_SENDS times)."""
     setpoint_s: float = 1.0
     """One ``set_velocity_ned`` (a send, no answer)."""
     mode_confirm_s: float = 3.0
@@ -280,6 +353,7 @@ class MavsdkTimeouts:
     def __post_init__(self) -> None:
         for name in (
             "command_s",
+            "command_attempt_s",
             "setpoint_s",
             "mode_confirm_s",
             "takeoff_margin_s",
@@ -293,6 +367,15 @@ class MavsdkTimeouts:
                 raise ConfigError(f"MavsdkTimeouts.{name} must be a finite number > 0, got {value!r}")
         if self.offboard_attempts < 1:
             raise ConfigError(f"MavsdkTimeouts.offboard_attempts must be >= 1, got {self.offboard_attempts}")
+
+    def for_swarm(self, vehicles: int) -> MavsdkTimeouts:
+        """These bounds for ``vehicles`` on one core: beyond SMALL_SWARM, MAVSDK's wait per send grows by
+        ATTEMPT_PER_VEHICLE_S a vehicle, and one request may take all of MAVSDK's sends plus a second (so that
+        MAVSDK's own TIMEOUT, with its result name, is what a silent vehicle reports)."""
+        extra = max(0, vehicles - SMALL_SWARM)
+        attempt_s = self.command_attempt_s + ATTEMPT_PER_VEHICLE_S * extra
+        command_s = max(self.command_s, MAVSDK_SENDS * attempt_s + 1.0)
+        return dataclasses.replace(self, command_attempt_s=attempt_s, command_s=command_s)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -359,6 +442,16 @@ class MavsdkVehicle:
 
     def __repr__(self) -> str:
         return f"MavsdkVehicle({self._name!r}, {self._url!r}, sysid={self.sysid})"
+
+    @property
+    def command_concurrency(self) -> int:
+        """Commands the whole swarm lets into its core at once (the fleet sizes its plural operations by it)."""
+        return self._swarm.command_concurrency
+
+    @property
+    def command_timeout_s(self) -> float:
+        """The bound on one request once it is let into the core (sized for the swarm)."""
+        return self._swarm.timeouts.command_s
 
     # -- telemetry ------------------------------------------------------------------------------------------
 
@@ -514,7 +607,10 @@ class MavsdkVehicle:
         offboard = self._offboard
         zero = self._last_setpoint
         try:
-            await self._request("velocity setpoint", lambda: offboard.set_velocity_ned(zero), self._swarm.timeouts.setpoint_s)
+            await self._request(
+                "velocity setpoint", lambda: offboard.set_velocity_ned(zero), self._swarm.timeouts.setpoint_s,
+                queued=False,
+            )
         except BackendError as exc:
             log.debug("%s: zero setpoint not taken: %r", self._name, exc)
 
@@ -542,6 +638,7 @@ class MavsdkVehicle:
                 if endpoint.kind == "udp-listen" and _udp_port_in_use(endpoint.host, endpoint.port):
                     raise ConfigError(
                         f"{self._name}: cannot listen on {self._url}: UDP port {endpoint.port} is already in use"
+                        f"{_local_port_hint(endpoint.port, self._swarm._endpoints)}"
                     )
                 try:
                     self._handle = await core.add_any_connection(self._url)
@@ -638,12 +735,19 @@ class MavsdkVehicle:
         return self._action, self._offboard
 
     async def _request(
-        self, what: str, call: Callable[[], Awaitable[T]], timeout_s: float | None = None
+        self, what: str, call: Callable[[], Awaitable[T]], timeout_s: float | None = None, *, queued: bool = True
     ) -> T:
+        """One request to the core, bounded by ``timeout_s`` (default: the swarm's ``command_s``) from the moment
+        it is let in. ``queued`` (commands): wait for one of the swarm's request slots first; a setpoint (a send
+        without an answer, ``queued=False``) never waits behind commands."""
         timeout = self._swarm.timeouts.command_s if timeout_s is None else timeout_s
-        async with mavsdk_errors(self._name, what, timeout):
+        if not queued:
+            async with mavsdk_errors(self._name, what, timeout):
+                return await call()
+            raise AssertionError("unreachable")  # pragma: no cover  (mypy: the context manager may swallow)
+        async with self._swarm._request_slots, mavsdk_errors(self._name, what, timeout):
             return await call()
-        raise AssertionError("unreachable")  # pragma: no cover  (mypy: the context manager may swallow)
+        raise AssertionError("unreachable")  # pragma: no cover
 
     async def arm(self) -> None:
         action, _ = self._plugins()
@@ -702,7 +806,8 @@ class MavsdkVehicle:
         _, offboard = self._plugins()
         setpoint = VelocityNedYaw(north, east, down, float(yaw_deg))
         await self._request(
-            "velocity setpoint", lambda: offboard.set_velocity_ned(setpoint), self._swarm.timeouts.setpoint_s
+            "velocity setpoint", lambda: offboard.set_velocity_ned(setpoint), self._swarm.timeouts.setpoint_s,
+            queued=False,
         )
         self._last_setpoint = setpoint
         self._setpoint_streamed = True
@@ -721,6 +826,7 @@ class MavsdkVehicle:
                 "velocity setpoint",
                 lambda last=self._last_setpoint: offboard.set_velocity_ned(last),  # type: ignore[misc]
                 timeouts.setpoint_s,
+                queued=False,
             )
             asked_s = loop.time()
             await self._request("offboard start", offboard.start)
@@ -793,6 +899,9 @@ class MavsdkSwarm:
     ``origin``: the swarm's common NED origin (the mission origin); ``None`` takes the global position of the
     first vehicle of the list when it connects (not whichever connects first: the frame must not depend on
     timing).
+
+    ``command_concurrency``: requests let into the core at once (the others wait their turn); ``timeouts``:
+    None sizes them for the number of vehicles (see the module's docstring).
     """
 
     def __init__(
@@ -805,6 +914,7 @@ class MavsdkSwarm:
         sysids: Sequence[int | None] | None = None,
         timeouts: MavsdkTimeouts | None = None,
         quiet_mavsdk: bool = True,
+        command_concurrency: int = DEFAULT_COMMAND_CONCURRENCY,
     ) -> None:
         urls = list(urls)
         if not urls:
@@ -837,11 +947,16 @@ class MavsdkSwarm:
         workers = 4 * len(urls) + 4 if executor_workers is None else executor_workers
         if workers < 1:
             raise ConfigError(f"executor_workers must be >= 1, got {executor_workers}")
+        if not (isinstance(command_concurrency, int) and command_concurrency >= 1):
+            raise ConfigError(f"command_concurrency must be an integer >= 1, got {command_concurrency!r}")
 
         self._urls = urls
         self._origin = origin
         self._workers = workers
-        self.timeouts = timeouts or MavsdkTimeouts()
+        self.timeouts = timeouts or MavsdkTimeouts().for_swarm(len(urls))
+        """Given, or sized for this many vehicles on one core (:meth:`MavsdkTimeouts.for_swarm`)."""
+        self.command_concurrency = command_concurrency
+        self._request_slots = asyncio.Semaphore(command_concurrency)  # made again at open, on the running loop
         self._quiet = quiet_mavsdk
         self._core: Mavsdk | None = None
         self._executor: ThreadPoolExecutor | None = None
@@ -913,9 +1028,11 @@ class MavsdkSwarm:
             if endpoint.kind == "udp-listen" and _udp_port_in_use(endpoint.host, endpoint.port):
                 raise ConfigError(
                     f"cannot listen on {url}: UDP port {endpoint.port} is already in use by another program"
+                    f"{_local_port_hint(endpoint.port, self._endpoints)}"
                 )
         loop = asyncio.get_running_loop()
         self._loop = loop
+        self._request_slots = asyncio.Semaphore(self.command_concurrency)
         self._executor = ThreadPoolExecutor(max_workers=self._workers, thread_name_prefix="swarmctl-mavsdk")
         # mavsdk.asyncio takes no executor: it uses the loop's default one, so ours becomes that for our lifetime.
         self._previous_executor = getattr(loop, "_default_executor", None)
@@ -924,6 +1041,7 @@ class MavsdkSwarm:
             _quiet_mavsdk_log(True)
         try:
             self._core = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+            _set_core_timeout(self._core, self.timeouts.command_attempt_s)
         except BaseException:
             # Nothing of ours may outlive a failed open: the loop's executor, our threads, the log forwarding.
             executor, self._executor = self._executor, None

@@ -12,7 +12,7 @@ from mavsdk.asyncio.plugins.action import ActionError, ActionResult
 from mavsdk.asyncio.plugins.offboard import OffboardError, OffboardResult
 from mavsdk.asyncio.plugins.telemetry import TelemetryError, TelemetryResult
 
-from swarmctl.errors import BackendError, CommandRefused, CommandTimeout, ConfigError, ConnectError
+from swarmctl.errors import BackendError, CommandRefused, ConfigError, ConnectError, NoAnswer
 from swarmctl.frames import GeoPoint
 from swarmctl.vehicles.base import EMPTY_TELEMETRY, Vehicle
 from swarmctl.vehicles.mavsdk import (
@@ -172,7 +172,7 @@ async def test_connect_outside_the_swarm_context_is_refused() -> None:
             CommandRefused,
             "uav3: arm refused: COMMAND_DENIED",
         ),
-        (ActionError(ActionResult.TIMEOUT, "land()"), CommandTimeout, "uav3: arm: no answer (TIMEOUT)"),
+        (ActionError(ActionResult.TIMEOUT, "land()"), NoAnswer, "uav3: arm: no answer (TIMEOUT)"),
         (
             ActionError(ActionResult.NO_SYSTEM, "hold()"),
             BackendError,
@@ -184,7 +184,7 @@ async def test_connect_outside_the_swarm_context_is_refused() -> None:
             "arm refused: NO_SETPOINT_SET",
         ),
         (OffboardError(OffboardResult.BUSY, "start()"), CommandRefused, "arm refused: BUSY"),
-        (TelemetryError(TelemetryResult.TIMEOUT, "x"), CommandTimeout, "no answer (TIMEOUT)"),
+        (TelemetryError(TelemetryResult.TIMEOUT, "x"), NoAnswer, "no answer (TIMEOUT)"),
         (MavsdkConnectionError("Connection failed: BIND_ERROR"), ConfigError, "port already in use"),
         (MavsdkConnectionError("Connection failed: CONNECTION_URL_INVALID"), ConfigError, "rejected"),
     ],
@@ -200,7 +200,7 @@ async def test_mavsdk_errors_context_maps_and_bounds() -> None:
         async with mavsdk_errors("uav1", "offboard start", 1.0):
             raise OffboardError(OffboardResult.NO_SETPOINT_SET, "start()")
     assert isinstance(info.value.__cause__, OffboardError)
-    with pytest.raises(CommandTimeout, match="uav2: land: no answer within 0.05 s"):
+    with pytest.raises(NoAnswer, match="uav2: land: no answer within 0.05 s"):
         async with mavsdk_errors("uav2", "land", 0.05):
             await asyncio.sleep(5)
 
