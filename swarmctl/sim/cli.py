@@ -134,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--local-base-port",
         type=int,
         default=None,
-        help="first local UDP port (default BASE+40 like PX4's 14580+K; 0 = any)",
+        help="first local UDP port (default BASE+40 like PX4's 14580+K up to 40 vehicles, beyond that any free "
+        "port; 0 = any free port)",
     )
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="PX4 parameter")
     parser.add_argument("--fault", action="append", default=[], metavar="AT,SYSID,KIND[,ARG...]")
@@ -188,7 +189,7 @@ async def run(
         last = config.base_port + config.n - 1
         announce(
             f"swarmctl sim: {config.n} vehicles, sysid 1..{config.n} -> udp {config.host}:"
-            f"{config.base_port}..{last} (connect with udpin://0.0.0.0:PORT); Ctrl-C stops"
+            f"{config.base_port}..{last} (connect with udpin://0.0.0.0:PORT; {config.ports_text()}); Ctrl-C stops"
         )
         await stop.wait()
 

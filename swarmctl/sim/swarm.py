@@ -52,8 +52,9 @@ class SimConfig:
     boot_delay_s: float = 1.5
     physics_rate_hz: float = 100.0
     local_base_port: int | None = None
-    """First local UDP port (vehicle K binds local_base_port + K); None = base_port + 40 like PX4 (14580+K);
-    0 = any free port."""
+    """First local UDP port (vehicle K binds local_base_port + K); 0 = any free port (never an API port);
+    None = base_port + 40 like PX4 (14580+K) where that collides with no API port (up to 40 vehicles), else any
+    free port. A given base whose ports overlap the API ports is refused, naming both ranges."""
     host: str = "127.0.0.1"
     position_noise_m: float = 0.0
     velocity_noise_mps: float = 0.0
@@ -85,15 +86,61 @@ class SimConfig:
             raise ConfigError(f"boot_delay_s must be >= 0, got {self.boot_delay_s!r}")
         if self.local_base_port is not None and not 0 <= self.local_base_port <= 65535 - self.n + 1:
             raise ConfigError(
-                f"local_base_port must be 0 or leave room for {self.n} ports, got {self.local_base_port}"
+                f"--local-base-port must be 0 or leave room for {self.n} ports below 65536, got {self.local_base_port}"
             )
+        if self.local_base_port and _overlap(self.local_base_port, self.base_port, self.n):
+            raise ConfigError(self._collision(self.local_base_port))
         object.__setattr__(self, "params", validate_params(self.params))
 
-    def local_port(self, index: int) -> int:
-        if self.local_base_port == 0:
+    def _collision(self, local_base: int) -> str:
+        n, base = self.n, self.base_port
+        first, last = max(local_base, base), min(local_base, base) + n - 1
+        fits = [f"at least {base + n}"] + ([f"at most {base - n}"] if base - n >= 1 else [])
+        return (
+            f"local ports {_span(local_base, n)} would collide with the vehicles' API ports {_span(base, n)} "
+            f"(both use {_span(first, last - first + 1)}); allowed: --local-base-port 0 (any free port) or a base "
+            f"{' or '.join(fits)}"
+        )
+
+    @property
+    def local_base(self) -> int:
+        """The first local port in use: the one given; else PX4's base_port + 40 when those ports collide with
+        no API port and fit below 65536; else 0 (each vehicle binds any free port that is not an API port)."""
+        if self.local_base_port is not None:
+            return self.local_base_port
+        px4 = self.base_port + PX4_LOCAL_PORT_OFFSET
+        if px4 + self.n - 1 > 65535 or _overlap(px4, self.base_port, self.n):
             return 0
-        base = self.base_port + 40 if self.local_base_port is None else self.local_base_port
-        return base + index
+        return px4
+
+    def local_port(self, index: int) -> int:
+        base = self.local_base
+        return 0 if base == 0 else base + index
+
+    def ports_text(self) -> str:
+        """Which local ports the vehicles bind, and why when the PX4 convention could not be kept."""
+        base = self.local_base
+        if base:
+            return f"local ports {_span(base, self.n)}"
+        if self.local_base_port == 0:
+            return "local ports: any free"
+        px4 = self.base_port + PX4_LOCAL_PORT_OFFSET
+        return (
+            f"local ports: any free (PX4's {_span(px4, self.n)} would collide with the API ports "
+            f"above {PX4_LOCAL_PORT_OFFSET} vehicles)"
+        )
+
+
+PX4_LOCAL_PORT_OFFSET = 40
+"""PX4 SITL instance K binds its end of the API link on 14580+K: the API port (14540+K) plus 40."""
+
+
+def _overlap(first_a: int, first_b: int, n: int) -> bool:
+    return first_a < first_b + n and first_b < first_a + n
+
+
+def _span(first: int, n: int) -> str:
+    return str(first) if n == 1 else f"{first}..{first + n - 1}"
 
 
 SPAWN_LAYOUTS = ("grid", "row", "column", "rows")
@@ -264,6 +311,7 @@ class SimSwarm:
             return
         loop = asyncio.get_running_loop()
         cfg = self.config
+        rejected: list[socket.socket] = []
         try:
             for k, vehicle in enumerate(self.vehicles):
                 port = cfg.local_port(k)
@@ -272,7 +320,11 @@ class SimSwarm:
                     return v
 
                 try:
-                    await loop.create_datagram_endpoint(protocol, local_addr=(cfg.host, port))
+                    if port == 0:
+                        sock = self._free_socket(k, rejected)
+                        await loop.create_datagram_endpoint(protocol, sock=sock)
+                    else:
+                        await loop.create_datagram_endpoint(protocol, local_addr=(cfg.host, port))
                 except OSError as exc:
                     if exc.errno == errno.EADDRINUSE:
                         raise ConfigError(
@@ -284,9 +336,29 @@ class SimSwarm:
             for vehicle in self.vehicles:
                 vehicle.close()
             raise
+        finally:
+            for sock in rejected:
+                sock.close()
         self.clock = SimClock(cfg.speed_factor)
         self._started = True
         self._task = asyncio.create_task(self._run(), name="swarmctl-sim")
+
+    def _free_socket(self, index: int, rejected: list[socket.socket]) -> socket.socket:
+        """A UDP socket bound to a free port that is no vehicle's API port (the kernel may offer one: it is held
+        in ``rejected`` until every vehicle is bound, so it is not offered again)."""
+        cfg = self.config
+        for _ in range(64):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.bind((cfg.host, 0))
+            except OSError:
+                sock.close()
+                raise
+            if not cfg.base_port <= sock.getsockname()[1] < cfg.base_port + cfg.n:
+                sock.setblocking(False)
+                return sock
+            rejected.append(sock)
+        raise ConfigError(f"no free UDP port outside the API ports {_span(cfg.base_port, cfg.n)} for sysid {index + 1}")
 
     async def stop(self) -> None:
         if self._task is not None:
