@@ -544,9 +544,14 @@ class Fleet:
             # one cannot be helped from here, and PX4's own link-loss failsafe applies to it.
             pending = [v for v in pending if not outcome[v.name].ok and v.telemetry.connected]
             again = bool(pending) and now() < deadline
-            if failed:  # one line for the round; the per-vehicle detail is recorded below
-                then = f"; asking {names_text([v.name for v in pending], self.names)} again" if again else ""
-                self.log.event(now(), "error", f"{action} failed: {reasons_text(failed)}{then}", [r.name for r in failed])
+            # One line for those asked again, one for those that are not; the per-vehicle detail is recorded below.
+            asked = {v.name for v in pending} if again else set()
+            for group, then in (([r for r in failed if r.name in asked], "; asking again"),
+                                ([r for r in failed if r.name not in asked], "")):
+                if group:
+                    if not then and again:
+                        then = "; link down: not asked again"
+                    self.log.event(now(), "error", f"{action} failed: {reasons_text(group)}{then}", [r.name for r in group])
             if not again:
                 break
             await asyncio.sleep(2.0)

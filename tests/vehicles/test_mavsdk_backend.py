@@ -14,7 +14,7 @@ from contextlib import asynccontextmanager
 import numpy as np
 import pytest
 
-from swarmctl.errors import CommandRefused, ConfigError, ConnectError
+from swarmctl.errors import CommandRefused, ConfigError, ConnectError, NoAnswer
 from swarmctl.frames import GeoPoint, geodetic_to_ned
 from swarmctl.replay import build_fleet
 from swarmctl.shell import shell_mission
@@ -22,7 +22,7 @@ from swarmctl.sim.px4 import MAV
 from swarmctl.sim.swarm import SimSwarm, free_udp_port_block
 from swarmctl.sim.vehicle import SimVehicle
 from swarmctl.vehicles.base import FlightMode, LandedState
-from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkVehicle, px4_sitl_urls
+from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkTimeouts, MavsdkVehicle, px4_sitl_urls
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(90)]
 
@@ -213,6 +213,25 @@ async def test_refused_command_keeps_the_result_name() -> None:
         assert not px4.armed
         await vehicle.arm()  # the refusal was one-off
         await wait_until(lambda: vehicle.telemetry.armed, 3.0, "armed in telemetry")
+
+
+async def test_mavsdk_waits_per_send_as_long_as_the_swarm_says() -> None:
+    # MAVSDK sends a command 4 times, waiting command_attempt_s after each: set on the core through its C API
+    # (the Python binding does not wrap it). At MAVSDK's own 0.5 s an unanswered land fails after 2 s.
+    base = free_udp_port_block(1, host="0.0.0.0")
+    timeouts = MavsdkTimeouts(command_attempt_s=1.0, command_s=8.0)
+    async with (
+        SimSwarm(1, base_port=base, home=HOME) as sim,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN, timeouts=timeouts) as swarm,
+    ):
+        (vehicle,) = swarm.vehicles
+        await vehicle.connect(timeout_s=15.0)
+        sim.vehicles[0].drop_link(30.0)
+        loop = asyncio.get_running_loop()
+        started = loop.time()
+        with pytest.raises(NoAnswer, match=r"uav1: land: no answer \(TIMEOUT\)"):  # MAVSDK's, not our 8 s
+            await vehicle.land()
+        assert loop.time() - started >= 3.5
 
 
 async def test_offboard_lost_at_the_end_of_takeoff_is_confirmed_and_retried(
