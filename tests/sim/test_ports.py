@@ -34,12 +34,12 @@ def test_px4_convention_is_kept_where_it_fits_and_left_beyond_40_vehicles() -> N
 @pytest.mark.parametrize(
     ("n", "local", "expected"),
     [
-        (50, 14560, "local ports 14560..14609 would collide with the vehicles' API ports 14540..14589 "
+        (50, 14560, ("local ports 14560..14609 would collide with the vehicles' API ports 14540..14589 "
                     "(both use 14560..14589); allowed: --local-base-port 0 (any free port) or a base at least "
-                    "14590 or at most 14490"),
-        (2, 14541, "local ports 14541..14542 would collide with the vehicles' API ports 14540..14541 "
+                    "14590 or at most 14490")),
+        (2, 14541, ("local ports 14541..14542 would collide with the vehicles' API ports 14540..14541 "
                    "(both use 14541); allowed: --local-base-port 0 (any free port) or a base at least 14542 or "
-                   "at most 14538"),
+                   "at most 14538")),
     ],
 )
 def test_a_given_local_base_that_collides_names_both_ranges_and_the_fix(n: int, local: int, expected: str) -> None:
