@@ -548,3 +548,10 @@ def test_any_mutation_gives_a_mission_or_one_line_error(data: st.DataObject) -> 
         # Lines as YAML counts them: \r, \x85, \u2028 and \u2029 break lines too.
         lines = len(re.split("\r\n|[\r\n\x85\u2028\u2029]", text))
         assert 1 <= int(found[1]) <= lines + 1
+
+
+def test_a_no_answer_fault_names_its_command_and_how_many_times() -> None:
+    mission = parse_mission(MINIMAL + "faults: [{at_s: 5, vehicle: uav2, kind: no_answer, command: land, times: 3}]\n")
+    (fault,) = mission.faults
+    assert (fault.kind, fault.vehicle, fault.command, fault.times) == ("no_answer", 1, "land", 3)
+    assert fault.describe() == "no_answer land x3 on vehicle 2 at 5 s"
