@@ -363,7 +363,7 @@ class Fleet:
         try:
             await self.each_or_raise("connect", one, bounded=False)  # a wait: it must not hold a command slot
         except SwarmError:
-            await self.each(lambda v: v.disconnect())
+            await self.each(lambda v: v.disconnect(), bounded=False)
             raise
         finally:
             await cancel_and_wait([reporter])

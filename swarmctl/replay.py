@@ -481,6 +481,6 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
         run.t_end = now()
         await run.fleet.stop_loop()
         run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]  # before disconnect forgets it
-        await run.fleet.each(lambda v: v.disconnect())
+        await run.fleet.each(lambda v: v.disconnect(), bounded=False)
         run.fleet.log.flush()
     return exit_code(run, code)

@@ -1440,7 +1440,7 @@ async def run_session(
             run.t_end = now()
             await run.fleet.stop_loop()
             run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]
-            await run.fleet.each(lambda v: v.disconnect())
+            await run.fleet.each(lambda v: v.disconnect(), bounded=False)
             run.fleet.log.flush()
     return exit_code(run, code)
 

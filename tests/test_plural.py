@@ -297,3 +297,32 @@ async def test_mavsdk_requests_wait_their_turn_and_their_bound_starts_when_let_i
     await commands
     assert most == 3
     assert took < 0.1
+
+
+async def test_mavsdk_vehicles_waiting_to_be_discovered_share_one_poll_of_the_core() -> None:
+    # Each of N vehicles polling the core on its own was N x N calls into it every 0.1 s while connecting.
+    class System:
+        def __init__(self, sysid: int) -> None:
+            self.sysid = sysid
+
+        async def has_autopilot(self) -> bool:
+            return True
+
+        async def get_system_id(self) -> int:
+            return self.sysid
+
+    class Core:
+        polls = 0
+
+        async def get_systems(self) -> list[System]:
+            Core.polls += 1
+            await asyncio.sleep(0.01)
+            # the systems appear one poll after another, as heartbeats arrive
+            return [System(k + 1) for k in range(min(50, Core.polls * 10))]
+
+    swarm = MavsdkSwarm(px4_sitl_urls(50), timeouts=MavsdkTimeouts(poll_s=0.05))
+    found = await asyncio.wait_for(
+        asyncio.gather(*(v._discover(Core()) for v in swarm.vehicles)), 10.0  # type: ignore[arg-type]
+    )
+    assert [s.sysid for s in found] == list(range(1, 51))
+    assert Core.polls <= 10, Core.polls  # about five polls for the swarm, not fifty a round

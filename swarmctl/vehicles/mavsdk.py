@@ -674,18 +674,16 @@ class MavsdkVehicle:
 
     async def _discover(self, core: Mavsdk) -> System:
         while True:
-            for system in await core.get_systems():
-                if not await system.has_autopilot():
-                    continue
-                sysid = await system.get_system_id()
-                if self._expected_sysid is not None:
-                    if sysid != self._expected_sysid:
-                        continue
-                elif not self._swarm._may_adopt(sysid):
-                    continue
+            autopilots = await self._swarm._autopilots(core)
+            if self._expected_sysid is not None:
+                candidates = [self._expected_sysid] if self._expected_sysid in autopilots else []
+            else:
+                candidates = [sysid for sysid in autopilots if self._swarm._may_adopt(sysid)]
+            if candidates:
+                sysid = candidates[0]
                 self._swarm._claim(sysid, self)
                 self._sysid = sysid
-                return system
+                return autopilots[sysid]
             await asyncio.sleep(self._swarm.timeouts.poll_s)
 
     def _not_ready(self) -> list[str]:
@@ -963,6 +961,8 @@ class MavsdkSwarm:
         self._previous_executor: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._claimed: dict[int, MavsdkVehicle] = {}
+        self._discovery: asyncio.Future[dict[int, System]] | None = None
+        self._discovered_at = -math.inf
         self._waiting_for_origin: list[MavsdkVehicle] = []
         self._expected = set(given)
         self.vehicles: list[MavsdkVehicle] = [
@@ -984,6 +984,30 @@ class MavsdkSwarm:
         if self._core is None:
             raise BackendError("the MAVSDK swarm is not open (use `async with MavsdkSwarm(...)`)")
         return self._core
+
+    async def _autopilots(self, core: Mavsdk) -> dict[int, System]:
+        """The autopilots the core knows, by sysid, in the order it found them. One poll of the core serves every
+        vehicle still waiting (each polling on its own was N x N calls into the core every poll_s at N = 100);
+        a poll older than ``poll_s``, or one that failed, is made again."""
+        loop = asyncio.get_running_loop()
+        poll = self._discovery
+        stale = poll is None or (
+            poll.done() and (poll.cancelled() or poll.exception() is not None
+                             or loop.time() - self._discovered_at >= self.timeouts.poll_s)
+        )
+        if stale:
+            self._discovered_at = loop.time()
+            poll = self._discovery = asyncio.ensure_future(self._poll_autopilots(core))
+        assert poll is not None
+        return await asyncio.shield(poll)  # a waiter's timeout must not cancel the poll the others share
+
+    @staticmethod
+    async def _poll_autopilots(core: Mavsdk) -> dict[int, System]:
+        found: dict[int, System] = {}
+        for system in await core.get_systems():
+            if await system.has_autopilot():
+                found.setdefault(await system.get_system_id(), system)
+        return found
 
     def _may_adopt(self, sysid: int) -> bool:
         return sysid not in self._claimed and sysid not in self._expected
@@ -1062,6 +1086,8 @@ class MavsdkSwarm:
             return
         try:
             await asyncio.gather(*(vehicle.disconnect() for vehicle in self.vehicles), return_exceptions=True)
+            if self._discovery is not None and not self._discovery.done():
+                self._discovery.cancel()  # nobody waits for it any more (the vehicles' connects have ended)
             # Requests still blocked on a dead link must finish before the core goes away (MAVSDK gives up ~2 s).
             executor = self._executor
             await self._restore_executor()
