@@ -205,12 +205,12 @@ class Fleet:
         self.set_avoidance(avoidance or ("planned" if planner is not None else "paper"))
         self.settings = settings or FleetSettings()
         self.command_limit = self._command_limit()
+        """Commands in flight at once in a plural operation (see :meth:`each`)."""
         declared = [getattr(v, "command_timeout_s", None) for v in self.vehicles]
         own = max((float(d) for d in declared if isinstance(d, (int, float)) and math.isfinite(d)), default=0.0)
         self._one_command_s = max(5.0, own + 4.0)
         """The fleet's own bound on one vehicle's command outside a plural operation (a release, a re-admission,
         a geofence landing): above the backend's bound for a busy swarm, plus a mode confirmation."""
-        """Commands in flight at once in a plural operation (see :meth:`each`)."""
         self.command_records: list[dict[str, object]] = []
         """Per vehicle, every plural command that failed or needed more than one attempt (the summary's
         ``commands``): ``{t_s, command, vehicle, ok, attempts, error}``."""
