@@ -326,3 +326,12 @@ async def test_mavsdk_vehicles_waiting_to_be_discovered_share_one_poll_of_the_co
     )
     assert [s.sysid for s in found] == list(range(1, 51))
     assert Core.polls <= 10, Core.polls  # about five polls for the swarm, not fifty a round
+
+
+def test_connect_progress_stays_one_short_line_at_100_vehicles() -> None:
+    from swarmctl.cli import connect_reporter
+
+    out: list[str] = []
+    connect_reporter(out.append, "mavsdk", px4_sitl_urls(100))(["uav2", "uav1", "uav50"], [
+        n for n in NAMES if n not in ("uav1", "uav2", "uav50")])
+    assert out == ["3/100 connected; waiting for uav3-uav49, uav51-uav100 (97 vehicles)"]
