@@ -42,6 +42,9 @@ COUNT_FROM = 9
 MAX_REASONS = 3
 """Distinct reasons spelled out in one line; the others are counted."""
 MAX_REASON_CHARS = 120
+"""A reason longer than this is cut in a line that gives several; one reason alone may take MAX_ONE_REASON_CHARS
+(a connect error with its fix, say)."""
+MAX_ONE_REASON_CHARS = 400
 
 
 @dataclass(frozen=True)
@@ -80,9 +83,11 @@ def _short_reason(error: BaseException, name: str, command: str) -> str:
     text = text.removeprefix(f"{name}: ")
     if command:
         text = text.removeprefix(f"{command}: ")
-    if len(text) > MAX_REASON_CHARS:
-        text = text[: MAX_REASON_CHARS - 3].rstrip() + "..."
     return text or type(error).__name__
+
+
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 3].rstrip() + "..."
 
 
 async def run_each(
@@ -202,8 +207,8 @@ def reasons_text(results: Sequence[VehicleResult]) -> str:
     """Why these failed, without names: ``no answer (TIMEOUT)``, or ``refused (2); no answer (TIMEOUT) (1)``."""
     groups = _groups(results)
     if len(groups) == 1:
-        return groups[0][0]
-    parts = [f"{reason} ({len(names)})" for reason, names in groups[:MAX_REASONS]]
+        return _clip(groups[0][0], MAX_ONE_REASON_CHARS)
+    parts = [f"{_clip(reason, MAX_REASON_CHARS)} ({len(names)})" for reason, names in groups[:MAX_REASONS]]
     rest = sum(len(names) for _, names in groups[MAX_REASONS:])
     if rest:
         parts.append(f"{rest} more for {len(groups) - MAX_REASONS} other reasons")
@@ -213,9 +218,10 @@ def reasons_text(results: Sequence[VehicleResult]) -> str:
 def _failed_groups_text(results: Sequence[VehicleResult], order: Sequence[str]) -> str:
     """``uav3-uav97 (95 vehicles): no answer (TIMEOUT); uav98: refused``: each failed vehicle once."""
     groups = _groups(results)
+    limit = MAX_ONE_REASON_CHARS if len(groups) == 1 else MAX_REASON_CHARS
     parts = []
     for reason, group in groups[:MAX_REASONS]:
-        parts.append(f"{_everyone(group, order) or names_text(group, order)}: {reason}")
+        parts.append(f"{_everyone(group, order) or names_text(group, order)}: {_clip(reason, limit)}")
     rest = [name for _, group in groups[MAX_REASONS:] for name in group]
     if rest:
         parts.append(f"{names_text(rest, order)}: {len(groups) - MAX_REASONS} other reasons (see the flight log)")

@@ -67,7 +67,9 @@ def test_a_hundred_different_reasons_stay_one_short_line() -> None:
     assert_each_name_at_most_once(text)
     assert "97 other reasons (see the flight log)" in text
     long = [VehicleResult("uav1", BackendError("x" * 5000, "uav1"), 1, "arm")]
-    assert len(failure_text("arm", long, NAMES)) < 200
+    assert len(failure_text("arm", long, NAMES)) < 450  # one reason alone may say more (a fix), but not 5,000
+    two = [*long, VehicleResult("uav2", BackendError("y" * 5000, "uav2"), 1, "arm")]
+    assert len(failure_text("arm", two, NAMES)) < 300
 
 
 # -- fakes ----------------------------------------------------------------------------------------------------
