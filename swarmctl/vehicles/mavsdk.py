@@ -318,7 +318,7 @@ ATTEMPT_PER_VEHICLE_S = 0.02
 """Beyond SMALL_SWARM, each vehicle on the core adds this to the wait per send (its streams share the core's one
 I/O thread and the autopilots' or simulator's CPU with the acknowledgement): 2.3 s per send, 10.2 s per request
 at N = 100. A budget, to be calibrated on a full machine at N = 100."""
-DEFAULT_COMMAND_CONCURRENCY = 16
+MAVSDK_COMMAND_CONCURRENCY = 16
 """Requests let into one core at once (see the module's docstring); the rest wait their turn in the swarm."""
 
 
@@ -912,7 +912,7 @@ class MavsdkSwarm:
         sysids: Sequence[int | None] | None = None,
         timeouts: MavsdkTimeouts | None = None,
         quiet_mavsdk: bool = True,
-        command_concurrency: int = DEFAULT_COMMAND_CONCURRENCY,
+        command_concurrency: int = MAVSDK_COMMAND_CONCURRENCY,
     ) -> None:
         urls = list(urls)
         if not urls:
