@@ -201,7 +201,7 @@ class MissionRun:
         timeline: list[tuple[float, int, str, dict[str, object], str, bool]] = []
         for f in self.mission.faults:
             options: dict[str, object] = {}
-            if f.kind == "refuse":
+            if f.kind in ("refuse", "no_answer"):
                 options = {"command": f.command, **({"times": f.times} if f.times else {})}
             elif f.kind == "gust":
                 options = {"velocity": f.velocity, "duration_s": f.duration_s or 2.0}
@@ -363,6 +363,7 @@ class MissionRun:
             "geofence_clamps": fleet.geofence_clamps,
             "incidents": [i.as_dict() for i in fleet.safety.incidents],
             "faults_injected": self.faults_injected,
+            "commands": fleet.command_records,
             "steps": [m.as_dict() for m in self.steps],
             "all_landed": all(t.landed and not t.armed for t in tel),
             "final": {
@@ -370,7 +371,8 @@ class MissionRun:
                 for v, t in zip(fleet.vehicles, tel)
             },
             "log_error": fleet.log.error,
-            "events": fleet.log.events[-200:],
+            # the per-vehicle command records are under "commands": at N = 100 they would push everything else out
+            "events": [e for e in fleet.log.events if e["kind"] != "command"][-200:],
         }
 
 
@@ -479,6 +481,6 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
         run.t_end = now()
         await run.fleet.stop_loop()
         run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]  # before disconnect forgets it
-        await run.fleet.each(lambda v: v.disconnect())
+        await run.fleet.each(lambda v: v.disconnect(), bounded=False)
         run.fleet.log.flush()
     return exit_code(run, code)

@@ -1440,7 +1440,7 @@ async def run_session(
             run.t_end = now()
             await run.fleet.stop_loop()
             run.final_telemetry = [v.telemetry for v in run.fleet.vehicles]
-            await run.fleet.each(lambda v: v.disconnect())
+            await run.fleet.each(lambda v: v.disconnect(), bounded=False)
             run.fleet.log.flush()
     return exit_code(run, code)
 
@@ -1499,7 +1499,7 @@ def shell_main(
             try:
                 fleet = build_fleet(base, swarm.vehicles, log)
                 write = _printer()
-                log.listener = console_listener(write)
+                log.listener = console_listener(write, log.names)
                 fleet.on_connect_progress = connect_reporter(write, backend, urls)
                 run = MissionRun(base, fleet, backend, on_event=write)
                 view = await start_view(args, run, write)  # None without --view
