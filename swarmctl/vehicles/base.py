@@ -13,15 +13,26 @@ A backend knows nothing of formations. The fleet drives vehicles only through :c
 Every awaited call is bounded by a timeout inside the backend and raises a
 :class:`~swarmctl.errors.BackendError` subclass on failure. Positions and velocities are in the swarm's common
 NED frame (metres, origin = the mission origin), never a vehicle's own local frame.
+
+A backend that reaches many vehicles at once may also offer a :class:`SwarmBatch` (the mock swarm does; MAVSDK,
+one link per vehicle, does not): a vehicle's optional ``batch()`` returns ``(batch, row)``, the batch and this
+vehicle's row in it, or None. :func:`find_batch` finds the one batch that reaches every vehicle of a fleet; the
+fleet then reads telemetry as arrays and sends all setpoints in one call instead of one call per vehicle.
 """
 
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-__all__ = ["FlightMode", "LandedState", "Telemetry", "Vehicle"]
+import numpy as np
+
+__all__ = [
+    "FlightMode", "LandedState", "SwarmBatch", "Telemetry", "TelemetryArrays", "Vehicle", "find_batch",
+    "telemetry_arrays",
+]
 
 
 class FlightMode(enum.Enum):
@@ -115,3 +126,71 @@ class Vehicle(Protocol):
     async def land(self) -> None: ...
 
     async def disconnect(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class TelemetryArrays:
+    """The latest telemetry of many vehicles as arrays, row k for the k-th vehicle asked for (fresh copies)."""
+
+    timestamp_s: np.ndarray
+    """(N,), as :attr:`Telemetry.timestamp_s`."""
+    position_ned: np.ndarray
+    """(N, 3)."""
+    velocity_ned: np.ndarray
+    """(N, 3)."""
+    connected: np.ndarray
+    """(N,) bool."""
+    armed: np.ndarray
+    """(N,) bool."""
+    landed: np.ndarray
+    """(N,) bool, as :attr:`Telemetry.landed`."""
+    flight_mode: np.ndarray
+    """(N,) of :class:`FlightMode` (dtype object)."""
+
+
+def telemetry_arrays(telemetry: Sequence[Telemetry]) -> TelemetryArrays:
+    """The arrays of a list of snapshots (what a backend without a batch gives)."""
+    return TelemetryArrays(
+        timestamp_s=np.array([t.timestamp_s for t in telemetry], dtype=float),
+        position_ned=np.array([t.position_ned for t in telemetry], dtype=float).reshape(-1, 3),
+        velocity_ned=np.array([t.velocity_ned for t in telemetry], dtype=float).reshape(-1, 3),
+        connected=np.array([t.connected for t in telemetry], dtype=bool),
+        armed=np.array([t.armed for t in telemetry], dtype=bool),
+        landed=np.array([t.landed for t in telemetry], dtype=bool),
+        flight_mode=np.array([t.flight_mode for t in telemetry], dtype=object),
+    )
+
+
+@runtime_checkable
+class SwarmBatch(Protocol):
+    """Many vehicles of one backend at once; ``rows`` are the vehicles' rows in it (from their ``batch()``).
+
+    The same behaviour as the per-vehicle calls, without one call (or one task) per vehicle:
+    ``telemetry_arrays(rows)`` is what each vehicle's ``telemetry`` says now, and never blocks;
+    ``set_velocities_ned(rows, velocities_ned, yaw_deg)`` is ``set_velocity_ned`` for each row (a setpoint to a
+    vehicle whose link is down is lost, as there), bounded by a timeout like every awaited call."""
+
+    def telemetry_arrays(self, rows: np.ndarray) -> TelemetryArrays: ...
+
+    async def set_velocities_ned(self, rows: np.ndarray, velocities_ned: np.ndarray, yaw_deg: float) -> None: ...
+
+
+def find_batch(vehicles: Sequence[object]) -> tuple[SwarmBatch, np.ndarray] | None:
+    """The one batch that reaches every vehicle, and each vehicle's row in it; None when some vehicle offers none
+    (no ``batch()``, or it returns None) or they are not all in the same one."""
+    found: SwarmBatch | None = None
+    rows = []
+    for vehicle in vehicles:
+        offer = getattr(vehicle, "batch", None)
+        answer = offer() if callable(offer) else None
+        if answer is None:
+            return None
+        batch, row = answer
+        if found is None:
+            found = batch
+        elif batch is not found:
+            return None
+        rows.append(int(row))
+    if found is None or len(set(rows)) != len(rows):
+        return None
+    return found, np.array(rows, dtype=np.intp)

@@ -12,8 +12,12 @@ drives PX4 through MAVSDK:
 - land descends at MPC_LAND_SPEED and disarms on touchdown;
 - telemetry arrives at ``telemetry_rate_hz`` with ``latency_s`` and measurement noise.
 
-One physics task steps every vehicle together from one snapshot at ``physics_rate_hz`` (the dynamics are
-vectorised), so the order of vehicles never changes the result. Randomness comes only from ``seed``.
+One physics task steps every vehicle together from one snapshot at ``physics_rate_hz``, so the order of vehicles
+never changes the result: the swarm's state is a set of arrays (one row per vehicle: modes, armed, setpoints,
+hold points, fault masks, the telemetry last published) and each step is a few array operations for all of them,
+the dynamics included. A vehicle's :class:`~swarmctl.vehicles.base.Telemetry` object is built only when it is
+read. The swarm also offers the fleet a plural path (:class:`~swarmctl.vehicles.base.SwarmBatch`): telemetry as
+arrays and all setpoints in one call. Randomness comes only from ``seed``.
 Fault injection (:meth:`MockVehicle.inject`) covers: ``never_connect``, ``drop_link`` / ``restore_link``,
 ``freeze_telemetry`` / ``unfreeze_telemetry``, ``refuse`` (a command name, some times), ``nan_telemetry``,
 ``gust`` (a drift velocity for a duration) and ``kill``; ``clear`` (``fault=``) ends any of them.
@@ -22,8 +26,8 @@ Fault injection (:meth:`MockVehicle.inject`) covers: ``never_connect``, ``drop_l
 from __future__ import annotations
 
 import asyncio
-import collections
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, Self
 
@@ -32,7 +36,8 @@ import numpy as np
 from swarmctl.clock import now
 from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindParams
 from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
-from swarmctl.vehicles.base import EMPTY_TELEMETRY, FlightMode, LandedState, Telemetry
+from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry, TelemetryArrays
+from swarmctl.vehicles.mock_link import LANDED_CODE, MODE, MODES, PublishedTelemetry
 
 __all__ = ["COMMANDS", "MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
 
@@ -88,34 +93,59 @@ def spawn_positions(n: int, layout: str = "grid", spacing_m: float = 3.0) -> np.
     return np.column_stack([-grid[:, 0], grid[:, 1], np.zeros(n)])
 
 
-@dataclass
+_OFFBOARD, _TAKEOFF, _LAND, _HOLD = (MODE[m] for m in (FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND,
+                                                       FlightMode.HOLD))
+_TAKING_OFF, _LANDING, _ON_GROUND, _IN_AIR = (
+    LANDED_CODE[s] for s in (LandedState.TAKING_OFF, LandedState.LANDING, LandedState.ON_GROUND, LandedState.IN_AIR)
+)
+_FAULT_KINDS = ("never_connect", "drop_link", "freeze_telemetry", "nan_telemetry", "kill")
+"""The faults that last until undone (a mask over the swarm each); ``refuse`` and ``gust`` are kept apart."""
+
+
+def _field(name: str, read: Callable[[Any], Any], write: Callable[[Any], Any] = lambda value: value) -> Any:
+    """A property for one vehicle's entry of the swarm's array ``name``."""
+
+    def get(self: _VehicleState) -> Any:
+        return read(getattr(self._swarm, name)[self._index])
+
+    def put(self: _VehicleState, value: Any) -> None:
+        getattr(self._swarm, name)[self._index] = write(value)
+
+    return property(get, put)
+
+
 class _VehicleState:
-    mode: FlightMode = FlightMode.UNKNOWN
-    armed: bool = False
-    connected: bool = False
-    ready_at: float = math.inf
-    hold_point: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    takeoff_altitude_m: float = 2.5
-    setpoint: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    last_setpoint_at: float = -math.inf
-    offboard_failsafe: bool = False
-    touchdown_at: float | None = None
-    battery_pct: float = 100.0
+    """One vehicle's row of the swarm's state arrays, read and written by name (``vehicle.state.mode``)."""
+
+    mode = _field("mode", lambda code: MODES[code], lambda mode: MODE[mode])
+    armed = _field("armed", bool)
+    connected = _field("connected", bool)
+    ready_at = _field("ready_at", float)
+    hold_point = _field("hold_point", lambda row: row)
+    takeoff_altitude_m = _field("takeoff_altitude_m", float)
+    setpoint = _field("setpoint", lambda row: row)
+    last_setpoint_at = _field("last_setpoint_at", float)
+    offboard_failsafe = _field("offboard_failsafe", bool)
+    touchdown_at = _field(
+        "touchdown_at", lambda t: None if math.isnan(t) else float(t), lambda t: math.nan if t is None else t
+    )
+    battery_pct = _field("battery_pct", float)
+
+    def __init__(self, swarm: MockSwarm, index: int) -> None:
+        self._swarm = swarm
+        self._index = index
 
 
 class MockVehicle:
-    """One simulated vehicle; state lives here, motion in the swarm's shared dynamics (row ``index``)."""
+    """One simulated vehicle: a row of the swarm's arrays (``index``), which the swarm steps all together."""
 
     def __init__(self, swarm: MockSwarm, index: int, name: str) -> None:
         self._swarm = swarm
         self.index = index
         self._name = name
-        self.state = _VehicleState()
-        self._telemetry = EMPTY_TELEMETRY
-        self._pending: collections.deque[tuple[float, Telemetry]] = collections.deque()
-        self.faults: dict[str, object] = {}
+        self.state = _VehicleState(swarm, index)
+        self._fault_options: dict[str, object] = {}
         self.refusals: dict[str, int] = {}
-        self.nonfinite_setpoints = 0
 
     # -- the Vehicle interface -------------------------------------------------------------------------
 
@@ -125,99 +155,113 @@ class MockVehicle:
 
     @property
     def telemetry(self) -> Telemetry:
-        return self._telemetry
+        return self._swarm.link.telemetry(self.index)
 
     async def connect(self, timeout_s: float) -> None:
-        self._swarm._ensure_running()
-        st = self.state
-        if "never_connect" in self.faults or "kill" in self.faults:
+        swarm, k = self._swarm, self.index
+        swarm._ensure_running()
+        if swarm.faults["never_connect"][k] or swarm.faults["kill"][k]:
             await asyncio.sleep(timeout_s)
             raise ConnectError(f"no heartbeat within {timeout_s:g} s", self.name)
-        st.connected = True
-        st.ready_at = now() + self._swarm.settings.boot_s
-        st.mode = FlightMode.HOLD
+        swarm.connected[k] = True
+        swarm.ready_at[k] = now() + swarm.settings.boot_s
+        swarm.mode[k] = _HOLD
         try:
             async with asyncio.timeout(timeout_s):
-                while now() < st.ready_at or not math.isfinite(self._telemetry.timestamp_s):
+                while now() < swarm.ready_at[k] or not math.isfinite(swarm.link.time[k]):
                     await asyncio.sleep(0.05)
         except TimeoutError:
             raise ConnectError(f"not ready to arm within {timeout_s:g} s", self.name) from None
 
     async def arm(self) -> None:
         await self._command("arm")
-        st = self.state
-        if now() < st.ready_at:
+        swarm, k = self._swarm, self.index
+        if now() < swarm.ready_at[k]:
             raise CommandRefused("arming refused: not ready (position estimate not yet valid)", self.name)
-        if st.armed:
+        if swarm.armed[k]:
             return
-        st.armed = True
-        st.touchdown_at = None
-        st.hold_point = self._swarm.dynamics.position[self.index].copy()
+        swarm.armed[k] = True
+        swarm.touchdown_at[k] = math.nan
+        swarm.hold_point[k] = swarm.dynamics.position[k]
 
     async def takeoff(self, altitude_m: float) -> None:
         await self._command("takeoff")
-        st = self.state
-        if not st.armed:
+        swarm, k = self._swarm, self.index
+        if not swarm.armed[k]:
             raise CommandRefused("takeoff refused: not armed", self.name)
-        st.takeoff_altitude_m = altitude_m
-        ground = self._swarm.dynamics.position[self.index].copy()
-        st.hold_point = np.array([ground[0], ground[1], self._swarm.dynamics.ground_z[self.index] - altitude_m])
-        st.mode = FlightMode.TAKEOFF
-        timeout = self._swarm.settings.command_timeout_s + altitude_m / _TAKEOFF_SPEED * 3 + 10.0
+        swarm.takeoff_altitude_m[k] = altitude_m
+        ground = swarm.dynamics.position[k]
+        swarm.hold_point[k] = (ground[0], ground[1], swarm.dynamics.ground_z[k] - altitude_m)
+        swarm.mode[k] = _TAKEOFF
+        timeout = swarm.settings.command_timeout_s + altitude_m / _TAKEOFF_SPEED * 3 + 10.0
         try:
             async with asyncio.timeout(timeout):
-                while st.mode is FlightMode.TAKEOFF:
+                while swarm.mode[k] == _TAKEOFF:
                     await asyncio.sleep(0.05)
         except TimeoutError:
             raise CommandTimeout(f"takeoff to {altitude_m:g} m did not finish within {timeout:g} s", self.name) from None
-        if st.mode is not FlightMode.HOLD:
-            raise CommandRefused(f"takeoff ended in {st.mode.value}, not HOLD", self.name)
+        if swarm.mode[k] != _HOLD:
+            raise CommandRefused(f"takeoff ended in {MODES[swarm.mode[k]].value}, not HOLD", self.name)
 
     async def start_offboard(self) -> None:
         await self._command("start_offboard")
-        st = self.state
-        if not st.armed:
+        swarm, k = self._swarm, self.index
+        if not swarm.armed[k]:
             raise CommandRefused("offboard refused: not armed", self.name)
-        if now() - st.last_setpoint_at > self._swarm.settings.offboard_stream_window_s:
+        if now() - swarm.last_setpoint_at[k] > swarm.settings.offboard_stream_window_s:
             raise CommandRefused("offboard refused: no setpoint stream", self.name)
-        st.mode = FlightMode.OFFBOARD
-        st.offboard_failsafe = False
+        swarm.mode[k] = _OFFBOARD
+        swarm.offboard_failsafe[k] = False
 
     async def stop_offboard(self) -> None:
         await self._command("stop_offboard")
-        self._enter_hold()
+        self._swarm._enter_hold(self.index)
 
     async def set_velocity_ned(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None:
-        if not self._link_up():
-            return  # like MAVSDK: a setpoint on a dead link is silently lost
-        v = np.asarray(velocity_ned, dtype=float)
-        if not np.all(np.isfinite(v)):
-            self.nonfinite_setpoints += 1
-            return
-        st = self.state
-        st.setpoint = v
-        st.last_setpoint_at = now()
-        if st.offboard_failsafe and st.mode is FlightMode.HOLD:
-            st.mode = FlightMode.OFFBOARD  # PX4 re-enters offboard by itself when setpoints resume
-            st.offboard_failsafe = False
+        self._swarm._set_velocities(np.array([self.index]), np.asarray(velocity_ned, dtype=float).reshape(1, 3))
 
     async def hold(self) -> None:
         await self._command("hold")
-        if self.state.armed:
-            self._enter_hold()
+        if self._swarm.armed[self.index]:
+            self._swarm._enter_hold(self.index)
 
     async def land(self) -> None:
         await self._command("land")
-        st = self.state
-        if st.armed:
-            st.mode = FlightMode.LAND
-            st.offboard_failsafe = False
-            st.hold_point = self._swarm.dynamics.position[self.index].copy()
+        swarm, k = self._swarm, self.index
+        if swarm.armed[k]:
+            swarm.mode[k] = _LAND
+            swarm.offboard_failsafe[k] = False
+            swarm.hold_point[k] = swarm.dynamics.position[k]
 
     async def disconnect(self) -> None:
-        self.state.connected = False
+        self._swarm.connected[self.index] = False
+
+    # -- the plural path -------------------------------------------------------------------------------
+
+    def batch(self) -> tuple[MockSwarm, int] | None:
+        """The swarm and this vehicle's row, for the fleet's plural path (:class:`~swarmctl.vehicles.base.SwarmBatch`).
+
+        None when this vehicle's ``set_velocity_ned`` or ``telemetry`` is not the mock's own (replaced on the
+        class or the instance, as a test does to watch or break it): the fleet then drives it per vehicle, through
+        exactly what was put there."""
+        cls = type(self)
+        if cls.set_velocity_ned is not _OWN_SET_VELOCITY or cls.telemetry is not _OWN_TELEMETRY:
+            return None
+        if "set_velocity_ned" in vars(self):
+            return None
+        return self._swarm, self.index
 
     # -- fault injection -------------------------------------------------------------------------------
+
+    @property
+    def faults(self) -> dict[str, object]:
+        """The lasting faults injected now (kind -> options)."""
+        return dict(self._fault_options)
+
+    @property
+    def nonfinite_setpoints(self) -> int:
+        """Setpoints refused because a number in them was not finite (they never reach the dynamics)."""
+        return int(self._swarm.nonfinite_setpoints[self.index])
 
     def inject(self, kind: str, **options: object) -> None:
         """Inject a fault now. ``refuse`` takes ``command=`` (one of COMMANDS) and ``times=`` (default forever)."""
@@ -232,22 +276,28 @@ class MockVehicle:
             duration = float(options.get("duration_s", 2.0))  # type: ignore[arg-type]
             self._swarm._add_gust(self.index, velocity, duration)
         elif kind in ("restore_link", "unfreeze_telemetry"):
-            self.faults.pop({"restore_link": "drop_link", "unfreeze_telemetry": "freeze_telemetry"}[kind], None)
+            self._set_fault({"restore_link": "drop_link", "unfreeze_telemetry": "freeze_telemetry"}[kind], None)
         elif kind == "clear":
-            self.faults.pop(str(options.get("fault")), None)
-        elif kind in ("never_connect", "drop_link", "freeze_telemetry", "nan_telemetry", "kill"):
-            self.faults[kind] = options
+            fault = str(options.get("fault"))
+            if fault in _FAULT_KINDS:
+                self._set_fault(fault, None)
+        elif kind in _FAULT_KINDS:
+            self._set_fault(kind, options)
         else:
             raise ConfigError(f"unknown fault {kind!r}")
 
-    # -- internals -------------------------------------------------------------------------------------
+    def _set_fault(self, kind: str, options: dict[str, object] | None) -> None:
+        if options is None:
+            self._fault_options.pop(kind, None)
+        else:
+            self._fault_options[kind] = options
+        self._swarm.faults[kind][self.index] = options is not None
 
-    def _link_up(self) -> bool:
-        return self.state.connected and "drop_link" not in self.faults and "kill" not in self.faults
+    # -- internals -------------------------------------------------------------------------------------
 
     async def _command(self, command: str) -> None:
         settings = self._swarm.settings
-        if not self._link_up():
+        if not self._swarm._link_up(self.index):
             await asyncio.sleep(settings.command_timeout_s)
             raise CommandTimeout(f"{command}: no answer within {settings.command_timeout_s:g} s", self.name)
         await asyncio.sleep(settings.command_delay_s)
@@ -255,108 +305,18 @@ class MockVehicle:
             self.refusals[command] -= 1
             raise CommandRefused(f"{command} refused (injected fault)", self.name)
 
-    def _enter_hold(self) -> None:
-        st = self.state
-        st.mode = FlightMode.HOLD
-        st.offboard_failsafe = False
-        st.hold_point = self._stopping_point()
 
-    def _stopping_point(self) -> np.ndarray:
-        """Where the vehicle comes to rest braking at the acceleration limit: PX4 holds there, not where it was
-        when the hold began (it does not fly back)."""
-        dyn = self._swarm.dynamics
-        p, v = dyn.position[self.index], dyn.velocity[self.index]
-        limits = dyn.params
-        stop = p.copy()
-        stop[:2] += v[:2] * np.hypot(v[0], v[1]) / (2.0 * limits.max_accel_xy)
-        stop[2] += v[2] * abs(v[2]) / (2.0 * (limits.max_accel_up if v[2] > 0 else limits.max_accel_down))
-        return stop
-
-    def _velocity_setpoint(self, t: float, position: np.ndarray) -> np.ndarray:
-        """What PX4's controllers would ask of the velocity loop in the current mode."""
-        st = self.state
-        settings = self._swarm.settings
-        if "kill" in self.faults:
-            # a dead autopilot: the airframe comes down (at the descent limit, a kind stand-in for a fall)
-            return np.array([0.0, 0.0, self._swarm.settings.dynamics.max_speed_down])
-        if not st.armed:
-            return np.zeros(3)
-        if st.mode is FlightMode.OFFBOARD:
-            if t - st.last_setpoint_at > settings.offboard_loss_timeout_s:
-                st.offboard_failsafe = True
-                st.hold_point = self._stopping_point()
-                st.mode = settings.offboard_loss_action
-            else:
-                return st.setpoint
-        if st.mode is FlightMode.TAKEOFF:
-            sp = _HOLD_GAIN * (st.hold_point - position)
-            sp[2] = max(-_TAKEOFF_SPEED, min(_TAKEOFF_SPEED, 1.5 * (st.hold_point[2] - position[2])))
-            if abs(st.hold_point[2] - position[2]) < _ALT_REACHED_M:
-                st.mode = FlightMode.HOLD
-            return sp
-        if st.mode is FlightMode.LAND:
-            sp = _HOLD_GAIN * (st.hold_point - position)
-            sp[2] = _LAND_SPEED
-            return sp
-        return _HOLD_GAIN * (st.hold_point - position)
-
-    def _after_physics(self, t: float, on_ground: bool) -> None:
-        st = self.state
-        if "kill" in self.faults and on_ground:
-            st.armed = False
-        if st.armed and st.mode is FlightMode.LAND and on_ground:
-            if st.touchdown_at is None:
-                st.touchdown_at = t
-            elif t - st.touchdown_at >= 0.5:  # the land detector's confirmation, then auto-disarm
-                st.armed = False
-                st.mode = FlightMode.HOLD
-        if st.armed:
-            st.battery_pct = max(0.0, st.battery_pct - self._swarm.settings.battery_drain_pct_per_min / 60.0 / self._swarm.settings.physics_rate_hz)
-
-    def _sample(self, t: float, position: np.ndarray, velocity: np.ndarray, on_ground: bool) -> None:
-        """Take a telemetry sample now; it is published after the link latency."""
-        if not self._link_up() or "freeze_telemetry" in self.faults:
-            self._expire_connection(t)
-            return
-        st = self.state
-        if "nan_telemetry" in self.faults:
-            position = np.full(3, np.nan)
-        if st.mode is FlightMode.TAKEOFF:
-            landed = LandedState.TAKING_OFF
-        elif st.mode is FlightMode.LAND and not on_ground:
-            landed = LandedState.LANDING
-        elif on_ground:
-            landed = LandedState.ON_GROUND
-        else:
-            landed = LandedState.IN_AIR
-        sample = Telemetry(
-            timestamp_s=t,
-            position_ned=(float(position[0]), float(position[1]), float(position[2])),
-            velocity_ned=(float(velocity[0]), float(velocity[1]), float(velocity[2])),
-            armed=st.armed,
-            in_air=not on_ground,
-            landed_state=landed,
-            flight_mode=st.mode,
-            battery_pct=round(st.battery_pct, 1),
-            connected=True,
-        )
-        self._pending.append((t, sample))
-        self._publish(t)
-
-    def _publish(self, t: float) -> None:
-        latency = self._swarm.settings.latency_s
-        while self._pending and self._pending[0][0] <= t - latency + 1e-9:
-            self._telemetry = self._pending.popleft()[1]
-
-    def _expire_connection(self, t: float) -> None:
-        latest = self._telemetry
-        silent = "drop_link" in self.faults or "kill" in self.faults  # frozen telemetry still has heartbeats
-        if silent and latest.connected and t - latest.timestamp_s > self._swarm.settings.heartbeat_timeout_s:
-            self._telemetry = replace(latest, connected=False)
+_OWN_SET_VELOCITY = MockVehicle.set_velocity_ned
+_OWN_TELEMETRY = MockVehicle.telemetry
 
 
 class MockSwarm:
-    """N mock vehicles and the task that steps their physics; use as ``async with MockSwarm(...) as swarm``."""
+    """N mock vehicles and the task that steps them; use as ``async with MockSwarm(...) as swarm``.
+
+    The state of every vehicle lives here as arrays, one row per vehicle (flight mode codes, armed, hold points,
+    setpoints, fault masks; the telemetry last published in :attr:`link`), and each physics step updates all rows
+    at once. :meth:`telemetry_arrays` and :meth:`set_velocities_ned` serve the fleet's plural path
+    (:class:`~swarmctl.vehicles.base.SwarmBatch`)."""
 
     def __init__(
         self,
@@ -377,6 +337,23 @@ class MockSwarm:
         self.dynamics = PointMassDynamics(
             positions, params=self.settings.dynamics, wind=self.settings.wind, rng=rng
         )
+        # What each vehicle's autopilot is doing (row k = vehicle k).
+        self.mode = np.full(n, MODE[FlightMode.UNKNOWN], dtype=np.int8)
+        self.armed = np.zeros(n, dtype=bool)
+        self.connected = np.zeros(n, dtype=bool)
+        self.ready_at = np.full(n, math.inf)
+        self.hold_point = np.zeros((n, 3))
+        self.takeoff_altitude_m = np.full(n, 2.5)
+        self.setpoint = np.zeros((n, 3))
+        self.last_setpoint_at = np.full(n, -math.inf)
+        self.offboard_failsafe = np.zeros(n, dtype=bool)
+        self.touchdown_at = np.full(n, math.nan)
+        """When the land detector first saw it down (NaN: not yet)."""
+        self.battery_pct = np.full(n, 100.0)
+        self.nonfinite_setpoints = np.zeros(n, dtype=np.int64)
+        self.faults = {kind: np.zeros(n, dtype=bool) for kind in _FAULT_KINDS}
+        self.link = PublishedTelemetry(n, self.settings.latency_s, self.settings.heartbeat_timeout_s)
+        """What the ground station sees: the telemetry each vehicle has published."""
         names = names or [f"uav{k + 1}" for k in range(n)]
         self.vehicles = [MockVehicle(self, k, names[k]) for k in range(n)]
         self._gusts: list[tuple[int, np.ndarray, float]] = []
@@ -402,6 +379,113 @@ class MockSwarm:
                 pass
             self._task = None
 
+    # -- the plural path (SwarmBatch) ------------------------------------------------------------------
+
+    def telemetry_arrays(self, rows: np.ndarray) -> TelemetryArrays:
+        """What each row's ``telemetry`` says now, as arrays (copies)."""
+        return self.link.arrays(rows)
+
+    async def set_velocities_ned(self, rows: np.ndarray, velocities_ned: np.ndarray, yaw_deg: float) -> None:
+        """``set_velocity_ned`` for every row at once (in-process: it never waits)."""
+        self._set_velocities(np.asarray(rows, dtype=np.intp), np.asarray(velocities_ned, dtype=float))
+
+    def _set_velocities(self, rows: np.ndarray, velocities: np.ndarray) -> None:
+        up = self._link_up(rows)  # like MAVSDK: a setpoint on a dead link is silently lost
+        finite = np.isfinite(velocities).all(axis=1)
+        refused = rows[up & ~finite]
+        if len(refused):
+            np.add.at(self.nonfinite_setpoints, refused, 1)
+        take = up & finite
+        rows = rows[take]
+        self.setpoint[rows] = velocities[take]
+        self.last_setpoint_at[rows] = now()
+        # PX4 re-enters offboard by itself when setpoints resume after its offboard-loss failsafe.
+        resume = rows[self.offboard_failsafe[rows] & (self.mode[rows] == _HOLD)]
+        self.mode[resume] = _OFFBOARD
+        self.offboard_failsafe[resume] = False
+
+    # -- telemetry -------------------------------------------------------------------------------------
+
+    def _sample(self, t: float, position: np.ndarray, velocity: np.ndarray, on_ground: np.ndarray) -> None:
+        """Every vehicle whose link is up takes a telemetry sample now (published after the link latency); a
+        dropped link or a dead vehicle sends no heartbeat either (frozen telemetry still has heartbeats)."""
+        sampling = self._link_up() & ~self.faults["freeze_telemetry"]
+        if not sampling.all():
+            self.link.expire(t, ~sampling & (self.faults["drop_link"] | self.faults["kill"]))
+        if not sampling.any():
+            return
+        landed = np.select(
+            [self.mode == _TAKEOFF, (self.mode == _LAND) & ~on_ground, on_ground],
+            [_TAKING_OFF, _LANDING, _ON_GROUND],
+            _IN_AIR,
+        ).astype(np.int8)
+        position = np.where(self.faults["nan_telemetry"][:, None], np.nan, position)
+        self.link.take(t, sampling, position, velocity, self.armed, ~on_ground, landed, self.mode, self.battery_pct)
+
+    # -- the autopilots --------------------------------------------------------------------------------
+
+    def _link_up(self, rows: Any = slice(None)) -> Any:
+        return self.connected[rows] & ~self.faults["drop_link"][rows] & ~self.faults["kill"][rows]
+
+    def _enter_hold(self, k: int) -> None:
+        self.mode[k] = _HOLD
+        self.offboard_failsafe[k] = False
+        self.hold_point[k] = self._stopping_points(np.array([k]))[0]
+
+    def _stopping_points(self, rows: np.ndarray) -> np.ndarray:
+        """Where each vehicle comes to rest braking at the acceleration limit: PX4 holds there, not where it was
+        when the hold began (it does not fly back)."""
+        dyn = self.dynamics
+        p, v = dyn.position[rows], dyn.velocity[rows]
+        limits = dyn.params
+        stop = p.copy()
+        stop[:, :2] += v[:, :2] * np.hypot(v[:, 0], v[:, 1])[:, None] / (2.0 * limits.max_accel_xy)
+        brake = np.where(v[:, 2] > 0, limits.max_accel_up, limits.max_accel_down)
+        stop[:, 2] += v[:, 2] * np.abs(v[:, 2]) / (2.0 * brake)
+        return stop
+
+    def _velocity_setpoints(self, t: float, position: np.ndarray) -> np.ndarray:
+        """What PX4's controllers ask of the velocity loop in each vehicle's mode (and the mode changes that
+        decides: offboard loss, takeoff altitude reached)."""
+        settings = self.settings
+        mode = self.mode
+        killed = self.faults["kill"]
+        flying = self.armed & ~killed
+        lost = flying & (mode == _OFFBOARD) & (t - self.last_setpoint_at > settings.offboard_loss_timeout_s)
+        if lost.any():
+            rows = np.nonzero(lost)[0]
+            self.offboard_failsafe[rows] = True
+            self.hold_point[rows] = self._stopping_points(rows)
+            mode[rows] = MODE[settings.offboard_loss_action]
+        offboard = flying & (mode == _OFFBOARD)
+        takeoff = flying & (mode == _TAKEOFF)
+        land = flying & (mode == _LAND)
+        sp = np.zeros_like(position)
+        sp[flying] = _HOLD_GAIN * (self.hold_point[flying] - position[flying])
+        sp[offboard] = self.setpoint[offboard]
+        if takeoff.any():
+            rows = np.nonzero(takeoff)[0]
+            climb = self.hold_point[rows, 2] - position[rows, 2]
+            sp[rows, 2] = np.maximum(-_TAKEOFF_SPEED, np.minimum(_TAKEOFF_SPEED, 1.5 * climb))
+            mode[rows[np.abs(climb) < _ALT_REACHED_M]] = _HOLD
+        sp[land, 2] = _LAND_SPEED
+        # a dead autopilot: the airframe comes down (at the descent limit, a kind stand-in for a fall)
+        sp[killed] = (0.0, 0.0, settings.dynamics.max_speed_down)
+        return sp
+
+    def _after_physics(self, t: float, on_ground: np.ndarray) -> None:
+        self.armed[self.faults["kill"] & on_ground] = False
+        down = self.armed & (self.mode == _LAND) & on_ground
+        if down.any():
+            first = down & np.isnan(self.touchdown_at)
+            confirmed = down & ~first & (t - self.touchdown_at >= 0.5)  # the land detector, then auto-disarm
+            self.touchdown_at[first] = t
+            self.armed[confirmed] = False
+            self.mode[confirmed] = _HOLD
+        drain = self.settings.battery_drain_pct_per_min / 60.0 / self.settings.physics_rate_hz
+        armed = self.armed
+        self.battery_pct[armed] = np.maximum(0.0, self.battery_pct[armed] - drain)
+
     def _add_gust(self, index: int, velocity: np.ndarray, duration_s: float) -> None:
         self._gusts.append((index, velocity, now() + duration_s))
 
@@ -422,7 +506,7 @@ class MockSwarm:
     def _step(self, t: float, dt: float, sample: bool) -> None:
         dyn = self.dynamics
         positions = dyn.position.copy()  # one snapshot for every vehicle's decision
-        setpoints = np.stack([v._velocity_setpoint(t, positions[v.index]) for v in self.vehicles])
+        setpoints = self._velocity_setpoints(t, positions)
         extra = np.zeros_like(dyn.extra_disturbance)
         self._gusts = [g for g in self._gusts if g[2] > t]
         for index, velocity, _ in self._gusts:
@@ -430,15 +514,12 @@ class MockSwarm:
         dyn.extra_disturbance = extra
         dyn.step(setpoints, dt)
         on_ground = dyn.on_ground
-        for v in self.vehicles:
-            v._after_physics(t, bool(on_ground[v.index]))
+        self._after_physics(t, on_ground)
         if sample:
             measured_pos, measured_vel = dyn.measure()
-            for v in self.vehicles:
-                v._sample(t, measured_pos[v.index], measured_vel[v.index], bool(on_ground[v.index]))
-        elif self.settings.latency_s > 0:
-            for v in self.vehicles:
-                v._publish(t)
+            self._sample(t, measured_pos, measured_vel, on_ground)
+        elif self.link.pending:
+            self.link.publish(t, np.ones(len(self.vehicles), dtype=bool))
 
 
 def mock_swarm_for(mission: Any, settings: MockSettings | None = None) -> MockSwarm:
