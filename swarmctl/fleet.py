@@ -12,6 +12,11 @@ snapshot of every vehicle (never awaiting a vehicle), computes desired slot posi
 and hands each command to that vehicle's sender task, so a slow link delays only its own vehicle. A tick that
 starts more than two periods late sends zero velocity instead (MAVSDK would otherwise keep resending a stale
 command), and the stall is counted. A non-finite number never reaches a vehicle.
+
+A backend that reaches all of the fleet's vehicles at once (a :class:`~swarmctl.vehicles.base.SwarmBatch`, found
+once when the fleet is built: the mock swarm has one) is driven through it instead: telemetry is read as arrays
+and one sender task hands every command over in one call per tick, with the same rules (nothing to a vehicle
+released to Hold, nothing non-finite). Backends without one (MAVSDK) keep a sender task per vehicle.
 """
 
 from __future__ import annotations
@@ -47,7 +52,14 @@ from swarmctl.log import FlightLog
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.tasks import cancel_and_wait
-from swarmctl.vehicles.base import FlightMode, Vehicle
+from swarmctl.vehicles.base import (
+    FlightMode,
+    SwarmBatch,
+    TelemetryArrays,
+    Vehicle,
+    find_batch,
+    telemetry_arrays,
+)
 
 __all__ = ["Fleet", "FleetSettings", "FormationTarget", "VehicleResult", "secure_text"]
 
@@ -216,7 +228,9 @@ class Fleet:
         self.t0 = 0.0
         self.observers: list[Callable[[float, np.ndarray, np.ndarray], None]] = []
         self._commands = np.zeros((n, 3))
-        self._command_ready = [asyncio.Event() for _ in range(n)]
+        self._batch: tuple[SwarmBatch, np.ndarray] | None = find_batch(self.vehicles)
+        """The backend's plural path to every vehicle (and their rows in it), or None: one sender per vehicle."""
+        self._command_ready = [asyncio.Event() for _ in range(1 if self._batch is not None else n)]
         self._tasks: list[asyncio.Task[None]] = []
         self._streaming = asyncio.Event()
         self._airborne = False
@@ -238,7 +252,7 @@ class Fleet:
     @property
     def airborne(self) -> bool:
         """Some vehicle may be armed or flying: the fleet owes it a safe end (hold or land)."""
-        return self._airborne or any(v.telemetry.armed for v in self.vehicles)
+        return self._airborne or bool(self._telemetry().armed.any())
 
     def mark_start(self, t0: float) -> None:
         """Times in the log, the events and the collision records are counted from ``t0`` (mission start)."""
@@ -349,9 +363,13 @@ class Fleet:
             self._reset_for_flight()
             self.law.reset(*self._snapshot())
             self._tasks = [asyncio.create_task(self._control_loop(), name="control-loop")]
-            self._tasks += [
-                asyncio.create_task(self._sender(k), name=f"setpoints-{v.name}") for k, v in enumerate(self.vehicles)
-            ]
+            if self._batch is not None:
+                self._tasks.append(asyncio.create_task(self._batch_sender(*self._batch), name="setpoints"))
+            else:
+                self._tasks += [
+                    asyncio.create_task(self._sender(k), name=f"setpoints-{v.name}")
+                    for k, v in enumerate(self.vehicles)
+                ]
             for task in self._tasks:
                 task.add_done_callback(self._loop_task_done)
         # PX4 refuses offboard without a setpoint stream: wait until a few setpoints have gone out (or the loop
@@ -387,7 +405,7 @@ class Fleet:
     async def _confirm_mode(self, mode: FlightMode, timeout_s: float) -> None:
         deadline = now() + timeout_s
         while True:
-            wrong = [v.name for v in self.vehicles if v.telemetry.flight_mode is not mode]
+            wrong = [self.names[i] for i in np.nonzero(self._telemetry().flight_mode != mode)[0]]
             if not wrong:
                 return
             if now() >= deadline:
@@ -441,9 +459,8 @@ class Fleet:
         deadline = now() + timeout_s
         while True:
             # A vehicle whose link is gone cannot be watched (nor landed): its last state stays in the summary.
-            flying = [
-                v.name for v in self.vehicles if v.telemetry.connected and (v.telemetry.armed or not v.telemetry.landed)
-            ]
+            tel = self._telemetry()
+            flying = [self.names[i] for i in np.nonzero(tel.connected & (tel.armed | ~tel.landed))[0]]
             if not flying:
                 return
             if now() >= deadline:
@@ -504,7 +521,7 @@ class Fleet:
         """Stop the loop, the senders and every background task, and wait for each (their owner is here)."""
         if self.monitoring and self._tasks:
             # A link that dropped since the last tick (the wait for touchdown may end on exactly that) is reported.
-            self._watch_links(now(), self._snapshot()[0])
+            self._watch_links(now(), self._telemetry())
         tasks, self._tasks = self._tasks + list(self._background), []
         self._background.clear()
         for exc in await cancel_and_wait(tasks):
@@ -533,11 +550,16 @@ class Fleet:
 
     # -- the loop -------------------------------------------------------------------------------------
 
+    def _telemetry(self) -> TelemetryArrays:
+        """Every vehicle's latest telemetry as arrays (from the backend's batch where it has one)."""
+        if self._batch is not None:
+            batch, rows = self._batch
+            return batch.telemetry_arrays(rows)
+        return telemetry_arrays([v.telemetry for v in self.vehicles])
+
     def _snapshot(self) -> tuple[np.ndarray, np.ndarray]:
-        telemetry = [v.telemetry for v in self.vehicles]
-        positions = np.array([t.position_ned for t in telemetry], dtype=float)
-        velocities = np.array([t.velocity_ned for t in telemetry], dtype=float)
-        return positions, velocities
+        tel = self._telemetry()
+        return tel.position_ned, tel.velocity_ned
 
     async def _control_loop(self) -> None:
         period = 1.0 / self.settings.rate_hz
@@ -572,11 +594,12 @@ class Fleet:
     def _tick(self, t: float, dt: float, stalled: bool) -> None:
         target = self.target
         assert target is not None
-        positions, velocities = self._snapshot()
+        tel = self._telemetry()
+        positions, velocities = tel.position_ned, tel.velocity_ned
         if self.monitoring:
-            self._monitor_tick(t, positions, velocities)
+            self._monitor_tick(t, tel)
             return
-        self._assess_safety(t, positions)
+        self._assess_safety(t, tel)
         target = self.target  # the safety policy may have rebuilt it
         assert target is not None
         # after skipped deadlines the leader still moves at its speed: advance by the time really elapsed
@@ -645,15 +668,11 @@ class Fleet:
         incident = self.safety.record(t - self.t0, kind, [int(i) for i in indices], action)
         self.log.event(t, kind, f"{kind.replace('_', ' ')}: {action}", incident.vehicles)
 
-    def _assess_links(self, t: float, positions: np.ndarray) -> tuple[list[int], list[int], list[tuple[int, str]]]:
-        telemetry = [v.telemetry for v in self.vehicles]
-        timestamps = np.array([tel.timestamp_s for tel in telemetry])
-        connected = np.array([tel.connected for tel in telemetry])
-        velocities = np.array([tel.velocity_ned for tel in telemetry], dtype=float)
-        return self.safety.assess(t, positions, timestamps, connected, velocities)
+    def _assess_links(self, t: float, tel: TelemetryArrays) -> tuple[list[int], list[int], list[tuple[int, str]]]:
+        return self.safety.assess(t, tel.position_ned, tel.timestamp_s, tel.connected, tel.velocity_ned)
 
-    def _assess_safety(self, t: float, positions: np.ndarray) -> None:
-        lost, rejoin, reasons = self._assess_links(t, positions)
+    def _assess_safety(self, t: float, tel: TelemetryArrays) -> None:
+        lost, rejoin, reasons = self._assess_links(t, tel)
         if not reasons and not rejoin:
             return
         policy = self.safety.policy
@@ -873,21 +892,22 @@ class Fleet:
         except (TimeoutError, BackendError) as exc:
             self.log.event(now(), "error", f"land failed: {describe_error(exc)}", [self.names[i]])
 
-    def _watch_links(self, t: float, positions: np.ndarray) -> None:
+    def _watch_links(self, t: float, tel: TelemetryArrays) -> None:
         """While PX4 flies a landing or hold, a vehicle that goes quiet or whose link drops is still reported
         (and dead-reckoned as an obstacle), but nothing is commanded: every vehicle has already left offboard."""
-        _, _, reasons = self._assess_links(t, positions)
+        _, _, reasons = self._assess_links(t, tel)
         for i, reason in reasons:
             self._incident(t, reason, [i], "reported only: every vehicle has left offboard")
 
-    def _monitor_tick(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> None:
+    def _monitor_tick(self, t: float, tel: TelemetryArrays) -> None:
         """Every vehicle has left offboard (landing or holding): keep logging and watching, command nothing."""
+        positions, velocities = tel.position_ned, tel.velocity_ned
         none = np.full_like(positions, np.nan)
         zeros = np.zeros_like(positions)
         self.positions = positions
         self.errors = np.full(len(self.vehicles), np.nan)
-        airborne = np.array([not v.telemetry.landed for v in self.vehicles])
-        self._watch_links(t, positions)
+        airborne = ~tel.landed
+        self._watch_links(t, tel)
         known = self.safety.obstacle_positions(t, positions)  # the same estimates as in formation flight
         seen = np.where(airborne[:, None], known, np.nan)
         for pair in self.separation.update(t - self.t0, seen):
@@ -914,6 +934,23 @@ class Fleet:
                     await vehicle.set_velocity_ned((float(v[0]), float(v[1]), float(v[2])), self.setpoint_yaw_deg)
             except (TimeoutError, BackendError) as exc:
                 logger.debug("%s: setpoint not sent: %r", vehicle.name, exc)
+
+    async def _batch_sender(self, batch: SwarmBatch, rows: np.ndarray) -> None:
+        """Every tick's commands in one call to the backend's batch, with :meth:`_sender`'s rules: nothing to a
+        vehicle released to Hold, nothing non-finite (the tick already made each command finite)."""
+        ready = self._command_ready[0]
+        while True:
+            await ready.wait()
+            ready.clear()
+            commands = self._commands
+            send = self.safety.active & np.all(np.isfinite(commands), axis=1)
+            if not send.any():
+                continue
+            try:
+                async with asyncio.timeout(self.settings.send_timeout_s):
+                    await batch.set_velocities_ned(rows[send], commands[send], self.setpoint_yaw_deg)
+            except (TimeoutError, BackendError) as exc:
+                logger.debug("setpoints not sent: %r", exc)
 
     @property
     def setpoint_yaw_deg(self) -> float:
