@@ -5,18 +5,22 @@
   maximum slot error, and the overshoot (how far any vehicle went past its slot along its approach direction);
 - for the flight: minimum separation while airborne; collisions: each time a pair comes closer than the
   collision distance counts once (until that pair is apart again); near misses: each time a pair comes closer
-  than the near-miss distance without colliding counts once (until it is a little farther apart again);
+  than the near-miss distance without colliding counts once (until it is a little farther apart again). From
+  ``KDTREE_MIN_VEHICLES`` on, the pairs are found with a KD-tree rather than from all N (N - 1) / 2 of them;
 - for the loop: period and compute-time percentiles, ticks and overruns.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 __all__ = [
+    "KDTREE_MIN_VEHICLES",
     "NEAR_MISS_HYSTERESIS_M",
     "NEAR_MISS_MARGIN_M",
     "LoopStats",
@@ -34,13 +38,59 @@ NEAR_MISS_HYSTERESIS_M = 0.1
 is one near miss, not one per tick."""
 
 
+KDTREE_MIN_VEHICLES = 64
+"""From this many vehicles on, pairs are found with a KD-tree instead of from all N (N - 1) / 2 of them."""
+_SLACK = 1e-9
+"""The KD-tree's distances may differ from ``np.linalg.norm``'s in the last bits (see :func:`_measure`)."""
+
+
+@functools.lru_cache(maxsize=8)
+def _all_pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(m, 1)
+
+
+def _measure(points: np.ndarray, tree: cKDTree | None, reach: float) -> tuple[
+    tuple[float, int, int] | None, np.ndarray, np.ndarray, np.ndarray
+]:
+    """The closest pair of finite ``points`` (M, 3), the first in row order among equals, as (distance, i, j)
+    (None with fewer than two), and every pair (i < j, in row order) closer than ``reach`` with its distance.
+
+    ``tree``: a KD-tree of ``points`` (for many points); without one every pair is measured. Either way each
+    distance is ``np.linalg.norm``'s: the tree is asked for a little more than needed, and what it finds is
+    judged by the norm, so both give the same answer."""
+    if len(points) < 2:
+        empty = np.zeros(0, np.intp)
+        return None, empty, empty, np.zeros(0)
+    if tree is None:
+        i, j = _all_pairs(len(points))
+        d = np.linalg.norm(points[i] - points[j], axis=1)
+        k = int(np.argmin(d))
+        keep = d < reach
+        return (float(d[k]), int(i[k]), int(j[k])), i[keep], j[keep], d[keep]
+    nearest, _ = tree.query(points, k=2)
+    shortest = float(np.asarray(nearest)[:, 1].min())
+    i, j = _tree_pairs(tree, max(reach, shortest * (1.0 + 2 * _SLACK) + _SLACK))
+    d = np.linalg.norm(points[i] - points[j], axis=1)
+    k = int(np.argmin(d))
+    keep = d < reach
+    return (float(d[k]), int(i[k]), int(j[k])), i[keep], j[keep], d[keep]
+
+
+def _tree(points: np.ndarray) -> cKDTree:
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)  # built every tick: the quicker build
+
+
+def _tree_pairs(tree: cKDTree, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    pairs = tree.query_pairs(reach * (1.0 + _SLACK) + _SLACK, output_type="ndarray").reshape(-1, 2)
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    return pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
+
+
 def min_separation(positions: np.ndarray) -> float:
     """The smallest distance between two vehicles with finite positions (N, 3); NaN with fewer than two."""
     finite = positions[np.all(np.isfinite(positions), axis=1)]
-    if len(finite) < 2:
-        return math.nan
-    i, j = np.triu_indices(len(finite), 1)
-    return float(np.min(np.linalg.norm(finite[i] - finite[j], axis=1)))
+    closest, *_ = _measure(finite, _tree(finite) if len(finite) >= KDTREE_MIN_VEHICLES else None, 0.0)
+    return math.nan if closest is None else closest[0]
 
 
 def percentile(values: list[float], q: float) -> float | None:
@@ -162,15 +212,20 @@ class SeparationTracker:
     """One per near miss that did not become a collision: when it began, the pair, and the closest distance."""
     new_near_misses: list[tuple[int, int]] = field(default_factory=list)
     """The pairs whose near miss began at the last :meth:`update` (not those that collided at once)."""
-    _pairs: tuple[np.ndarray, np.ndarray] = field(default_factory=lambda: (np.zeros(0, int), np.zeros(0, int)))
-    _close: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-    _near: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-    _closest: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    """Per pair: the closest distance of its current collision or near miss."""
+    kdtree_min_vehicles: int = KDTREE_MIN_VEHICLES
+    """From this many vehicles seen on, close pairs and the closest pair are found with a KD-tree (the same
+    figures and events as from every pair, without measuring all N (N - 1) / 2 of them every tick)."""
+    _n: int = 0
+    _close: set[int] = field(default_factory=set)
+    """The keys (i * N + j, i < j) of the pairs closer than the collision distance at the last update."""
+    _near: set[int] = field(default_factory=set)
+    """... and of the pairs in a near miss (a collision is one too)."""
+    _closest: dict[int, float] = field(default_factory=dict)
+    """Per pair in a near miss: the closest distance of its current collision or near miss."""
     _open: dict[int, dict[str, object]] = field(default_factory=dict)
-    """Pair index -> its collision event, while it lasts."""
+    """Pair key -> its collision event, while it lasts."""
     _open_near: dict[int, dict[str, object] | None] = field(default_factory=dict)
-    """Pair index -> its near-miss event while it lasts (None once it became a collision)."""
+    """Pair key -> its near-miss event while it lasts (None once it became a collision)."""
 
     def __post_init__(self) -> None:
         if self.near_miss_m is None:
@@ -178,24 +233,11 @@ class SeparationTracker:
 
     def restart(self) -> None:
         """A new flight: no pair is close yet."""
-        self._close = np.zeros(0, bool)
-        self._near = np.zeros(0, bool)
-        self._open = {}
-        self._open_near = {}
+        self._n = 0
         self.new_near_misses = []
 
-    def _pair_indices(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        if len(self._pairs[0]) != n * (n - 1) // 2:
-            self._pairs = np.triu_indices(n, 1)
-        if len(self._close) != len(self._pairs[0]):
-            p = len(self._pairs[0])
-            self._close, self._near, self._closest = np.zeros(p, bool), np.zeros(p, bool), np.full(p, np.inf)
-            self._open, self._open_near = {}, {}
-        return self._pairs
-
-    def _event(self, t: float, k: int, distance: float) -> dict[str, object]:
-        a, b = int(self._pairs[0][k]), int(self._pairs[1][k])
-        return {"t_s": round(t, 3), "vehicles": [self.names[a], self.names[b]], "distance_m": round(distance, 3)}
+    def _event(self, t: float, i: int, j: int, distance: float) -> dict[str, object]:
+        return {"t_s": round(t, 3), "vehicles": [self.names[i], self.names[j]], "distance_m": round(distance, 3)}
 
     def update(self, t: float, positions: np.ndarray) -> list[tuple[int, int]]:
         """Record this tick; returns the pairs that just came closer than the collision distance (the pairs whose
@@ -204,44 +246,56 @@ class SeparationTracker:
         n = positions.shape[0]
         if n < 2:
             return []
-        i, j = self._pair_indices(n)
-        d = np.linalg.norm(positions[i] - positions[j], axis=1)
-        ok = np.isfinite(d)
-        if ok.any():
-            k = int(np.argmin(np.where(ok, d, np.inf)))
-            if d[k] < self.min_separation_m:
-                self.min_separation_m = float(d[k])
-                self.min_pair = (int(i[k]), int(j[k]))
+        if n != self._n:  # a new flight, or another swarm: nothing carried over
+            self._n = n
+            self._close, self._near, self._closest, self._open, self._open_near = set(), set(), {}, {}, {}
         assert self.near_miss_m is not None
-        close = d < self.collision_distance_m  # NaN compares False: a pair no longer seen is apart
-        near = (d < self.near_miss_m) | (self._near & (d < self.near_miss_m + self.hysteresis_m)) | close
-        began = close & ~self._close
-        began_near = near & ~self._near
-        self._closest[began | began_near] = np.inf
-        closer = near & (d < self._closest)
-        self._closest = np.where(closer, d, self._closest)
+        seen = np.nonzero(np.all(np.isfinite(positions), axis=1))[0]  # a pair no longer seen is apart
+        points = positions[seen]
+        tree = _tree(points) if len(points) >= max(2, self.kdtree_min_vehicles) else None
+        # Only pairs within the near-miss distance (plus its hysteresis) can be near, or collide.
+        closest, a, b, d = _measure(points, tree, self.near_miss_m + self.hysteresis_m)
+        if closest is not None and closest[0] < self.min_separation_m:
+            self.min_separation_m = closest[0]
+            self.min_pair = (int(seen[closest[1]]), int(seen[closest[2]]))
+        if not len(d) and not self._near:
+            return []  # no pair is close, nor was one: nothing begins or ends
+        i, j = seen[a], seen[b]
+        keys = (i.astype(np.int64) * n + j).tolist()
+        was_close = np.array([key in self._close for key in keys], dtype=bool)
+        was_near = np.array([key in self._near for key in keys], dtype=bool)
+        close = d < self.collision_distance_m
+        near = (d < self.near_miss_m) | (was_near & (d < self.near_miss_m + self.hysteresis_m)) | close
+        began = close & ~was_close
+        began_near = near & ~was_near
+        fresh = began | began_near
+        previous = np.array([math.inf if fresh[c] else self._closest.get(key, math.inf) for c, key in enumerate(keys)])
+        closer = near & (d < previous)
+        self._closest = {keys[c]: float(d[c] if closer[c] else previous[c]) for c in np.nonzero(near)[0]}
         for c in np.nonzero(began_near)[0]:
-            event = None if close[c] else self._event(t, int(c), float(d[c]))
-            self._open_near[int(c)] = event
+            event = None if close[c] else self._event(t, int(i[c]), int(j[c]), float(d[c]))
+            self._open_near[keys[c]] = event
             if event is not None:
                 self.near_miss_events.append(event)
                 self.new_near_misses.append((int(i[c]), int(j[c])))
         for c in np.nonzero(began)[0]:
-            self._open[int(c)] = event = self._event(t, int(c), float(d[c]))
+            self._open[keys[c]] = event = self._event(t, int(i[c]), int(j[c]), float(d[c]))
             self.events.append(event)
-            withdrawn = self._open_near.get(int(c))
+            withdrawn = self._open_near.get(keys[c])
             if withdrawn is not None:  # the near miss came within the collision distance: it is a collision
                 self.near_miss_events = [e for e in self.near_miss_events if e is not withdrawn]
-                self._open_near[int(c)] = None
+                self._open_near[keys[c]] = None
         for c in np.nonzero(closer)[0]:  # a pair still close: its event's distance is the closest so far
-            for event in (self._open.get(int(c)), self._open_near.get(int(c))):
+            for event in (self._open.get(keys[c]), self._open_near.get(keys[c])):
                 if event is not None:
                     event["distance_m"] = round(float(d[c]), 3)
-        for c in np.nonzero(self._close & ~close)[0]:
-            self._open.pop(int(c), None)
-        for c in np.nonzero(self._near & ~near)[0]:
-            self._open_near.pop(int(c), None)
-        self._close, self._near = close, near
+        close_keys = {keys[c] for c in np.nonzero(close)[0]}
+        near_keys = {keys[c] for c in np.nonzero(near)[0]}
+        for key in self._close - close_keys:
+            self._open.pop(key, None)
+        for key in self._near - near_keys:
+            self._open_near.pop(key, None)
+        self._close, self._near = close_keys, near_keys
         return [(int(i[c]), int(j[c])) for c in np.nonzero(began)[0]]
 
 

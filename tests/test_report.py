@@ -93,3 +93,35 @@ def test_near_misses_of_many_pairs_and_a_vehicle_no_longer_seen() -> None:
     assert tracker.new_near_misses == [(0, 1)]
     assert [e["vehicles"] for e in tracker.near_miss_events] == [["uav1", "uav2"], ["uav3", "uav4"], ["uav1", "uav2"]]
     assert tracker.min_separation_m == 1.5
+
+
+def test_the_kdtree_and_every_pair_give_the_same_separation_figures_and_events() -> None:
+    from swarmctl.report import min_separation
+
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        n = int(rng.integers(2, 90))
+        names = [f"uav{k + 1}" for k in range(n)]
+        cols = int(np.ceil(np.sqrt(n)))
+        spacing = rng.uniform(0.8, 2.5)
+        p = np.array([[k // cols * spacing, k % cols * spacing, -5.0] for k in range(n)])
+        v = np.zeros_like(p)
+        kinds = dict(collision_distance_m=1.0, names=names, near_miss_m=1.5 if seed % 2 else None)
+        pairs = SeparationTracker(**kinds, kdtree_min_vehicles=10**9)
+        tree = SeparationTracker(**kinds, kdtree_min_vehicles=2)
+        for t in range(100):
+            v = 0.8 * v + rng.normal(0.0, 0.15, p.shape) * [1.0, 1.0, 0.2]
+            p = p + v
+            seen = p.copy()
+            seen[rng.random(n) < 0.03] = np.nan  # a vehicle not seen for a tick
+            if t == 50:
+                pairs.restart()
+                tree.restart()
+            assert tree.update(float(t), seen) == pairs.update(float(t), seen)
+            assert tree.new_near_misses == pairs.new_near_misses
+            finite = seen[np.all(np.isfinite(seen), axis=1)]
+            i, j = np.triu_indices(len(finite), 1)
+            assert min_separation(seen) == np.linalg.norm(finite[i] - finite[j], axis=1).min()
+        assert pairs.events and pairs.near_miss_events  # the walk brings pairs close
+        for field in ("events", "near_miss_events", "min_separation_m", "min_pair"):
+            assert getattr(tree, field) == getattr(pairs, field), field
