@@ -414,12 +414,12 @@ class MockSwarm:
             self.link.expire(t, ~sampling & (self.faults["drop_link"] | self.faults["kill"]))
         if not sampling.any():
             return
-        landed = np.select(
-            [self.mode == _TAKEOFF, (self.mode == _LAND) & ~on_ground, on_ground],
-            [_TAKING_OFF, _LANDING, _ON_GROUND],
-            _IN_AIR,
-        ).astype(np.int8)
-        position = np.where(self.faults["nan_telemetry"][:, None], np.nan, position)
+        landed = np.where(on_ground, _ON_GROUND, _IN_AIR).astype(np.int8)
+        landed[(self.mode == _LAND) & ~on_ground] = _LANDING
+        landed[self.mode == _TAKEOFF] = _TAKING_OFF
+        nan = self.faults["nan_telemetry"]
+        if nan.any():
+            position = np.where(nan[:, None], np.nan, position)
         self.link.take(t, sampling, position, velocity, self.armed, ~on_ground, landed, self.mode, self.battery_pct)
 
     # -- the autopilots --------------------------------------------------------------------------------
@@ -451,30 +451,37 @@ class MockSwarm:
         mode = self.mode
         killed = self.faults["kill"]
         flying = self.armed & ~killed
-        lost = flying & (mode == _OFFBOARD) & (t - self.last_setpoint_at > settings.offboard_loss_timeout_s)
+        offboard = flying & (mode == _OFFBOARD)
+        lost = offboard & (t - self.last_setpoint_at > settings.offboard_loss_timeout_s)
         if lost.any():
             rows = np.nonzero(lost)[0]
             self.offboard_failsafe[rows] = True
             self.hold_point[rows] = self._stopping_points(rows)
             mode[rows] = MODE[settings.offboard_loss_action]
-        offboard = flying & (mode == _OFFBOARD)
+            offboard &= ~lost
+        sp = _HOLD_GAIN * (self.hold_point - position)  # hold (and the horizontal part of takeoff and land)
+        if offboard.any():
+            sp = np.where(offboard[:, None], self.setpoint, sp)
         takeoff = flying & (mode == _TAKEOFF)
-        land = flying & (mode == _LAND)
-        sp = np.zeros_like(position)
-        sp[flying] = _HOLD_GAIN * (self.hold_point[flying] - position[flying])
-        sp[offboard] = self.setpoint[offboard]
         if takeoff.any():
             rows = np.nonzero(takeoff)[0]
             climb = self.hold_point[rows, 2] - position[rows, 2]
             sp[rows, 2] = np.maximum(-_TAKEOFF_SPEED, np.minimum(_TAKEOFF_SPEED, 1.5 * climb))
             mode[rows[np.abs(climb) < _ALT_REACHED_M]] = _HOLD
-        sp[land, 2] = _LAND_SPEED
-        # a dead autopilot: the airframe comes down (at the descent limit, a kind stand-in for a fall)
-        sp[killed] = (0.0, 0.0, settings.dynamics.max_speed_down)
+        land = flying & (mode == _LAND)
+        if land.any():
+            sp[land, 2] = _LAND_SPEED
+        if not flying.all():
+            sp[~flying] = 0.0
+        if killed.any():
+            # a dead autopilot: the airframe comes down (at the descent limit, a kind stand-in for a fall)
+            sp[killed] = (0.0, 0.0, settings.dynamics.max_speed_down)
         return sp
 
     def _after_physics(self, t: float, on_ground: np.ndarray) -> None:
-        self.armed[self.faults["kill"] & on_ground] = False
+        killed = self.faults["kill"]
+        if killed.any():
+            self.armed[killed & on_ground] = False
         down = self.armed & (self.mode == _LAND) & on_ground
         if down.any():
             first = down & np.isnan(self.touchdown_at)
@@ -483,8 +490,9 @@ class MockSwarm:
             self.armed[confirmed] = False
             self.mode[confirmed] = _HOLD
         drain = self.settings.battery_drain_pct_per_min / 60.0 / self.settings.physics_rate_hz
-        armed = self.armed
-        self.battery_pct[armed] = np.maximum(0.0, self.battery_pct[armed] - drain)
+        battery = self.battery_pct
+        np.subtract(battery, drain, out=battery, where=self.armed)
+        np.maximum(battery, 0.0, out=battery, where=self.armed)
 
     def _add_gust(self, index: int, velocity: np.ndarray, duration_s: float) -> None:
         self._gusts.append((index, velocity, now() + duration_s))

@@ -69,13 +69,12 @@ class PublishedTelemetry:
     ) -> None:
         """A sample of the vehicles in ``rows`` (a mask) taken now: published at once without latency, else
         queued (and whatever of theirs is due is published)."""
-        sample = _Sample(t, rows.copy(), position, velocity, armed.copy(), in_air, landed, mode.copy(),
-                         battery_pct.copy())
         if self.latency_s > 0:
-            self._pending.append(sample)
+            self._pending.append(_Sample(t, rows.copy(), position, velocity, armed.copy(), in_air, landed,
+                                         mode.copy(), battery_pct.copy()))
             self.publish(t, rows)
         else:
-            self._apply(sample, rows)
+            self._apply(_Sample(t, rows, position, velocity, armed, in_air, landed, mode, battery_pct), rows)
 
     def publish(self, t: float, who: np.ndarray) -> None:
         """Publish, to the vehicles in ``who`` (a mask), every sample whose latency has passed (the latest wins)."""
@@ -102,16 +101,17 @@ class PublishedTelemetry:
             self._version[gone] += 1
 
     def _apply(self, sample: _Sample, rows: np.ndarray) -> None:
-        self.time[rows] = sample.t
-        self.position[rows] = sample.position[rows]
-        self.velocity[rows] = sample.velocity[rows]
-        self.armed[rows] = sample.armed[rows]
-        self.in_air[rows] = sample.in_air[rows]
-        self.landed[rows] = sample.landed[rows]
-        self.mode[rows] = sample.mode[rows]
-        self.battery_pct[rows] = sample.battery_pct[rows]
-        self.connected[rows] = True
-        self._version[rows] += 1
+        where: slice | np.ndarray = slice(None) if rows.all() else rows
+        self.time[where] = sample.t
+        self.position[where] = sample.position[where]
+        self.velocity[where] = sample.velocity[where]
+        self.armed[where] = sample.armed[where]
+        self.in_air[where] = sample.in_air[where]
+        self.landed[where] = sample.landed[where]
+        self.mode[where] = sample.mode[where]
+        self.battery_pct[where] = sample.battery_pct[where]
+        self.connected[where] = True
+        self._version[where] += 1
 
     def telemetry(self, k: int) -> Telemetry:
         """Vehicle k's snapshot (the same object until its next sample)."""
