@@ -3,6 +3,9 @@
 - the pure control step (ADRC + repulsion) for several N (from :mod:`swarmctl.control.bench`);
 - a mock mission flown at ``--speed max`` for N = 4, 10, 50, 100: simulated seconds per wall second (the
   real-time factor) and the loop's compute time per tick (p50/p99) at 20 Hz;
+- the mock swarm at scale, N = 10, 100, 1000 (takeoff, a grid formation held 20 s, land, at ``--speed max``):
+  the real-time factor against wall time and against the process's CPU time (which a busy machine does not
+  inflate), and the control tick's compute time (wall p50/p99 and its own CPU time p50);
 - the loop's period jitter in real time for N = 4 and 10 at 20 and 50 Hz on the mock swarm, and for N = 4
   simulated PX4-like vehicles over MAVSDK (`swarmctl sim` in its own process);
 - memory per vehicle (growth of the process's resident memory divided by N) for the mock and MAVSDK backends.
@@ -25,7 +28,10 @@ from typing import Any
 
 from swarmctl import clock
 
-__all__ = ["fly_benchmark", "main", "mission_for"]
+__all__ = ["SCALE_SIZES", "fly_benchmark", "grid_mission", "main", "mission_for"]
+
+SCALE_SIZES = (10, 100, 1000)
+"""The swarm sizes of the scale rows."""
 
 
 def mission_for(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Any:
@@ -50,6 +56,26 @@ steps:
     return parse_mission(text, source=f"<bench {n}>")
 
 
+def grid_mission(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Any:
+    """Take off, fly into a grid formation, hold it ``hold_s``, land: a flight whose length does not grow with N
+    (the grid is where the vehicles spawn, so nobody crosses the swarm)."""
+    from swarmctl.mission import parse_mission
+
+    text = f"""
+name: scale-{n}
+vehicles: {n}
+rate_hz: {rate_hz:g}
+altitude_m: 5
+spawn: {{layout: grid, spacing_m: 3}}
+steps:
+  - takeoff
+  - formation: {{shape: grid, spacing_m: 3}}
+  - hold: {{duration_s: {hold_s:g}}}
+  - land
+"""
+    return parse_mission(text, source=f"<scale {n}>")
+
+
 async def _fly(mission: Any) -> dict[str, Any]:
     from swarmctl.replay import MissionRun, build_fleet, fly_mission
     from swarmctl.vehicles.mock import mock_swarm_for
@@ -61,11 +87,14 @@ async def _fly(mission: Any) -> dict[str, Any]:
         return run.summary()
 
 
-def fly_benchmark(n: int, speed: float = math.inf, rate_hz: float = 20.0, hold_s: float = 20.0) -> dict[str, Any]:
-    mission = mission_for(n, rate_hz, hold_s)
-    started = time.perf_counter()
+def fly_benchmark(
+    n: int, speed: float = math.inf, rate_hz: float = 20.0, hold_s: float = 20.0, mission: Any = None
+) -> dict[str, Any]:
+    """Fly ``mission`` (default: :func:`mission_for`) on the mock swarm; its real-time factor and loop figures."""
+    mission = mission_for(n, rate_hz, hold_s) if mission is None else mission
+    started, started_cpu = time.perf_counter(), time.process_time()
     summary = clock.run(_fly(mission), speed)
-    wall = time.perf_counter() - started
+    wall, cpu = time.perf_counter() - started, time.process_time() - started_cpu
     loop = summary["loop"]
     return {
         "vehicles": n,
@@ -74,14 +103,18 @@ def fly_benchmark(n: int, speed: float = math.inf, rate_hz: float = 20.0, hold_s
         "outcome": summary["outcome"],
         "sim_s": summary["duration_s"],
         "wall_s": round(wall, 3),
+        "cpu_s": round(cpu, 3),
         "realtime_factor": round(summary["duration_s"] / wall, 1),
-        **{k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")},
+        "realtime_factor_cpu": round(summary["duration_s"] / cpu, 1),
+        **{k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us",
+                                "compute_cpu_p50_us")},
     }
 
 
 def main(json_path: str | None = None, quick: bool = False) -> int:
     results: dict[str, Any] = {
-        "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpu": platform.processor()},
+        "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpu": platform.processor(),
+                    "cpus": os.cpu_count()},
     }
     results["control"] = _control_step(quick)
     print()
@@ -97,6 +130,23 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
             f"{row['compute_p50_us']:>15.1f} {row['compute_p99_us']:>8.1f}"
         )
     results["mock_speed_max"] = fly_rows
+
+    hold = 5.0 if quick else 20.0
+    print(f"\nmock swarm at scale: takeoff, grid formation held {hold:g} s, land, at --speed max (20 Hz loop)")
+    print(f"{'N':>5} {'sim s':>7} {'wall s':>7} {'x real time':>11} {'x per CPU s':>11} {'tick p50 us':>12} "
+          f"{'p99 us':>8} {'tick CPU p50 us':>15}")
+    scale_rows = []
+    for n in SCALE_SIZES:
+        row = fly_benchmark(n, mission=grid_mission(n, hold_s=hold))
+        scale_rows.append(row)
+        print(
+            f"{n:>5} {row['sim_s']:>7.1f} {row['wall_s']:>7.2f} {row['realtime_factor']:>11.1f} "
+            f"{row['realtime_factor_cpu']:>11.1f} {row['compute_p50_us']:>12.1f} {row['compute_p99_us']:>8.1f} "
+            f"{row['compute_cpu_p50_us']:>15.1f}"
+        )
+    results["mock_scale"] = scale_rows
+    results["mock_scale_load"] = _load_text()
+    print(f"(the machine's load average when the rows were taken: {_load_text()})")
 
     baseline = _machine_jitter(seconds=5.0 if quick else 10.0)
     results["machine_sleep_lateness_ms"] = baseline
@@ -143,6 +193,14 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
             json.dump(results, f, indent=2)
             f.write("\n")
     return 0
+
+
+def _load_text() -> str:
+    try:
+        one, five, fifteen = os.getloadavg()
+    except OSError:
+        return "unknown"
+    return f"{one:.1f} / {five:.1f} / {fifteen:.1f} over 1 / 5 / 15 min, {os.cpu_count()} CPUs"
 
 
 def _control_step(quick: bool) -> list[dict[str, Any]]:

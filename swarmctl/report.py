@@ -315,6 +315,8 @@ class LoopStats:
     stalls: int = 0
     periods_s: list[float] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
+    cpu_s: list[float] = field(default_factory=list)
+    """The CPU time of each tick, where known (what a busy machine does not inflate)."""
     _last: float | None = None
 
     @property
@@ -337,6 +339,8 @@ class LoopStats:
             self.periods_s.append(t - self._last)
         self._last = t
         self.compute_s.append(compute_s)
+        if cpu_s is not None:
+            self.cpu_s.append(cpu_s)
         if (compute_s if cpu_s is None else cpu_s) > 1.0 / self.rate_hz:
             self.slow += 1
         self.ticks += 1
@@ -346,8 +350,8 @@ class LoopStats:
             v = percentile(self.periods_s, q)
             return None if v is None else round(v * 1e3, 3)
 
-        def us(q: float) -> float | None:
-            v = percentile(self.compute_s, q)
+        def us(q: float, values: list[float] = self.compute_s) -> float | None:
+            v = percentile(values, q)
             return None if v is None else round(v * 1e6, 1)
 
         return {
@@ -359,4 +363,6 @@ class LoopStats:
             "period_p99_ms": ms(99),
             "compute_p50_us": us(50),
             "compute_p99_us": us(99),
+            "compute_cpu_p50_us": us(50, self.cpu_s),
+            "compute_cpu_p99_us": us(99, self.cpu_s),
         }
