@@ -86,6 +86,8 @@ DEFAULT_HOLD_TIMEOUT_S = 60.0
 MAX_DURATION_S = 3600.0
 SPAWN_LAYOUTS = ("grid", "row", "column")
 DEFAULT_SPAWN_SPACING_M = 3.0
+SPAWN_MARGIN_M = 1.0
+"""A spawn closer than the collision distance plus this is flown, with a warning (the takeoff is PX4's own)."""
 DEFAULT_CONNECT_TIMEOUT_S = 30.0
 DEFAULT_TAKEOFF_TIMEOUT_S = 60.0
 DEFAULT_LAND_TIMEOUT_S = 90.0
@@ -1146,6 +1148,12 @@ class _MissionParser:
                 f"collision_distance_m: {collision_distance_m:g} m is not below the spawn spacing "
                 f"({spacing:g} m, the default)",
                 "a collision distance below spawn.spacing_m",
+            )
+        if spacing_node is not None and spacing < collision_distance_m + SPAWN_MARGIN_M:
+            self.warnings.append(
+                f"{self.r.source}:{_line_of(spacing_node)}: warning: spawn.spacing_m: {spacing:g} m leaves less "
+                f"than {SPAWN_MARGIN_M:g} m above the collision distance; PX4 flies the takeoff on its own, "
+                "before any formation control, and gusts push each vehicle its own way"
             )
         return layout, spacing
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial.distance import pdist
 
 from swarmctl.clock import now
 from swarmctl.control import formation as formations
@@ -55,6 +56,9 @@ logger = logging.getLogger(__name__)
 _TARGET_CHANGING = ("formation", "move", "altitude", "land")
 LANDING_ALTITUDE_M = 1.5
 """A landing first brings the formation down to this height (metres) under formation control."""
+LANDING_SPACING_MARGIN_M = 1.0
+"""Under planned avoidance a formation tighter than the collision distance plus this is widened before PX4 lands
+it (the last metres are PX4's own, each vehicle on its own estimate, in gusts that push each its own way)."""
 
 
 def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | None = None) -> Fleet:
@@ -295,8 +299,32 @@ class MissionRun:
         if target.fixed_positions is not None:  # holding where the takeoff left them: descend there
             target.fixed_positions = target.fixed_positions.copy()
             target.fixed_positions[:, 2] = -LANDING_ALTITUDE_M
+        elif fleet.avoidance == "planned":
+            spread = self._landing_spread(target)
+            if spread > 1.0:
+                target.offsets = target.offsets * spread
+                if target.spacing_m is not None:
+                    target.spacing_m *= spread
+                self.event("spread", f"spreading the formation {spread:.2f} x for PX4's landing, "
+                                     f"to {LANDING_SPACING_MARGIN_M + self.mission.collision_distance_m:g} m or more")
+                timeout += 30.0
+            plan = fleet.plan_transition()  # the descent (and any spreading) is a planned transition too
+            if plan is not None:
+                timeout = max(timeout, plan.duration_s * 1.5 + 10.0)
         if not await fleet.wait_settled(timeout):
             self.event("unsettled", f"not settled at {LANDING_ALTITUDE_M:g} m within {timeout:.0f} s; landing")
+
+    def _landing_spread(self, target: FormationTarget) -> float:
+        """How much to widen the formation before PX4's Land mode takes over: from there each vehicle lands on
+        its own drifting estimate, so no two slots may be closer than the collision distance plus
+        LANDING_SPACING_MARGIN_M. 1.0 when they already are."""
+        active = self.fleet.safety.active
+        slots = target.offsets[target.assignment[active]][:, :2]
+        if len(slots) < 2:
+            return 1.0
+        tightest = float(np.min(pdist(slots)))
+        wanted = self.mission.collision_distance_m + LANDING_SPACING_MARGIN_M
+        return wanted / tightest if 0.0 < tightest < wanted else 1.0
 
     def _require_target(self) -> FormationTarget:
         if self.fleet.target is None:

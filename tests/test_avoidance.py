@@ -128,3 +128,20 @@ def test_a_transition_past_a_lost_vehicle_keeps_clear_of_it(tmp_path: Path) -> N
     assert len([e for e in summary["events"] if e["kind"] == "plan"]) == 2
     row = [s for s in summary["steps"] if s["kind"] == "formation"][1]
     assert row["t_settled_s"] is not None
+
+
+def test_a_tight_formation_is_spread_before_px4_lands_it(tmp_path: Path) -> None:
+    """PX4's Land mode flies the last metres, each vehicle on its own: a formation 1.2 m apart is widened to
+    the collision distance + 1 m first, in gusts, and nobody touches on the way down."""
+    text = mission_text("tight-landing", 6, ["{shape: row, spacing_m: 1.2}"],
+                        header="wind: {mean: [0.3, -0.3, 0], gust_std: 0.2, gust_tau_s: 2}\nseed: 5\n")
+    code, summary = fly(tmp_path, text)
+    assert code == 0 and summary["collisions"] == 0
+    spread = [e["text"] for e in summary["events"] if e["kind"] == "spread"]
+    assert spread and "to 2 m or more" in spread[0]
+    assert summary["all_landed"] is True
+
+
+def test_a_formation_with_room_to_land_is_not_spread(tmp_path: Path) -> None:
+    code, summary = fly(tmp_path, mission_text("roomy", 4, ["{shape: row, spacing_m: 2.5}"]))
+    assert code == 0 and not [e for e in summary["events"] if e["kind"] == "spread"]

@@ -196,8 +196,11 @@ class FormationLaw:
         if self.safety_layer is not None:
             # After the limit and at the predicted positions: the command is what will be sent, the positions
             # where the vehicles are when PX4 acts on it. The observer is then committed this command.
+            # The drift each vehicle flies on top of what PX4's loop makes of its setpoint (wind, gusts, PX4's
+            # estimate wandering) is the controller's disturbance estimate: telemetry's velocity does not show it.
             command = self.safety_layer.filter(
-                at, command, self.u_max, velocities=velocities, active=mask, obstacle_velocities=velocities
+                at, command, self.u_max, velocities=velocities, drift=self.controller.disturbance, active=mask,
+                obstacle_velocities=velocities,
             )
         if mask is not None:
             command[~mask] = 0.0

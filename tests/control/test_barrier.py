@@ -130,3 +130,15 @@ def test_bad_parameters_are_refused() -> None:
         BarrierParams(stop_distance_m=0.0)
     with pytest.raises(ConfigError, match="sweeps"):
         BarrierParams(sweeps=0)
+
+
+def test_drift_the_telemetry_does_not_show_counts_too() -> None:
+    """Gusts carry two vehicles towards each other while their setpoints are zero: the drift (the controller's
+    disturbance estimate) is part of what they fly, so the layer brakes against it."""
+    p = np.array([[0.0, 0.0, -5.0], [1.4, 0.0, -5.0]])
+    u = np.zeros((2, 3))
+    drift = np.array([[0.4, 0.0, 0.0], [-0.4, 0.0, 0.0]])
+    still, _ = safe_commands(p, u, PARAMS, U_MAX)
+    braked, changed = safe_commands(p, u, PARAMS, U_MAX, drift=drift)
+    assert np.array_equal(still, u)
+    assert changed == 1 and braked[0, 0] < -0.1 and braked[1, 0] > 0.1

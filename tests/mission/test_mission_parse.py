@@ -555,3 +555,12 @@ def test_a_no_answer_fault_names_its_command_and_how_many_times() -> None:
     (fault,) = mission.faults
     assert (fault.kind, fault.vehicle, fault.command, fault.times) == ("no_answer", 1, "land", 3)
     assert fault.describe() == "no_answer land x3 on vehicle 2 at 5 s"
+
+
+def test_a_spawn_close_to_the_collision_distance_is_flown_with_a_warning() -> None:
+    mission = parse(with_steps("takeoff", "land", header="name: t\nvehicles: 4\nspawn: {layout: grid, spacing_m: 1.5}\n"))
+    assert mission.spawn_spacing_m == 1.5
+    assert len(mission.warnings) == 1
+    assert mission.warnings[0].startswith("m.yaml:3: warning: spawn.spacing_m: 1.5 m leaves less than 1 m above")
+    roomy = parse(with_steps("takeoff", "land", header="name: t\nvehicles: 4\nspawn: {layout: grid, spacing_m: 2.0}\n"))
+    assert roomy.warnings == ()
