@@ -115,7 +115,7 @@ async def test_page_draws_the_flight_and_clicks_a_formation_change(tmp_path: Pat
     assert column["kind"] == "formation"
     # the page's command is logged like a typed one, in the flight log's events.csv
     events = (tmp_path / "log" / "events.csv").read_text()
-    assert "command,,formation column spacing 4 heading 0 assign fixed" in events, events
+    assert "command,,formation column spacing 4 heading 0 assign optimal" in events, events
     assert "command,,abort" in events and "abort,,abort: every vehicle lands now" in events, events
     assert "command,,land" not in events  # the land the operator declined was never sent
     assert summary["outcome"] == "completed" and summary["all_landed"]

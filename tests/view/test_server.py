@@ -111,7 +111,7 @@ def test_commands_need_the_token_and_take_the_shells_path() -> None:
     kinds = [s.kind for s in run.steps]
     assert kinds == ["takeoff", "formation", "land"], kinds  # (sleep is no step); nothing refused made one
     commands = [e["text"] for e in run.fleet.log.events if e["kind"] == "command"]
-    assert "formation column spacing 4 heading 0 assign fixed" in commands
+    assert "formation column spacing 4 heading 0 assign optimal" in commands
 
     typed: list[str] = []
 
@@ -124,9 +124,9 @@ def test_commands_need_the_token_and_take_the_shells_path() -> None:
             return [e["text"] for e in run2.fleet.log.events if e["kind"] == "command"]
 
     typed_commands = clock.run(typed_session(), float("inf"))
-    assert typed_commands[1] == "formation column spacing 4 heading 0 assign fixed"
+    assert typed_commands[1] == "formation column spacing 4 heading 0 assign optimal"
     page_step = next(s for s in run.steps if s.formation == "column" and s.kind == "formation")
-    assert page_step.name.endswith("column formation, spacing 4 m, heading 0 deg, fixed assignment")
+    assert page_step.name.endswith("column formation, spacing 4 m, heading 0 deg, optimal assignment")
 
 
 def test_a_viewer_that_stops_reading_loses_frames_not_ticks() -> None:
