@@ -140,10 +140,6 @@ class FormationTarget:
             rate = np.where(np.isfinite(self.stations), 0.0, rate)
         return np.asarray(rate)
 
-    @property
-    def in_transition(self) -> bool:
-        return self.plan is not None
-
     def advance(self, dt: float) -> None:
         """The leader along its path and the planned transition by ``dt``; a finished plan is dropped."""
         self.advance_leader(dt)

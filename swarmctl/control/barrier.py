@@ -4,9 +4,11 @@ It runs after the formation law (ADRC or P/PID, repulsion, limit) and before the
 of the safety barrier certificates of Wang, Ames and Egerstedt (2017), written for velocity setpoints and PX4's
 velocity loop instead of acceleration inputs.
 
-For a pair at distance ``d`` (``n`` the unit vector from j to i), the commands close the gap at
-``c = -n . (u_i + w_i - u_j - w_j)``, where ``w`` is the drift each vehicle flies on top of its command (the
-controller's disturbance estimate: wind PX4's loop does not reject). Between a changed setpoint and PX4 acting
+For a pair at distance ``d`` (``n`` the unit vector from j to i), the vehicles close the gap at
+``c = -n . (v_i - v_j)``, where ``v = free + gain * u + w`` is what a vehicle will fly ``response_s`` after its
+setpoint ``u`` (:class:`SafetyLayer` predicts ``free`` and ``gain`` from PX4's velocity loop) plus ``w``, the drift
+it flies on top (the controller's disturbance estimate: wind, gusts, PX4's estimate wandering, none of which
+telemetry's velocity shows). Between a changed setpoint and PX4 acting
 on it pass ``response_s`` (delay, attitude lag); after that each vehicle can brake at ``max_accel_mps2``, a pair
 of two vehicles in the loop at twice that. So the pair can still stop outside ``stop_distance_m`` if
 
@@ -19,8 +21,8 @@ and the vehicle in the loop takes the whole change. Vehicles with several neighb
 constraints by averaged projections (a few sweeps, each vectorised over every pair), interleaved with the
 command limit, so the result stays within it.
 
-Pairs are found within the distance at which two vehicles at the command limit could still need to brake,
-with all-pairs distances for small N and a KD-tree from ``KDTREE_MIN_VEHICLES`` on (see ``repulsion``).
+Pairs are found within the distance at which two vehicles at the speeds flown now could need to brake, with
+all-pairs distances for small N and a KD-tree from ``KDTREE_MIN_VEHICLES`` on (see ``repulsion``).
 
 The margins were chosen on the PX4 model (:mod:`swarmctl.control.dynamics`) so that a head-on pair closing at
 2 x 3 m/s stops outside the collision distance (tests/control/test_barrier.py). Pure numpy, no I/O.
