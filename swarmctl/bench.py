@@ -308,7 +308,7 @@ def _mavsdk_memory(n: int = 4) -> float:
         one = _probe_in_subprocess("mavsdk", 1, base)
         many = _probe_in_subprocess("mavsdk", n, base)
     finally:
-        _stop_sim(proc)
+        stop_sim(proc)
     return (many - one) / (n - 1)
 
 
@@ -324,12 +324,14 @@ def _start_sim(n: int) -> tuple[subprocess.Popen[bytes], int]:
     return proc, base
 
 
-def _stop_sim(proc: subprocess.Popen[bytes]) -> None:
+def stop_sim(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
+    """Stop a ``swarmctl sim`` process: SIGTERM, then kill it if it has not ended within ``timeout_s``."""
     proc.send_signal(signal.SIGTERM)
     try:
-        proc.wait(timeout=10)
+        proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
         proc.kill()
+        proc.wait()
 
 
 def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
@@ -358,7 +360,7 @@ def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     except SwarmError as exc:
         return {"error": str(exc)}
     finally:
-        _stop_sim(proc)
+        stop_sim(proc)
     if summary["outcome"] != "completed":
         return {"error": f"flight {summary['outcome']}: {summary['error']}"}
     loop = summary["loop"]

@@ -49,7 +49,6 @@ import asyncio
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -62,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from swarmctl import clock
+from swarmctl.bench import stop_sim
 from swarmctl.control.repulsion import RepulsionParams
 from swarmctl.errors import ConfigError
 from swarmctl.mission import AVOIDANCE_MODES, SPAWN_LAYOUTS, Mission, parse_mission
@@ -508,15 +508,6 @@ def _start_sim(draw: MissionDraw) -> tuple[subprocess.Popen[bytes], int]:
     return proc, base
 
 
-def _stop_sim(proc: subprocess.Popen[bytes]) -> None:
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
 def fly_mavsdk(
     indices: Sequence[int], seed: int = 1, configs: Sequence[str] = CONFIGS, progress: Any = None
 ) -> list[MissionResult]:
@@ -537,7 +528,7 @@ def fly_mavsdk(
             except SwarmError as exc:  # the flight could not even start: one aborted mission, not a crash
                 summary, wall, cpu = _failed_summary(str(exc)), 0.0, 0.0
             finally:
-                _stop_sim(proc)
+                stop_sim(proc, timeout_s=30.0)
             results.append(_result(draw, MAVSDK_VEHICLES, config, "mavsdk", summary, wall, cpu))
             _report(progress, len(results), len(indices) * len(configs))
     return results
