@@ -88,6 +88,25 @@ SPAWN_LAYOUTS = ("grid", "row", "column")
 DEFAULT_SPAWN_SPACING_M = 3.0
 SPAWN_MARGIN_M = 1.0
 """A spawn closer than the collision distance plus this is flown, with a warning (the takeoff is PX4's own)."""
+PLANNED_SPACING_MARGIN_M = NEAR_MISS_MARGIN_M
+"""Under ``avoidance: planned`` no two slots of a formation are closer than the collision distance plus this.
+A vehicle holds its slot to about 0.1 m RMS on real PX4, and wind gusts push each vehicle its own way: a pair
+held within about 0.2 m of the collision distance dips inside it (seen on the random missions), whatever the
+plan. At the near-miss distance a formation held in its slots is not a near miss."""
+
+
+def planned_spacing_error(spacing_m: float, collision_distance_m: float) -> str | None:
+    """Why a formation whose closest slots are ``spacing_m`` apart cannot be flown under ``avoidance: planned``
+    (None when it can)."""
+    least = collision_distance_m + PLANNED_SPACING_MARGIN_M
+    if spacing_m >= least - 1e-9:
+        return None
+    return (
+        f"closest slots {spacing_m:.3g} m apart, within {PLANNED_SPACING_MARGIN_M:g} m of the collision distance "
+        f"({collision_distance_m:g} m): avoidance planned does not hold a formation that tight in wind and gusts"
+    )
+
+
 DEFAULT_CONNECT_TIMEOUT_S = 30.0
 DEFAULT_TAKEOFF_TIMEOUT_S = 60.0
 DEFAULT_LAND_TIMEOUT_S = 90.0
@@ -1489,6 +1508,8 @@ class _MissionParser:
                     f"distance ({collision_distance_m:g} m)",
                     "spacing_m > collision_distance_m",
                 )
+            if vehicles >= 2:
+                self._check_planned_spacing(spacing_node, f"{path}.spacing_m", spacing, collision_distance_m)
             # The shape itself may refuse this many vehicles.
             self._build(
                 lambda: formation_module.formation_offsets(shape, vehicles, spacing),
@@ -1543,7 +1564,22 @@ class _MissionParser:
         smallest_gap = min(
             (math.dist(a, b) for i, a in enumerate(offsets) for b in offsets[i + 1 :]), default=0.0
         )
+        if len(offsets) >= 2:
+            self._check_planned_spacing(slots_node, f"{path}.{key}", smallest_gap, collision_distance_m)
         return FormationStep(line, "custom", smallest_gap, heading, assignment, tuple(offsets))
+
+    def _check_planned_spacing(
+        self, node: yaml.Node, path: str, spacing_m: float, collision_distance_m: float
+    ) -> None:
+        if self.avoidance != "planned" or (why := planned_spacing_error(spacing_m, collision_distance_m)) is None:
+            return
+        least = collision_distance_m + PLANNED_SPACING_MARGIN_M
+        self.r.fail(
+            node,
+            f"{path}: {why}",
+            f"slots at least {least:g} m apart (collision_distance_m + {PLANNED_SPACING_MARGIN_M:g}), "
+            "or avoidance: paper",
+        )
 
     def _hold(self, params: yaml.Node, path: str, line: int) -> HoldStep:
         r = self.r

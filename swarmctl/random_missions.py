@@ -12,8 +12,8 @@ alone, so any one of them can be flown again without the others (``--only INDEX`
 - a spawn layout (grid, row or column) with a spacing from 2 m (:data:`SPAWN_FLOOR_M`: the takeoff is PX4's
   own, before any formation control) to 5 m;
 - 2 to 4 formation steps: any named shape (:data:`swarmctl.control.formation.SHAPES`) or custom slots
-  (``slots`` or ``polar``: a jittered grid, no two slots closer than the spacing), a spacing from just above
-  the collision distance to 5 m, a heading (a multiple of 45 degrees or any whole degree), and the assignment
+  (``slots`` or ``polar``: a jittered grid, no two slots closer than the spacing), a spacing from the collision
+  distance + 0.5 m (:data:`SPACING_FLOOR_M`, the closest ``avoidance: planned`` allows) to 5 m, a heading (a multiple of 45 degrees or any whole degree), and the assignment
   left to the default (half the steps), ``fixed`` or ``optimal``; each followed by ``hold: {until: settled}`` with a timeout from the distance to fly, and
   sometimes by a short move of the leader (below the controller's command limit) and another settled hold;
 - on some missions a steady wind, on some of those gusts too;
@@ -64,7 +64,7 @@ from swarmctl import clock
 from swarmctl.bench import stop_sim
 from swarmctl.control.repulsion import RepulsionParams
 from swarmctl.errors import ConfigError
-from swarmctl.mission import AVOIDANCE_MODES, SPAWN_LAYOUTS, Mission, parse_mission
+from swarmctl.mission import AVOIDANCE_MODES, PLANNED_SPACING_MARGIN_M, SPAWN_LAYOUTS, Mission, parse_mission
 
 __all__ = [
     "CONFIGS",
@@ -86,8 +86,8 @@ COLLISION_DISTANCE_M = 1.0
 NEAR_MISS_MARGIN_M = 0.5
 MAX_VEHICLES = 100
 MAX_SPACING_M = 5.0
-SPACING_FLOOR = 1.1
-"""Spacings are drawn from this many collision distances up."""
+SPACING_FLOOR_M = COLLISION_DISTANCE_M + PLANNED_SPACING_MARGIN_M
+"""The closest formation spacing drawn: the parser refuses closer slots under ``avoidance: planned``."""
 U_MAX_XY = 3.0
 """The default horizontal command limit (AdrcParams.u_max_xy): leader moves stay below it."""
 CUSTOM = ("slots", "polar")
@@ -144,13 +144,14 @@ def _round(x: float, digits: int = 3) -> float:
 
 
 def _custom_offsets(rng: np.random.Generator, n: int, spacing: float) -> np.ndarray:
-    """N slots on a randomly filled grid of pitch 1.25 s, each jittered by up to 0.1 pitch per axis: no two
-    closer than 0.8 pitch = s. Centred on the leader."""
+    """N slots on a randomly filled grid of pitch 1.25 s, each jittered by up to 0.09 pitch per axis: no two
+    closer than 0.82 pitch, a little over s (so that rounding to millimetres stays above it). Centred on the
+    leader."""
     pitch = 1.25 * spacing
     side = math.ceil(math.sqrt(1.5 * n))
     cells = rng.choice(side * side, size=n, replace=False)
     points = np.column_stack([cells // side, cells % side]).astype(float) * pitch
-    points += rng.uniform(-0.1 * pitch, 0.1 * pitch, size=points.shape)
+    points += rng.uniform(-0.09 * pitch, 0.09 * pitch, size=points.shape)
     return points - points.mean(axis=0)
 
 
@@ -177,7 +178,7 @@ def generate(seed: int, index: int, vehicles: tuple[int, int] = (2, 50)) -> Miss
     if not 2 <= low <= high <= MAX_VEHICLES:
         raise ConfigError(f"vehicles {low}..{high}: allowed: 2 <= low <= high <= {MAX_VEHICLES}")
     rng = np.random.default_rng((seed, index))
-    lowest = SPACING_FLOOR * COLLISION_DISTANCE_M
+    lowest = SPACING_FLOOR_M
     n = int(rng.integers(low, high + 1))
     layout = str(rng.choice(SPAWN_LAYOUTS))
     # The takeoff is PX4's own (AUTO.TAKEOFF, then Hold), before any formation control: vehicles standing just

@@ -50,6 +50,7 @@ from swarmctl.mission import (
     MAX_DURATION_S,
     MAX_SPACING_M,
     MAX_SPEED_MPS,
+    PLANNED_SPACING_MARGIN_M,
     AltitudeStep,
     FormationStep,
     HoldStep,
@@ -60,6 +61,7 @@ from swarmctl.mission import (
     default_timeouts,
     load_mission,
     parse_mission,
+    planned_spacing_error,
 )
 from swarmctl.replay import EXIT_CODES, MissionRun, cancel_on_signals, exit_code, safe_action
 from swarmctl.report import min_separation
@@ -821,12 +823,30 @@ class Shell:
     def mission_running(self) -> bool:
         return self.mission_task is not None and not self.mission_task.done()
 
+    def _check_planned(self, name: str, step: FormationStep | None, doing: str, allowed: str) -> None:
+        """Refuse ``doing`` when it would hold ``step`` under ``avoidance planned`` closer than it can."""
+        if step is None or len(self.fleet.vehicles) < 2:
+            return
+        collision = self.run.mission.collision_distance_m
+        why = planned_spacing_error(step.spacing_m, collision)
+        if why is not None:
+            raise CommandError(
+                f"{name}: cannot {doing}: {why}; allowed: {allowed} "
+                f"(at least {collision + PLANNED_SPACING_MARGIN_M:g} m), or avoidance paper"
+            )
+
     def _check_spacing(self, name: str, shape: str, spacing: float) -> None:
         limit = self.run.mission.collision_distance_m
         if spacing <= limit:
             raise CommandError(
                 f"{name}: spacing {spacing:g} m puts neighbouring slots within the collision distance "
                 f"({limit:g} m); allowed: > {limit:g} m"
+            )
+        tight = planned_spacing_error(spacing, limit)
+        if tight is not None and self.fleet.avoidance == "planned" and len(self.fleet.vehicles) >= 2:
+            raise CommandError(
+                f"{name}: spacing {spacing:g} m: {tight}; allowed: >= {limit + PLANNED_SPACING_MARGIN_M:g} m "
+                "under avoidance planned, or avoidance paper first"
             )
         try:
             formation_offsets(shape, len(self.fleet.vehicles), spacing)
@@ -876,6 +896,10 @@ class Shell:
             self._repulsion(command)
             return None
         if isinstance(command, Avoidance):
+            if command.mode == "planned":
+                self._check_planned(
+                    "avoidance", self.formation, "switch to avoidance planned", "widen the formation first"
+                )
             self.fleet.set_avoidance(command.mode)
             self._log_command(f"avoidance {command.mode}")
             self.write(f"avoidance {command.mode}" + (
@@ -1036,6 +1060,13 @@ class Shell:
         n = len(self.fleet.vehicles)
         if mission.vehicles != n:
             raise CommandError(f"run: {command.path} flies {mission.vehicles} vehicles; this swarm has {n}")
+        if self.fleet.avoidance == "planned":
+            for step in mission.steps:
+                if isinstance(step, FormationStep):
+                    self._check_planned(
+                        "run", step, f"fly {command.path}:{step.line} with this session's avoidance planned",
+                        "a wider formation",
+                    )
         previous = self._take_over()
         self._log_command(f"run {command.path}")
         self.start_mission(mission, record=True, after=previous)

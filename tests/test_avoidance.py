@@ -131,9 +131,10 @@ def test_a_transition_past_a_lost_vehicle_keeps_clear_of_it(tmp_path: Path) -> N
 
 
 def test_a_tight_formation_is_spread_before_px4_lands_it(tmp_path: Path) -> None:
-    """PX4's Land mode flies the last metres, each vehicle on its own: a formation 1.2 m apart is widened to
+    """PX4's Land mode flies the last metres, each vehicle on its own: a formation 1.5 m apart (the closest avoidance planned
+    holds) is widened to
     the collision distance + 1 m first, in gusts, and nobody touches on the way down."""
-    text = mission_text("tight-landing", 6, ["{shape: row, spacing_m: 1.2}"],
+    text = mission_text("tight-landing", 6, ["{shape: row, spacing_m: 1.5}"],
                         header="wind: {mean: [0.3, -0.3, 0], gust_std: 0.2, gust_tau_s: 2}\nseed: 5\n")
     code, summary = fly(tmp_path, text)
     assert code == 0 and summary["collisions"] == 0

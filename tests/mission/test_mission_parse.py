@@ -289,10 +289,36 @@ def test_near_miss_distance_defaults_to_half_a_metre_beyond_the_collision_distan
 def test_near_miss_distance_stays_below_the_tightest_spacing_the_mission_asks_for(
     header: str, formation: str, expected: float
 ) -> None:
-    mission = parse("name: t\nvehicles: 4\n" + header + "steps:\n  - takeoff\n"
+    # Formations this tight are the paper's method's only: avoidance planned refuses them (the next test).
+    mission = parse("name: t\nvehicles: 4\navoidance: paper\n" + header + "steps:\n  - takeoff\n"
                     f"  - formation: {{shape: row, spacing_m: 3}}\n  - formation: {formation}\n  - land\n")
     assert mission.near_miss_m == pytest.approx(expected)
     assert mission.near_miss_m > mission.collision_distance_m
+
+
+@pytest.mark.parametrize(
+    "header, formation, where",
+    [
+        ("", "{shape: row, spacing_m: 1.4}", "steps[2].formation.spacing_m: closest slots 1.4 m apart"),
+        ("", "{slots: [[0, 0], [0, 1.2], [0, 4], [0, 8]]}", "steps[2].formation.slots: closest slots 1.2 m"),
+        ("", "{polar: [[0, 0], [1.49, 0], [5, 90], [5, -90]]}", "steps[2].formation.polar: closest slots 1.49 m"),
+        ("collision_distance_m: 2\n", "{shape: grid, spacing_m: 2.4}", "within 0.5 m of the collision distance (2 m)"),
+    ],
+)
+def test_planned_avoidance_refuses_slots_within_half_a_metre_of_the_collision_distance(
+    header: str, formation: str, where: str
+) -> None:
+    text = ("name: t\nvehicles: 4\n" + header + "spawn: {spacing_m: 4}\nsteps:\n  - takeoff\n"
+            f"  - formation: {{shape: row, spacing_m: 3}}\n  - formation: {formation}\n  - land\n")
+    with pytest.raises(MissionError) as caught:
+        parse(text)
+    message = str(caught.value)
+    assert where in message and "\n" not in message
+    assert message.startswith(f"m.yaml:{7 + header.count(chr(10))}: ") and "or avoidance: paper" in message
+    # the same formation flies under the paper's method, and at the margin itself under planned
+    assert parse(text.replace("vehicles: 4\n", "vehicles: 4\navoidance: paper\n")).avoidance == "paper"
+    edge = parse("name: t\nvehicles: 4\nsteps: [takeoff, {formation: {shape: row, spacing_m: 1.5}}, land]\n")
+    assert edge.avoidance == "planned" and edge.steps[1].spacing_m == 1.5
 
 
 def test_one_vehicle_has_no_pair_to_space() -> None:

@@ -145,6 +145,31 @@ def test_bad_lines_report_their_number_and_the_session_goes_on(run_sim):
     assert len(wedge) == 1 and wedge[0]["t_settled_s"] is not None
 
 
+def test_planned_avoidance_refuses_a_formation_it_cannot_hold_and_paper_flies_it(run_sim):
+    lines = [
+        "takeoff", "formation row spacing 1.2", "formation row spacing 2", "spacing 1.4", "avoidance paper",
+        "spacing 1.2", "wait settled", "avoidance planned", "spacing 2", "avoidance planned", "wait settled", "land",
+    ]
+    code, out, run = session(run_sim, lines)
+    assert code == 0
+    errors = [line for line in out if line.startswith("line ")]
+    tight = "within 0.5 m of the collision distance (1 m): avoidance planned does not hold a formation that tight"
+    assert [e.split(":")[0] for e in errors] == ["line 2", "line 4", "line 8"]
+    assert all(tight in e for e in errors)
+    assert errors[0].startswith("line 2: formation: spacing 1.2 m: closest slots 1.2 m apart")
+    assert errors[0].endswith("allowed: >= 1.5 m under avoidance planned, or avoidance paper first")
+    assert errors[2].startswith("line 8: avoidance: cannot switch to avoidance planned: closest slots 1.2 m apart")
+    summary = run.summary()
+    assert summary["all_landed"] is True and summary["collisions"] == 0
+    commands = [e["text"] for e in run.fleet.log.events if e["kind"] == "command"]
+    # the refused lines changed nothing
+    assert [c.split(" heading")[0] for c in commands if c.startswith(("formation", "avoidance"))] == [
+        "formation row spacing 2", "avoidance paper", "formation row spacing 1.2", "formation row spacing 2",
+        "avoidance planned",
+    ]
+    assert run.fleet.avoidance == "planned"
+
+
 def test_end_of_input_while_flying_lands_and_exits_0(run_sim):
     code, out, run = session(run_sim, ["takeoff", "formation row"])
     assert code == 0
