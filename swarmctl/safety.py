@@ -33,12 +33,12 @@ Pure: no asyncio and no I/O; the fleet feeds it snapshots and carries out what i
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from swarmctl.errors import ConfigError
+from swarmctl.settings import check_limits, limited, non_negative, one_of, positive
 
 __all__ = ["VEHICLE_LOST_ACTIONS", "Geofence", "Incident", "SafetyMonitor", "SafetyPolicy"]
 
@@ -47,6 +47,7 @@ REJOIN_RULES = ("auto", "never")
 SEPARATION_ACTIONS = ("log", "hold")
 REFUSED_ACTIONS = ("land", "hold")
 FENCE_ACTIONS = ("return", "land")
+_LOOKAHEAD = "geofence.lookahead_s and return_speed_mps must be > 0"
 
 
 @dataclass(frozen=True)
@@ -55,26 +56,19 @@ class Geofence:
     ceiling (altitude above the origin). ``lookahead_s``: a setpoint is clamped when following it for that long
     would cross the fence."""
 
-    radius_m: float | None = None
+    radius_m: float | None = limited(None, 0.0, low_open=True, optional=True)
     polygon: tuple[tuple[float, float], ...] | None = None
-    ceiling_m: float = 120.0
-    action: str = "return"
-    lookahead_s: float = 1.0
-    return_speed_mps: float = 1.0
+    ceiling_m: float = positive(120.0)
+    action: str = one_of("return", FENCE_ACTIONS)
+    lookahead_s: float = positive(1.0, message=_LOOKAHEAD)
+    return_speed_mps: float = positive(1.0, message=_LOOKAHEAD)
 
     def __post_init__(self) -> None:
         if (self.radius_m is None) == (self.polygon is None):
             raise ConfigError("geofence: give exactly one of radius_m or polygon")
-        if self.radius_m is not None and not (math.isfinite(self.radius_m) and self.radius_m > 0):
-            raise ConfigError(f"geofence.radius_m must be > 0, got {self.radius_m!r}")
+        check_limits(self, "geofence.", plain=True)
         if self.polygon is not None and len(self.polygon) < 3:
             raise ConfigError("geofence.polygon needs at least 3 vertices (north, east)")
-        if not (math.isfinite(self.ceiling_m) and self.ceiling_m > 0):
-            raise ConfigError(f"geofence.ceiling_m must be > 0, got {self.ceiling_m!r}")
-        if self.action not in FENCE_ACTIONS:
-            raise ConfigError(f"geofence.action {self.action!r} is not allowed; use one of {', '.join(FENCE_ACTIONS)}")
-        if not self.lookahead_s > 0 or not self.return_speed_mps > 0:
-            raise ConfigError("geofence.lookahead_s and return_speed_mps must be > 0")
 
     def inside(self, positions: np.ndarray) -> np.ndarray:
         """Boolean (N,): strictly inside the fence (horizontally and below the ceiling)."""
@@ -134,30 +128,17 @@ BLIND_MEMORY_S = 60.0
 
 @dataclass(frozen=True)
 class SafetyPolicy:
-    stale_s: float = 0.5
-    rejoin_after_s: float = 1.0
-    dead_reckoning_s: float = 1.5
-    on_vehicle_lost: str = "hold"
-    rejoin: str = "never"
-    on_separation: str = "log"
-    on_command_refused: str = "land"
+    stale_s: float = positive(0.5)
+    rejoin_after_s: float = non_negative(1.0)
+    dead_reckoning_s: float = non_negative(1.5)
+    on_vehicle_lost: str = one_of("hold", VEHICLE_LOST_ACTIONS)
+    rejoin: str = one_of("never", REJOIN_RULES)
+    on_separation: str = one_of("log", SEPARATION_ACTIONS)
+    on_command_refused: str = one_of("land", REFUSED_ACTIONS)
     geofence: Geofence | None = None
 
     def __post_init__(self) -> None:
-        for name, allowed in (
-            ("on_vehicle_lost", VEHICLE_LOST_ACTIONS),
-            ("rejoin", REJOIN_RULES),
-            ("on_separation", SEPARATION_ACTIONS),
-            ("on_command_refused", REFUSED_ACTIONS),
-        ):
-            if getattr(self, name) not in allowed:
-                raise ConfigError(f"safety.{name} {getattr(self, name)!r} is not allowed; use one of {', '.join(allowed)}")
-        if not (math.isfinite(self.stale_s) and self.stale_s > 0):
-            raise ConfigError(f"safety.stale_s must be > 0, got {self.stale_s!r}")
-        if not (math.isfinite(self.dead_reckoning_s) and self.dead_reckoning_s >= 0):
-            raise ConfigError(f"safety.dead_reckoning_s must be >= 0, got {self.dead_reckoning_s!r}")
-        if not (math.isfinite(self.rejoin_after_s) and self.rejoin_after_s >= 0):
-            raise ConfigError(f"safety.rejoin_after_s must be >= 0, got {self.rejoin_after_s!r}")
+        check_limits(self, "safety.", plain=True)
 
 
 @dataclass(frozen=True)

@@ -30,14 +30,14 @@ The margins were chosen on the PX4 model (:mod:`swarmctl.control.dynamics`) so t
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from swarmctl.control.adrc import AdrcParams, Px4VelocityLoopModel
+from swarmctl.control.adrc import AdrcParams
+from swarmctl.control.eso import Px4VelocityLoopModel
 from swarmctl.control.repulsion import repulsion_pairs
-from swarmctl.errors import ConfigError
+from swarmctl.settings import check_limits, limited, positive
 
 __all__ = ["BarrierParams", "SafetyLayer", "allowed_closing_speed", "safe_commands"]
 
@@ -47,22 +47,17 @@ class BarrierParams:
     """The reactive safety layer's model of braking: distance kept, deceleration, response time."""
 
     enabled: bool = True
-    stop_distance_m: float = 1.2
+    stop_distance_m: float = positive(1.2)
     """Every pair is kept able to stop at least this far apart (the collision distance plus a margin)."""
-    max_accel_mps2: float = 2.0
+    max_accel_mps2: float = positive(2.0)
     """Deceleration each vehicle is counted on for once PX4 acts (PX4's velocity P term gives more: margin)."""
-    response_s: float = 0.45
+    response_s: float = positive(0.45)
     """Time from a changed setpoint to PX4 braking on it: link and setpoint delay plus the attitude lag."""
-    sweeps: int = 6
+    sweeps: int = limited(6, 1, 100, integer=True, rule="an integer 1..100")
     """Projection sweeps per tick (a vehicle with many neighbours needs more than one)."""
 
     def __post_init__(self) -> None:
-        for name in ("stop_distance_m", "max_accel_mps2", "response_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"barrier {name} must be a finite number > 0, got {value!r}")
-        if not (isinstance(self.sweeps, int) and 1 <= self.sweeps <= 100):
-            raise ConfigError(f"barrier sweeps must be an integer 1..100, got {self.sweeps!r}")
+        check_limits(self, "barrier ")
 
     def reach_m(self, closing_speed_mps: float) -> float:
         """The distance at which a pair closing at ``closing_speed_mps`` must start braking."""
@@ -91,7 +86,7 @@ class SafetyLayer:
     What a setpoint does depends on PX4's velocity integral: after flying at 3 m/s against drag, a zero
     setpoint still leaves the vehicle coasting at about 1 m/s for seconds. So the layer predicts the velocity
     each vehicle will have ``response_s`` after a setpoint (``v = free + gain * setpoint`` per axis, from the
-    PX4 loop model of :class:`~swarmctl.control.adrc.Px4VelocityLoopModel`, its integral estimated from the
+    PX4 loop model of :class:`~swarmctl.control.eso.Px4VelocityLoopModel`, its integral estimated from the
     setpoints sent and the velocities measured) and constrains that; the setpoint it chooses may point
     backwards to brake against the integral."""
 

@@ -23,16 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmctl.control.adrc import (
-    Gain,
-    check_count,
-    check_dt,
-    check_positive_gain,
-    check_speed_limit,
-    check_states,
-    limit,
-)
+from swarmctl.control.states import check_count, check_dt, check_states, limit
 from swarmctl.errors import ConfigError
+from swarmctl.settings import Gain, check_limits, gain, speed
 
 __all__ = ["PController", "PParams", "PidController", "PidParams"]
 
@@ -50,14 +43,12 @@ def _u_max(u_max_xy: float, u_max_z: float) -> np.ndarray:
 class PParams:
     """Gain of the proportional controller (per axis or shared) and the output limits (m/s)."""
 
-    kp: Gain = 1.0
-    u_max_xy: float = 3.0
-    u_max_z: float = 1.0
+    kp: Gain = gain(1.0)
+    u_max_xy: float = speed(3.0)
+    u_max_z: float = speed(1.0)
 
     def __post_init__(self) -> None:
-        check_positive_gain(self.kp, "kp", "PParams")
-        check_speed_limit(self.u_max_xy, "u_max_xy", "PParams")
-        check_speed_limit(self.u_max_z, "u_max_z", "PParams")
+        check_limits(self, "PParams.")
 
     @property
     def u_max(self) -> np.ndarray:
@@ -69,21 +60,16 @@ class PParams:
 class PidParams:
     """Gains of the PID controller (per axis or shared), its anti-windup tracking time, the output limits."""
 
-    kp: Gain = 1.0
-    ki: Gain = 0.2
-    kd: Gain = 0.1
-    u_max_xy: float = 3.0
-    u_max_z: float = 1.0
-    tracking_time_s: float = 0.3
+    kp: Gain = gain(1.0)
+    ki: Gain = gain(0.2, zero=True)
+    kd: Gain = gain(0.1, zero=True)
+    u_max_xy: float = speed(3.0)
+    u_max_z: float = speed(1.0)
+    tracking_time_s: float = speed(0.3)
     """Back-calculation time constant: how fast the integral follows a saturated command."""
 
     def __post_init__(self) -> None:
-        check_positive_gain(self.kp, "kp", "PidParams")
-        check_positive_gain(self.ki, "ki", "PidParams", allow_zero=True)
-        check_positive_gain(self.kd, "kd", "PidParams", allow_zero=True)
-        check_speed_limit(self.u_max_xy, "u_max_xy", "PidParams")
-        check_speed_limit(self.u_max_z, "u_max_z", "PidParams")
-        check_speed_limit(self.tracking_time_s, "tracking_time_s", "PidParams")
+        check_limits(self, "PidParams.")
 
     @property
     def u_max(self) -> np.ndarray:

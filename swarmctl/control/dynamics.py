@@ -41,6 +41,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from swarmctl.errors import ConfigError
+from swarmctl.settings import check_limits, limited, non_negative, positive
 
 __all__ = ["GRAVITY", "PX4_PARAM_FIELDS", "PX4_SITL_ESTIMATOR", "DynamicsParams", "PointMassDynamics", "WindParams"]
 
@@ -78,73 +79,43 @@ class DynamicsParams:
     """PX4's velocity loop and the airframe it flies. PX4 fields have PX4's names (see ``PX4_PARAM_FIELDS``)
     and PX4 main's multicopter defaults; the airframe fields are fitted to PX4's SIH quadrotor."""
 
-    vel_p_xy: float = 1.8  # MPC_XY_VEL_P_ACC
-    vel_i_xy: float = 0.4  # MPC_XY_VEL_I_ACC
-    vel_d_xy: float = 0.2  # MPC_XY_VEL_D_ACC
-    vel_p_z: float = 4.0  # MPC_Z_VEL_P_ACC
-    vel_i_z: float = 2.0  # MPC_Z_VEL_I_ACC
-    vel_d_z: float = 0.0  # MPC_Z_VEL_D_ACC
-    tilt_max_deg: float = 45.0  # MPC_TILTMAX_AIR
-    drag_xy: float = 0.91
+    vel_p_xy: float = positive(1.8)  # MPC_XY_VEL_P_ACC
+    vel_i_xy: float = non_negative(0.4)  # MPC_XY_VEL_I_ACC
+    vel_d_xy: float = non_negative(0.2)  # MPC_XY_VEL_D_ACC
+    vel_p_z: float = positive(4.0)  # MPC_Z_VEL_P_ACC
+    vel_i_z: float = non_negative(2.0)  # MPC_Z_VEL_I_ACC
+    vel_d_z: float = non_negative(0.0)  # MPC_Z_VEL_D_ACC
+    tilt_max_deg: float = limited(  # MPC_TILTMAX_AIR
+        45.0, 0.0, 90.0, low_open=True, high_open=True, rule="between 0 and 90 degrees"
+    )
+    drag_xy: float = non_negative(0.91)
     """Airframe: linear drag per unit mass (1/s) horizontally (SIH_KDV/SIH_MASS, fitted)."""
-    drag_z: float = 1.3
+    drag_z: float = non_negative(1.3)
     """Airframe: linear drag per unit mass (1/s) vertically (fitted)."""
-    attitude_tau_s: float = 0.17
+    attitude_tau_s: float = positive(0.17)
     """Time constant of the attitude loop reaching a horizontal acceleration setpoint (fitted)."""
-    thrust_tau_s: float = 0.01
+    thrust_tau_s: float = positive(0.01)
     """Time constant of the collective thrust reaching a vertical acceleration setpoint (fitted)."""
-    setpoint_delay_s: float = 0.06
+    setpoint_delay_s: float = non_negative(0.06)
     """Delay from a setpoint being sent to PX4 acting on it, estimator and link included (fitted)."""
-    max_speed_xy: float = 12.0  # MPC_XY_VEL_MAX
-    max_speed_up: float = 3.0  # MPC_Z_VEL_MAX_UP
-    max_speed_down: float = 1.5  # MPC_Z_VEL_MAX_DN
-    max_accel_xy: float = 3.0  # MPC_ACC_HOR (auto modes: braking into a hold)
-    max_accel_up: float = 4.0  # MPC_ACC_UP_MAX
-    max_accel_down: float = 3.0  # MPC_ACC_DOWN_MAX
-    position_noise_std_m: float = 0.0
+    max_speed_xy: float = positive(12.0)  # MPC_XY_VEL_MAX
+    max_speed_up: float = positive(3.0)  # MPC_Z_VEL_MAX_UP
+    max_speed_down: float = positive(1.5)  # MPC_Z_VEL_MAX_DN
+    max_accel_xy: float = positive(3.0)  # MPC_ACC_HOR (auto modes: braking into a hold)
+    max_accel_up: float = positive(4.0)  # MPC_ACC_UP_MAX
+    max_accel_down: float = positive(3.0)  # MPC_ACC_DOWN_MAX
+    position_noise_std_m: float = non_negative(0.0)
     """Standard deviation of the position measurement noise (per axis)."""
-    velocity_noise_std_mps: float = 0.0
-    estimator_drift_std_mps: float = 0.0
+    velocity_noise_std_mps: float = non_negative(0.0)
+    estimator_drift_std_mps: float = non_negative(0.0)
     """Error of PX4's velocity estimate (stationary std per horizontal axis; vertical 0.75 of it): PX4 flies
     its estimate, so the vehicle drifts by this much while reporting the velocity it was asked for. Real PX4
     SITL (SIH) shows about 0.2 m/s with a correlation time of about 3 s (``PX4_SITL_ESTIMATOR``)."""
-    estimator_drift_tau_s: float = 3.0
+    estimator_drift_tau_s: float = positive(3.0)
     """Correlation time of the estimator's velocity error (s)."""
 
     def __post_init__(self) -> None:
-        for name in (
-            "vel_p_xy",
-            "vel_p_z",
-            "attitude_tau_s",
-            "thrust_tau_s",
-            "estimator_drift_tau_s",
-            "max_speed_xy",
-            "max_speed_up",
-            "max_speed_down",
-            "max_accel_xy",
-            "max_accel_up",
-            "max_accel_down",
-        ):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigError(f"DynamicsParams.{name} must be a finite number > 0, got {value!r}")
-        for name in (
-            "vel_i_xy",
-            "vel_d_xy",
-            "vel_i_z",
-            "vel_d_z",
-            "drag_xy",
-            "drag_z",
-            "setpoint_delay_s",
-            "estimator_drift_std_mps",
-            "position_noise_std_m",
-            "velocity_noise_std_mps",
-        ):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ConfigError(f"DynamicsParams.{name} must be a finite number >= 0, got {value!r}")
-        if not (np.isfinite(self.tilt_max_deg) and 0 < self.tilt_max_deg < 90):
-            raise ConfigError(f"DynamicsParams.tilt_max_deg must be between 0 and 90 degrees, got {self.tilt_max_deg!r}")
+        check_limits(self, "DynamicsParams.")
 
     def with_px4_params(self, params: Mapping[str, float]) -> DynamicsParams:
         """A copy with the fields named by PX4 parameters (``PX4_PARAM_FIELDS``) set; others are ignored."""
@@ -174,18 +145,15 @@ class WindParams:
     """Wind as an unrejected drift velocity: constant part plus Ornstein-Uhlenbeck gusts (NED, m/s)."""
 
     mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gust_std: float = 0.0
+    gust_std: float = non_negative(0.0)
     """Stationary standard deviation of the gust process per horizontal axis (vertical gets a quarter)."""
-    gust_tau_s: float = 2.0
+    gust_tau_s: float = positive(2.0)
     """Correlation time of the gusts."""
 
     def __post_init__(self) -> None:
         if len(self.mean) != 3 or not all(np.isfinite(self.mean)):
             raise ConfigError(f"WindParams.mean must be three finite numbers (north, east, down), got {self.mean!r}")
-        if not (np.isfinite(self.gust_std) and self.gust_std >= 0):
-            raise ConfigError(f"WindParams.gust_std must be >= 0, got {self.gust_std!r}")
-        if not (np.isfinite(self.gust_tau_s) and self.gust_tau_s > 0):
-            raise ConfigError(f"WindParams.gust_tau_s must be > 0, got {self.gust_tau_s!r}")
+        check_limits(self, "WindParams.", plain=True)
 
 
 @dataclass

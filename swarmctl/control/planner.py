@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmctl.errors import ConfigError
+from swarmctl.settings import check_limits, positive
 
 __all__ = [
     "PlannerParams",
@@ -47,23 +48,20 @@ __all__ = [
 class PlannerParams:
     """How transitions are flown: speeds and acceleration along the lines, clearance, layer spacing."""
 
-    speed_mps: float = 2.0
+    speed_mps: float = positive(2.0)
     """Largest speed of any vehicle along its line, relative to the leader (below the command limit, so the
     controller has room to correct)."""
-    accel_mps2: float = 1.5
+    accel_mps2: float = positive(1.5)
     """Acceleration of the speed profile (below the ADRC tracking differentiator's ``r``, 1.5, so it follows)."""
-    climb_speed_mps: float = 1.0
+    climb_speed_mps: float = positive(1.0)
     """Vertical speed into and out of an altitude layer."""
-    clearance_m: float = 1.5
+    clearance_m: float = positive(1.5)
     """A pair whose lines come closer than this (and closer than at both ends) is in conflict."""
-    layer_spacing_m: float = 2.0
+    layer_spacing_m: float = positive(2.0)
     """Height between altitude layers."""
 
     def __post_init__(self) -> None:
-        for name in ("speed_mps", "accel_mps2", "climb_speed_mps", "clearance_m", "layer_spacing_m"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"planner {name} must be a finite number > 0, got {value!r}")
+        check_limits(self, "planner ")
 
 
 def trapezoid_progress(t: float, duration: float, ramp: float | None = None) -> float:

@@ -43,6 +43,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from swarmctl.errors import ConfigError
+from swarmctl.settings import check_limits, flag, limited, positive
 
 __all__ = [
     "COLLISION_DISTANCE_M",
@@ -70,36 +71,17 @@ _METHODS = ("auto", "all_pairs", "kdtree")
 class RepulsionParams:
     """Parameters of eq. 17-18: gain G (1/s), safe distance L_safe (m), optional speed cap (m/s)."""
 
-    enabled: bool = True
-    gain: float = 3.0
-    safe_distance_m: float = 2.2
-    max_speed_mps: float | None = None
-    horizontal_only: bool = True
+    enabled: bool = flag(True)
+    gain: float = positive(3.0)
+    safe_distance_m: float = positive(2.2)
+    max_speed_mps: float | None = limited(None, 0.0, low_open=True, optional=True, rule="None or a finite speed > 0")
+    horizontal_only: bool = flag(True)
     approach_filter: bool = False
     """Beyond the paper: inside the safe distance, also remove the part of each final command that closes on
     the neighbour (see :func:`remove_approach`). Off by default, so the paper's experiments are its method."""
 
     def __post_init__(self) -> None:
-        for name in ("gain", "safe_distance_m"):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not (math.isfinite(value) and value > 0)
-            ):
-                raise ConfigError(f"RepulsionParams.{name} must be a finite number > 0, got {value!r}")
-        cap = self.max_speed_mps
-        if cap is not None and (
-            isinstance(cap, bool) or not isinstance(cap, (int, float)) or not (math.isfinite(cap) and cap > 0)
-        ):
-            raise ConfigError(
-                f"RepulsionParams.max_speed_mps must be None or a finite speed > 0, got {cap!r}"
-            )
-        for name in ("enabled", "horizontal_only"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(
-                    f"RepulsionParams.{name} must be true or false, got {getattr(self, name)!r}"
-                )
+        check_limits(self, "RepulsionParams.")
 
 
 def _positions(positions: np.ndarray) -> np.ndarray:

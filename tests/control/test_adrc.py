@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from swarmctl.control.adrc import AdrcController, AdrcParams, fal, fhan
+from swarmctl.control.adrc import AdrcController, AdrcParams
+from swarmctl.control.han import fal, fhan
 from swarmctl.control.baselines import PController, PParams
 from swarmctl.control.dynamics import PointMassDynamics, WindParams
 from swarmctl.errors import ConfigError
@@ -381,7 +382,7 @@ def test_the_paper_controller_is_untouched_by_the_px4_model() -> None:
 
 def test_px4_loop_model_predicts_the_simulated_px4() -> None:
     # Two implementations of the same loop: the exact discretisation in the observer and the dynamics' substeps.
-    from swarmctl.control.adrc import Px4VelocityLoopModel
+    from swarmctl.control.eso import Px4VelocityLoopModel
     from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics
 
     model = Px4VelocityLoopModel(AdrcParams(), dt=0.05)
@@ -397,7 +398,7 @@ def test_px4_loop_model_predicts_the_simulated_px4() -> None:
 
 
 def test_inversion_makes_px4_fly_the_shaped_first_order_response() -> None:
-    from swarmctl.control.adrc import Px4VelocityLoopModel
+    from swarmctl.control.eso import Px4VelocityLoopModel
 
     params = AdrcParams()
     model = Px4VelocityLoopModel(params, dt=0.01)

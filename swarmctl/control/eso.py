@@ -1,0 +1,219 @@
+"""The ADRC's extended state observer (eq. 5) and its model of PX4's velocity loop.
+
+The observer estimates, per vehicle and axis, the position ``z1`` and the total disturbance ``z2`` of the
+plant ``x' = f + b*w``, where ``w`` is the velocity the vehicle is modelled to fly from the commands actually
+applied: through :class:`Px4VelocityLoopModel` (PX4's PID, drag and attitude lag, and the setpoint's delay),
+through a first-order lag of ``velocity_lag_s``, or (the paper) the command itself. See
+:mod:`swarmctl.control.adrc` for the discretisation and why.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Protocol
+
+import numpy as np
+from scipy.linalg import expm
+
+from swarmctl.control.states import check_states, limit
+
+__all__ = ["ExtendedStateObserver", "LoopGains", "ObserverParams", "Px4VelocityLoopModel"]
+
+
+class LoopGains(Protocol):
+    """Per-axis gains by name (``vel_p``, ``vel_i``, ``vel_d``, ``drag``, ``attitude_tau_s``), as (3,) arrays."""
+
+    def axis(self, name: str) -> np.ndarray: ...
+
+
+class ObserverParams(LoopGains, Protocol):
+    """What the observer takes from the ADRC's parameters (:class:`~swarmctl.control.adrc.AdrcParams`)."""
+
+    @property
+    def px4_model(self) -> bool: ...
+
+    @property
+    def delay_s(self) -> float: ...
+
+    @property
+    def beta1(self) -> np.ndarray: ...
+
+    @property
+    def beta2(self) -> np.ndarray: ...
+
+
+class Px4VelocityLoopModel:
+    """The linear part of PX4's velocity loop on its airframe, per axis, as the observer's plant model.
+
+    State per vehicle and axis: the velocity ``w``, PX4's integral ``I``, the acceleration flown ``a`` and the
+    low-passed acceleration its D term reads ``af`` (the structure of
+    :class:`~swarmctl.control.dynamics.PointMassDynamics`, without its limits and delay)::
+
+        w'  = a - drag*w
+        I'  = vel_i*(u - w)
+        a'  = (vel_p*(u - w) + I - vel_d*af - a) / attitude_tau_s
+        af' = (w' - af) * 2*pi*5                 (MPC_VELD_LP)
+
+    discretised exactly for a setpoint ``u`` held over each step (zero-order hold).
+    """
+
+    _FILTER = 2.0 * np.pi * 5.0
+
+    def __init__(self, params: LoopGains, dt: float) -> None:
+        self._p = params.axis("vel_p")
+        self._i = params.axis("vel_i")
+        self._d = params.axis("vel_d")
+        self._drag = params.axis("drag")
+        tau = params.axis("attitude_tau_s")
+        phi = np.empty((3, 4, 4))
+        gamma = np.empty((3, 4))
+        for axis in range(3):
+            p, i, d, drag, t, f = self._p[axis], self._i[axis], self._d[axis], self._drag[axis], tau[axis], self._FILTER
+            a = np.array(
+                [
+                    [-drag, 0.0, 1.0, 0.0],
+                    [-i, 0.0, 0.0, 0.0],
+                    [-p / t, 1.0 / t, -1.0 / t, -d / t],
+                    [-drag * f, 0.0, f, -f],
+                ]
+            )
+            b = np.array([0.0, i, p / t, 0.0])
+            # Zero-order hold: expm of the augmented matrix gives both the transition and the input matrix.
+            augmented = np.zeros((5, 5))
+            augmented[:4, :4] = a * dt
+            augmented[:4, 4] = b * dt
+            exact = expm(augmented)
+            phi[axis] = exact[:4, :4]
+            gamma[axis] = exact[:4, 4]
+        self._phi = phi
+        self._gamma = gamma
+
+    def steady_state(self, velocity: np.ndarray) -> np.ndarray:
+        """(N, 3, 4) state of a vehicle flying ``velocity`` steadily: the integral holds it against drag."""
+        state = np.zeros((*velocity.shape, 4))
+        state[..., 0] = velocity
+        state[..., 1] = self._drag * velocity
+        state[..., 2] = self._drag * velocity
+        return state
+
+    def step(self, state: np.ndarray, setpoint: np.ndarray) -> np.ndarray:
+        """The state one step later with ``setpoint`` (N, 3) held."""
+        return np.einsum("aij,naj->nai", self._phi, state) + self._gamma * setpoint[..., None]
+
+    @property
+    def plateau_gain(self) -> np.ndarray:
+        """(3,) what a setpoint needs to be multiplied by for PX4's P term alone to fly it against drag."""
+        return (self._p + self._drag) / self._p
+
+    @staticmethod
+    def velocity(state: np.ndarray) -> np.ndarray:
+        return state[..., 0].copy()
+
+    def setpoint_for(self, state: np.ndarray, wanted: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The setpoint whose acceleration makes ``w`` approach ``wanted`` as ``w' = (wanted - w)/tau``.
+
+        PX4's own integral and drag are part of the model, so the setpoint leaves out what the integral already
+        gives and adds what drag takes; the attitude lag is left to the observer."""
+        w, integral, filtered = state[..., 0], state[..., 1], state[..., 3]
+        accel = (wanted - w) / np.where(tau > 0, tau, 1.0) + self._drag * w
+        return w + (accel - integral + self._d * filtered) / self._p
+
+
+class ExtendedStateObserver:
+    """The linear ESO for ``n`` vehicles x 3 axes at step ``dt``, with the modelled velocity ``w`` it feeds in.
+
+    Per sample: :meth:`update` with the measurement (the velocity model steps with the command applied last),
+    then the controller reads :meth:`ahead`, and :meth:`commit` records the command actually sent."""
+
+    def __init__(self, params: ObserverParams, dt: float, n: int) -> None:
+        self.dt = dt
+        self.n = n
+        self.b = params.axis("b")
+        self._beta1 = params.beta1
+        self._beta2 = params.beta2
+        # Exact discretisation of the modelled lag: the velocity moves this fraction towards the command.
+        lag = params.axis("velocity_lag_s")
+        self.lag = lag
+        self._lag_gain = np.where(lag > 0, -np.expm1(-dt / np.where(lag > 0, lag, 1.0)), 1.0)
+        # Axes where the observer models PX4's velocity loop (not on the paper's axes, lag 0).
+        self.px4_axes = (lag > 0) & bool(params.px4_model)
+        self.loop = Px4VelocityLoopModel(params, dt) if self.px4_axes.any() else None
+        self.delay_ticks = round(params.delay_s / dt) if self.loop is not None else 0
+        self._pending: deque[np.ndarray] = deque()
+        zeros = np.zeros((n, 3))
+        self.z1 = zeros.copy()
+        """The estimated position."""
+        self.z2 = zeros.copy()
+        """The estimated total disturbance f (m/s)."""
+        self.applied = zeros.copy()
+        """The command applied last (the input of the next update)."""
+        self.velocity = zeros.copy()
+        """The modelled velocity w."""
+        self._loop_state = np.zeros((n, 3, 4))
+
+    def reset(self, measured: np.ndarray, velocity: np.ndarray | None = None) -> None:
+        """z1 = measured, z2 = 0, no command applied; ``velocity`` (or rest) the modelled velocity."""
+        self.z1 = measured.copy()
+        self.z2 = np.zeros_like(measured)
+        self.applied = np.zeros_like(measured)
+        self.velocity = (
+            np.zeros_like(measured) if velocity is None else check_states(velocity, self.n, "velocity").copy()
+        )
+        if self.loop is not None:
+            self._loop_state = self.loop.steady_state(self.velocity)
+        self._pending = deque(np.zeros_like(measured) for _ in range(self.delay_ticks))
+
+    def update(self, measured: np.ndarray) -> None:
+        """One sample: the modelled velocity steps with the command applied, then z1 and z2 (explicit Euler)."""
+        if self.loop is not None:
+            # The command PX4 acts on now was sent delay_ticks ago; the newer ones are still on their way.
+            self._pending.append(self.applied)
+            self._loop_state = self.loop.step(self._loop_state, self._pending.popleft())
+            modelled = self.loop.velocity(self._loop_state)
+            lagged = self.velocity + self._lag_gain * (self.applied - self.velocity)
+            self.velocity = np.where(self.px4_axes, modelled, lagged)
+        else:
+            self.velocity = self.velocity + self._lag_gain * (self.applied - self.velocity)
+        error = self.z1 - measured
+        self.z1 = self.z1 + self.dt * (self.z2 - self._beta1 * error + self.b * self.velocity)
+        self.z2 = self.z2 - self.dt * self._beta2 * error
+
+    def ahead(self, reference_rate: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Where the vehicles will be when a command sent now acts, less the way a reference moving at
+        ``reference_rate`` goes meanwhile (so the TD's ``v1`` minus it is the error then), and the PX4 loop's
+        state then; ``z1`` and None without the PX4 model."""
+        if self.loop is None:
+            return self.z1, None
+        # The model flies the commands on their way.
+        state, position = self._loop_state, self.z1
+        for queued in self._pending:
+            position = position + self.dt * (self.z2 + self.b * self.loop.velocity(state))
+            state = self.loop.step(state, queued)
+        ahead = np.where(self.px4_axes, position - reference_rate * (self.dt * self.delay_ticks), self.z1)
+        return ahead, state
+
+    def invert(self, state: np.ndarray | None, command: np.ndarray, u_max: np.ndarray) -> np.ndarray:
+        """On PX4 axes the setpoint (limited) that makes PX4's loop, in ``state``, fly ``command`` as a
+        first-order response of ``velocity_lag_s``; ``command`` itself elsewhere."""
+        if self.loop is None or state is None:
+            return command
+        inverted = self.loop.setpoint_for(state, command, self.lag)
+        return np.where(self.px4_axes, limit(inverted, u_max), command)
+
+    def shape_extra(self, extra: np.ndarray) -> np.ndarray:
+        """A velocity added on top of the position control (the repulsion), as the setpoint must carry it.
+
+        Eq. 19 adds the repulsion as it is; PX4's P term alone would fly only vel_p/(vel_p + drag) of it (0.66),
+        so on PX4 axes it is scaled up by the inverse. Shaped through the full inversion instead, its gain
+        (about 3) made pairs under repulsion chatter between the limits on real PX4."""
+        if self.loop is None:
+            return extra
+        return np.where(self.px4_axes, extra * self.loop.plateau_gain, extra)
+
+    def predict(self, measured: np.ndarray) -> np.ndarray:
+        """``measured`` moved on by the estimated velocity (z2 + b*w) over the setpoint delay and
+        ``velocity_lag_s`` on PX4 axes; ``measured`` itself without the PX4 model."""
+        if self.loop is None:
+            return measured.copy()
+        horizon = np.where(self.px4_axes, self.dt * self.delay_ticks + self.lag, 0.0)
+        return measured + horizon * (self.z2 + self.b * self.velocity)
