@@ -1,10 +1,10 @@
 """The limits of settings dataclasses, each declared once next to its field, checked by one function.
 
-A field takes its default and its limit from one of the helpers (:func:`limited`, :func:`positive`, :func:`non_negative`, :func:`gain`, :func:`speed`,
-:func:`flag`, :func:`one_of`); the limit is kept in the field's metadata. The dataclass's ``__post_init__``
-calls :func:`check_limits` with the prefix its messages start with (``"AdrcParams."``, ``"planner "``, ...),
-which checks every limited field in declaration order and raises :class:`~swarmctl.errors.ConfigError`
-naming the field, the rule and the value::
+A field takes its default and its limit from one of the helpers (:func:`limited`, :func:`positive`,
+:func:`non_negative`, :func:`gain`, :func:`speed`, :func:`flag`, :func:`one_of`); the limit is kept in the
+field's metadata. The dataclass's ``__post_init__`` calls :func:`check_limits` with the prefix its messages
+start with (``"AdrcParams."``, ``"planner "``, ...), which checks every limited field in declaration order and
+raises :class:`~swarmctl.errors.ConfigError` naming the field, the rule and the value::
 
     @dataclass(frozen=True)
     class PlannerParams:

@@ -21,8 +21,9 @@ setpoint within a second, and the integral closes the rest over seconds (see
 the observer fight PX4's own integrator: on real PX4 SITL the paper's structure with a 0.3 s lag model overshot
 0.7 m and never settled fig12. So, with ``px4_model`` (the default):
 
-- the ESO's plant is ``x' = f + b*w``, where ``w`` is the velocity :class:`~swarmctl.control.eso.Px4VelocityLoopModel` predicts from
-  the commands actually applied (PX4's PID, drag and attitude lag with the vehicle's gains);
+- the ESO's plant is ``x' = f + b*w``, where ``w`` is the velocity
+  :class:`~swarmctl.control.eso.Px4VelocityLoopModel` predicts from the commands actually applied (PX4's
+  PID, drag and attitude lag with the vehicle's gains);
 - the controller predicts over the setpoint's delay ``delay_s`` (a Smith predictor on that model);
 - the NLSEF asks for ``v2 + velocity_lag_s*fh + m*fal(...) - z2`` (the TD's rate with the feed-forward of a
   first-order response of ``velocity_lag_s``), and the setpoint sent is the one that makes the modelled PX4

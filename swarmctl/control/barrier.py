@@ -165,65 +165,132 @@ def safe_commands(
     n = len(p)
     if not params.enabled or n < 2:
         return u, 0
-    limit = np.broadcast_to(np.asarray(u_max, dtype=float), (3,))
-    g = np.ones(3) if gain is None else np.asarray(gain, dtype=float)
-    base = np.zeros((n, 3)) if free is None else np.where(np.isfinite(free), free, 0.0)
-    if drift is not None:
-        base = base + np.where(np.isfinite(drift), drift, 0.0)
-    mask = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
     known = np.all(np.isfinite(p), axis=1)
     if known.sum() < 2:
         return u, 0
-    # Obstacles fly what they were last seen flying; vehicles in the loop what their setpoint makes them fly.
-    other = np.zeros((n, 3)) if obstacle_velocities is None else np.where(
-        np.isfinite(obstacle_velocities), obstacle_velocities, 0.0
-    )
-    flown = np.where(mask[:, None], base + g * u, other)
-    speed = np.linalg.norm(flown, axis=1)
+    flight = _Flight.of(n, free, gain, drift, active, obstacle_velocities)
+    i, j, diff, d = _pairs_in_reach(p, known, flight, u, params)
+    if len(i) == 0:
+        return u, 0
+    pairs = _PairLimits.of(i, j, diff, d, flight, params)
+    return _project(u, pairs, flight, params, np.broadcast_to(np.asarray(u_max, dtype=float), (3,)))
+
+
+def _finite_or_zero(values: np.ndarray | None, n: int) -> np.ndarray:
+    return np.zeros((n, 3)) if values is None else np.where(np.isfinite(values), values, 0.0)
+
+
+@dataclass(frozen=True)
+class _Flight:
+    """The velocity each vehicle flies: ``base + gain*u`` for setpoint ``u`` in the loop (``mask``), what it
+    was last seen flying (``other``) out of it."""
+
+    base: np.ndarray
+    gain: np.ndarray
+    other: np.ndarray
+    mask: np.ndarray
+
+    @classmethod
+    def of(
+        cls,
+        n: int,
+        free: np.ndarray | None,
+        gain: np.ndarray | None,
+        drift: np.ndarray | None,
+        active: np.ndarray | None,
+        obstacle_velocities: np.ndarray | None,
+    ) -> _Flight:
+        g = np.ones(3) if gain is None else np.asarray(gain, dtype=float)
+        base = _finite_or_zero(free, n)
+        if drift is not None:
+            base = base + np.where(np.isfinite(drift), drift, 0.0)
+        mask = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        return cls(base, g, _finite_or_zero(obstacle_velocities, n), mask)
+
+    def velocity(self, u: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """(len(rows), 3) the velocities the vehicles ``rows`` (default all) fly for the setpoints ``u``."""
+        return np.where(self.mask[rows, None], self.base[rows] + self.gain * u[rows], self.other[rows])
+
+
+def _pairs_in_reach(
+    p: np.ndarray, known: np.ndarray, flight: _Flight, u: np.ndarray, params: BarrierParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs (i, j, p[i] - p[j], distance) of known positions, one in the loop, that may need to brake."""
+    speed = np.linalg.norm(flight.velocity(u), axis=1)
     fastest = float(np.max(speed[known], initial=0.0))
     index = np.nonzero(known)[0]
-    pairs = repulsion_pairs(p[index], params.reach_m(2.0 * fastest))
-    if len(pairs) == 0:
-        return u, 0
+    pairs = repulsion_pairs(p[index], params.reach_m(2.0 * fastest)).reshape(-1, 2)
     i, j = index[pairs[:, 0]], index[pairs[:, 1]]
     diff = p[i] - p[j]
     d = np.linalg.norm(diff, axis=1)
     # A pair matters if it could need to brake at the speeds flown now: closing at most |v_i| + |v_j|. (Pairs
     # the corrections of this tick bring into reach are found on the next tick, one period later.)
-    keep = (mask[i] | mask[j]) & (d < params.reach_m_array(speed[i] + speed[j]))
-    i, j, diff, d = i[keep], j[keep], diff[keep], d[keep]
-    if len(i) == 0:
-        return u, 0
-    coincident = d < 1e-6
-    normal = diff / np.where(coincident, 1.0, d)[:, None]
-    normal[coincident] = np.array([1.0, 0.0, 0.0])
-    both = mask[i] & mask[j]
-    # Two vehicles in the loop brake together; against an obstacle only one does.
-    accel = np.where(both, 2.0, 1.0) * params.max_accel_mps2
-    allowed = allowed_closing_speed(d - params.stop_distance_m, accel, params.response_s)
-    share_i = np.where(both, 0.5, np.where(mask[i], 1.0, 0.0))
-    share_j = np.where(both, 0.5, np.where(mask[j], 1.0, 0.0))
-    # A setpoint change du changes the velocity flown by gain*du: the smallest du for a velocity change along
-    # the normal is along gain*normal, scaled by 1/|gain*normal|^2.
-    scaled = g * normal
-    scaled /= np.maximum(np.einsum("ij,ij->i", scaled, scaled), 1e-12)[:, None]
+    keep = (flight.mask[i] | flight.mask[j]) & (d < params.reach_m_array(speed[i] + speed[j]))
+    return i[keep], j[keep], diff[keep], d[keep]
+
+
+@dataclass(frozen=True)
+class _PairLimits:
+    """Per pair: the unit ``normal`` from j to i, the ``allowed`` closing speed along it, the share of a
+    correction each side takes and the smallest setpoint change (``scaled``) per unit of velocity along it."""
+
+    i: np.ndarray
+    j: np.ndarray
+    normal: np.ndarray
+    allowed: np.ndarray
+    share_i: np.ndarray
+    share_j: np.ndarray
+    scaled: np.ndarray
+
+    @classmethod
+    def of(
+        cls,
+        i: np.ndarray,
+        j: np.ndarray,
+        diff: np.ndarray,
+        d: np.ndarray,
+        flight: _Flight,
+        params: BarrierParams,
+    ) -> _PairLimits:
+        mask = flight.mask
+        coincident = d < 1e-6
+        normal = diff / np.where(coincident, 1.0, d)[:, None]
+        normal[coincident] = np.array([1.0, 0.0, 0.0])
+        both = mask[i] & mask[j]
+        # Two vehicles in the loop brake together; against an obstacle only one does.
+        accel = np.where(both, 2.0, 1.0) * params.max_accel_mps2
+        allowed = allowed_closing_speed(d - params.stop_distance_m, accel, params.response_s)
+        share_i = np.where(both, 0.5, np.where(mask[i], 1.0, 0.0))
+        share_j = np.where(both, 0.5, np.where(mask[j], 1.0, 0.0))
+        # A setpoint change du changes the velocity flown by gain*du: the smallest du for a velocity change
+        # along the normal is along gain*normal, scaled by 1/|gain*normal|^2.
+        scaled = flight.gain * normal
+        scaled /= np.maximum(np.einsum("ij,ij->i", scaled, scaled), 1e-12)[:, None]
+        return cls(i, j, normal, allowed, share_i, share_j, scaled)
+
+
+def _project(
+    u: np.ndarray, pairs: _PairLimits, flight: _Flight, params: BarrierParams, limit: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """Up to ``params.sweeps`` averaged projections of ``u`` onto every pair's allowed closing speed, each
+    limited to ``limit``; the result and how many pairs were changed."""
+    i, j, n = pairs.i, pairs.j, len(u)
     changed = np.zeros(len(i), dtype=bool)
     for _ in range(params.sweeps):
-        vi = np.where(mask[i, None], base[i] + g * u[i], other[i])
-        vj = np.where(mask[j, None], base[j] + g * u[j], other[j])
-        closing = -np.einsum("ij,ij->i", normal, vi - vj)
-        excess = closing - allowed
+        closing = -np.einsum("ij,ij->i", pairs.normal, flight.velocity(u, i) - flight.velocity(u, j))
+        excess = closing - pairs.allowed
         violated = excess > 1e-9
         if not violated.any():
             break
         changed |= violated
-        push = np.where(violated, excess, 0.0)[:, None] * scaled
-        wi = share_i[:, None] * push
-        wj = share_j[:, None] * push
+        push = np.where(violated, excess, 0.0)[:, None] * pairs.scaled
+        wi = pairs.share_i[:, None] * push
+        wj = pairs.share_j[:, None] * push
         delta = np.stack(
             [np.bincount(i, wi[:, k], n) - np.bincount(j, wj[:, k], n) for k in range(3)], axis=1
         )
-        count = np.bincount(i, violated & (share_i > 0), n) + np.bincount(j, violated & (share_j > 0), n)
+        count = np.bincount(i, violated & (pairs.share_i > 0), n)
+        count += np.bincount(j, violated & (pairs.share_j > 0), n)
         # Averaged projections: a vehicle pushed by k pairs at once takes the mean of their pushes, which
         # converges to a command meeting all of them without overshooting any.
         u += delta / np.maximum(count, 1.0)[:, None]

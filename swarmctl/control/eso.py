@@ -21,7 +21,7 @@ __all__ = ["ExtendedStateObserver", "LoopGains", "ObserverParams", "Px4VelocityL
 
 
 class LoopGains(Protocol):
-    """Per-axis gains by name (``vel_p``, ``vel_i``, ``vel_d``, ``drag``, ``attitude_tau_s``), as (3,) arrays."""
+    """Per-axis gains by name (``vel_p``, ``vel_i``, ``vel_d``, ``drag``, ``attitude_tau_s``) as (3,) arrays."""
 
     def axis(self, name: str) -> np.ndarray: ...
 

@@ -74,7 +74,9 @@ class RepulsionParams:
     enabled: bool = flag(True)
     gain: float = positive(3.0)
     safe_distance_m: float = positive(2.2)
-    max_speed_mps: float | None = limited(None, 0.0, low_open=True, optional=True, rule="None or a finite speed > 0")
+    max_speed_mps: float | None = limited(
+        None, 0.0, low_open=True, optional=True, rule="None or a finite speed > 0"
+    )
     horizontal_only: bool = flag(True)
     approach_filter: bool = False
     """Beyond the paper: inside the safe distance, also remove the part of each final command that closes on
