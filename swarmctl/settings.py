@@ -37,6 +37,7 @@ __all__ = [
     "flag",
     "gain",
     "limited",
+    "ned_axes",
     "non_negative",
     "one_of",
     "positive",
@@ -64,6 +65,11 @@ def axis_values(value: Gain, name: str, owner: str) -> np.ndarray:
     if array.shape != (3,):
         raise ConfigError(f"{owner}.{name} must be a number or a 3-tuple (north, east, down), got {value!r}")
     return array
+
+
+def ned_axes(horizontal: float, vertical: float) -> np.ndarray:
+    """A setting given for the horizontal and the vertical axes as a (3,) float array (north, east, down)."""
+    return np.array([horizontal, horizontal, vertical], dtype=float)
 
 
 def _is_number(value: object) -> bool:

@@ -88,17 +88,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarmctl.control.controller import (
+    ControllerSettings,
+    check_count,
+    check_dt,
+    check_params,
+    check_states,
+    limit,
+)
 from swarmctl.control.eso import ExtendedStateObserver
 from swarmctl.control.han import TrackingDifferentiator, fal
-from swarmctl.control.states import check_count, check_dt, check_states, limit
 from swarmctl.errors import ConfigError
-from swarmctl.settings import Gain, axis_values, check_limits, flag, gain, limited, speed
+from swarmctl.settings import Gain, flag, gain, limited, speed
 
 __all__ = ["AdrcController", "AdrcParams"]
 
 
 @dataclass(frozen=True)
-class AdrcParams:
+class AdrcParams(ControllerSettings):
     """Gains of the first-order ADRC. Every gain is one float for all axes or a 3-tuple (north, east, down).
 
     See the module docstring for the defaults and why. ``__post_init__`` checks the ranges the paper gives
@@ -143,18 +150,6 @@ class AdrcParams:
     """Delay (s) from a setpoint leaving to its effect showing in telemetry, rounded to whole ticks; the
     controller predicts over it (a Smith predictor on the PX4 model). Measured on MAVSDK flights of real PX4
     SITL at 20 Hz: 0.1 s (PX4 itself, from its own clock: 0.06 s)."""
-
-    def __post_init__(self) -> None:
-        check_limits(self, "AdrcParams.")
-
-    def axis(self, name: str) -> np.ndarray:
-        """The named gain as a (3,) array (north, east, down)."""
-        return axis_values(getattr(self, name), name, "AdrcParams")
-
-    @property
-    def u_max(self) -> np.ndarray:
-        """(3,) per-axis output limit (north, east, down)."""
-        return np.array([self.u_max_xy, self.u_max_xy, self.u_max_z], dtype=float)
 
     @property
     def beta1(self) -> np.ndarray:
@@ -202,9 +197,7 @@ class AdrcController:
     """
 
     def __init__(self, params: AdrcParams, dt: float, n: int) -> None:
-        if not isinstance(params, AdrcParams):
-            raise ConfigError(f"params must be AdrcParams, got {type(params).__name__}")
-        self.params = params
+        self.params = check_params(params, AdrcParams)
         self.dt = check_dt(dt)
         self.n = check_count(n)
         params.validate_for(self.dt)

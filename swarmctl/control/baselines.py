@@ -23,9 +23,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmctl.control.states import check_count, check_dt, check_states, limit
-from swarmctl.errors import ConfigError
-from swarmctl.settings import Gain, check_limits, gain, speed
+from swarmctl.control.controller import (
+    ControllerSettings,
+    check_count,
+    check_dt,
+    check_params,
+    check_states,
+    limit,
+)
+from swarmctl.settings import Gain, gain, speed
 
 __all__ = ["PController", "PParams", "PidController", "PidParams"]
 
@@ -35,29 +41,18 @@ def add_extra(command: np.ndarray, extra: np.ndarray | None, n: int) -> np.ndarr
     return command.copy() if extra is None else command + check_states(extra, n, "extra")
 
 
-def _u_max(u_max_xy: float, u_max_z: float) -> np.ndarray:
-    return np.array([u_max_xy, u_max_xy, u_max_z], dtype=float)
-
-
 @dataclass(frozen=True)
-class PParams:
+class PParams(ControllerSettings):
     """Gain of the proportional controller (per axis or shared) and the output limits (m/s)."""
 
     kp: Gain = gain(1.0)
     u_max_xy: float = speed(3.0)
     u_max_z: float = speed(1.0)
 
-    def __post_init__(self) -> None:
-        check_limits(self, "PParams.")
-
-    @property
-    def u_max(self) -> np.ndarray:
-        """(3,) per-axis output limit (north, east, down)."""
-        return _u_max(self.u_max_xy, self.u_max_z)
 
 
 @dataclass(frozen=True)
-class PidParams:
+class PidParams(ControllerSettings):
     """Gains of the PID controller (per axis or shared), its anti-windup tracking time, the output limits."""
 
     kp: Gain = gain(1.0)
@@ -68,25 +63,14 @@ class PidParams:
     tracking_time_s: float = speed(0.3)
     """Back-calculation time constant: how fast the integral follows a saturated command."""
 
-    def __post_init__(self) -> None:
-        check_limits(self, "PidParams.")
-
-    @property
-    def u_max(self) -> np.ndarray:
-        """(3,) per-axis output limit (north, east, down)."""
-        return _u_max(self.u_max_xy, self.u_max_z)
-
-
 class PController:
     """``u = limit(kp*(reference - measured))`` for ``n`` vehicles x 3 axes; stateless."""
 
     def __init__(self, params: PParams, dt: float, n: int) -> None:
-        if not isinstance(params, PParams):
-            raise ConfigError(f"params must be PParams, got {type(params).__name__}")
-        self.params = params
+        self.params = check_params(params, PParams)
         self.dt = check_dt(dt)
         self.n = check_count(n)
-        self._kp = np.broadcast_to(np.asarray(params.kp, dtype=float), (3,)).copy()
+        self._kp = params.axis("kp")
         self._u_max = params.u_max
 
     def reset(self, measured: np.ndarray, reference: np.ndarray | None = None) -> None:
@@ -126,14 +110,12 @@ class PidController:
     """
 
     def __init__(self, params: PidParams, dt: float, n: int) -> None:
-        if not isinstance(params, PidParams):
-            raise ConfigError(f"params must be PidParams, got {type(params).__name__}")
-        self.params = params
+        self.params = check_params(params, PidParams)
         self.dt = check_dt(dt)
         self.n = check_count(n)
-        self._kp = np.broadcast_to(np.asarray(params.kp, dtype=float), (3,)).copy()
-        self._ki = np.broadcast_to(np.asarray(params.ki, dtype=float), (3,)).copy()
-        self._kd = np.broadcast_to(np.asarray(params.kd, dtype=float), (3,)).copy()
+        self._kp = params.axis("kp")
+        self._ki = params.axis("ki")
+        self._kd = params.axis("kd")
         self._u_max = params.u_max
         self._integral = np.zeros((self.n, 3))
         self._last_error = np.zeros((self.n, 3))

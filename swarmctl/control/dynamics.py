@@ -41,7 +41,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from swarmctl.errors import ConfigError
-from swarmctl.settings import check_limits, limited, non_negative, positive
+from swarmctl.settings import check_limits, limited, ned_axes, non_negative, positive
 
 __all__ = ["GRAVITY", "PX4_PARAM_FIELDS", "PX4_SITL_ESTIMATOR", "DynamicsParams", "PointMassDynamics", "WindParams"]
 
@@ -125,19 +125,19 @@ class DynamicsParams:
     @property
     def vel_p(self) -> np.ndarray:
         """(3,) velocity P gains (north, east, down)."""
-        return np.array([self.vel_p_xy, self.vel_p_xy, self.vel_p_z])
+        return ned_axes(self.vel_p_xy, self.vel_p_z)
 
     @property
     def vel_i(self) -> np.ndarray:
-        return np.array([self.vel_i_xy, self.vel_i_xy, self.vel_i_z])
+        return ned_axes(self.vel_i_xy, self.vel_i_z)
 
     @property
     def vel_d(self) -> np.ndarray:
-        return np.array([self.vel_d_xy, self.vel_d_xy, self.vel_d_z])
+        return ned_axes(self.vel_d_xy, self.vel_d_z)
 
     @property
     def drag(self) -> np.ndarray:
-        return np.array([self.drag_xy, self.drag_xy, self.drag_z])
+        return ned_axes(self.drag_xy, self.drag_z)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 from scipy.linalg import expm
 
-from swarmctl.control.states import check_states, limit
+from swarmctl.control.controller import check_states, limit
 
 __all__ = ["ExtendedStateObserver", "LoopGains", "ObserverParams", "Px4VelocityLoopModel"]
 

@@ -25,8 +25,8 @@ import numpy as np
 from swarmctl.control.adrc import AdrcController, AdrcParams
 from swarmctl.control.barrier import SafetyLayer
 from swarmctl.control.baselines import PController, PidController, PidParams, PParams
+from swarmctl.control.controller import check_states
 from swarmctl.control.repulsion import RepulsionParams, remove_approach, repulsion_velocity
-from swarmctl.control.states import check_states
 from swarmctl.errors import ConfigError
 
 __all__ = [

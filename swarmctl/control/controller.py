@@ -1,13 +1,46 @@
-"""The arguments every controller of the package checks: the step, the vehicle count, (N, 3) state arrays;
-and the per-axis output limit of eq. 16."""
+"""What the position controllers (ADRC, P, PID) share: the base of their parameters, the checks of their
+arguments (parameters, step, vehicle count, (N, 3) state arrays) and the per-axis output limit of eq. 16."""
 
 from __future__ import annotations
+
+from typing import TypeVar
 
 import numpy as np
 
 from swarmctl.errors import ConfigError
+from swarmctl.settings import axis_values, check_limits, ned_axes
 
-__all__ = ["check_count", "check_dt", "check_states", "limit"]
+__all__ = ["ControllerSettings", "check_count", "check_dt", "check_params", "check_states", "limit"]
+
+S = TypeVar("S", bound="ControllerSettings")
+
+
+class ControllerSettings:
+    """Base of a controller's parameter dataclass: gains by name as (3,) arrays, the output limits
+    ``u_max_xy`` and ``u_max_z`` (m/s) as one (3,) array, and the fields' limits checked on construction
+    (messages name the class: ``PidParams.kp must be ...``)."""
+
+    u_max_xy: float
+    u_max_z: float
+
+    def __post_init__(self) -> None:
+        check_limits(self, f"{type(self).__name__}.")
+
+    def axis(self, name: str) -> np.ndarray:
+        """The named gain as a (3,) array (north, east, down)."""
+        return axis_values(getattr(self, name), name, type(self).__name__)
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """(3,) per-axis output limit (north, east, down)."""
+        return ned_axes(self.u_max_xy, self.u_max_z)
+
+
+def check_params(params: object, kind: type[S]) -> S:
+    """``params`` if it is a ``kind``; ConfigError otherwise."""
+    if not isinstance(params, kind):
+        raise ConfigError(f"params must be {kind.__name__}, got {type(params).__name__}")
+    return params
 
 
 def check_dt(dt: float) -> float:
