@@ -130,6 +130,7 @@ class Limit:
                     else f"{prefix}{name} {value!r} is not allowed; use one of {', '.join(self.allowed)}"
                 )
         elif self.kind == "gain":
+            # Gain fields belong to classes whose prefix is "Owner.", the owner axis_values names.
             array = axis_values(value, name, prefix.rstrip("."))  # type: ignore[arg-type]
             if not self.within(array):
                 self._fail(value, name, prefix, f"finite and {self.bound()} on every axis")

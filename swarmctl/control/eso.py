@@ -27,7 +27,8 @@ class LoopGains(Protocol):
 
 
 class ObserverParams(LoopGains, Protocol):
-    """What the observer takes from the ADRC's parameters (:class:`~swarmctl.control.adrc.AdrcParams`)."""
+    """What the observer takes from the ADRC's parameters (:class:`~swarmctl.control.adrc.AdrcParams`): also
+    the gains ``b`` and ``velocity_lag_s`` by name."""
 
     @property
     def px4_model(self) -> bool: ...

@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from swarmctl.control.adrc import AdrcController, AdrcParams
-from swarmctl.control.han import fal, fhan
 from swarmctl.control.baselines import PController, PParams
 from swarmctl.control.dynamics import PointMassDynamics, WindParams
+from swarmctl.control.han import fal, fhan
 from swarmctl.errors import ConfigError
 
 finite = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False, allow_infinity=False)
@@ -382,8 +382,8 @@ def test_the_paper_controller_is_untouched_by_the_px4_model() -> None:
 
 def test_px4_loop_model_predicts_the_simulated_px4() -> None:
     # Two implementations of the same loop: the exact discretisation in the observer and the dynamics' substeps.
-    from swarmctl.control.eso import Px4VelocityLoopModel
     from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics
+    from swarmctl.control.eso import Px4VelocityLoopModel
 
     model = Px4VelocityLoopModel(AdrcParams(), dt=0.05)
     dyn = PointMassDynamics(np.array([[0.0, 0.0, -10.0]]), params=DynamicsParams(setpoint_delay_s=0.0))
