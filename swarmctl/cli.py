@@ -193,7 +193,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
 
-    from swarmctl.plot import add_arguments as add_plot_arguments
+    from swarmctl.report.plot import add_arguments as add_plot_arguments
 
     plot = sub.add_parser(
         "plot", help="figures (PNG and SVG) from a flight log",
@@ -201,7 +201,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     add_plot_arguments(plot)
 
-    from swarmctl.compare import add_arguments as add_compare_arguments
+    from swarmctl.study.compare import add_arguments as add_compare_arguments
 
     compare = sub.add_parser(
         "compare", help="ADRC against P and PID under wind, gusts and noise (markdown table, figures)",
@@ -214,7 +214,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     # `sim` and `experiments` own their options (including --help): hand them everything after the name.
-    delegated = {"sim": "swarmctl.sim", "experiments": "swarmctl.control.experiments"}
+    delegated = {"sim": "swarmctl.sim", "experiments": "swarmctl.study.experiments"}
     if argv and argv[0] in delegated:
         import importlib
 
@@ -237,16 +237,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "validate":
             return _validate(args)
         if args.command == "bench":
-            from swarmctl.bench import main as bench_main
+            from swarmctl.study.bench import main as bench_main
 
             return bench_main(json_path=args.json, quick=args.quick)
         if args.command == "plot":
-            from swarmctl.plot import describe, plot_log
+            from swarmctl.report.plot import describe, plot_log
 
             print(describe(plot_log(args.logdir, args.out, args.vehicle)))
             return 0
         if args.command == "compare":
-            from swarmctl.compare import run as compare_run
+            from swarmctl.study.compare import run as compare_run
 
             return compare_run(args)
     except ConfigError as exc:
@@ -464,7 +464,7 @@ def _predicted(mission: Any, plot_dir: Path | None = None) -> int:
         print(warning, file=sys.stderr)
     print(f"  {prediction.verdict()}")
     if plot_dir is not None:
-        from swarmctl.preview import plot_prediction
+        from swarmctl.report.preview import plot_prediction
 
         try:
             for figure in plot_prediction(prediction, mission, plot_dir):
@@ -479,7 +479,7 @@ def _predicted(mission: Any, plot_dir: Path | None = None) -> int:
 
 def _plot_flight(args: argparse.Namespace, mission: Any) -> None:
     """``fly --plot``: record what the figures need to know about the mission, then draw them into the log."""
-    from swarmctl.plot import describe, plot_log, write_mission_info
+    from swarmctl.report.plot import describe, plot_log, write_mission_info
 
     write_mission_info(args.log, mission)
     try:
@@ -525,8 +525,8 @@ async def _fly_backend(
     backend: str, urls: list[str], mission: Any, args: argparse.Namespace, progress: Progress,
     summary: dict[str, object],
 ) -> int:
-    from swarmctl.log import FlightLog, console_listener
     from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.report.log import FlightLog, console_listener
 
     async with open_backend(backend, urls, mission) as swarm:
         log = FlightLog(args.log, [v.name for v in swarm.vehicles])

@@ -48,7 +48,6 @@ from swarmctl.errors import (
     SwarmError,
     describe_error,
 )
-from swarmctl.log import FlightLog
 from swarmctl.plural import (
     DEFAULT_COMMAND_CONCURRENCY,
     VehicleResult,
@@ -60,6 +59,7 @@ from swarmctl.plural import (
     secure_text,
 )
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
+from swarmctl.report.log import FlightLog
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import (

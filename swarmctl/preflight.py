@@ -250,7 +250,7 @@ def predict(mission: Mission, log_dir: str | Path | None = None) -> Prediction:
 
 
 async def _predict(mission: Mission, log_dir: str | Path | None) -> Prediction:
-    from swarmctl.log import FlightLog
+    from swarmctl.report.log import FlightLog
     from swarmctl.vehicles.mock import MockSettings, MockSwarm, spawn_positions
 
     # The model is built here, not taken from the backend the user flies: PX4's defaults, the mission's spawn and

@@ -42,9 +42,9 @@ from swarmctl.control.law import FormationLaw, make_controller
 from swarmctl.control.planner import PlannerParams, TransitionPlan
 from swarmctl.errors import CommandRefused, ConfigError, SafetyAbort, SwarmError, describe_error
 from swarmctl.fleet import Fleet, FleetSettings, FormationTarget, secure_text
-from swarmctl.log import FlightLog
 from swarmctl.mission import Mission
 from swarmctl.report import StepMetrics
+from swarmctl.report.log import FlightLog
 from swarmctl.safety import SafetyPolicy
 from swarmctl.tasks import cancel_and_wait, task_error
 from swarmctl.vehicles.base import Telemetry, Vehicle

@@ -1503,8 +1503,8 @@ def shell_main(
 
     from swarmctl import clock
     from swarmctl.cli import _print_result, connect_reporter, open_backend
-    from swarmctl.log import FlightLog, console_listener
     from swarmctl.replay import build_fleet
+    from swarmctl.report.log import FlightLog, console_listener
     from swarmctl.view.server import WatchSource, attaching, start_view
 
     watch_only = mission is not None and not getattr(args, "interactive", False)  # fly --view: the page commands, no prompt

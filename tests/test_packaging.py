@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import swarmctl.mission as mission_module
-from swarmctl.compare import DEFAULT_MISSIONS, _mission_path
+from swarmctl.study.compare import DEFAULT_MISSIONS, _mission_path
 from swarmctl.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]

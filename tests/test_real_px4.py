@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from swarmctl.fidelity import fly_backend
+from swarmctl.study.fidelity import fly_backend
 
 PX4_DIR = os.environ.get("PX4_DIR")
 pytestmark = [

@@ -19,7 +19,7 @@ to ``G*L`` at contact; ``f_ji = -f_ij``. Where the paper is silent:
 
 Pairs are found by all-pairs distances for small N and with ``scipy.spatial.cKDTree.query_pairs`` for large
 N; both lists are sorted and summed in the same order, so the two give identical results. The threshold
-:data:`KDTREE_MIN_VEHICLES` = 40 comes from ``python -m swarmctl.control.bench``: all-pairs is cheaper up to
+:data:`KDTREE_MIN_VEHICLES` = 40 comes from ``python -m swarmctl.study.safety_bench``: all-pairs is cheaper up to
 ~30 vehicles (11 us against 12 us at N = 4), the tree from ~50 on (60 us against 150 us at N = 100,
 0.34 ms against 16 ms at N = 1000).
 

@@ -1,4 +1,4 @@
-"""``swarmctl plot LOGDIR``: the paper's kinds of figure from any flight log (see :mod:`swarmctl.log`).
+"""``swarmctl plot LOGDIR``: the paper's kinds of figure from any flight log (see :mod:`swarmctl.report.log`).
 
 Four figures, each written as PNG and SVG into the output directory (the log directory by default):
 
@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from swarmctl.errors import ConfigError
-from swarmctl.log import TICK_COLUMNS
+from swarmctl.report.log import TICK_COLUMNS
 
 __all__ = [
     "FIGURE_KINDS",
@@ -703,7 +703,7 @@ def describe(report: PlotReport) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``swarmctl plot`` (shared by ``python -m swarmctl.plot``)."""
+    """The options of ``swarmctl plot`` (shared by ``python -m swarmctl.report.plot``)."""
     parser.add_argument(
         "logdir", help="flight log directory (ticks.csv, events.csv) from `swarmctl fly --log`"
     )
@@ -714,7 +714,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.plot", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m swarmctl.report.plot", description=__doc__.splitlines()[0])
     add_arguments(parser)
     args = parser.parse_args(argv)
     print(describe(plot_log(args.logdir, args.out, args.vehicle)))

@@ -1,6 +1,6 @@
 """``swarmctl bench``: what the swarm costs, printed as a table (and optionally JSON).
 
-- the pure control step (ADRC + repulsion) for several N (from :mod:`swarmctl.control.bench`);
+- the pure control step (ADRC + repulsion) for several N (from :mod:`swarmctl.study.safety_bench`);
 - a mock mission flown at ``--speed max`` for N = 4, 10, 50, 100: simulated seconds per wall second (the
   real-time factor) and the loop's compute time per tick (p50/p99) at 20 Hz;
 - the mock swarm at scale, N = 10, 100, 1000 (takeoff, a grid formation held 20 s, land, at ``--speed max``):
@@ -207,7 +207,7 @@ def _control_step(quick: bool) -> list[dict[str, Any]]:
     """The pure control tick (law step, repulsion by each pair search) for N = 4 ... 10000, printed as a table."""
     import numpy as np
 
-    from swarmctl.control import bench as control_bench
+    from swarmctl.study import safety_bench as control_bench
 
     rng = np.random.default_rng(0)
     repeats = 100 if quick else 500
@@ -291,7 +291,7 @@ def memory_probe(backend: str, n: int, base_port: int = 0) -> float:
 
 
 def _probe_in_subprocess(backend: str, n: int, base_port: int = 0) -> float:
-    code = f"from swarmctl.bench import memory_probe; print(memory_probe({backend!r}, {n}, {base_port}))"
+    code = f"from swarmctl.study.bench import memory_probe; print(memory_probe({backend!r}, {n}, {base_port}))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     return float(out.stdout.strip().splitlines()[-1])
 

@@ -8,7 +8,7 @@ import pytest
 
 from swarmctl.control.dynamics import DynamicsParams
 from swarmctl.errors import ConfigError
-from swarmctl.fidelity import DEFAULT_RECORDING, load_recording, main, phase_errors
+from swarmctl.study.fidelity import DEFAULT_RECORDING, load_recording, main, phase_errors
 
 needs_recording = pytest.mark.skipif(
     not DEFAULT_RECORDING.exists(),
@@ -45,7 +45,7 @@ def test_a_file_that_is_not_a_recording_is_one_clear_error(tmp_path: Path, capsy
 def test_kept_flights_make_the_side_by_side_table_and_the_results_section(tmp_path: Path) -> None:
     import json
 
-    from swarmctl.fidelity import RESULTS_BEGIN, load_saved, results_section, write_results_section
+    from swarmctl.study.fidelity import RESULTS_BEGIN, load_saved, results_section, write_results_section
 
     def summary(settle: list[float | None], overshoot: float) -> dict[str, object]:
         steps = [{"kind": "formation", "settle_time_s": s, "overshoot_m": overshoot, "rms_error_m": 0.05} for s in settle]

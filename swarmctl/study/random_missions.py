@@ -1,6 +1,6 @@
 """A benchmark of seeded random missions: how often formation transitions collide, and how long they take.
 
-``python -m swarmctl.random_missions [--count 40] [--vehicles 2..50] [--seed 1] [--jobs 2]
+``python -m swarmctl.study.random_missions [--count 40] [--vehicles 2..50] [--seed 1] [--jobs 2]
 [--configs planned,paper] [--json FILE] [--worst K] [--only INDEX] [--write-mission FILE] [--mavsdk K]``
 
 Mission ``INDEX`` of seed ``S`` is drawn by :func:`generate` from ``numpy.random.default_rng((S, INDEX))``
@@ -61,10 +61,10 @@ from typing import Any
 import numpy as np
 
 from swarmctl import clock
-from swarmctl.bench import stop_sim
 from swarmctl.control.repulsion import RepulsionParams
 from swarmctl.errors import ConfigError
 from swarmctl.mission import AVOIDANCE_MODES, PLANNED_SPACING_MARGIN_M, SPAWN_LAYOUTS, Mission, parse_mission
+from swarmctl.study.bench import stop_sim
 
 __all__ = [
     "CONFIGS",
@@ -332,7 +332,7 @@ class MissionResult:
         """The command that flies this mission again."""
         low, high = self.vehicles_range
         command = (
-            f"python -m swarmctl.random_missions --seed {self.seed} --vehicles {low}..{high}"
+            f"python -m swarmctl.study.random_missions --seed {self.seed} --vehicles {low}..{high}"
             f" --only {self.index}"
             f" --configs {self.config}"
         )
@@ -485,9 +485,9 @@ def _report(progress: Any, done: int, total: int) -> None:
 def _start_sim(draw: MissionDraw) -> tuple[subprocess.Popen[bytes], int]:
     """``swarmctl sim`` with the vehicles where the mission's spawn puts them about :data:`ORIGIN`, and its
     wind."""
-    from swarmctl.fidelity import PROJECT
     from swarmctl.frames import GeoPoint, ned_to_geodetic
     from swarmctl.sim.swarm import free_udp_port_block
+    from swarmctl.study.fidelity import PROJECT
     from swarmctl.vehicles.mock import spawn_positions
 
     n = draw.vehicles
@@ -705,7 +705,7 @@ def _load_results(paths: Sequence[str]) -> list[MissionResult]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m swarmctl.random_missions", description=(__doc__ or "").splitlines()[0]
+        prog="python -m swarmctl.study.random_missions", description=(__doc__ or "").splitlines()[0]
     )
     parser.add_argument("--count", type=int, default=40, help="missions to fly, indices FIRST..FIRST+COUNT-1 (40)")
     parser.add_argument("--first", type=int, default=0, help="index of the first mission (0): runs in chunks")

@@ -1,4 +1,4 @@
-"""``python -m swarmctl.view.bench``: does the web view cost the control loop anything?
+"""``python -m swarmctl.study.view_bench``: does the web view cost the control loop anything?
 
 Flies the same mock mission twice in real time (N vehicles at RATE Hz): once without a view, once with the
 view serving VIEWERS browsers-to-be from another process (all but one read every frame; the last one upgrades
@@ -23,8 +23,8 @@ __all__ = ["main"]
 
 
 async def _fly(n: int, rate_hz: float, hold_s: float, viewers: int, view_rate_hz: float) -> dict[str, Any]:
-    from swarmctl.bench import mission_for
     from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.study.bench import mission_for
     from swarmctl.vehicles.mock import mock_swarm_for
     from swarmctl.view.server import ViewAddress, ViewServer
 
@@ -37,7 +37,7 @@ async def _fly(n: int, rate_hz: float, hold_s: float, viewers: int, view_rate_hz
             view = ViewServer(run, ViewAddress("127.0.0.1", 0), rate_hz=view_rate_hz)
             await view.start()
             clients = await asyncio.create_subprocess_exec(
-                sys.executable, "-m", "swarmctl.view.bench", "--viewers-of", view.url, "--viewers", str(viewers),
+                sys.executable, "-m", "swarmctl.study.view_bench", "--viewers-of", view.url, "--viewers", str(viewers),
                 stdout=subprocess.PIPE,
             )
             async with asyncio.timeout(20):
@@ -112,7 +112,7 @@ async def _viewers(url: str, count: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.view.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m swarmctl.study.view_bench", description=__doc__.splitlines()[0])
     parser.add_argument("--vehicles", type=int, default=10)
     parser.add_argument("--rate", type=float, default=20.0, help="control loop rate, Hz (default 20)")
     parser.add_argument("--hold", type=float, default=10.0, help="seconds of each hold in the mission")

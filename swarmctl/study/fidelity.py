@@ -1,13 +1,13 @@
 """How well the PX4 model predicts PX4: replay a recording of real PX4's answer to velocity setpoints.
 
-``python -m swarmctl.fidelity [RECORDING.csv] [--fit]`` replays every setpoint of a recording (made by
+``python -m swarmctl.study.fidelity [RECORDING.csv] [--fit]`` replays every setpoint of a recording (made by
 ``record_velocity_steps.py`` against real PX4 SITL: one row per LOCAL_POSITION_NED sample with the setpoint in
 force when it arrived) through :class:`~swarmctl.control.dynamics.PointMassDynamics` and prints, per phase of the
 recording, the RMS error of the model's velocity and of its displacement over the phase against PX4's.
 ``--fit`` first fits the airframe and delay fields of :class:`DynamicsParams` (drag, attitude and thrust lags,
 setpoint delay; PX4's own gains stay PX4's) by least squares and prints them.
 
-``python -m swarmctl.fidelity --missions [NAME ...] [--backends mock,sim,px4] [--flights K]`` flies the shipped
+``python -m swarmctl.study.fidelity --missions [NAME ...] [--backends mock,sim,px4] [--flights K]`` flies the shipped
 missions on every backend from the same spawn (the mission's ``spawn``, about its ``origin``) and prints, per
 formation step, settle time, overshoot and RMS error after settling, with the ratio of each backend to real PX4
 SITL: the mock at ``--speed max`` and ``swarmctl sim`` over MAVSDK, both with real PX4 SITL's estimator drift
@@ -54,7 +54,7 @@ __all__ = [
     "replay",
 ]
 
-DEFAULT_RECORDING = Path(__file__).resolve().parents[1].parent / "shared/px4/flights/velocity-step-response.csv"
+DEFAULT_RECORDING = Path(__file__).resolve().parents[2].parent / "shared/px4/flights/velocity-step-response.csv"
 FIT_FIELDS = ("drag_xy", "drag_z", "attitude_tau_s", "thrust_tau_s", "setpoint_delay_s")
 """The model fields a fit may change: the airframe's and the link's, never PX4's own parameters."""
 _FIRST_PHASE = "hover"
@@ -153,7 +153,7 @@ def fit(recording: Recording, start: DynamicsParams | None = None) -> DynamicsPa
 
 
 BACKENDS = ("mock", "sim", "px4")
-PROJECT = Path(__file__).resolve().parents[1]
+PROJECT = Path(__file__).resolve().parents[2]
 SHIPPED = ("fig09-row-keeping", "fig10-triangle-to-wedge", "fig11-wedge-to-column", "fig12-wedge-to-column-repulsion", "tour")
 _ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(PROJECT), os.environ.get("PYTHONPATH")]))}
 """The flights run this checkout's swarmctl, whatever the current directory."""
@@ -360,7 +360,7 @@ def compare_missions(
     return results
 
 
-RESULTS_BEGIN = "<!-- fidelity: begin (python -m swarmctl.fidelity writes this section) -->"
+RESULTS_BEGIN = "<!-- fidelity: begin (python -m swarmctl.study.fidelity writes this section) -->"
 RESULTS_END = "<!-- fidelity: end -->"
 
 
@@ -382,7 +382,7 @@ def load_saved(folders: Sequence[Path]) -> dict[str, list[FlightFigures]]:
 
 def results_section(results: dict[str, list[FlightFigures]], replay_rows: list[tuple[str, float, float]]) -> str:
     """The markdown section of docs/results.md: the replay of PX4's step response and the backends side by side."""
-    from swarmctl.compare import _machine
+    from swarmctl.study.compare import _machine
 
     replay = "\n".join(
         [f"| {'phase'} | velocity RMS (m/s) |", "|---|---|"]
@@ -393,11 +393,11 @@ def results_section(results: dict[str, list[FlightFigures]], replay_rows: list[t
 
 Machine: {_machine()}. Real PX4: PX4-Autopilot main (v1.18-dev), SIH quadrotor, headless, 4 instances on this
 machine, flown over MAVSDK 4.x. Regenerate with
-`python -m swarmctl.fidelity --missions --flights 5 --results docs/` (with `PX4_DIR` set; about an hour), or
+`python -m swarmctl.study.fidelity --missions --flights 5 --results docs/` (with `PX4_DIR` set; about an hour), or
 from kept flights with `--from DIR ... --results docs/`.
 
 PX4's recorded answer to offboard velocity steps and a chirp, replayed through the model
-(`python -m swarmctl.fidelity`): the model's velocity against PX4's, per phase of the recording.
+(`python -m swarmctl.study.fidelity`): the model's velocity against PX4's, per phase of the recording.
 
 {replay}
 
@@ -424,7 +424,7 @@ def write_results_section(docs: Path, section: str) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.fidelity", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m swarmctl.study.fidelity", description=__doc__.split("\n\n")[0])
     parser.add_argument("recording", nargs="?", type=Path, default=DEFAULT_RECORDING)
     parser.add_argument("--fit", action="store_true", help="fit the airframe and delay fields first")
     parser.add_argument("--missions", nargs="*", metavar="NAME", help="fly missions on every backend instead")

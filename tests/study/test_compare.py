@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarmctl.compare import (
+from swarmctl.study.compare import (
     CONDITIONS,
     CONTROLLER_KINDS,
     TABLE_COLUMNS,
@@ -26,7 +26,7 @@ from swarmctl.control import law
 from swarmctl.errors import ConfigError
 from swarmctl.mission import load_mission
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FIG09 = ROOT / "missions" / "fig09-row-keeping.yaml"
 
 

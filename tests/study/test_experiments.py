@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmctl.control.experiments import SCENARIOS, main, run_scenario
+from swarmctl.study.experiments import SCENARIOS, main, run_scenario
 from swarmctl.control.repulsion import COLLISION_DISTANCE_M
 from swarmctl.errors import ConfigError
 

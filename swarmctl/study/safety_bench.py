@@ -1,4 +1,4 @@
-"""Benchmark of one control tick: ``python -m swarmctl.control.bench [--repeats K]``.
+"""Benchmark of one control tick: ``python -m swarmctl.study.safety_bench [--repeats K]``.
 
 Prints p50 and p99 (microseconds) of one :class:`~swarmctl.control.law.FormationLaw` step (ADRC + repulsion +
 limit), of the repulsion alone and of the reactive safety layer alone (random commands up to the limit, so that
@@ -79,7 +79,7 @@ def bench_size(n: int, repeats: int, rng: np.random.Generator) -> dict[str, tupl
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m swarmctl.control.bench", description=__doc__.splitlines()[0]
+        prog="python -m swarmctl.study.safety_bench", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--repeats", type=int, default=500, help="timed calls per figure (fewer for large N)")
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))

@@ -12,7 +12,7 @@ import pytest
 
 from swarmctl.control.formation import SHAPES
 from swarmctl.mission import SPAWN_LAYOUTS, load_mission, parse_mission
-from swarmctl.random_missions import (
+from swarmctl.study.random_missions import (
     COLLISION_DISTANCE_M,
     CONFIGS,
     TABLE_ROWS,
@@ -185,7 +185,7 @@ def test_the_worst_flights_come_first_with_the_command_that_flies_them_again():
     body = [line for line in text.splitlines() if line.startswith("| 9 |")]
     # Aborted first (7), then the most collision events, the closest first (k = 0, then 10).
     assert [line.split("|")[2].strip() for line in body] == ["7", "0", "10"]
-    assert "python -m swarmctl.random_missions --seed 9 --vehicles 2..50 --only 7 --configs planned" in text
+    assert "python -m swarmctl.study.random_missions --seed 9 --vehicles 2..50 --only 7 --configs planned" in text
 
 
 def test_write_mission_writes_what_the_benchmark_flies(tmp_path, capsys):

@@ -1,6 +1,6 @@
 """Soak run: a long mock mission under many seeded random faults; prints what happened and what was left unsafe.
 
-``python -m swarmctl.soak [--faults 100] [--vehicles 6] [--seed 1] [--minutes 12]``
+``python -m swarmctl.study.soak [--faults 100] [--vehicles 6] [--seed 1] [--minutes 12]``
 
 The mission cycles through every formation with a moving leader; faults (link drops, frozen and NaN telemetry,
 gusts, refused commands) are drawn from a seeded generator and injected through the mission's ``faults:``
@@ -129,7 +129,7 @@ def run_soak(faults: int = 100, vehicles: int = 6, seed: int = 1, minutes: float
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.soak", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m swarmctl.study.soak", description=__doc__.splitlines()[0])
     parser.add_argument("--faults", type=int, default=100)
     parser.add_argument("--vehicles", type=int, default=6)
     parser.add_argument("--seed", type=int, default=1)

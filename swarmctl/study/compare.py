@@ -35,7 +35,7 @@ whose overshoot stays within the settle tolerance (:data:`TUNE_OVERSHOOT_MAX_M`)
 constant disturbance best (the largest ``kp`` for P; the largest ``ki``, then ``kp``, for PID). Choosing the
 strongest admissible gains favours the baselines, which is the fair side to err on.
 
-``python -m swarmctl.compare --results docs/`` regenerates ``docs/results.md`` and its figures: this comparison,
+``python -m swarmctl.study.compare --results docs/`` regenerates ``docs/results.md`` and its figures: this comparison,
 the benchmark (``swarmctl bench``), and the fig11/fig12 and Fig. 7-like figures (see :func:`write_results`).
 """
 
@@ -149,7 +149,7 @@ CONDITIONS: dict[str, Condition] = {
     )
 }
 
-# Chosen by `python -m swarmctl.compare --tune` (the search and its table are in docs/results.md).
+# Chosen by `python -m swarmctl.study.compare --tune` (the search and its table are in docs/results.md).
 TUNED_GAINS: dict[str, ControllerParams] = {
     "adrc": AdrcParams(),
     "p": PParams(kp=1.0),
@@ -223,8 +223,8 @@ class _Recorder:
 
 
 async def _fly(mission: Mission, log_dir: Path | None) -> tuple[dict[str, Any], _Recorder, float]:
-    from swarmctl.log import FlightLog
     from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.report.log import FlightLog
     from swarmctl.vehicles.mock import mock_swarm_for
 
     async with mock_swarm_for(mission) as swarm:
@@ -254,7 +254,7 @@ def fly_variant(
     summary, recorder, t0 = clock.run(_fly(flown, directory), math.inf)
     wall = time.perf_counter() - started
     if directory is not None:
-        from swarmctl.plot import write_mission_info
+        from swarmctl.report.plot import write_mission_info
 
         write_mission_info(directory, flown)
         (directory / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
@@ -618,7 +618,7 @@ def write_results(docs: Path | str, quick_bench: bool = False, jobs: int = 2) ->
     import shutil
     import tempfile
 
-    from swarmctl.plot import plot_log
+    from swarmctl.report.plot import plot_log
 
     docs = Path(docs)
     figures = docs / "figures"
@@ -651,9 +651,9 @@ def write_results(docs: Path | str, quick_bench: bool = False, jobs: int = 2) ->
         results, checks, reports, bench_text, tuning_text, compare_s, bench_s, quick_bench, extra
     )
     path = docs / "results.md"
-    from swarmctl.fidelity import RESULTS_BEGIN, RESULTS_END
+    from swarmctl.study.fidelity import RESULTS_BEGIN, RESULTS_END
 
-    # The section of real PX4 flights comes from `python -m swarmctl.fidelity`: keep it.
+    # The section of real PX4 flights comes from `python -m swarmctl.study.fidelity`: keep it.
     old = path.read_text() if path.exists() else ""
     if RESULTS_BEGIN in old and RESULTS_END in old:
         kept = RESULTS_BEGIN + old.split(RESULTS_BEGIN, 1)[1].split(RESULTS_END, 1)[0] + RESULTS_END
@@ -702,7 +702,7 @@ def _tuning_section(jobs: int) -> str:
 
 
 def _bench(quick: bool, json_path: Path) -> tuple[str, float]:
-    from swarmctl import bench
+    from swarmctl.study import bench
 
     buffer = io.StringIO()
     started = time.perf_counter()
@@ -730,7 +730,7 @@ def _results_markdown(
 Regenerate everything on this page (tables and figures) with one command from the repository root:
 
 ```
-python -m swarmctl.compare --results docs/
+python -m swarmctl.study.compare --results docs/
 ```
 
 (`--quick-bench` runs `swarmctl bench --quick` instead of the full benchmark). Machine: {_machine()}.
@@ -900,7 +900,7 @@ def _reading(results: Sequence[FlightMetrics], extra: dict[str, Any]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``swarmctl compare`` (shared by ``python -m swarmctl.compare``)."""
+    """The options of ``swarmctl compare`` (shared by ``python -m swarmctl.study.compare``)."""
     parser.add_argument("--missions", nargs="+", default=list(DEFAULT_MISSIONS), metavar="MISSION")
     parser.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=list(CONDITIONS))
     parser.add_argument(
@@ -920,7 +920,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m swarmctl.compare",
+        prog="python -m swarmctl.study.compare",
         description="Fly missions with ADRC, P and PID under wind, gusts and noise; print a markdown table.",
     )
     add_arguments(parser)

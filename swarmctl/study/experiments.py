@@ -1,6 +1,6 @@
 """The paper's experiments in closed loop, without asyncio: FormationLaw + PointMassDynamics at a fixed dt.
 
-``python -m swarmctl.control.experiments [--controller adrc|p|pid] [--rate HZ] [--seed N]`` runs every
+``python -m swarmctl.study.experiments [--controller adrc|p|pid] [--rate HZ] [--seed N]`` runs every
 scenario and prints one table row each. ``run_scenario`` returns the metrics and the time series for tests
 and plots.
 
@@ -233,7 +233,7 @@ def format_table(results: list[ScenarioResult]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m swarmctl.control.experiments",
+        prog="python -m swarmctl.study.experiments",
         description="Run the paper's formation experiments in closed loop and print their metrics.",
     )
     parser.add_argument("--controller", choices=CONTROLLER_KINDS, default="adrc")

@@ -11,8 +11,8 @@ import pytest
 from matplotlib.image import imread
 
 from swarmctl.cli import main
-from swarmctl.log import FlightLog
-from swarmctl.plot import (
+from swarmctl.report.log import FlightLog
+from swarmctl.report.plot import (
     FIGURE_KINDS,
     collisions_from_ticks,
     plot_log,
@@ -20,7 +20,7 @@ from swarmctl.plot import (
     step_spans,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 FIGURES = ("trajectories", "vehicle-uav1", "formation", "disturbance")
 

@@ -1,7 +1,7 @@
 """``swarmctl validate --plot DIR``: the predicted flight drawn like a show preview, before anything flies.
 
 The prediction (:func:`swarmctl.preflight.predict`) writes its flight log into DIR; from it are drawn, with
-:mod:`swarmctl.plot`'s figures and conventions (PNG and SVG, Agg and SVG canvases, no pyplot):
+:mod:`swarmctl.report.plot`'s figures and conventions (PNG and SVG, Agg and SVG canvases, no pyplot):
 
 ``trajectories``, ``formation``
     the whole predicted flight, as ``swarmctl plot`` draws a flown one (``mission.json`` tells them the
@@ -23,11 +23,11 @@ from typing import Any
 import numpy as np
 
 from swarmctl.mission import Mission
-from swarmctl.plot import FlightData, plot_log, read_log, write_mission_info
-from swarmctl.plot import _colors as colors_for
-from swarmctl.plot import _figure as new_figure
-from swarmctl.plot import _save as save_figure
 from swarmctl.preflight import Prediction, StepPrediction, planned_mission, step_label
+from swarmctl.report.plot import FlightData, plot_log, read_log, write_mission_info
+from swarmctl.report.plot import _colors as colors_for
+from swarmctl.report.plot import _figure as new_figure
+from swarmctl.report.plot import _save as save_figure
 
 __all__ = ["TRANSITION_KINDS", "plot_prediction"]
 
