@@ -479,7 +479,8 @@ def _predicted(mission: Any, plot_dir: Path | None = None) -> int:
 
 def _plot_flight(args: argparse.Namespace, mission: Any) -> None:
     """``fly --plot``: record what the figures need to know about the mission, then draw them into the log."""
-    from swarmctl.report.plot import describe, plot_log, write_mission_info
+    from swarmctl.report.flight_data import write_mission_info
+    from swarmctl.report.plot import describe, plot_log
 
     write_mission_info(args.log, mission)
     try:

@@ -24,10 +24,9 @@ import numpy as np
 
 from swarmctl.mission import Mission
 from swarmctl.preflight import Prediction, StepPrediction, planned_mission, step_label
-from swarmctl.report.plot import FlightData, plot_log, read_log, write_mission_info
-from swarmctl.report.plot import _colors as colors_for
-from swarmctl.report.plot import _figure as new_figure
-from swarmctl.report.plot import _save as save_figure
+from swarmctl.report.figures import colors_for, new_figure, save_figure
+from swarmctl.report.flight_data import FlightData, read_log, write_mission_info
+from swarmctl.report.plot import plot_log
 
 __all__ = ["TRANSITION_KINDS", "plot_prediction"]
 

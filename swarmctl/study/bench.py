@@ -118,7 +118,20 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
     }
     results["control"] = _control_step(quick)
     print()
+    results["mock_speed_max"] = _speed_max_rows(quick)
+    results.update(_scale_rows(quick))
+    results.update(_realtime_rows(quick))
+    results["mavsdk_realtime_jitter"] = _mavsdk_rows(quick)
+    results["memory"] = _memory_rows()
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(results, f, indent=2)
+            f.write("\n")
+    return 0
 
+
+def _speed_max_rows(quick: bool) -> list[dict[str, Any]]:
+    """:func:`mission_for` on the mock at --speed max for a few N, printed as a table."""
     print("mock mission at --speed max (20 Hz loop)")
     print(f"{'N':>5} {'sim s':>7} {'wall s':>7} {'x real time':>11} {'compute p50 us':>15} {'p99 us':>8}")
     fly_rows = []
@@ -129,8 +142,11 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
             f"{n:>5} {row['sim_s']:>7.1f} {row['wall_s']:>7.2f} {row['realtime_factor']:>11.1f} "
             f"{row['compute_p50_us']:>15.1f} {row['compute_p99_us']:>8.1f}"
         )
-    results["mock_speed_max"] = fly_rows
+    return fly_rows
 
+
+def _scale_rows(quick: bool) -> dict[str, Any]:
+    """:func:`grid_mission` on the mock at --speed max for :data:`SCALE_SIZES`, and the load average meanwhile."""
     hold = 5.0 if quick else 20.0
     print(f"\nmock swarm at scale: takeoff, grid formation held {hold:g} s, land, at --speed max (20 Hz loop)")
     print(f"{'N':>5} {'sim s':>7} {'wall s':>7} {'x real time':>11} {'x per CPU s':>11} {'tick p50 us':>12} "
@@ -144,12 +160,14 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
             f"{row['realtime_factor_cpu']:>11.1f} {row['compute_p50_us']:>12.1f} {row['compute_p99_us']:>8.1f} "
             f"{row['compute_cpu_p50_us']:>15.1f}"
         )
-    results["mock_scale"] = scale_rows
-    results["mock_scale_load"] = _load_text()
+    results = {"mock_scale": scale_rows, "mock_scale_load": _load_text()}
     print(f"(the machine's load average when the rows were taken: {_load_text()})")
+    return results
 
+
+def _realtime_rows(quick: bool) -> dict[str, Any]:
+    """The machine's own sleep lateness, then the mock swarm's loop period in real time."""
     baseline = _machine_jitter(seconds=5.0 if quick else 10.0)
-    results["machine_sleep_lateness_ms"] = baseline
     print(
         f"\nthe machine itself: a bare asyncio.sleep loop at 20 Hz wakes late by p50 {baseline['p50']:.2f} ms, "
         f"p99 {baseline['p99']:.2f} ms, max {baseline['max']:.2f} ms (the floor under every real-time figure)"
@@ -164,8 +182,11 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
             f"{n:>5} {rate:>4.0f} {row['period_p50_ms']:>14.3f} {row['period_p99_ms']:>8.3f} "
             f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f}"
         )
-    results["mock_realtime_jitter"] = jitter_rows
+    return {"machine_sleep_lateness_ms": baseline, "mock_realtime_jitter": jitter_rows}
 
+
+def _mavsdk_rows(quick: bool) -> list[dict[str, Any]]:
+    """The loop period in real time over MAVSDK against `swarmctl sim`, at 20 and 50 Hz."""
     print("\nloop period in real time over MAVSDK (4 simulated PX4-like vehicles, `swarmctl sim` in its own process)")
     print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'compute p99 us':>15}")
     mavsdk_rows = []
@@ -179,20 +200,18 @@ def main(json_path: str | None = None, quick: bool = False) -> int:
             f"{4:>5} {rate:>4.0f} {row['period_p50_ms']:>14.3f} {row['period_p99_ms']:>8.3f} "
             f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f}"
         )
-    results["mavsdk_realtime_jitter"] = mavsdk_rows
+    return mavsdk_rows
 
+
+def _memory_rows() -> dict[str, float]:
+    """Resident memory per vehicle, mock and MAVSDK, in fresh processes."""
     memory = {"mock_kib_per_vehicle": _mock_memory(), "mavsdk_kib_per_vehicle": _mavsdk_memory()}
-    results["memory"] = memory
     print(
         f"\nmemory per vehicle (resident memory, fresh processes): mock {memory['mock_kib_per_vehicle']:.0f} KiB "
         f"(10 against 200 vehicles), MAVSDK {memory['mavsdk_kib_per_vehicle']:.0f} KiB (1 against 4, connected, "
         "telemetry streaming)"
     )
-    if json_path:
-        with open(json_path, "w") as f:
-            json.dump(results, f, indent=2)
-            f.write("\n")
-    return 0
+    return memory
 
 
 def _load_text() -> str:
@@ -226,19 +245,27 @@ def _control_step(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
-def _jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
-    """Fly a short hold in real time and report the loop's period distribution."""
+_JITTER_KEYS = ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")
+"""The loop figures of a real-time row."""
+
+
+def _hold_mission(name: str, n: int, rate_hz: float, seconds: float, shape: str) -> Any:
+    """Take off, fly into formation ``shape`` (3 m), hold it ``seconds``, land: the flight a real-time row times."""
     from swarmctl.mission import parse_mission
 
-    mission = parse_mission(
-        f"name: jitter\nvehicles: {n}\nrate_hz: {rate_hz:g}\naltitude_m: 3\n"
-        f"steps:\n  - takeoff\n  - formation: {{shape: grid, spacing_m: 3}}\n"
+    return parse_mission(
+        f"name: {name}\nvehicles: {n}\nrate_hz: {rate_hz:g}\naltitude_m: 3\n"
+        f"steps:\n  - takeoff\n  - formation: {{shape: {shape}, spacing_m: 3}}\n"
         f"  - hold: {{duration_s: {seconds:g}}}\n  - land\n",
-        source="<jitter>",
+        source=f"<{name}>",
     )
-    summary = clock.run(_fly(mission), 1.0)
+
+
+def _jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
+    """Fly a short hold in real time and report the loop's period distribution."""
+    summary = clock.run(_fly(_hold_mission("jitter", n, rate_hz, seconds, "grid")), 1.0)
     loop = summary["loop"]
-    return {k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")}
+    return {k: loop[k] for k in _JITTER_KEYS}
 
 
 def _machine_jitter(seconds: float) -> dict[str, float]:
@@ -337,16 +364,10 @@ def stop_sim(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
 def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     """The same short hold as :func:`_jitter`, flown through MAVSDK against `swarmctl sim`."""
     from swarmctl.errors import SwarmError
-    from swarmctl.mission import parse_mission
     from swarmctl.replay import MissionRun, build_fleet, fly_mission
     from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
 
-    mission = parse_mission(
-        f"name: jitter-mavsdk\nvehicles: {n}\nrate_hz: {rate_hz:g}\naltitude_m: 3\n"
-        f"steps:\n  - takeoff\n  - formation: {{shape: row, spacing_m: 3}}\n"
-        f"  - hold: {{duration_s: {seconds:g}}}\n  - land\n",
-        source="<jitter-mavsdk>",
-    )
+    mission = _hold_mission("jitter-mavsdk", n, rate_hz, seconds, "row")
     proc, base = _start_sim(n)
 
     async def fly() -> dict[str, Any]:
@@ -364,4 +385,4 @@ def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     if summary["outcome"] != "completed":
         return {"error": f"flight {summary['outcome']}: {summary['error']}"}
     loop = summary["loop"]
-    return {k: loop[k] for k in ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")}
+    return {k: loop[k] for k in _JITTER_KEYS}

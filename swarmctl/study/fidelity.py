@@ -382,7 +382,7 @@ def load_saved(folders: Sequence[Path]) -> dict[str, list[FlightFigures]]:
 
 def results_section(results: dict[str, list[FlightFigures]], replay_rows: list[tuple[str, float, float]]) -> str:
     """The markdown section of docs/results.md: the replay of PX4's step response and the backends side by side."""
-    from swarmctl.study.compare import _machine
+    from swarmctl.study.compare.results import _machine
 
     replay = "\n".join(
         [f"| {'phase'} | velocity RMS (m/s) |", "|---|---|"]

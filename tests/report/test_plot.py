@@ -11,14 +11,9 @@ import pytest
 from matplotlib.image import imread
 
 from swarmctl.cli import main
+from swarmctl.report.flight_data import collisions_from_ticks, read_log, step_spans
 from swarmctl.report.log import FlightLog
-from swarmctl.report.plot import (
-    FIGURE_KINDS,
-    collisions_from_ticks,
-    plot_log,
-    read_log,
-    step_spans,
-)
+from swarmctl.report.plot import FIGURE_KINDS, plot_log
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))

@@ -8,6 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarmctl.control import law
+from swarmctl.errors import ConfigError
+from swarmctl.mission import load_mission
 from swarmctl.study.compare import (
     CONDITIONS,
     CONTROLLER_KINDS,
@@ -22,9 +25,6 @@ from swarmctl.study.compare import (
     plot_comparison,
     variant,
 )
-from swarmctl.control import law
-from swarmctl.errors import ConfigError
-from swarmctl.mission import load_mission
 
 ROOT = Path(__file__).resolve().parents[2]
 FIG09 = ROOT / "missions" / "fig09-row-keeping.yaml"

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmctl.study.experiments import SCENARIOS, main, run_scenario
 from swarmctl.control.repulsion import COLLISION_DISTANCE_M
 from swarmctl.errors import ConfigError
+from swarmctl.study.experiments import SCENARIOS, main, run_scenario
 
 
 @pytest.mark.parametrize("rate", [20.0, 50.0])

@@ -1,0 +1,5 @@
+"""``python -m swarmctl.study.random_missions``."""
+
+from swarmctl.study.random_missions.command import main
+
+raise SystemExit(main())
