@@ -6,25 +6,14 @@ The package re-exports the flight metrics, which the fleet, the mission format a
 """
 
 from swarmctl.report.report import (
-    KDTREE_MIN_VEHICLES,
-    NEAR_MISS_HYSTERESIS_M,
     NEAR_MISS_MARGIN_M,
     LoopStats,
     SeparationTracker,
     SettleTracker,
     StepMetrics,
     min_separation,
-    percentile,
 )
 
 __all__ = [
-    "KDTREE_MIN_VEHICLES",
-    "NEAR_MISS_HYSTERESIS_M",
-    "NEAR_MISS_MARGIN_M",
-    "LoopStats",
-    "SeparationTracker",
-    "SettleTracker",
-    "StepMetrics",
-    "min_separation",
-    "percentile",
+    "NEAR_MISS_MARGIN_M", "LoopStats", "SeparationTracker", "SettleTracker", "StepMetrics", "min_separation",
 ]
