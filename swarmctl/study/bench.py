@@ -20,13 +20,13 @@ import json
 import math
 import os
 import platform
-import signal
 import subprocess
 import sys
 import time
 from typing import Any
 
 from swarmctl import clock
+from swarmctl.study.sim_process import SimProcess
 
 __all__ = ["SCALE_SIZES", "fly_benchmark", "grid_mission", "main", "mission_for"]
 
@@ -330,35 +330,14 @@ def _mock_memory(small: int = 10, large: int = 200) -> float:
 
 def _mavsdk_memory(n: int = 4) -> float:
     """Marginal memory per MAVSDK vehicle (1 against ``n`` connected, fresh processes; the simulator apart)."""
-    proc, base = _start_sim(n)
-    try:
-        one = _probe_in_subprocess("mavsdk", 1, base)
-        many = _probe_in_subprocess("mavsdk", n, base)
-    finally:
-        stop_sim(proc)
+    with _start_sim(n) as sim:
+        one = _probe_in_subprocess("mavsdk", 1, sim.base_port)
+        many = _probe_in_subprocess("mavsdk", n, sim.base_port)
     return (many - one) / (n - 1)
 
 
-def _start_sim(n: int) -> tuple[subprocess.Popen[bytes], int]:
-    from swarmctl.sim.swarm import free_udp_port_block
-
-    base = free_udp_port_block(n, host="0.0.0.0")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarmctl.sim", "--vehicles", str(n), "--base-port", str(base),
-         "--local-base-port", "0", "--layout", "row", "--spacing", "3"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )
-    return proc, base
-
-
-def stop_sim(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
-    """Stop a ``swarmctl sim`` process: SIGTERM, then kill it if it has not ended within ``timeout_s``."""
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+def _start_sim(n: int) -> SimProcess:
+    return SimProcess(n, ["--layout", "row", "--spacing", "3"])
 
 
 def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
@@ -368,10 +347,13 @@ def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
 
     mission = _hold_mission("jitter-mavsdk", n, rate_hz, seconds, "row")
-    proc, base = _start_sim(n)
+    try:
+        sim = _start_sim(n)
+    except SwarmError as exc:
+        return {"error": str(exc)}
 
     async def fly() -> dict[str, Any]:
-        async with MavsdkSwarm(px4_sitl_urls(n, base)) as swarm:
+        async with MavsdkSwarm(px4_sitl_urls(n, sim.base_port)) as swarm:
             run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mavsdk")
             await fly_mission(run, handle_signals=False)
             return run.summary()
@@ -379,9 +361,9 @@ def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     try:
         summary = asyncio.run(fly())
     except SwarmError as exc:
-        return {"error": str(exc)}
+        return {"error": "; ".join(filter(None, [str(exc), sim.exit_note()]))}
     finally:
-        stop_sim(proc)
+        sim.stop()
     if summary["outcome"] != "completed":
         return {"error": f"flight {summary['outcome']}: {summary['error']}"}
     loop = summary["loop"]

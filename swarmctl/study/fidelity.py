@@ -24,7 +24,6 @@ import argparse
 import csv
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -220,7 +219,7 @@ def _spawn(doc: dict[str, object]) -> tuple[str, float, int]:
 
 def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir: Path | None) -> FlightFigures:
     """Fly mission ``name`` once on ``backend`` from the mission's spawn about :data:`ORIGIN`."""
-    from swarmctl.sim.swarm import free_udp_port_block
+    from swarmctl.study.sim_process import SimProcess
     from swarmctl.vehicles.mock import spawn_positions
 
     mission, doc = _mission_copy(name, directory, drift)
@@ -230,22 +229,13 @@ def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir:
         return FlightFigures.from_summary(backend, _fly(mission, out, ["--speed", "max"]))
     if backend == "sim":
         first = ned_to_geodetic(spawn_positions(n, layout, spacing)[0], GeoPoint(*ORIGIN))
-        base = free_udp_port_block(n, host="0.0.0.0")
         sim_layout = {"grid": "rows"}.get(layout, layout)
-        sim = subprocess.Popen(
-            [sys.executable, "-m", "swarmctl.sim", "--vehicles", str(n), "--base-port", str(base),
-             "--local-base-port", "0", "--layout", sim_layout, "--spacing", f"{spacing:g}",
-             "--home", ",".join(f"{v:.9f}" for v in first), "--estimator-drift", f"{drift:g}",
-             "--param", "COM_OBL_RC_ACT=5"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_ENV,
-        )
-        try:
-            time.sleep(0.5)
-            connect = [a for k in range(n) for a in ("--connect", f"udpin://0.0.0.0:{base + k}")]
+        with SimProcess(n, [
+            "--layout", sim_layout, "--spacing", f"{spacing:g}", "--home", ",".join(f"{v:.9f}" for v in first),
+            "--estimator-drift", f"{drift:g}", "--param", "COM_OBL_RC_ACT=5",
+        ], env=_ENV) as sim:  # fmt: skip
+            connect = [a for k in range(n) for a in ("--connect", f"udpin://0.0.0.0:{sim.base_port + k}")]
             return FlightFigures.from_summary(backend, _fly(mission, out, connect))
-        finally:
-            sim.send_signal(signal.SIGTERM)
-            sim.wait(timeout=30)
     if px4_dir is None:
         raise ConfigError("px4: set PX4_DIR (or --px4-dir) to a PX4-Autopilot build")
     launcher = [sys.executable, str(PROJECT / "sitl" / "px4_sitl.py")]

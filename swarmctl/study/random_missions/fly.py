@@ -6,8 +6,6 @@ from __future__ import annotations
 import asyncio
 import math
 import os
-import subprocess
-import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -19,7 +17,6 @@ import numpy as np
 from swarmctl import clock
 from swarmctl.errors import ConfigError
 from swarmctl.mission import Mission, parse_mission
-from swarmctl.study.bench import stop_sim
 from swarmctl.study.random_missions.generate import (
     CONFIGS,
     MAVSDK_VEHICLES,
@@ -29,6 +26,7 @@ from swarmctl.study.random_missions.generate import (
     generate,
     mission_text,
 )
+from swarmctl.study.sim_process import SimProcess
 
 __all__ = [
     "MissionResult",
@@ -231,31 +229,26 @@ def _report(progress: Any, done: int, total: int) -> None:
 # --------------------------------------------------------------------------------------------------- MAVSDK
 
 
-def _start_sim(draw: MissionDraw) -> tuple[subprocess.Popen[bytes], int]:
+def _start_sim(draw: MissionDraw) -> SimProcess:
     """``swarmctl sim`` with the vehicles where the mission's spawn puts them about :data:`ORIGIN`, and its
     wind."""
     from swarmctl.frames import GeoPoint, ned_to_geodetic
-    from swarmctl.sim.swarm import free_udp_port_block
     from swarmctl.study.fidelity import PROJECT
     from swarmctl.vehicles.mock import spawn_positions
 
     n = draw.vehicles
     first = ned_to_geodetic(spawn_positions(n, draw.spawn_layout, draw.spawn_spacing_m)[0], GeoPoint(*ORIGIN))
-    base = free_udp_port_block(n, host="0.0.0.0")
     wind = draw.wind_mean or (0.0, 0.0, 0.0)
     env = {
         **os.environ,
         "PYTHONPATH": os.pathsep.join(filter(None, [str(PROJECT), os.environ.get("PYTHONPATH")])),
     }
-    command = [
-        sys.executable, "-m", "swarmctl.sim", "--vehicles", str(n), "--base-port", str(base),
-        "--local-base-port", "0", "--layout", {"grid": "rows"}.get(draw.spawn_layout, draw.spawn_layout),
+    return SimProcess(n, [
+        "--layout", {"grid": "rows"}.get(draw.spawn_layout, draw.spawn_layout),
         "--spacing", f"{draw.spawn_spacing_m:g}", "--home", ",".join(f"{v:.9f}" for v in first),
         "--wind", ",".join(f"{v:g}" for v in wind), "--gust-std", f"{draw.gust_std:g}",
         "--seed", str(draw.flight_seed), "--param", "COM_OBL_RC_ACT=5",
-    ]  # fmt: skip
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    return proc, base
+    ], env=env)  # fmt: skip
 
 
 def fly_mavsdk(
@@ -263,25 +256,33 @@ def fly_mavsdk(
 ) -> list[MissionResult]:
     """Missions ``indices`` of ``seed`` with 4 to 10 vehicles, each flown in real time over MAVSDK against a
     fresh ``swarmctl sim`` under every configuration."""
-    from swarmctl.errors import SwarmError
     from swarmctl.vehicles.mavsdk import px4_sitl_urls
 
     results = []
     for index in indices:
         draw = generate(seed, index, MAVSDK_VEHICLES)
         for config in configs:
-            proc, base = _start_sim(draw)
-            try:
-                time.sleep(0.5)
-                urls = px4_sitl_urls(draw.vehicles, base)
-                summary, wall, cpu = fly_mission_text(mission_text(draw, config), "mavsdk", urls)
-            except SwarmError as exc:  # the flight could not even start: one aborted mission, not a crash
-                summary, wall, cpu = _failed_summary(str(exc)), 0.0, 0.0
-            finally:
-                stop_sim(proc, timeout_s=30.0)
+            summary, wall, cpu = _fly_against_sim(draw, config, px4_sitl_urls)
             results.append(_result(draw, MAVSDK_VEHICLES, config, "mavsdk", summary, wall, cpu))
             _report(progress, len(results), len(indices) * len(configs))
     return results
+
+
+def _fly_against_sim(draw: MissionDraw, config: str, urls_for: Any) -> tuple[dict[str, Any], float, float]:
+    """One flight against a fresh simulator; a flight that cannot even start is one aborted mission, not a
+    crash, and says how the simulator ended if it did."""
+    from swarmctl.errors import SwarmError
+
+    try:
+        sim = _start_sim(draw)
+    except SwarmError as exc:
+        return _failed_summary(str(exc)), 0.0, 0.0
+    try:
+        return fly_mission_text(mission_text(draw, config), "mavsdk", urls_for(draw.vehicles, sim.base_port))
+    except SwarmError as exc:
+        return _failed_summary("; ".join(filter(None, [str(exc), sim.exit_note()]))), 0.0, 0.0
+    finally:
+        sim.stop()
 
 
 def _failed_summary(error: str) -> dict[str, Any]:
