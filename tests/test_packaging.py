@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-import swarmctl.mission as mission_module
+import swarmctl.mission.parser as mission_module
 from swarmctl.compare import DEFAULT_MISSIONS, _mission_path
 from swarmctl.errors import ConfigError
 
@@ -25,7 +25,7 @@ def test_without_a_checkout_the_missions_come_from_the_installed_data_directory(
     for name in SHIPPED:
         (shipped / name).write_bytes((ROOT / "missions" / name).read_bytes())
     # An installed package: no missions/ above it.
-    monkeypatch.setattr(mission_module, "__file__", str(tmp_path / "site-packages" / "swarmctl" / "mission.py"))
+    monkeypatch.setattr(mission_module, "__file__", str(tmp_path / "site-packages" / "swarmctl" / "mission" / "parser.py"))
     monkeypatch.setattr("sysconfig.get_path", lambda name, *a, **k: str(data))
     monkeypatch.delenv(mission_module.SHIPPED_MISSIONS_ENV, raising=False)
     monkeypatch.chdir(tmp_path)
@@ -36,7 +36,7 @@ def test_without_a_checkout_the_missions_come_from_the_installed_data_directory(
 
 
 def test_no_missions_anywhere_is_one_clear_error(tmp_path, monkeypatch):
-    monkeypatch.setattr(mission_module, "__file__", str(tmp_path / "swarmctl" / "mission.py"))
+    monkeypatch.setattr(mission_module, "__file__", str(tmp_path / "swarmctl" / "mission" / "parser.py"))
     monkeypatch.setattr("sysconfig.get_path", lambda name, *a, **k: str(tmp_path / "none"))
     monkeypatch.setattr(sys, "prefix", str(tmp_path / "none"))
     monkeypatch.setattr(sys, "base_prefix", str(tmp_path / "none"))
