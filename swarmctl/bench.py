@@ -77,7 +77,7 @@ steps:
 
 
 async def _fly(mission: Any) -> dict[str, Any]:
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
     from swarmctl.vehicles.mock import mock_swarm_for
 
     async with mock_swarm_for(mission) as swarm:
@@ -338,7 +338,7 @@ def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     """The same short hold as :func:`_jitter`, flown through MAVSDK against `swarmctl sim`."""
     from swarmctl.errors import SwarmError
     from swarmctl.mission import parse_mission
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
     from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
 
     mission = parse_mission(

@@ -1,9 +1,9 @@
 """The ``swarmctl`` command line: fly, validate, sim, experiments, bench, plot, compare.
 
 Exit codes: 0 the mission completed, 1 it was aborted (the swarm was landed), 2 bad input, or a plan the
-pre-flight check refuses (:mod:`swarmctl.preflight`; nothing flew), 3 the mission flew but vehicles collided and it
+pre-flight check refuses (:mod:`swarmctl.mission.preflight`; nothing flew), 3 the mission flew but vehicles collided and it
 did not expect them to (instead of 0 or 1), 130 interrupted by Ctrl-C, 143 by SIGTERM (decided in one place:
-:func:`swarmctl.replay.exit_code`). Errors are one line on stderr, never a traceback.
+:func:`swarmctl.mission.replay.exit_code`). Errors are one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -411,7 +411,7 @@ def _fly(args: argparse.Namespace) -> int:
 def _preflight(mission: Any, quiet: bool) -> bool:
     """``fly``'s pre-flight check, before anything connects: predict the plan, say the result in one line; on a
     conflict the mission does not expect, print the one refusal line and return False (nothing flies)."""
-    from swarmctl.preflight import predict
+    from swarmctl.mission.preflight import predict
 
     prediction = predict(mission)
     if prediction.refused:  # the one line (a prediction cut short by the conflict itself needs no more)
@@ -455,7 +455,7 @@ def _validate(args: argparse.Namespace) -> int:
 def _predicted(mission: Any, plot_dir: Path | None = None) -> int:
     """The prediction of a valid mission: a line per step, the verdict (and with ``plot_dir`` its log and
     figures there); 2 and the refusal line on a conflict the mission does not expect."""
-    from swarmctl.preflight import predict
+    from swarmctl.mission.preflight import predict
 
     prediction = predict(mission, log_dir=plot_dir)
     print("\n".join(prediction.step_lines()))
@@ -526,7 +526,7 @@ async def _fly_backend(
     summary: dict[str, object],
 ) -> int:
     from swarmctl.log import FlightLog, console_listener
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
 
     async with open_backend(backend, urls, mission) as swarm:
         log = FlightLog(args.log, [v.name for v in swarm.vehicles])
@@ -581,7 +581,7 @@ def connect_reporter(
 
 def _collisions_text(summary: dict[str, Any]) -> str:
     """``collisions 1 (unexpected: exit 3)``, ``collisions 1 (expected)``, ``collisions 0``; then near misses."""
-    from swarmctl.replay import EXIT_CODES
+    from swarmctl.mission.replay import EXIT_CODES
 
     collisions = summary["collisions"]
     why = ""

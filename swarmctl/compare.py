@@ -224,7 +224,7 @@ class _Recorder:
 
 async def _fly(mission: Mission, log_dir: Path | None) -> tuple[dict[str, Any], _Recorder, float]:
     from swarmctl.log import FlightLog
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
     from swarmctl.vehicles.mock import mock_swarm_for
 
     async with mock_swarm_for(mission) as swarm:

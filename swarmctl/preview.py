@@ -1,6 +1,6 @@
 """``swarmctl validate --plot DIR``: the predicted flight drawn like a show preview, before anything flies.
 
-The prediction (:func:`swarmctl.preflight.predict`) writes its flight log into DIR; from it are drawn, with
+The prediction (:func:`swarmctl.mission.preflight.predict`) writes its flight log into DIR; from it are drawn, with
 :mod:`swarmctl.plot`'s figures and conventions (PNG and SVG, Agg and SVG canvases, no pyplot):
 
 ``trajectories``, ``formation``
@@ -23,11 +23,11 @@ from typing import Any
 import numpy as np
 
 from swarmctl.mission import Mission
+from swarmctl.mission.preflight import Prediction, StepPrediction, planned_mission, step_label
 from swarmctl.plot import FlightData, plot_log, read_log, write_mission_info
 from swarmctl.plot import _colors as colors_for
 from swarmctl.plot import _figure as new_figure
 from swarmctl.plot import _save as save_figure
-from swarmctl.preflight import Prediction, StepPrediction, planned_mission, step_label
 
 __all__ = ["TRANSITION_KINDS", "plot_prediction"]
 

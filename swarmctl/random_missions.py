@@ -367,7 +367,7 @@ def _near_miss_count(summary: dict[str, Any], counted: int) -> int:
 
 
 async def _fly(mission: Mission, swarm_context: Any, backend: str) -> dict[str, Any]:
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
     from swarmctl.report import SeparationTracker
 
     async with swarm_context as swarm:

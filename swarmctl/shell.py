@@ -7,7 +7,7 @@ Three layers, so that each can be tested alone:
   command's usage). No I/O, no swarm.
 - **Execution** (:class:`Shell`): a command -> an action on the fleet. Flying commands become the same
   :mod:`swarmctl.mission` steps a mission file gives, carried out by :meth:`MissionRun.execute
-  <swarmctl.replay.MissionRun.execute>`, so the shell and the missions share one code path, one set of step
+  <swarmctl.mission.replay.MissionRun.execute>`, so the shell and the missions share one code path, one set of step
   metrics and one summary. Checks that need the swarm's state ("not flying: takeoff first") are made
   synchronously by :meth:`Shell.prepare`, before anything is sent.
 - **Input** (:func:`run_session`): lines come from a terminal (prompt_toolkit: completion, history, a live
@@ -63,7 +63,7 @@ from swarmctl.mission import (
     parse_mission,
     planned_spacing_error,
 )
-from swarmctl.replay import EXIT_CODES, MissionRun, cancel_on_signals, exit_code, safe_action
+from swarmctl.mission.replay import EXIT_CODES, MissionRun, cancel_on_signals, exit_code, safe_action
 from swarmctl.report import min_separation
 from swarmctl.tasks import cancel_and_wait, wait_done
 from swarmctl.vehicles.base import LandedState
@@ -633,7 +633,7 @@ def shell_mission(vehicles: int) -> Mission:
 
 
 class Shell:
-    """Carries out commands on a :class:`~swarmctl.replay.MissionRun`'s fleet.
+    """Carries out commands on a :class:`~swarmctl.mission.replay.MissionRun`'s fleet.
 
     ``background`` True (a terminal): long commands run as tasks and the next command can be typed at once;
     False (a script): :meth:`handle_line` returns when the command has finished. ``write`` prints one message.
@@ -1504,7 +1504,7 @@ def shell_main(
     from swarmctl import clock
     from swarmctl.cli import _print_result, connect_reporter, open_backend
     from swarmctl.log import FlightLog, console_listener
-    from swarmctl.replay import build_fleet
+    from swarmctl.mission.replay import build_fleet
     from swarmctl.view.server import WatchSource, attaching, start_view
 
     watch_only = mission is not None and not getattr(args, "interactive", False)  # fly --view: the page commands, no prompt

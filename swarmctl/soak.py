@@ -20,7 +20,7 @@ import numpy as np
 
 from swarmctl import clock
 from swarmctl.mission import parse_mission
-from swarmctl.replay import MissionRun, build_fleet, fly_mission
+from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
 from swarmctl.report import SeparationTracker
 from swarmctl.vehicles.base import FlightMode
 from swarmctl.vehicles.mock import mock_swarm_for

@@ -14,7 +14,7 @@ import numpy as np
 from swarmctl import clock
 from swarmctl.cli import main
 from swarmctl.control import law as law_module
-from swarmctl.replay import build_fleet
+from swarmctl.mission.replay import build_fleet
 from swarmctl.shell import shell_mission
 from swarmctl.vehicles import mock
 

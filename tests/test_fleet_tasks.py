@@ -12,7 +12,7 @@ import pytest
 from swarmctl import clock
 from swarmctl.cli import main
 from swarmctl.errors import SwarmError
-from swarmctl.replay import build_fleet
+from swarmctl.mission.replay import build_fleet
 from swarmctl.shell import shell_mission
 from swarmctl.vehicles import mock
 

@@ -21,8 +21,8 @@ COLLIDING = {"fig11-wedge-to-column.yaml"}
 
 
 NO_PREFLIGHT = "--no-preflight"
-"""Tests about something else than the pre-flight check skip it, explicitly (tests/test_preflight.py tests it);
-the shipped missions are flown with it, as users fly them."""
+"""Tests about something else than the pre-flight check skip it, explicitly (tests/mission/test_preflight.py
+tests it); the shipped missions are flown with it, as users fly them."""
 
 
 def fly(tmp_path: Path, mission: Path, *extra: str) -> tuple[int, dict]:

@@ -185,7 +185,7 @@ def test_separation_breach_can_hold_the_swarm(tmp_path, monkeypatch):
 
 def test_a_stalled_loop_sends_zero_velocity(tmp_path):
     from swarmctl.mission import load_mission
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
 
     root = Path(__file__).resolve().parents[1]
     mission = load_mission(root / "missions" / "fig09-row-keeping.yaml")
@@ -221,7 +221,7 @@ def test_a_stalled_loop_sends_zero_velocity(tmp_path):
 def test_a_tick_that_overruns_is_a_stall_too(tmp_path):
     # The ticker skips the deadlines a long tick missed, so the next one is on time by its own reckoning.
     from swarmctl.mission import load_mission
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
 
     mission = load_mission(Path(__file__).resolve().parents[1] / "missions" / "fig09-row-keeping.yaml")
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from swarmctl.mission import parse_mission
-from swarmctl.replay import MissionRun, build_fleet, fly_mission
+from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
 from swarmctl.sim.px4 import MAV
 from swarmctl.sim.swarm import SimSwarm, free_udp_port_block
 from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls

@@ -24,7 +24,7 @@ __all__ = ["main"]
 
 async def _fly(n: int, rate_hz: float, hold_s: float, viewers: int, view_rate_hz: float) -> dict[str, Any]:
     from swarmctl.bench import mission_for
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
     from swarmctl.vehicles.mock import mock_swarm_for
     from swarmctl.view.server import ViewAddress, ViewServer
 

@@ -18,7 +18,7 @@ from swarmctl.cli import main
 from swarmctl.clock import now
 from swarmctl.control.formation import formation_offsets
 from swarmctl.errors import SwarmError
-from swarmctl.replay import MissionRun, build_fleet
+from swarmctl.mission.replay import MissionRun, build_fleet
 from swarmctl.shell import ListSource, Shell, run_session, shell_mission
 from swarmctl.vehicles.base import FlightMode
 from swarmctl.vehicles.mock import mock_swarm_for

@@ -11,7 +11,7 @@ import pytest
 
 from swarmctl.clock import now
 from swarmctl.mission import MoveStep
-from swarmctl.replay import MissionRun, build_fleet
+from swarmctl.mission.replay import MissionRun, build_fleet
 from swarmctl.shell import ListSource, Shell, run_session, shell_mission
 from swarmctl.vehicles.base import FlightMode
 from swarmctl.vehicles.mock import mock_swarm_for

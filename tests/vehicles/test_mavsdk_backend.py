@@ -16,7 +16,7 @@ import pytest
 
 from swarmctl.errors import CommandRefused, ConfigError, ConnectError, NoAnswer
 from swarmctl.frames import GeoPoint, geodetic_to_ned
-from swarmctl.replay import build_fleet
+from swarmctl.mission.replay import build_fleet
 from swarmctl.shell import shell_mission
 from swarmctl.sim.px4 import MAV
 from swarmctl.sim.swarm import SimSwarm, free_udp_port_block

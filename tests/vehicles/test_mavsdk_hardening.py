@@ -13,7 +13,7 @@ import pytest
 from swarmctl import clock
 from swarmctl.errors import CommandRefused, ConfigError
 from swarmctl.frames import GeoPoint
-from swarmctl.replay import build_fleet
+from swarmctl.mission.replay import build_fleet
 from swarmctl.shell import shell_mission
 from swarmctl.vehicles import mavsdk as backend
 from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkTimeouts, _Sample

@@ -16,7 +16,7 @@ import pytest
 
 from swarmctl import clock
 from swarmctl.errors import ConfigError
-from swarmctl.replay import MissionRun, build_fleet
+from swarmctl.mission.replay import MissionRun, build_fleet
 from swarmctl.shell import CommandError, ListSource, parse_command, run_session, shell_mission
 from swarmctl.view.server import ViewAddress, ViewServer, attaching, check_bind, parse_view_address
 from swarmctl.vehicles.mock import mock_swarm_for

@@ -11,9 +11,9 @@ import pytest
 
 from swarmctl.cli import main
 from swarmctl.mission import load_mission, parse_mission
-from swarmctl.preflight import planned_mission, predict
+from swarmctl.mission.preflight import planned_mission, predict
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FIG09 = ROOT / "missions" / "fig09-row-keeping.yaml"
 
 # Fig. 11 of the paper without its expect_collisions: wedge -> column, fixed slots, no repulsion.
@@ -169,16 +169,16 @@ def test_fly_refuses_it_interactively_and_on_mavsdk_too(conflict_path, monkeypat
 
 
 def test_fly_says_the_prediction_in_one_line_before_the_flight_and_predicts_once(tmp_path, monkeypatch, capsys):
-    import swarmctl.preflight
+    import swarmctl.mission.preflight
 
     calls: list[str] = []
-    original = swarmctl.preflight.predict
+    original = swarmctl.mission.preflight.predict
 
     def counting(mission, log_dir=None):
         calls.append(mission.name)
         return original(mission, log_dir)
 
-    monkeypatch.setattr(swarmctl.preflight, "predict", counting)
+    monkeypatch.setattr(swarmctl.mission.preflight, "predict", counting)
     log = tmp_path / "log"
     code = main(["fly", str(FIG09), "--speed", "max", "--log", str(log), "--plot"])
     err = capsys.readouterr().err

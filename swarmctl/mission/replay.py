@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.spatial.distance import pdist
 
 from swarmctl.clock import now
 from swarmctl.control import formation as formations
@@ -43,22 +42,29 @@ from swarmctl.control.planner import PlannerParams, TransitionPlan
 from swarmctl.errors import CommandRefused, ConfigError, SafetyAbort, SwarmError, describe_error
 from swarmctl.fleet import Fleet, FleetSettings, FormationTarget, secure_text
 from swarmctl.log import FlightLog
-from swarmctl.mission import Mission
+from swarmctl.mission.faults import FaultTimeline
+from swarmctl.mission.landing import descend_in_formation
+from swarmctl.mission.model import (
+    AltitudeStep,
+    FormationStep,
+    HoldStep,
+    LandStep,
+    Mission,
+    MoveStep,
+    Step,
+    TakeoffStep,
+)
 from swarmctl.report import StepMetrics
 from swarmctl.safety import SafetyPolicy
 from swarmctl.tasks import cancel_and_wait, task_error
 from swarmctl.vehicles.base import Telemetry, Vehicle
 
-__all__ = ["EXIT_CODES", "MissionRun", "build_fleet", "exit_code", "fly_mission"]
+__all__ = ["EXIT_CODES", "TARGET_CHANGING", "MissionRun", "build_fleet", "exit_code", "fly_mission"]
 
 logger = logging.getLogger(__name__)
 
-_TARGET_CHANGING = ("formation", "move", "altitude", "land")
-LANDING_ALTITUDE_M = 1.5
-"""A landing first brings the formation down to this height (metres) under formation control."""
-LANDING_SPACING_MARGIN_M = 1.0
-"""Under planned avoidance a formation tighter than the collision distance plus this is widened before PX4 lands
-it (the last metres are PX4's own, each vehicle on its own estimate, in gusts that push each its own way)."""
+TARGET_CHANGING = (FormationStep, MoveStep, AltitudeStep, LandStep)
+"""The steps that change the formation target: each ends the measurement window of the steps before it."""
 
 
 def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | None = None) -> Fleet:
@@ -137,20 +143,19 @@ class MissionRun:
         """No step is measured any more (securing the swarm changes the target, not the step's)."""
         self._open.clear()
 
-    def begin_step(self, index: int, step: Any) -> None:
+    def begin_step(self, index: int, step: Step) -> None:
         """Open the metrics of a step (and close those of the steps before it whose target it changes)."""
-        kind = step.kind
-        if kind in _TARGET_CHANGING:
+        if isinstance(step, TARGET_CHANGING):
             self._open.clear()
-        shape = getattr(step, "shape", None) if kind == "formation" else self._formation_name()
+        shape = step.shape if isinstance(step, FormationStep) else self._formation_name()
         metrics = StepMetrics(
             name=f"{index + 1}:{step.describe()}",
-            kind=kind,
+            kind=step.kind,
             formation=shape,
             t_start_s=now() - self.t0,
             tolerance_m=self.mission.settle_tolerance_m,
             dwell_s=self.mission.settle_dwell_s,
-            measure=kind not in ("takeoff", "land"),
+            measure=not isinstance(step, (TakeoffStep, LandStep)),
         )
         self.steps.append(metrics)
         self._open.append(metrics)
@@ -201,137 +206,75 @@ class MissionRun:
 
     async def _inject_faults(self) -> None:
         """Replay the mission's ``faults:`` on the simulated vehicles at their times (from mission start)."""
-        undo = {"drop_link": "restore_link", "freeze_telemetry": "unfreeze_telemetry"}
-        timeline: list[tuple[float, int, str, dict[str, object], str, bool]] = []
-        for f in self.mission.faults:
-            options: dict[str, object] = {}
-            if f.kind in ("refuse", "no_answer"):
-                options = {"command": f.command, **({"times": f.times} if f.times else {})}
-            elif f.kind == "gust":
-                options = {"velocity": f.velocity, "duration_s": f.duration_s or 2.0}
-            timeline.append((f.at_s, f.vehicle, f.kind, options, f.describe(), False))
-            if f.duration_s is not None and f.kind != "gust":
-                back = undo.get(f.kind, "clear")
-                timeline.append((f.at_s + f.duration_s, f.vehicle, back, {"fault": f.kind}, f"{f.kind} ends", True))
-        for at_s, k, kind, options, text, ends in sorted(timeline, key=lambda item: item[0]):
-            delay = self.t0 + at_s - now()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            vehicle = self.fleet.vehicles[k]
-            inject = getattr(vehicle, "inject", None)
-            if inject is None:
-                self.event("fault", f"{vehicle.name}: cannot inject {kind} on this backend")
-                continue
-            inject(kind, **options)
-            if ends:
-                self.event("fault", f"{vehicle.name}: {text}")
-                continue
-            self.faults_injected.append({"t_s": round(now() - self.t0, 3), "vehicle": vehicle.name, "kind": kind})
-            self.event("fault", f"{vehicle.name}: injected {text}")
+        timeline = FaultTimeline(self.mission.faults)
+        await timeline.replay(self.t0, self.fleet.vehicles, self.event, self.faults_injected)
 
-    async def execute(self, step: Any) -> None:
+    async def execute(self, step: Step) -> None:
         """Carry out one step (a mission's, or a command typed in the shell) on the fleet."""
         mission, fleet = self.mission, self.fleet
-        kind = step.kind
-        if kind == "takeoff":
-            await fleet.takeoff(step.altitude_m, mission.takeoff_timeout_s)
-            positions, _ = fleet._snapshot()
-            n = len(fleet.vehicles)
-            leader = np.array([mission.leader[0], mission.leader[1], -step.altitude_m])
-            target = FormationTarget(
-                leader=leader, offsets=np.zeros((n, 3)), assignment=np.arange(n), altitude_m=step.altitude_m,
-                fixed_positions=positions,
-            )
-            await fleet.start_formation_control(target)
-        elif kind == "formation":
-            self._apply_formation(step)
-        elif kind == "hold":
-            if step.until_settled:
-                timeout = step.timeout_s if step.timeout_s is not None else 60.0
-                if await fleet.wait_settled(timeout):
-                    self.event("settled", f"settled ({self.mission.settle_tolerance_m:g} m)")
-                else:
-                    self.event("unsettled", f"not settled within {timeout:g} s; going on")
-            else:
-                await fleet.sleep(step.duration_s)
-        elif kind == "move":
-            target = self._require_target()
-            target.path = [np.array([p[0], p[1]], dtype=float) for p in step.waypoints]
-            target.speed_mps = step.speed_mps
-            fleet.settle.reset()
-            length = _path_length(target.leader[:2], target.path)
-            timeout = length / step.speed_mps * 1.5 + 10.0
-            if not await fleet.wait_leader_arrived(timeout):
-                raise SwarmError(f"the virtual leader did not arrive within {timeout:.0f} s")
-        elif kind == "altitude":
-            target = self._require_target()
-            target.altitude_m = step.altitude_m
-            target.leader[2] = -step.altitude_m
-            fleet.settle.reset()
-        elif kind == "land":
-            await self._descend_in_formation()
-            await fleet.land(mission.land_timeout_s)
-        else:  # pragma: no cover - the mission loader admits only the kinds above
-            raise SwarmError(f"unknown step kind {kind!r}")
+        match step:
+            case TakeoffStep():
+                await self._take_off(step)
+            case FormationStep():
+                self._apply_formation(step)
+            case HoldStep():
+                await self._hold(step)
+            case MoveStep():
+                await self._move(step)
+            case AltitudeStep():
+                target = self._require_target()
+                target.altitude_m = step.altitude_m
+                target.leader[2] = -step.altitude_m
+                fleet.settle.reset()
+            case LandStep():
+                await descend_in_formation(fleet, mission, self.event)
+                await fleet.land(mission.land_timeout_s)
+            case _:  # pragma: no cover - the mission loader admits only the kinds above
+                raise SwarmError(f"unknown step kind {step.kind!r}")
 
-    async def _descend_in_formation(self) -> None:
-        """Bring the formation down to LANDING_ALTITUDE_M under formation control before PX4 lands it.
+    async def _take_off(self, step: TakeoffStep) -> None:
+        """Take off together, then hold every vehicle where the takeoff left it under formation control."""
+        mission, fleet = self.mission, self.fleet
+        await fleet.takeoff(step.altitude_m, mission.takeoff_timeout_s)
+        positions, _ = fleet._snapshot()
+        n = len(fleet.vehicles)
+        leader = np.array([mission.leader[0], mission.leader[1], -step.altitude_m])
+        target = FormationTarget(
+            leader=leader, offsets=np.zeros((n, 3)), assignment=np.arange(n), altitude_m=step.altitude_m,
+            fixed_positions=positions,
+        )
+        await fleet.start_formation_control(target)
 
-        PX4's Land mode holds each vehicle on its own drifting estimate: on real PX4 SITL vehicles wandered up to
-        1.5 m sideways during a 5 m landing, and two of thirty flights had a pair closer than the collision
-        distance after the formation had been held clean. Descending in formation keeps the slots and the
-        repulsion in force until PX4 has only the last metre and a half to fly. The height is in the swarm's
-        common frame, like every formation altitude: measured from the frame's origin, not from each
-        vehicle's own ground."""
+    async def _hold(self, step: HoldStep) -> None:
         fleet = self.fleet
-        target = fleet.target
-        if target is None or fleet.monitoring or not fleet.airborne or target.altitude_m <= LANDING_ALTITUDE_M:
-            return
-        u_max_z = float(np.asarray(self.mission.controller_params.u_max, dtype=float)[2])
-        # PX4 descends no faster than MPC_Z_VEL_MAX_DN (1.5 m/s by default) whatever is asked of it.
-        timeout = (target.altitude_m - LANDING_ALTITUDE_M) / min(u_max_z, 1.5) * 2.0 + 5.0
-        self.event("descend", f"descending in formation to {LANDING_ALTITUDE_M:g} m before landing")
-        # The leader stops where it is (a move still under way would drag the descent along its path).
-        target.path.clear()
-        target.speed_mps = 0.0
-        target.altitude_m = LANDING_ALTITUDE_M
-        target.leader[2] = -LANDING_ALTITUDE_M
-        if target.fixed_positions is not None:  # holding where the takeoff left them: descend there
-            target.fixed_positions = target.fixed_positions.copy()
-            target.fixed_positions[:, 2] = -LANDING_ALTITUDE_M
-        elif fleet.avoidance == "planned":
-            spread = self._landing_spread(target)
-            if spread > 1.0:
-                target.offsets = target.offsets * spread
-                if target.spacing_m is not None:
-                    target.spacing_m *= spread
-                self.event("spread", f"spreading the formation {spread:.2f} x for PX4's landing, "
-                                     f"to {LANDING_SPACING_MARGIN_M + self.mission.collision_distance_m:g} m or more")
-                timeout += 30.0
-            plan = fleet.plan_transition()  # the descent (and any spreading) is a planned transition too
-            if plan is not None:
-                timeout = max(timeout, plan.duration_s * 1.5 + 10.0)
-        if not await fleet.wait_settled(timeout):
-            self.event("unsettled", f"not settled at {LANDING_ALTITUDE_M:g} m within {timeout:.0f} s; landing")
+        if step.until_settled:
+            timeout = step.timeout_s if step.timeout_s is not None else 60.0
+            if await fleet.wait_settled(timeout):
+                self.event("settled", f"settled ({self.mission.settle_tolerance_m:g} m)")
+            else:
+                self.event("unsettled", f"not settled within {timeout:g} s; going on")
+        else:
+            assert step.duration_s is not None  # a hold has a duration or waits until settled
+            await fleet.sleep(step.duration_s)
 
-    def _landing_spread(self, target: FormationTarget) -> float:
-        """How much to widen the formation before PX4's Land mode takes over: from there each vehicle lands on
-        its own drifting estimate, so no two slots may be closer than the collision distance plus
-        LANDING_SPACING_MARGIN_M. 1.0 when they already are."""
-        active = self.fleet.safety.active
-        slots = target.offsets[target.assignment[active]][:, :2]
-        if len(slots) < 2:
-            return 1.0
-        tightest = float(np.min(pdist(slots)))
-        wanted = self.mission.collision_distance_m + LANDING_SPACING_MARGIN_M
-        return wanted / tightest if 0.0 < tightest < wanted else 1.0
+    async def _move(self, step: MoveStep) -> None:
+        """The virtual leader travels the waypoints at the step's speed; returns on arrival."""
+        fleet = self.fleet
+        target = self._require_target()
+        target.path = [np.array([p[0], p[1]], dtype=float) for p in step.waypoints]
+        target.speed_mps = step.speed_mps
+        fleet.settle.reset()
+        length = _path_length(target.leader[:2], target.path)
+        timeout = length / step.speed_mps * 1.5 + 10.0
+        if not await fleet.wait_leader_arrived(timeout):
+            raise SwarmError(f"the virtual leader did not arrive within {timeout:.0f} s")
 
     def _require_target(self) -> FormationTarget:
         if self.fleet.target is None:
             raise SwarmError("no formation target: the mission has not taken off")
         return self.fleet.target
 
-    def _apply_formation(self, step: Any) -> None:
+    def _apply_formation(self, step: FormationStep) -> None:
         fleet = self.fleet
         target = self._require_target()
         n = len(fleet.vehicles)

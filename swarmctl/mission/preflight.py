@@ -2,8 +2,8 @@
 
 :func:`predict` flies a mission on the in-process mock swarm in simulated time as fast as the CPU allows, through
 the same fleet, mission replay, controller, avoidance and safety policy as a real flight (``build_fleet`` and
-:class:`~swarmctl.replay.MissionRun`), so whatever the fleet does in flight is what is predicted. It is a
-prediction of the plan, not of luck: the mission's spawn, controller, repulsion, avoidance and mean wind, but no
+:class:`~swarmctl.mission.replay.MissionRun`), so whatever the fleet does in flight is what is predicted. It is
+a prediction of the plan, not of luck: the mission's spawn, controller, repulsion, avoidance and mean wind, but no
 gusts, no measurement noise, no estimator drift and no injected faults, and PX4's default parameters. Nothing is
 printed; a log is written only when asked for (``log_dir``, for the preview figures).
 
@@ -26,15 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from swarmctl.fleet import Fleet
-from swarmctl.mission import Mission, Step
-from swarmctl.replay import MissionRun, build_fleet, fly_mission
+from swarmctl.mission.model import FormationStep, HoldStep, Mission, Step
+from swarmctl.mission.replay import TARGET_CHANGING, MissionRun, build_fleet, fly_mission
 from swarmctl.report import SeparationTracker
 
 __all__ = ["Approach", "Prediction", "StepPrediction", "planned_mission", "predict", "step_label"]
-
-# The step kinds that end the measurement window of the steps before them (as MissionRun measures steps).
-_TARGET_CHANGING = ("formation", "move", "altitude", "land")
-
 
 @dataclass(frozen=True)
 class Approach:
@@ -132,7 +128,8 @@ class Prediction:
         where, what = self._conflict_text()
         more = sum(
             1 for s in self.steps
-            if s.closest.known and s.closest.distance_m < self.collision_distance_m and s.step.kind != "hold"
+            if s.closest.known and s.closest.distance_m < self.collision_distance_m
+            and not isinstance(s.step, HoldStep)
         ) - 1
         also = f" (and {more} more step{'s' if more > 1 else ''})" if more > 0 else ""
         return (
@@ -182,8 +179,8 @@ class Prediction:
 
 def step_label(step: Step) -> str:
     """A step in a few words: ``formation wedge``, ``hold 3 s``, ``move leader to (10, 0) at 1 m/s``."""
-    if step.kind == "formation":
-        return f"formation {getattr(step, 'shape', '')}"
+    if isinstance(step, FormationStep):
+        return f"formation {step.shape}"
     return step.describe()
 
 
@@ -299,7 +296,7 @@ def _steps(mission: Mission, run: MissionRun, separation: _StepSeparation) -> tu
             continue
         # The window runs until the next step that changes the target (or the end of the flight).
         last = next(
-            (k for k in range(index + 1, len(mission.steps)) if mission.steps[k].kind in _TARGET_CHANGING),
+            (k for k, later in enumerate(mission.steps) if k > index and isinstance(later, TARGET_CHANGING)),
             len(mission.steps),
         )
         end = starts[last] if last < len(starts) else t_end
