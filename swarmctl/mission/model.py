@@ -178,14 +178,6 @@ class MoveStep(_StepBase):
 
 
 @dataclass(frozen=True)
-class AltitudeStep(_AltitudeChange):
-    """Change the common flight altitude of the formation (metres above the ground, positive up)."""
-
-    kind: ClassVar[str] = "altitude"
-    label: ClassVar[str] = "altitude"
-
-
-@dataclass(frozen=True)
 class LandStep(_StepBase):
     """Land every vehicle where it is."""
 
@@ -193,6 +185,14 @@ class LandStep(_StepBase):
 
     def describe(self) -> str:
         return "land"
+
+
+@dataclass(frozen=True)
+class AltitudeStep(_AltitudeChange):
+    """Change the common flight altitude of the formation (metres above the ground, positive up)."""
+
+    kind: ClassVar[str] = "altitude"
+    label: ClassVar[str] = "altitude"
 
 
 Step = TakeoffStep | FormationStep | HoldStep | MoveStep | AltitudeStep | LandStep
