@@ -12,7 +12,10 @@ vehicle from a PX4. Step semantics:
 - ``move``: the virtual leader travels the waypoints at the given speed, the formation follows; returns on
   arrival;
 - ``altitude``: change the common altitude;
-- ``land``: land together and wait for touchdown and disarm.
+- ``land``: descend in formation to a low height (:mod:`~swarmctl.mission.landing`), then land together and
+  wait for touchdown and disarm.
+
+A mission's ``faults:`` are injected alongside the steps, at their times (:mod:`~swarmctl.mission.faults`).
 
 Each step is measured from its start until the next step that changes the target (``formation``, ``move``,
 ``altitude``, ``land``), so a formation step's settling is seen through the holds that follow it.
