@@ -1,6 +1,6 @@
 """``swarmctl validate --plot DIR``: the predicted flight drawn like a show preview, before anything flies.
 
-The prediction (:func:`swarmctl.preflight.predict`) writes its flight log into DIR; from it are drawn, with
+The prediction (:func:`swarmctl.mission.preflight.predict`) writes its flight log into DIR; from it are drawn, with
 :mod:`swarmctl.report.plot`'s figures and conventions (PNG and SVG, Agg and SVG canvases, no pyplot):
 
 ``trajectories``, ``formation``
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from swarmctl.mission import Mission
-from swarmctl.preflight import Prediction, StepPrediction, planned_mission, step_label
+from swarmctl.mission.preflight import Prediction, StepPrediction, planned_mission, step_label
 from swarmctl.report.figures import colors_for, new_figure, save_figure
 from swarmctl.report.flight_data import FlightData, read_log, write_mission_info
 from swarmctl.report.plot import plot_log
