@@ -17,11 +17,12 @@ never changes the result: the swarm's state is a set of arrays (one row per vehi
 hold points, fault masks, the telemetry last published) and each step is a few array operations for all of them,
 the dynamics included. A vehicle's :class:`~swarmctl.vehicles.base.Telemetry` object is built only when it is
 read. The swarm also offers the fleet a plural path (:class:`~swarmctl.vehicles.base.SwarmBatch`): telemetry as
-arrays and all setpoints in one call. Randomness comes only from ``seed``.
-Fault injection (:meth:`MockVehicle.inject`) covers: ``never_connect``, ``drop_link`` / ``restore_link``,
-``freeze_telemetry`` / ``unfreeze_telemetry``, ``refuse`` (a command name, some times), ``no_answer`` (the same,
-but the command is never acknowledged while the link stays up: a busy autopilot or ground core), ``nan_telemetry``,
-``gust`` (a drift velocity for a duration) and ``kill``; ``clear`` (``fault=``) ends any of them.
+arrays and all setpoints in one call. Randomness comes only from ``seed``. Fault injection
+(:meth:`MockVehicle.inject`; the fault model is :mod:`swarmctl.vehicles.mock_faults`) covers: ``never_connect``,
+``drop_link`` / ``restore_link``, ``freeze_telemetry`` / ``unfreeze_telemetry``, ``refuse`` (a command name, some
+times), ``no_answer`` (the same, but the command is never acknowledged while the link stays up: a busy autopilot
+or ground core), ``nan_telemetry``, ``gust`` (a drift velocity for a duration) and ``kill``; ``clear``
+(``fault=``) ends any of them.
 """
 
 from __future__ import annotations
@@ -36,14 +37,14 @@ import numpy as np
 
 from swarmctl.clock import now
 from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindParams
-from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError, NoAnswer
+from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
+from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry, TelemetryArrays
+from swarmctl.vehicles.mock_faults import FAULT_KINDS, VehicleFaults
 from swarmctl.vehicles.mock_link import LANDED_CODE, MODE, MODES, PublishedTelemetry
+from swarmctl.vehicles.spawn import spawn_positions
 
-__all__ = ["COMMANDS", "MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
-
-COMMANDS = ("arm", "takeoff", "start_offboard", "stop_offboard", "hold", "land")
-"""Commands a ``refuse`` or ``no_answer`` fault can name."""
+__all__ = ["MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
 
 _HOLD_GAIN = 1.0  # 1/s: PX4-like position hold, a gentle P loop on position
 _TAKEOFF_SPEED = 1.5  # MPC_TKO_SPEED
@@ -77,30 +78,11 @@ class MockSettings:
             raise ConfigError("MockSettings.offboard_loss_action must be HOLD or LAND")
 
 
-def spawn_positions(n: int, layout: str = "grid", spacing_m: float = 3.0) -> np.ndarray:
-    """Ground positions (N, 3) in NED for N vehicles, centred on the origin: grid, row (east) or column."""
-    if layout == "row":
-        cells = [(0, k) for k in range(n)]
-    elif layout == "column":
-        cells = [(k, 0) for k in range(n)]
-    elif layout == "grid":
-        cols = math.ceil(math.sqrt(n))
-        cells = [(k // cols, k % cols) for k in range(n)]
-    else:
-        raise ConfigError(f"spawn layout {layout!r} is not allowed; use grid, row or column")
-    grid = np.array(cells, dtype=float) * spacing_m
-    grid -= grid.mean(axis=0)
-    # NED: rows of the grid go south (behind the leader), columns east.
-    return np.column_stack([-grid[:, 0], grid[:, 1], np.zeros(n)])
-
-
 _OFFBOARD, _TAKEOFF, _LAND, _HOLD = (MODE[m] for m in (FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND,
                                                        FlightMode.HOLD))
 _TAKING_OFF, _LANDING, _ON_GROUND, _IN_AIR = (
     LANDED_CODE[s] for s in (LandedState.TAKING_OFF, LandedState.LANDING, LandedState.ON_GROUND, LandedState.IN_AIR)
 )
-_FAULT_KINDS = ("never_connect", "drop_link", "freeze_telemetry", "nan_telemetry", "kill")
-"""The faults that last until undone (a mask over the swarm each); ``refuse`` and ``gust`` are kept apart."""
 
 
 def _field(name: str, read: Callable[[Any], Any], write: Callable[[Any], Any] = lambda value: value) -> Any:
@@ -145,10 +127,8 @@ class MockVehicle:
         self.index = index
         self._name = name
         self.state = _VehicleState(swarm, index)
-        self._fault_options: dict[str, object] = {}
-        self.refusals: dict[str, int] = {}
-        self.silences: dict[str, int] = {}
-        """Commands (``no_answer`` faults) left unanswered, how many more times."""
+        self._faults = VehicleFaults(swarm.faults, index, name, swarm._add_gust)
+        self.refusals, self.silences = self._faults.refusals, self._faults.silences
 
     # -- the Vehicle interface -------------------------------------------------------------------------
 
@@ -264,7 +244,7 @@ class MockVehicle:
     @property
     def faults(self) -> dict[str, object]:
         """The lasting faults injected now (kind -> options)."""
-        return dict(self._fault_options)
+        return dict(self._faults.options)
 
     @property
     def nonfinite_setpoints(self) -> int:
@@ -272,51 +252,16 @@ class MockVehicle:
         return int(self._swarm.nonfinite_setpoints[self.index])
 
     def inject(self, kind: str, **options: object) -> None:
-        """Inject a fault now. ``refuse`` and ``no_answer`` take ``command=`` (one of COMMANDS) and ``times=``
-        (default forever)."""
-        if kind in ("refuse", "no_answer"):
-            command = str(options.get("command"))
-            if command not in COMMANDS:
-                raise ConfigError(f"{kind}: command {command!r} is not one of {', '.join(COMMANDS)}")
-            times = options.get("times", 1_000_000)
-            table = self.refusals if kind == "refuse" else self.silences
-            table[command] = int(times) if isinstance(times, (int, float, str)) else 1_000_000
-        elif kind == "gust":
-            velocity = np.asarray(options.get("velocity", (3.0, 0.0, 0.0)), dtype=float)
-            duration = float(options.get("duration_s", 2.0))  # type: ignore[arg-type]
-            self._swarm._add_gust(self.index, velocity, duration)
-        elif kind in ("restore_link", "unfreeze_telemetry"):
-            self._set_fault({"restore_link": "drop_link", "unfreeze_telemetry": "freeze_telemetry"}[kind], None)
-        elif kind == "clear":
-            fault = str(options.get("fault"))
-            if fault in _FAULT_KINDS:
-                self._set_fault(fault, None)
-        elif kind in _FAULT_KINDS:
-            self._set_fault(kind, options)
-        else:
-            raise ConfigError(f"unknown fault {kind!r}")
-
-    def _set_fault(self, kind: str, options: dict[str, object] | None) -> None:
-        if options is None:
-            self._fault_options.pop(kind, None)
-        else:
-            self._fault_options[kind] = options
-        self._swarm.faults[kind][self.index] = options is not None
+        """Inject a fault now (see :class:`~swarmctl.vehicles.mock_faults.VehicleFaults`). ``refuse`` and
+        ``no_answer`` take ``command=`` (one of COMMANDS) and ``times=`` (default forever)."""
+        self._faults.inject(kind, **options)
 
     # -- internals -------------------------------------------------------------------------------------
 
     async def _command(self, command: str) -> None:
         settings = self._swarm.settings
-        link_up = self._swarm._link_up(self.index)
-        if not link_up or self.silences.get(command, 0) > 0:
-            if link_up:
-                self.silences[command] -= 1
-            await asyncio.sleep(settings.command_timeout_s)
-            raise NoAnswer(f"{command}: no answer within {settings.command_timeout_s:g} s", self.name)
-        await asyncio.sleep(settings.command_delay_s)
-        if self.refusals.get(command, 0) > 0:
-            self.refusals[command] -= 1
-            raise CommandRefused(f"{command} refused (injected fault)", self.name)
+        link_up = bool(self._swarm._link_up(self.index))
+        await self._faults.answer(command, link_up, settings.command_delay_s, settings.command_timeout_s)
 
 
 _OWN_SET_VELOCITY = MockVehicle.set_velocity_ned
@@ -364,7 +309,7 @@ class MockSwarm:
         """When the land detector first saw it down (NaN: not yet)."""
         self.battery_pct = np.full(n, 100.0)
         self.nonfinite_setpoints = np.zeros(n, dtype=np.int64)
-        self.faults = {kind: np.zeros(n, dtype=bool) for kind in _FAULT_KINDS}
+        self.faults = {kind: np.zeros(n, dtype=bool) for kind in FAULT_KINDS}
         self.link = PublishedTelemetry(n, self.settings.latency_s, self.settings.heartbeat_timeout_s)
         """What the ground station sees: the telemetry each vehicle has published."""
         names = names or [f"uav{k + 1}" for k in range(n)]
@@ -385,11 +330,8 @@ class MockSwarm:
 
     async def close(self) -> None:
         if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except asyncio.CancelledError:
-                pass
+            for error in await cancel_and_wait([self._task]):
+                raise error  # the physics task failed: say so, as awaiting it did
             self._task = None
 
     # -- the plural path (SwarmBatch) ------------------------------------------------------------------

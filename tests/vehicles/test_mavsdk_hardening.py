@@ -15,8 +15,9 @@ from swarmctl.errors import CommandRefused, ConfigError
 from swarmctl.frames import GeoPoint
 from swarmctl.replay import build_fleet
 from swarmctl.shell import shell_mission
-from swarmctl.vehicles import mavsdk as backend
-from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkTimeouts, _Sample
+from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkTimeouts
+from swarmctl.vehicles.mavsdk import swarm as backend
+from swarmctl.vehicles.mavsdk.telemetry import _Sample
 
 pytestmark = pytest.mark.timeout(60)
 

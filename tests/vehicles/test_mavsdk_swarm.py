@@ -18,12 +18,12 @@ from swarmctl.vehicles.base import EMPTY_TELEMETRY, Vehicle
 from swarmctl.vehicles.mavsdk import (
     MavsdkSwarm,
     MavsdkTimeouts,
-    _forward_mavsdk_log,
     map_mavsdk_error,
     mavsdk_errors,
     parse_connection_url,
     px4_sitl_urls,
 )
+from swarmctl.vehicles.mavsdk.swarm import _forward_mavsdk_log
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -1,0 +1,243 @@
+"""One vehicle's MAVSDK telemetry: a pump task per stream keeping the latest value, the link watcher, and the
+snapshot (:class:`~swarmctl.vehicles.base.Telemetry`) assembled from them without awaiting.
+
+Positions come only from the GLOBAL position stream, projected into the swarm's common NED frame about its origin;
+velocities from LOCAL_POSITION_NED (every PX4 local frame is aligned with true north).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from mavsdk.asyncio import System
+from mavsdk.asyncio.plugins.telemetry import FlightMode as MavsdkFlightMode
+from mavsdk.asyncio.plugins.telemetry import LandedState as MavsdkLandedState
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from swarmctl.frames import GeoPoint, geodetic_to_ned
+from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry
+
+if TYPE_CHECKING:
+    from swarmctl.vehicles.mavsdk.swarm import MavsdkSwarm
+
+__all__ = ["TelemetryStreams", "flight_mode"]
+
+log = logging.getLogger(__name__)
+
+_NAN3 = (math.nan, math.nan, math.nan)
+
+_FLIGHT_MODES = {mode.name: mode for mode in FlightMode}
+_LANDED_STATES = {state.name: state for state in LandedState}
+
+
+def flight_mode(mode: MavsdkFlightMode) -> FlightMode:
+    # MAVSDK's enum is larger (MISSION, ALTCTL, ACRO ...); what we do not distinguish is UNKNOWN.
+    return _FLIGHT_MODES.get(mode.name, FlightMode.UNKNOWN)
+
+
+def _landed_state(state: MavsdkLandedState) -> LandedState:
+    return _LANDED_STATES.get(state.name, LandedState.UNKNOWN)
+
+
+@dataclass
+class _Sample:
+    """The latest value of one stream and when it arrived (loop time)."""
+
+    value: Any = None
+    time_s: float = -math.inf
+
+
+class TelemetryStreams:
+    """The latest value of each telemetry stream of one vehicle, and whether its link is up.
+
+    ``on_link_lost`` is awaited each time the link watcher sees the heartbeat time out."""
+
+    def __init__(self, name: str, swarm: MavsdkSwarm, on_link_lost: Callable[[], Awaitable[None]]) -> None:
+        self._name = name
+        self._swarm = swarm
+        self._on_link_lost = on_link_lost
+        self._pumps: list[asyncio.Task[None]] = []
+        self.samples: dict[str, _Sample] = {}
+        self.stream_restarts: dict[str, int] = {}
+        """How many times each telemetry stream failed or ended and was subscribed again."""
+        self.connected = False
+        self._ned_cache: tuple[Any, GeoPoint | None, tuple[float, float, float]] | None = None
+
+    def sample(self, stream: str) -> _Sample:
+        return self.samples.get(stream) or _Sample()
+
+    # -- what the streams say -------------------------------------------------------------------------------
+
+    @property
+    def global_position(self) -> GeoPoint | None:
+        """The latest global position (None before the first valid sample)."""
+        position = self.sample("position").value
+        if position is None or not (
+            math.isfinite(position.latitude_deg) and math.isfinite(position.longitude_deg)
+        ):
+            return None
+        return GeoPoint(position.latitude_deg, position.longitude_deg, position.absolute_altitude_m)
+
+    def climbed_m(self, start_alt_m: float) -> float:
+        """Height gained since ``start_alt_m`` (AMSL); falls back to height above home without a start."""
+        if not math.isfinite(start_alt_m):
+            return self.relative_altitude_m
+        now_pos = self.global_position
+        return math.nan if now_pos is None else now_pos.alt_m - start_alt_m
+
+    @property
+    def relative_altitude_m(self) -> float:
+        """Height above home (PX4 resets home at arming), NaN before the first sample."""
+        position = self.sample("position").value
+        return math.nan if position is None else float(position.relative_altitude_m)
+
+    def _position_ned(self) -> tuple[float, float, float]:
+        position = self.sample("position").value
+        origin = self._swarm.origin
+        if position is None or origin is None:
+            return _NAN3
+        cache = self._ned_cache
+        if cache is not None and cache[0] is position and cache[1] is origin:
+            return cache[2]
+        geo = self.global_position
+        ned = _NAN3 if geo is None else tuple(float(x) for x in geodetic_to_ned(geo, origin))
+        self._ned_cache = (position, origin, ned)  # type: ignore[assignment]
+        return ned  # type: ignore[return-value]
+
+    def snapshot(self) -> Telemetry:
+        position = self.sample("position")
+        velocity_sample = self.sample("position_velocity_ned")
+        velocity = velocity_sample.value
+        mode = self.sample("flight_mode").value
+        landed = self.sample("landed_state").value
+        battery = self.sample("battery").value
+        return Telemetry(
+            # The older of the two motion streams: if either stalls, the vehicle's state is stale.
+            timestamp_s=position.time_s if velocity is None else min(position.time_s, velocity_sample.time_s),
+            position_ned=self._position_ned(),
+            velocity_ned=(
+                _NAN3
+                if velocity is None
+                else (velocity.velocity.north_m_s, velocity.velocity.east_m_s, velocity.velocity.down_m_s)
+            ),
+            armed=bool(self.sample("armed").value),
+            in_air=bool(self.sample("in_air").value),
+            landed_state=LandedState.UNKNOWN if landed is None else _landed_state(landed),
+            flight_mode=FlightMode.UNKNOWN if mode is None else flight_mode(mode),
+            battery_pct=math.nan if battery is None else float(battery.remaining_percent),
+            connected=self.connected,
+        )
+
+    def mode_since(self, since_s: float) -> FlightMode | None:
+        """The flight mode if it was reported after ``since_s`` (a report from before says nothing new)."""
+        sample = self.sample("flight_mode")
+        if sample.value is None or sample.time_s <= since_s:
+            return None
+        return flight_mode(sample.value)
+
+    def not_ready(self) -> list[str]:
+        """What is still missing before the vehicle may arm (empty when ready)."""
+        missing = []
+        if not self.connected:
+            missing.append("heartbeat")
+        health = self.sample("health").value
+        if health is None:
+            missing.append("health report")
+        else:
+            if not health.is_global_position_ok:
+                missing.append("global position")
+            if not health.is_home_position_ok:
+                missing.append("home position")
+            if not health.is_armable:
+                missing.append("armable")
+        if self.global_position is None:
+            missing.append("position sample")
+        return missing
+
+    # -- pumps ----------------------------------------------------------------------------------------------
+
+    def start(self, telemetry: TelemetryAsync, system: System) -> None:
+        streams: dict[str, Callable[[], AsyncIterator[Any]]] = {
+            "position": telemetry.subscribe_position,
+            "position_velocity_ned": telemetry.subscribe_position_velocity_ned,
+            "flight_mode": telemetry.subscribe_flight_mode,
+            "armed": telemetry.subscribe_armed,
+            "in_air": telemetry.subscribe_in_air,
+            "landed_state": telemetry.subscribe_landed_state,
+            "battery": telemetry.subscribe_battery,
+            "health": telemetry.subscribe_health,
+        }
+        for stream, subscribe in streams.items():
+            self._pumps.append(
+                asyncio.create_task(self.pump(stream, subscribe), name=f"{self._name}:{stream}")
+            )
+        self._pumps.append(asyncio.create_task(self._watch_link(system), name=f"{self._name}:link"))
+
+    async def pump(self, stream: str, subscribe: Callable[[], AsyncIterator[Any]]) -> None:
+        """Keep the latest value of one stream. A stream that fails (or ends) is subscribed again after a short
+        pause, each time logged, so mode, armed or landed never freeze silently at their last value."""
+        # One subscription per stream per vehicle (a second one on the same system would replace the first).
+        loop = asyncio.get_running_loop()
+        sample = self.samples.setdefault(stream, _Sample())
+        pause_s = self._swarm.timeouts.poll_s
+        while True:
+            try:
+                async for value in subscribe():
+                    sample.value = value
+                    sample.time_s = loop.time()
+                    pause_s = self._swarm.timeouts.poll_s
+                reason = "ended"
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - MAVSDK's stream errors are many; each is resubscribed
+                reason = f"failed ({type(exc).__name__}: {exc})"
+            self.stream_restarts[stream] = self.stream_restarts.get(stream, 0) + 1
+            log.warning(
+                "%s: telemetry stream %s %s; subscribing again in %.1f s", self._name, stream, reason, pause_s
+            )
+            await asyncio.sleep(pause_s)
+            pause_s = min(2.0 * pause_s, 2.0)
+
+    async def _watch_link(self, system: System) -> None:
+        # is_connected_state() yields only changes: subscribe first, then read the current value.
+        changes = system.is_connected_state()
+        next_change = asyncio.ensure_future(anext(changes))
+        try:
+            await asyncio.sleep(0)  # lets the generator make its subscription before we read
+            self.connected = await system.is_connected()
+            while True:
+                connected = await next_change
+                if connected != self.connected:
+                    log.info(
+                        "%s: link %s", self._name, "restored" if connected else "lost (heartbeat timeout)"
+                    )
+                self.connected = connected
+                if not connected:
+                    await self._on_link_lost()
+                next_change = asyncio.ensure_future(anext(changes))
+        except Exception as exc:  # noqa: BLE001 - without a watcher nobody can tell the link is alive
+            log.warning("%s: link watcher failed (%r): treating the link as lost", self._name, exc)
+            self.connected = False
+        finally:
+            next_change.cancel()
+            with contextlib.suppress(asyncio.CancelledError, StopAsyncIteration):
+                await next_change
+            await changes.aclose()
+
+    async def stop(self) -> None:
+        pumps, self._pumps = self._pumps, []
+        for task in pumps:
+            task.cancel()
+        await asyncio.gather(*pumps, return_exceptions=True)
+
+    def reset(self) -> None:
+        """Forget what the streams said (after :meth:`stop`, once the connection is gone)."""
+        self.connected = False
+        self.samples = {}
+        self._ned_cache = None

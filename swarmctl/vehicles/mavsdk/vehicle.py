@@ -1,0 +1,324 @@
+"""One PX4 vehicle on the swarm's shared MAVSDK core: connection, discovery and commands.
+
+:class:`MavsdkVehicle` implements :class:`~swarmctl.vehicles.base.Vehicle`; its telemetry streams
+(:class:`~swarmctl.vehicles.mavsdk.telemetry.TelemetryStreams`) and its offboard setpoints
+(:class:`~swarmctl.vehicles.mavsdk.offboard.OffboardSetpoints`) are its collaborators. Every request goes through
+:meth:`MavsdkVehicle._request`: commands wait for one of the swarm's request slots, setpoints never do.
+
+Takeoff returns only once AUTO.TAKEOFF has ended in HOLD at altitude: PX4 acknowledged an offboard request sent
+during the end of the climb and then left the vehicle in HOLD.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from mavsdk.asyncio import Mavsdk, MavsdkError, System
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from swarmctl.errors import BackendError, CommandTimeout, ConfigError, ConnectError
+from swarmctl.frames import GeoPoint
+from swarmctl.vehicles.base import EMPTY_TELEMETRY, FlightMode, Telemetry
+from swarmctl.vehicles.mavsdk.errors import map_mavsdk_error, mavsdk_errors
+from swarmctl.vehicles.mavsdk.offboard import OffboardSetpoints
+from swarmctl.vehicles.mavsdk.telemetry import TelemetryStreams, _Sample, flight_mode
+from swarmctl.vehicles.mavsdk.urls import local_port_hint, parse_connection_url, udp_port_in_use
+
+if TYPE_CHECKING:
+    from swarmctl.vehicles.mavsdk.swarm import MavsdkSwarm
+
+__all__ = ["MavsdkVehicle"]
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+
+class MavsdkVehicle:
+    """One PX4 vehicle on the swarm's shared MAVSDK core. Made by :class:`MavsdkSwarm`, not directly."""
+
+    def __init__(self, swarm: MavsdkSwarm, url: str, name: str, sysid: int | None) -> None:
+        self._swarm = swarm
+        self._url = url
+        self._name = name
+        self._expected_sysid = sysid
+        self._sysid: int | None = None
+        self._handle: Any = None
+        self._system: System | None = None
+        self._telemetry_plugin: TelemetryAsync | None = None
+        self._action: ActionAsync | None = None
+        self._offboard: OffboardAsync | None = None
+        self._streams = TelemetryStreams(name, swarm, self._on_link_lost)
+        self._setpoints = OffboardSetpoints(name, lambda: swarm.timeouts, self._streams, self._request)
+
+    # -- identity -------------------------------------------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        return self._name
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+    @property
+    def sysid(self) -> int | None:
+        """The MAVLink system id flown: the expected one, or the one found when connecting with ``sysid=None``."""
+        return self._sysid if self._sysid is not None else self._expected_sysid
+
+    def __repr__(self) -> str:
+        return f"MavsdkVehicle({self._name!r}, {self._url!r}, sysid={self.sysid})"
+
+    @property
+    def command_concurrency(self) -> int:
+        """Commands the whole swarm lets into its core at once (the fleet sizes its plural operations by it)."""
+        return self._swarm.command_concurrency
+
+    @property
+    def command_timeout_s(self) -> float:
+        """The bound on one request once it is let into the core (sized for the swarm)."""
+        return self._swarm.timeouts.command_s
+
+    # -- telemetry ------------------------------------------------------------------------------------------
+
+    @property
+    def telemetry(self) -> Telemetry:
+        if self._system is None:
+            return EMPTY_TELEMETRY
+        return self._streams.snapshot()
+
+    @property
+    def global_position(self) -> GeoPoint | None:
+        """The latest global position (None before the first valid sample)."""
+        return self._streams.global_position
+
+    @property
+    def relative_altitude_m(self) -> float:
+        """Height above home (PX4 resets home at arming), NaN before the first sample."""
+        return self._streams.relative_altitude_m
+
+    @property
+    def stream_restarts(self) -> dict[str, int]:
+        """How many times each telemetry stream failed or ended and was subscribed again."""
+        return self._streams.stream_restarts
+
+    @property
+    def _samples(self) -> dict[str, _Sample]:
+        return self._streams.samples
+
+    def _sample(self, stream: str) -> _Sample:
+        return self._streams.sample(stream)
+
+    async def _pump(self, stream: str, subscribe: Callable[[], AsyncIterator[Any]]) -> None:
+        await self._streams.pump(stream, subscribe)
+
+    async def _on_link_lost(self) -> None:
+        await self._setpoints.zero_resent(self._offboard)
+
+    # -- lifecycle ------------------------------------------------------------------------------------------
+
+    async def connect(self, timeout_s: float) -> None:
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise ConfigError(f"connect timeout_s must be a finite number > 0, got {timeout_s!r}")
+        if self._system is not None:
+            return
+        core = self._swarm._core_or_raise()
+        loop = asyncio.get_running_loop()
+        waiting_for = f"listening on {self._url}"
+        try:
+            async with asyncio.timeout(timeout_s):
+                # MAVSDK binds UDP with address reuse: a second listener on a port in use is accepted silently
+                # (and the datagrams split between the two). So look first, just before binding.
+                endpoint = parse_connection_url(self._url)
+                if endpoint.kind == "udp-listen" and udp_port_in_use(endpoint.host, endpoint.port):
+                    raise ConfigError(
+                        f"{self._name}: cannot listen on {self._url}: UDP port {endpoint.port} is already in use"
+                        f"{local_port_hint(endpoint.port, self._swarm._endpoints)}"
+                    )
+                try:
+                    self._handle = await core.add_any_connection(self._url)
+                except MavsdkError as exc:
+                    raise map_mavsdk_error(exc, self._name, f"connection {self._url}") from exc
+                wanted = (
+                    f"sysid {self._expected_sysid}" if self._expected_sysid is not None else "any autopilot"
+                )
+                waiting_for = f"a heartbeat from {wanted} on {self._url}"
+                system = await self._discover(core)
+                self._system = system
+                self._telemetry_plugin = TelemetryAsync(system)
+                self._action = ActionAsync(system)
+                self._offboard = OffboardAsync(system)
+                self._streams.start(self._telemetry_plugin, system)
+                waiting_for = f"sysid {self._sysid} to be ready to arm"
+                while True:
+                    missing = self._streams.not_ready()
+                    if not missing:
+                        break
+                    waiting_for = f"sysid {self._sysid} to be ready to arm (missing: {', '.join(missing)})"
+                    await asyncio.sleep(self._swarm.timeouts.poll_s)
+        except TimeoutError:
+            await self._teardown()
+            raise ConnectError(
+                f"not ready within {timeout_s:g} s: waited for {waiting_for}", self._name
+            ) from None
+        except BaseException:
+            await self._teardown()
+            raise
+        self._swarm._vehicle_ready(self)
+        log.info("%s: connected to sysid %s on %s at %.1f s", self._name, self._sysid, self._url, loop.time())
+
+    async def _discover(self, core: Mavsdk) -> System:
+        while True:
+            autopilots = await self._swarm._autopilots(core)
+            if self._expected_sysid is not None:
+                candidates = [self._expected_sysid] if self._expected_sysid in autopilots else []
+            else:
+                candidates = [sysid for sysid in autopilots if self._swarm._may_adopt(sysid)]
+            if candidates:
+                sysid = candidates[0]
+                self._swarm._claim(sysid, self)
+                self._sysid = sysid
+                return autopilots[sysid]
+            await asyncio.sleep(self._swarm.timeouts.poll_s)
+
+    async def _teardown(self) -> None:
+        await self._streams.stop()
+        handle, self._handle = self._handle, None
+        core = self._swarm._core
+        if handle is not None and core is not None:
+            try:
+                async with asyncio.timeout(self._swarm.timeouts.disconnect_s):
+                    await core.remove_connection(handle)
+            except (TimeoutError, MavsdkError) as exc:
+                log.warning("%s: removing connection %s failed: %r", self._name, self._url, exc)
+        self._swarm._release(self)
+        self._system = self._telemetry_plugin = self._action = self._offboard = None
+        self._streams.reset()
+        self._setpoint_streamed = False
+
+    async def disconnect(self) -> None:
+        """Stop the pumps and remove the connection. Idempotent; never raises for a dead link."""
+        await self._teardown()
+
+    # -- commands -------------------------------------------------------------------------------------------
+
+    def _plugins(self) -> tuple[ActionAsync, OffboardAsync]:
+        if self._action is None or self._offboard is None:
+            raise BackendError("not connected (call connect first)", self._name)
+        return self._action, self._offboard
+
+    async def _request(
+        self, what: str, call: Callable[[], Awaitable[T]], timeout_s: float | None = None, *, queued: bool = True
+    ) -> T:
+        """One request to the core, bounded by ``timeout_s`` (default: the swarm's ``command_s``) from the moment
+        it is let in. ``queued`` (commands): wait for one of the swarm's request slots first; a setpoint (a send
+        without an answer, ``queued=False``) never waits behind commands."""
+        timeout = self._swarm.timeouts.command_s if timeout_s is None else timeout_s
+        if not queued:
+            async with mavsdk_errors(self._name, what, timeout):
+                return await call()
+            raise AssertionError("unreachable")  # pragma: no cover  (mypy: the context manager may swallow)
+        async with self._swarm._request_slots, mavsdk_errors(self._name, what, timeout):
+            return await call()
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    @property
+    def _setpoint_streamed(self) -> bool:
+        return self._setpoints.streamed
+
+    @_setpoint_streamed.setter
+    def _setpoint_streamed(self, streamed: bool) -> None:
+        self._setpoints.streamed = streamed
+
+    async def arm(self) -> None:
+        action, _ = self._plugins()
+        await self._request("arm", action.arm)
+
+    async def takeoff(self, altitude_m: float) -> None:
+        if not (math.isfinite(altitude_m) and altitude_m > 0):
+            raise ConfigError(f"takeoff altitude_m must be a finite number > 0, got {altitude_m!r}")
+        action, _ = self._plugins()
+        loop = asyncio.get_running_loop()
+        await self._request("set takeoff altitude", lambda: action.set_takeoff_altitude(float(altitude_m)))
+        commanded_s = loop.time()
+        # The climb is measured from the AMSL altitude now, not against HOME: PX4 moves HOME during the climb
+        # (recorded: 2.3 m within 2 s), so relative_altitude_m can read short or long of the real climb.
+        start = self.global_position
+        start_alt_m = start.alt_m if start is not None else math.nan
+        await self._request("takeoff", action.takeoff)
+        await self._wait_takeoff_ended(altitude_m, commanded_s, start_alt_m)
+
+    async def _wait_takeoff_ended(self, altitude_m: float, commanded_s: float, start_alt_m: float) -> None:
+        """Until AUTO.TAKEOFF has ended in HOLD at ``altitude_m`` (climbed from ``start_alt_m``)."""
+        timeouts = self._swarm.timeouts
+        loop = asyncio.get_running_loop()
+        streams = self._streams
+        bound_s = timeouts.takeoff_margin_s + altitude_m / timeouts.takeoff_climb_mps
+        target_m = altitude_m - timeouts.takeoff_altitude_tolerance_m
+        reached_s: float | None = None
+        climbing_seen_s: float | None = None
+        try:
+            async with asyncio.timeout(bound_s):
+                while True:
+                    if not streams.connected:
+                        raise CommandTimeout("link lost during takeoff (heartbeat timeout)", self._name)
+                    if reached_s is None and streams.climbed_m(start_alt_m) >= target_m:
+                        reached_s = loop.time()
+                    mode = streams.sample("flight_mode")
+                    reported = (
+                        None if mode.value is None or mode.time_s <= commanded_s else flight_mode(mode.value)
+                    )
+                    if reported is FlightMode.TAKEOFF:
+                        climbing_seen_s = mode.time_s
+                    # AUTO.TAKEOFF has ended when HOLD is reported after the altitude was reached, or after TAKEOFF
+                    # was seen. The HOLD from before (on the ground) does not count: offboard may not stick then.
+                    ended = reported is FlightMode.HOLD and (
+                        (reached_s is not None and mode.time_s > reached_s)
+                        or (climbing_seen_s is not None and mode.time_s > climbing_seen_s)
+                    )
+                    if ended and reached_s is not None:
+                        return
+                    await asyncio.sleep(timeouts.poll_s)
+        except TimeoutError:
+            raise CommandTimeout(
+                f"takeoff to {altitude_m:g} m did not end in HOLD within {bound_s:g} s "
+                f"(height {self.relative_altitude_m:.2f} m, mode {self.telemetry.flight_mode.name})",
+                self._name,
+            ) from None
+
+    async def set_velocity_ned(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None:
+        north, east, down = (float(v) for v in velocity_ned)
+        if not all(math.isfinite(v) for v in (north, east, down, float(yaw_deg))):
+            raise ConfigError(f"velocity_ned and yaw_deg must be finite, got {velocity_ned!r}, {yaw_deg!r}")
+        _, offboard = self._plugins()
+        await self._setpoints.send(offboard, VelocityNedYaw(north, east, down, float(yaw_deg)))
+
+    async def start_offboard(self) -> None:
+        _, offboard = self._plugins()
+        await self._setpoints.start(offboard)
+
+    async def stop_offboard(self) -> None:
+        _, offboard = self._plugins()
+        await self._setpoints.stop(offboard)
+
+    async def hold(self) -> None:
+        action, _ = self._plugins()
+        await self._request("hold", action.hold)
+        # MAVSDK stops resending setpoints at the first non-OFFBOARD heartbeat; a new start needs a new setpoint.
+        self._setpoint_streamed = False
+
+    async def land(self) -> None:
+        action, _ = self._plugins()
+        await self._request("land", action.land)
+        self._setpoint_streamed = False
+
+    async def disarm(self) -> None:
+        """Not part of the vehicle interface (PX4 disarms by itself after landing); for tests and tools."""
+        action, _ = self._plugins()
+        await self._request("disarm", action.disarm)
