@@ -1257,7 +1257,7 @@ class _MissionParser:
     def _faults(self, node: yaml.Node | None, vehicles: int) -> tuple[FaultSpec, ...]:
         if node is None:
             return ()
-        from swarmctl.vehicles.mock import COMMANDS
+        from swarmctl.vehicles.mock_faults import COMMANDS
 
         r = self.r
         items = r.sequence(node, "faults", "a list of {at_s, vehicle, kind, ...}")
