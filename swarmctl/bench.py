@@ -27,6 +27,7 @@ import time
 from typing import Any
 
 from swarmctl import clock
+from swarmctl.backends import open_backend
 
 __all__ = ["SCALE_SIZES", "fly_benchmark", "grid_mission", "main", "mission_for"]
 
@@ -270,19 +271,18 @@ def _rss_kib() -> float:
 def memory_probe(backend: str, n: int, base_port: int = 0) -> float:
     """Resident memory (KiB) of this process with ``n`` connected vehicles of ``backend`` streaming telemetry."""
     if backend == "mock":
-        from swarmctl.vehicles.mock import MockSwarm
 
         async def mock() -> float:
-            async with MockSwarm(n) as swarm:
+            async with open_backend("mock", vehicles=n) as swarm:
                 await asyncio.gather(*(v.connect(10.0) for v in swarm.vehicles))
                 await asyncio.sleep(5.0)
                 return _rss_kib()
 
         return clock.run(mock(), math.inf)
-    from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
+    from swarmctl.vehicles.mavsdk import px4_sitl_urls
 
     async def mavsdk() -> float:
-        async with MavsdkSwarm(px4_sitl_urls(n, base_port)) as swarm:
+        async with open_backend("mavsdk", px4_sitl_urls(n, base_port)) as swarm:
             await asyncio.gather(*(v.connect(20.0) for v in swarm.vehicles))
             await asyncio.sleep(3.0)
             return _rss_kib()

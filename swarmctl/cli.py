@@ -21,11 +21,11 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from swarmctl import __version__
+from swarmctl.backends import BACKENDS, open_backend
 from swarmctl.errors import ConfigError, SwarmError
 
 __all__ = ["main"]
 
-BACKENDS = ("mock", "mavsdk")
 
 
 class Progress:
@@ -506,19 +506,6 @@ def _shell(args: argparse.Namespace) -> int:
     _check_vehicles(args.vehicles)
     check_outputs(args)
     return shell_main(args, backend, urls, speed)
-
-
-def open_backend(backend: str, urls: list[str], mission: Any) -> Any:
-    """An async context manager whose value has ``.vehicles``: the mock swarm or the MAVSDK swarm."""
-    if backend == "mock":
-        from swarmctl.vehicles.mock import mock_swarm_for
-
-        return mock_swarm_for(mission)
-    from swarmctl.frames import GeoPoint
-    from swarmctl.vehicles.mavsdk import MavsdkSwarm
-
-    origin = None if mission.origin is None else GeoPoint(mission.origin.lat, mission.origin.lon, mission.origin.alt)
-    return MavsdkSwarm(urls[: mission.vehicles], origin=origin)
 
 
 async def _fly_backend(

@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from swarmctl import clock
+from swarmctl.backends import open_backend
 from swarmctl.bench import stop_sim
 from swarmctl.control.repulsion import RepulsionParams
 from swarmctl.errors import ConfigError
@@ -391,15 +392,10 @@ def fly_mission_text(
     ``mavsdk`` flies in real time to ``urls``."""
     mission = parse_mission(text, source="<random mission>")
     started, cpu = time.perf_counter(), time.process_time()
+    swarm = open_backend(backend, urls, mission)  # about the mission's origin, ORIGIN
     if backend == "mock":
-        from swarmctl.vehicles.mock import mock_swarm_for
-
-        summary = clock.run(_fly(mission, mock_swarm_for(mission), "mock"), math.inf)
+        summary = clock.run(_fly(mission, swarm, "mock"), math.inf)
     else:
-        from swarmctl.frames import GeoPoint
-        from swarmctl.vehicles.mavsdk import MavsdkSwarm
-
-        swarm = MavsdkSwarm(list(urls), origin=GeoPoint(*ORIGIN))
         summary = asyncio.run(_fly(mission, swarm, "mavsdk"))
     return summary, time.perf_counter() - started, time.process_time() - cpu
 
