@@ -27,6 +27,7 @@ from swarmctl.errors import ConfigError
 from swarmctl.sim.autopilot import POSITION_GAIN, SimAutopilot, validate_params
 from swarmctl.sim.geo import ned_to_geodetic
 from swarmctl.sim.vehicle import SimVehicle
+from swarmctl.tasks import cancel_and_wait
 
 __all__ = ["DEFAULT_HOME", "SimClock", "SimConfig", "SimSwarm", "free_udp_port_block", "spawn_offsets"]
 
@@ -362,11 +363,8 @@ class SimSwarm:
 
     async def stop(self) -> None:
         if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except asyncio.CancelledError:
-                pass
+            for error in await cancel_and_wait([self._task]):
+                raise error  # the physics loop failed: say so, as awaiting it did
             self._task = None
         for vehicle in self.vehicles:
             vehicle.close()
