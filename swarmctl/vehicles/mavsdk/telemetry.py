@@ -13,7 +13,7 @@ import logging
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from mavsdk.asyncio import System
 from mavsdk.asyncio.plugins.telemetry import FlightMode as MavsdkFlightMode
@@ -22,9 +22,6 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from swarmctl.frames import GeoPoint, geodetic_to_ned
 from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry
-
-if TYPE_CHECKING:
-    from swarmctl.vehicles.mavsdk.swarm import MavsdkSwarm
 
 __all__ = ["TelemetryStreams", "flight_mode"]
 
@@ -56,11 +53,19 @@ class _Sample:
 class TelemetryStreams:
     """The latest value of each telemetry stream of one vehicle, and whether its link is up.
 
+    ``origin()`` is the swarm's common NED origin (None until known), ``poll_s()`` its polling period;
     ``on_link_lost`` is awaited each time the link watcher sees the heartbeat time out."""
 
-    def __init__(self, name: str, swarm: MavsdkSwarm, on_link_lost: Callable[[], Awaitable[None]]) -> None:
+    def __init__(
+        self,
+        name: str,
+        origin: Callable[[], GeoPoint | None],
+        poll_s: Callable[[], float],
+        on_link_lost: Callable[[], Awaitable[None]],
+    ) -> None:
         self._name = name
-        self._swarm = swarm
+        self._origin = origin
+        self._poll_s = poll_s
         self._on_link_lost = on_link_lost
         self._pumps: list[asyncio.Task[None]] = []
         self.samples: dict[str, _Sample] = {}
@@ -99,7 +104,7 @@ class TelemetryStreams:
 
     def _position_ned(self) -> tuple[float, float, float]:
         position = self.sample("position").value
-        origin = self._swarm.origin
+        origin = self._origin()
         if position is None or origin is None:
             return _NAN3
         cache = self._ned_cache
@@ -185,13 +190,13 @@ class TelemetryStreams:
         # One subscription per stream per vehicle (a second one on the same system would replace the first).
         loop = asyncio.get_running_loop()
         sample = self.samples.setdefault(stream, _Sample())
-        pause_s = self._swarm.timeouts.poll_s
+        pause_s = self._poll_s()
         while True:
             try:
                 async for value in subscribe():
                     sample.value = value
                     sample.time_s = loop.time()
-                    pause_s = self._swarm.timeouts.poll_s
+                    pause_s = self._poll_s()
                 reason = "ended"
             except asyncio.CancelledError:
                 raise

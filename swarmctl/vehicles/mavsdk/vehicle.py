@@ -54,7 +54,9 @@ class MavsdkVehicle:
         self._telemetry_plugin: TelemetryAsync | None = None
         self._action: ActionAsync | None = None
         self._offboard: OffboardAsync | None = None
-        self._streams = TelemetryStreams(name, swarm, self._on_link_lost)
+        self._streams = TelemetryStreams(
+            name, lambda: swarm.origin, lambda: swarm.timeouts.poll_s, self._on_link_lost
+        )
         self._setpoints = OffboardSetpoints(name, lambda: swarm.timeouts, self._streams, self._request)
 
     # -- identity -------------------------------------------------------------------------------------------
