@@ -11,75 +11,29 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
-import json
 import logging
-import math
 import sys
-import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 from swarmctl import __version__
 from swarmctl.errors import ConfigError, SwarmError
+from swarmctl.outputs import (
+    Progress,
+    check_directory,
+    check_outputs,
+    connect_reporter,
+    plot_flight,
+    prediction_report,
+    preflight_report,
+    print_result,
+    write_summary,
+)
 
 __all__ = ["main"]
 
 BACKENDS = ("mock", "mavsdk")
-
-
-class Progress:
-    """Live progress on a terminal (one status line, rewritten at most 4 times a second of wall time) and one
-    line per event; without a terminal, only the event lines."""
-
-    def __init__(self, stream: TextIO, live: bool | None = None) -> None:
-        self.stream = stream
-        self.live = stream.isatty() if live is None else live
-        self._last = 0.0
-        self._shown = False
-        self.run: Any = None
-
-    def event(self, text: str) -> None:
-        try:
-            self._clear()
-            print(text, file=self.stream, flush=True)
-        except OSError:  # a closed pipe (`| head`) must not stop the flight; the log has the events
-            self.live = False
-
-    def tick(self, fleet: Any) -> None:
-        if not self.live or self.run is None:
-            return
-        wall = time.monotonic()
-        if wall - self._last < 0.25:
-            return
-        self._last = wall
-        from swarmctl.clock import now
-
-        def metres(value: float) -> str:  # NaN while landing (no slots), inf before two vehicles are seen
-            return f"{value:5.2f} m" if math.isfinite(value) else "   -  "
-
-        line = (
-            f"t={now() - self.run.t0:7.1f}s  {self.run.current}  err={metres(fleet.formation_error_m)}  "
-            f"min sep={metres(fleet.min_separation_m)}  ticks={fleet.stats.ticks}"
-        )
-        try:
-            print("\r\x1b[2K" + line[:160], end="", file=self.stream, flush=True)
-        except OSError:
-            self.live = False
-            return
-        self._shown = True
-
-    def _clear(self) -> None:
-        if self._shown:
-            print("\r\x1b[2K", end="", file=self.stream)
-            self._shown = False
-
-    def close(self) -> None:
-        try:
-            self._clear()
-            self.stream.flush()
-        except OSError:
-            pass
 
 
 def _add_backend_arguments(parser: argparse.ArgumentParser) -> None:
@@ -123,7 +77,14 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"swarmctl {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_fly_parser(sub)
+    _add_shell_parser(sub)
+    _add_validate_parser(sub)
+    _add_tool_parsers(sub)
+    return parser
 
+
+def _add_fly_parser(sub: Any) -> None:
     fly = sub.add_parser("fly", help="fly a mission script", description="Fly a mission script.")
     fly.add_argument("mission", help="mission file (YAML), see missions/README.md")
     _add_backend_arguments(fly)
@@ -148,7 +109,12 @@ def _parser() -> argparse.ArgumentParser:
         "anything connects); for users who know what they are doing: a plan that collides then flies",
     )
     _add_view_arguments(fly)
+    fly.add_argument(
+        "--plot", action="store_true", help="at the end of the flight, draw the figures into the --log DIR"
+    )
 
+
+def _add_shell_parser(sub: Any) -> None:
     shell = sub.add_parser(
         "shell", help="fly the swarm by hand: an interactive command shell (or a script on stdin)",
         description="Fly the swarm by hand, one command at a time; `help` lists the commands. From a pipe or a "
@@ -165,10 +131,9 @@ def _parser() -> argparse.ArgumentParser:
         help="simulated time factor for the mock backend with scripted input: a number >= 1, or 'max'",
     )
     _add_view_arguments(shell)
-    fly.add_argument(
-        "--plot", action="store_true", help="at the end of the flight, draw the figures into the --log DIR"
-    )
 
+
+def _add_validate_parser(sub: Any) -> None:
     validate = sub.add_parser(
         "validate", help="check a mission file without flying: its syntax, then its predicted flight",
         description="Check mission files without flying: the syntax and limits, then the pre-flight prediction "
@@ -185,6 +150,8 @@ def _parser() -> argparse.ArgumentParser:
         help="draw the predicted flight into DIR: its log and figures (a subdirectory per file if several)",
     )
 
+
+def _add_tool_parsers(sub: Any) -> None:
     # Listed for --help only: main() hands their arguments to their own parsers.
     sub.add_parser("sim", help="run N PX4-like MAVLink vehicles (see `swarmctl sim --help`)", add_help=False)
     sub.add_parser("experiments", help="the paper's experiments, closed loop without asyncio", add_help=False)
@@ -208,7 +175,6 @@ def _parser() -> argparse.ArgumentParser:
         description="Fly missions with ADRC, P and PID under wind, gusts and noise; print a markdown table.",
     )
     add_compare_arguments(compare)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -221,8 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             return int(importlib.import_module(delegated[argv[0]]).main(argv[1:]) or 0)
         except ConfigError as exc:
-            print(f"swarmctl: {exc}", file=sys.stderr)
-            return 2
+            return _failed(exc)
     parser = _parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
@@ -249,17 +214,19 @@ def main(argv: list[str] | None = None) -> int:
             from swarmctl.compare import run as compare_run
 
             return compare_run(args)
-    except ConfigError as exc:
-        print(f"swarmctl: {exc}", file=sys.stderr)
-        return 2
-    except SwarmError as exc:
-        print(f"swarmctl: {exc}", file=sys.stderr)
-        return exc.exit_code
+    except SwarmError as exc:  # bad input (ConfigError) exits 2, a flight error 1
+        return _failed(exc)
     except KeyboardInterrupt:
         print("swarmctl: interrupted", file=sys.stderr)
         return 130
     parser.error(f"unknown command {args.command!r}")
     return 2
+
+
+def _failed(exc: SwarmError) -> int:
+    """An error the user is told: one line on stderr, then its exit code."""
+    print(f"swarmctl: {exc}", file=sys.stderr)
+    return exc.exit_code
 
 
 def _backend_choice(args: argparse.Namespace) -> tuple[str, list[str]]:
@@ -293,56 +260,6 @@ def _backend_choice(args: argparse.Namespace) -> tuple[str, list[str]]:
 MAX_SEED = 2**32 - 1
 
 
-def check_outputs(args: argparse.Namespace) -> None:
-    """Refuse, before anything connects, an output the flight could not write at its end: ``--log DIR`` must
-    be (or become) a writable directory, ``--summary FILE`` a writable file that is not a directory.
-
-    The checks write: the log directory is created, and a probe file is made and removed in it, since
-    permissions alone do not tell (root may write almost anywhere by mode, yet not into /proc).
-    """
-    log = getattr(args, "log", None)
-    summary = getattr(args, "summary", None)
-    if log is not None:
-        if not log.strip():
-            raise ConfigError("--log: the directory name is empty; allowed: a directory (created if missing)")
-        _check_directory(Path(log), "--log")
-    if summary is not None:
-        path = Path(summary)
-        if summary == "" or path.is_dir() or summary.endswith("/"):
-            raise ConfigError(f"--summary {summary}: is a directory; allowed: a file name, e.g. summary.json")
-        if path.exists():
-            try:
-                with open(path, "a"):
-                    pass
-            except OSError as exc:
-                raise ConfigError(f"--summary {summary}: cannot write ({_reason(exc)}); allowed: a writable file") from None
-        else:
-            _check_directory(path.parent, f"--summary {summary}: its directory")
-        if log is not None and path.resolve() in {(Path(log) / n).resolve() for n in ("ticks.csv", "events.csv")}:
-            raise ConfigError(f"--summary {summary}: is a file of the --log directory; allowed: another file")
-
-
-def _reason(exc: OSError) -> str:
-    return exc.strerror or type(exc).__name__
-
-
-def _check_directory(path: Path, what: str) -> None:
-    """``path`` exists (created if missing) as a directory in which files can be created; else ConfigError."""
-    import tempfile
-
-    shown = what if what.endswith("directory") else f"{what} {path}"
-    if path.exists() and not path.is_dir():
-        raise ConfigError(f"{shown}: is not a directory; allowed: a directory (created if missing)")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path, prefix=".swarmctl-probe-"):
-            pass
-    except OSError as exc:
-        raise ConfigError(
-            f"{shown}: cannot write there ({_reason(exc)}); allowed: a writable directory"
-        ) from None
-
-
 def _check_vehicles(vehicles: int | None) -> None:
     from swarmctl.mission import MAX_VEHICLES
 
@@ -355,6 +272,19 @@ def _check_seed(seed: int | None) -> None:
         raise ConfigError(f"--seed {seed}: out of range; allowed: an integer 0..{MAX_SEED}")
 
 
+def _speed(text: str, backend: str) -> float:
+    """``--speed``: a time factor >= 1 or ``max``; faster than real time only on the mock backend."""
+    from swarmctl import clock
+
+    try:
+        speed = clock.parse_speed(text)
+    except ValueError as exc:
+        raise ConfigError(f"--speed: {exc}") from None
+    if backend != "mock" and speed != 1.0:
+        raise ConfigError("--speed: only the mock backend can fly faster than real time; use --speed 1")
+    return speed
+
+
 def _fly(args: argparse.Namespace) -> int:
     from swarmctl import clock
     from swarmctl.mission import load_mission
@@ -363,12 +293,7 @@ def _fly(args: argparse.Namespace) -> int:
         raise ConfigError("--plot draws the figures from the flight log: give --log DIR too")
     _check_seed(args.seed)
     backend, urls = _backend_choice(args)
-    try:
-        speed = clock.parse_speed(args.speed)
-    except ValueError as exc:
-        raise ConfigError(f"--speed: {exc}") from None
-    if backend != "mock" and speed != 1.0:
-        raise ConfigError("--speed: only the mock backend can fly faster than real time; use --speed 1")
+    speed = _speed(args.speed, backend)
     mission = load_mission(args.mission, vehicles_available=len(urls) if urls else None)
     for warning in mission.warnings:
         print(warning, file=sys.stderr)
@@ -383,12 +308,10 @@ def _fly(args: argparse.Namespace) -> int:
         mission = replace(mission, seed=args.seed)
     check_outputs(args)
     _check_view(args)
-    if not args.no_preflight and not _preflight(mission, args.quiet):
+    if not args.no_preflight and not preflight_report(mission, args.quiet):
         return 2
     if args.interactive or args.view is not None:  # the page's commands go through the shell's session
-        from swarmctl.shell import shell_main
-
-        return shell_main(args, backend, urls, speed, mission)
+        return _run_shell(args, backend, urls, speed, mission)
     progress = Progress(sys.stderr, live=None if not args.quiet else False)
     if args.quiet:
         progress.event = lambda text: None  # type: ignore[method-assign]
@@ -397,32 +320,13 @@ def _fly(args: argparse.Namespace) -> int:
         code = clock.run(_fly_backend(backend, urls, mission, args, progress, summary), speed)
     finally:
         progress.close()
-        if args.summary and summary:
-            Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n")
+        write_summary(args.summary, summary)
     if not args.quiet:
         with contextlib.suppress(OSError):  # stderr closed (`| head`): the summary file has it all
-            _print_result(summary, sys.stderr)
+            print_result(summary, sys.stderr)
     if args.plot:
-        _plot_flight(args, mission)
+        plot_flight(args.log, mission, args.quiet)
     return code
-
-
-def _preflight(mission: Any, quiet: bool) -> bool:
-    """``fly``'s pre-flight check, before anything connects: predict the plan, say the result in one line; on a
-    conflict the mission does not expect, print the one refusal line and return False (nothing flies)."""
-    from swarmctl.preflight import predict
-
-    prediction = predict(mission)
-    if prediction.refused:  # the one line (a prediction cut short by the conflict itself needs no more)
-        print(prediction.refusal(), file=sys.stderr)
-        return False
-    warning = prediction.incomplete()
-    if warning is not None:
-        print(warning, file=sys.stderr)
-    if not quiet:
-        print(f"pre-flight: {prediction.verdict()}", file=sys.stderr)
-    return True
 
 
 def _validate(args: argparse.Namespace) -> int:
@@ -435,7 +339,7 @@ def _validate(args: argparse.Namespace) -> int:
             raise ConfigError("--plot draws the predicted flight; allowed: --plot DIR without --no-predict")
         if not args.plot.strip():
             raise ConfigError("--plot: the directory name is empty; allowed: a directory (created if missing)")
-        _check_directory(Path(args.plot), "--plot")
+        check_directory(Path(args.plot), "--plot")
     codes = []
     used: set[str] = set()
     for k, path in enumerate(args.mission):
@@ -447,65 +351,98 @@ def _validate(args: argparse.Namespace) -> int:
             plot_dir = Path(args.plot) / name
         elif args.plot is not None:
             plot_dir = Path(args.plot)
-        check = None if args.no_predict else functools.partial(_predicted, plot_dir=plot_dir)
+        check = None if args.no_predict else functools.partial(prediction_report, plot_dir=plot_dir)
         codes.append(validate_command(path, args.vehicles, check))
     return max(codes)
 
 
-def _predicted(mission: Any, plot_dir: Path | None = None) -> int:
-    """The prediction of a valid mission: a line per step, the verdict (and with ``plot_dir`` its log and
-    figures there); 2 and the refusal line on a conflict the mission does not expect."""
-    from swarmctl.preflight import predict
-
-    prediction = predict(mission, log_dir=plot_dir)
-    print("\n".join(prediction.step_lines()))
-    warning = prediction.incomplete()
-    if warning is not None and not prediction.refused:  # a refusal is one line (the step lines show the rest)
-        print(warning, file=sys.stderr)
-    print(f"  {prediction.verdict()}")
-    if plot_dir is not None:
-        from swarmctl.preview import plot_prediction
-
-        try:
-            for figure in plot_prediction(prediction, mission, plot_dir):
-                print(f"  {figure}")
-        except ConfigError as exc:  # e.g. the prediction ended before the formation loop ran
-            print(f"swarmctl: no figures: {exc}", file=sys.stderr)
-    if prediction.refused:
-        print(prediction.refusal(), file=sys.stderr)
-        return 2
-    return 0
-
-
-def _plot_flight(args: argparse.Namespace, mission: Any) -> None:
-    """``fly --plot``: record what the figures need to know about the mission, then draw them into the log."""
-    from swarmctl.plot import describe, plot_log, write_mission_info
-
-    write_mission_info(args.log, mission)
-    try:
-        report = plot_log(args.log)
-    except ConfigError as exc:  # e.g. aborted before the formation loop ran: the flight's exit code stands
-        print(f"swarmctl: no figures: {exc}", file=sys.stderr)
-        return
-    if not args.quiet:
-        print(describe(report), file=sys.stderr)
-
-
 def _shell(args: argparse.Namespace) -> int:
-    from swarmctl import clock
-    from swarmctl.shell import shell_main
-
     backend, urls = _backend_choice(args)
     _check_view(args)
-    try:
-        speed = clock.parse_speed(args.speed)
-    except ValueError as exc:
-        raise ConfigError(f"--speed: {exc}") from None
-    if backend != "mock" and speed != 1.0:
-        raise ConfigError("--speed: only the mock backend can fly faster than real time; use --speed 1")
+    speed = _speed(args.speed, backend)
     _check_vehicles(args.vehicles)
     check_outputs(args)
-    return shell_main(args, backend, urls, speed)
+    return _run_shell(args, backend, urls, speed)
+
+
+def _run_shell(args: argparse.Namespace, backend: str, urls: list[str], speed: float, mission: Any = None) -> int:
+    """``swarmctl shell`` (``mission`` None) and ``swarmctl fly MISSION --interactive`` (or ``--view``): a shell
+    session; returns the exit code."""
+    from swarmctl import clock
+
+    watch_only = mission is not None and not getattr(args, "interactive", False)  # fly --view: the page commands, no prompt
+    terminal = sys.stdin.isatty() and sys.stdout.isatty() and not watch_only
+    if terminal and speed != 1.0:
+        raise ConfigError("--speed: faster than real time only for scripted input (stdin not a terminal)")
+    base = mission if mission is not None else _shell_mission(args, urls)
+    lines = "watch" if watch_only else "terminal" if terminal else "script"
+    summary: dict[str, object] = {}
+    try:
+        code = clock.run(_shell_flight(args, backend, urls, base, mission, lines, summary), speed)
+    finally:
+        write_summary(args.summary, summary)
+    print_result(summary, sys.stdout)
+    return code
+
+
+def _shell_mission(args: argparse.Namespace, urls: list[str]) -> Any:
+    """The mission ``swarmctl shell`` flies: ``--vehicles`` vehicles (default one per connection, mock 4)."""
+    from swarmctl.shell import shell_mission
+
+    available = len(urls) if urls else None
+    vehicles = args.vehicles if args.vehicles is not None else (available or 4)
+    if not 1 <= vehicles <= 1000:
+        raise ConfigError(f"--vehicles {vehicles}: allowed 1..1000")
+    if available is not None and vehicles > available:
+        raise ConfigError(f"--vehicles {vehicles}: only {available} connections given; one per vehicle")
+    return shell_mission(vehicles)
+
+
+async def _shell_flight(
+    args: argparse.Namespace, backend: str, urls: list[str], base: Any, mission: Any, lines: str,
+    summary: dict[str, object],
+) -> int:
+    """Open the backend, the log and the web view (``--view``), then the session with its ``lines``."""
+    from swarmctl.shell import printer
+    from swarmctl.view.server import start_view
+
+    write = printer()
+    async with _flight(args, backend, urls, base, write) as run:
+        view = await start_view(args, run, write)  # None without --view
+        try:
+            code = await _shell_session(run, view, write, mission, lines)
+            summary.update(run.summary())
+        finally:
+            if view is not None:
+                await view.close()
+    return code
+
+
+async def _shell_session(run: Any, view: Any, write: Callable[[str], None], mission: Any, lines: str) -> int:
+    """The session, its lines typed at the terminal, sent by the web page only (``fly --view``) or read from
+    stdin (a script)."""
+    from swarmctl.shell import PromptSource, ScriptSource, Shell, history_path, run_session, status_line
+    from swarmctl.view.server import WatchSource, attaching
+
+    if lines == "terminal":
+        from prompt_toolkit.patch_stdout import patch_stdout
+
+        shells: list[Shell] = []
+
+        def toolbar() -> str:
+            return status_line(run.fleet, shells[0].formation, shells[0].flight.shown_state) if shells else ""
+
+        prompt = PromptSource(toolbar, history_path())
+        with patch_stdout():
+            return await run_session(run, prompt, write, mission=mission, on_shell=attaching(shells.append, view))
+    if lines == "watch":
+        watch = WatchSource()
+        return await run_session(run, watch, write, mission=mission, on_shell=attaching(watch, view))
+    script = ScriptSource(sys.stdin)
+    try:
+        return await run_session(run, script, write, mission=mission, on_shell=attaching(view))
+    finally:
+        script.close()
 
 
 def open_backend(backend: str, urls: list[str], mission: Any) -> Any:
@@ -525,90 +462,34 @@ async def _fly_backend(
     backend: str, urls: list[str], mission: Any, args: argparse.Namespace, progress: Progress,
     summary: dict[str, object],
 ) -> int:
-    from swarmctl.log import FlightLog, console_listener
-    from swarmctl.replay import MissionRun, build_fleet, fly_mission
+    from swarmctl.replay import fly_mission
 
-    async with open_backend(backend, urls, mission) as swarm:
-        log = FlightLog(args.log, [v.name for v in swarm.vehicles])
-        log.listener = console_listener(progress.event, log.names)
-        try:
-            fleet = build_fleet(mission, swarm.vehicles, log)
-            fleet.on_tick = progress.tick
-            fleet.on_connect_progress = connect_reporter(progress.event, backend, urls)
-            run = MissionRun(mission, fleet, backend, on_event=progress.event)
-            progress.run = run
-            code = await fly_mission(run, interrupt_action=args.on_interrupt)
-            summary.update(run.summary())
-        finally:
-            log.close()
+    async with _flight(args, backend, urls, mission, progress.event) as run:
+        run.fleet.on_tick = progress.tick
+        progress.run = run
+        code = await fly_mission(run, interrupt_action=args.on_interrupt)
+        summary.update(run.summary())
     return code
 
 
-def _natural(name: str) -> tuple[str, int]:
-    """``uav2`` before ``uav10``: the order of the fleet's default names."""
-    stem = name.rstrip("0123456789")
-    digits = name[len(stem):]
-    return stem, int(digits) if digits else -1
+@contextlib.asynccontextmanager
+async def _flight(
+    args: argparse.Namespace, backend: str, urls: list[str], mission: Any, write: Callable[[str], None]
+) -> AsyncIterator[Any]:
+    """The run of ``mission`` on the backend opened and its flight log (``--log``); its events, incidents and
+    connect progress are written with ``write``."""
+    from swarmctl.log import FlightLog, console_listener
+    from swarmctl.replay import MissionRun, build_fleet
 
-
-def connect_reporter(
-    write: Callable[[str], None], backend: str, urls: list[str]
-) -> Callable[[list[str], list[str]], None]:
-    """The line a connect still waiting shows: ``2/4 connected; waiting for uav3 on udp 14542, ...``."""
-
-    def where(name: str) -> str:
-        index = int(name.removeprefix("uav")) - 1 if name.removeprefix("uav").isdigit() else -1
-        if backend == "mock" or not 0 <= index < len(urls):
-            return name
-        from swarmctl.vehicles.mavsdk import parse_connection_url
-
-        endpoint = parse_connection_url(urls[index])
-        kind = endpoint.kind.split("-")[0]
-        return f"{name} on {kind} {endpoint.port}" if endpoint.port else f"{name} on {endpoint}"
-
-    def report(connected: list[str], waiting: list[str]) -> None:
-        from swarmctl.plural import names_text
-
-        total = len(connected) + len(waiting)
-        if len(waiting) > 3:  # short at any N: the names only (the ports follow from them)
-            awaited = names_text(waiting, sorted([*connected, *waiting], key=_natural))
-        else:
-            awaited = ", ".join(where(n) for n in waiting)
-        write(f"{len(connected)}/{total} connected; waiting for {awaited}")
-
-    return report
-
-
-def _collisions_text(summary: dict[str, Any]) -> str:
-    """``collisions 1 (unexpected: exit 3)``, ``collisions 1 (expected)``, ``collisions 0``; then near misses."""
-    from swarmctl.replay import EXIT_CODES
-
-    collisions = summary["collisions"]
-    why = ""
-    if collisions and summary.get("unexpected_collisions"):
-        code = summary.get("exit_code")
-        why = f" (unexpected: exit {code})" if code == EXIT_CODES["collided"] else " (unexpected)"
-    elif collisions:
-        why = " (expected)"
-    return f"collisions {collisions}{why}; near misses {summary.get('near_misses', 0)}"
-
-
-def _print_result(summary: dict[str, Any], stream: TextIO) -> None:
-    if not summary:
-        return
-    sep = summary.get("min_separation_m")
-    steps = [s for s in summary["steps"] if s["kind"] == "formation"]
-    settled = sum(1 for s in steps if s["t_settled_s"] is not None)
-    print(
-        f"{summary['mission']}: {summary['outcome']} in {summary['duration_s']:.1f} s; "
-        f"formations settled {settled}/{len(steps)}; min separation "
-        f"{'n/a' if sep is None else f'{sep:.2f} m'}; {_collisions_text(summary)}; "
-        f"all landed {'yes' if summary['all_landed'] else 'NO'}; loop {summary['loop']['ticks']} ticks, "
-        f"{summary['loop']['overruns']} overruns",
-        file=stream,
-    )
-    if summary.get("error"):
-        print(f"error: {summary['error']}", file=stream)
+    async with open_backend(backend, urls, mission) as swarm:
+        log = FlightLog(args.log, [v.name for v in swarm.vehicles])
+        log.listener = console_listener(write, log.names)
+        try:
+            fleet = build_fleet(mission, swarm.vehicles, log)
+            fleet.on_connect_progress = connect_reporter(write, backend, urls)
+            yield MissionRun(mission, fleet, backend, on_event=write)
+        finally:
+            log.close()
 
 
 if __name__ == "__main__":

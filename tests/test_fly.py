@@ -264,7 +264,7 @@ def test_a_connect_still_waiting_says_which_vehicles_it_waits_for(tmp_path, monk
 
 
 def test_connect_progress_names_the_port_of_each_vehicle_awaited():
-    from swarmctl.cli import connect_reporter
+    from swarmctl.outputs import connect_reporter
 
     out: list[str] = []
     urls = ["udpin://0.0.0.0:14540", "udpin://0.0.0.0:14541", "udpin://0.0.0.0:14542", "udpin://0.0.0.0:14543"]

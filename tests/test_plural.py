@@ -331,7 +331,7 @@ async def test_mavsdk_vehicles_waiting_to_be_discovered_share_one_poll_of_the_co
 
 
 def test_connect_progress_stays_one_short_line_at_100_vehicles() -> None:
-    from swarmctl.cli import connect_reporter
+    from swarmctl.outputs import connect_reporter
 
     out: list[str] = []
     connect_reporter(out.append, "mavsdk", px4_sitl_urls(100))(["uav2", "uav1", "uav50"], [

@@ -6,7 +6,7 @@ commands from the page.
   viewer. Each viewer has a queue of at most ``queue_frames`` frames that drops the oldest, and its own sender
   task: a slow, stalled or closed browser only loses frames, it never makes the loop (or another viewer) wait.
 - **One command path.** ``POST /api/command`` carries one command line; it goes to
-  :meth:`Shell.run_line <swarmctl.shell.Shell.run_line>`, the shell's own parser, checks and executor, so a
+  :meth:`Shell.run_line <swarmctl.shell.session.Shell.run_line>`, the shell's own parser, checks and executor, so a
   command from the page makes the same mission steps and the same ``command`` events as one typed at the
   prompt. Only the commands the page offers are accepted (formation, spacing, heading, move, hold, land, abort).
 - **Local and tokened.** It binds loopback unless told otherwise (:func:`check_bind`); the page, the WebSocket

@@ -443,7 +443,7 @@ def test_messages_go_to_the_stdout_of_the_moment(monkeypatch, capsys):
     """prompt_toolkit's patch_stdout replaces sys.stdout while the prompt is open: messages must follow it."""
     import io
 
-    from swarmctl.shell import _printer
+    from swarmctl.shell.sources import printer as _printer
 
     write = _printer()
     patched = io.StringIO()
