@@ -567,7 +567,7 @@ def connect_reporter(
         return f"{name} on {kind} {endpoint.port}" if endpoint.port else f"{name} on {endpoint}"
 
     def report(connected: list[str], waiting: list[str]) -> None:
-        from swarmctl.plural import names_text
+        from swarmctl.fleet.plural import names_text
 
         total = len(connected) + len(waiting)
         if len(waiting) > 3:  # short at any N: the names only (the ports follow from them)

@@ -43,7 +43,7 @@ def console_listener(
 ) -> Callable[[dict[str, object]], None]:
     """A :attr:`FlightLog.listener` that writes every incident as one line: ``[t s] vehicles: what: action``,
     the vehicles short at any N (``uav1-uav100 (100 vehicles)``, runs found in ``order``, the fleet's names)."""
-    from swarmctl.plural import names_text
+    from swarmctl.fleet.plural import names_text
 
     def listen(record: dict[str, object]) -> None:
         if record["kind"] in CONSOLE_EVENT_KINDS:

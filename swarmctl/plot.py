@@ -660,7 +660,7 @@ def plot_log(
     data = read_log(directory)
     chosen = data.names[0] if vehicle is None else vehicle
     if chosen not in data.names:
-        from swarmctl.plural import names_text
+        from swarmctl.fleet.plural import names_text
 
         allowed = names_text(data.names, data.names)  # short at any N
         raise ConfigError(f"--vehicle {chosen!r} is not in the log; allowed: {allowed}")

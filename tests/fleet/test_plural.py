@@ -15,7 +15,7 @@ import pytest
 from swarmctl import clock
 from swarmctl.cli import main
 from swarmctl.errors import BackendError, CommandRefused, CommandTimeout, NoAnswer
-from swarmctl.plural import VehicleResult, failure_text, names_text, run_each, secure_text
+from swarmctl.fleet.plural import VehicleResult, failure_text, names_text, run_each, secure_text
 from swarmctl.replay import build_fleet
 from swarmctl.shell import shell_mission
 from swarmctl.vehicles.base import EMPTY_TELEMETRY, Telemetry

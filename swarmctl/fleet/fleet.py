@@ -48,8 +48,7 @@ from swarmctl.errors import (
     SwarmError,
     describe_error,
 )
-from swarmctl.log import FlightLog
-from swarmctl.plural import (
+from swarmctl.fleet.plural import (
     DEFAULT_COMMAND_CONCURRENCY,
     VehicleResult,
     failure_text,
@@ -59,6 +58,7 @@ from swarmctl.plural import (
     run_each,
     secure_text,
 )
+from swarmctl.log import FlightLog
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.tasks import cancel_and_wait
