@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import itertools
 import logging
 import math
@@ -255,19 +256,14 @@ class MissionRun:
             else:
                 await fleet.sleep(step.duration_s)
         elif kind == "move":
-            target = self._require_target()
-            target.path = [np.array([p[0], p[1]], dtype=float) for p in step.waypoints]
-            target.speed_mps = step.speed_mps
-            fleet.settle.reset()
+            target = self._require_target().moving_along(step.waypoints, step.speed_mps)
+            fleet.set_target(target)
             length = _path_length(target.leader[:2], target.path)
             timeout = length / step.speed_mps * 1.5 + 10.0
             if not await fleet.wait_leader_arrived(timeout):
                 raise SwarmError(f"the virtual leader did not arrive within {timeout:.0f} s")
         elif kind == "altitude":
-            target = self._require_target()
-            target.altitude_m = step.altitude_m
-            target.leader[2] = -step.altitude_m
-            fleet.settle.reset()
+            fleet.set_target(self._require_target().at_altitude(step.altitude_m))
         elif kind == "land":
             await self._descend_in_formation()
             await fleet.land(mission.land_timeout_s)
@@ -292,25 +288,22 @@ class MissionRun:
         timeout = (target.altitude_m - LANDING_ALTITUDE_M) / min(u_max_z, 1.5) * 2.0 + 5.0
         self.event("descend", f"descending in formation to {LANDING_ALTITUDE_M:g} m before landing")
         # The leader stops where it is (a move still under way would drag the descent along its path).
-        target.path.clear()
-        target.speed_mps = 0.0
-        target.altitude_m = LANDING_ALTITUDE_M
-        target.leader[2] = -LANDING_ALTITUDE_M
+        target = dataclasses.replace(target.stopped(), speed_mps=0.0).at_altitude(LANDING_ALTITUDE_M)
         if target.fixed_positions is not None:  # holding where the takeoff left them: descend there
-            target.fixed_positions = target.fixed_positions.copy()
-            target.fixed_positions[:, 2] = -LANDING_ALTITUDE_M
+            fixed = target.fixed_positions.copy()
+            fixed[:, 2] = -LANDING_ALTITUDE_M
+            target = dataclasses.replace(target, fixed_positions=fixed)
         elif fleet.avoidance == "planned":
             spread = self._landing_spread(target)
             if spread > 1.0:
-                target.offsets = target.offsets * spread
-                if target.spacing_m is not None:
-                    target.spacing_m *= spread
+                target = target.spread(spread)
                 self.event("spread", f"spreading the formation {spread:.2f} x for PX4's landing, "
                                      f"to {LANDING_SPACING_MARGIN_M + self.mission.collision_distance_m:g} m or more")
                 timeout += 30.0
-            plan = fleet.plan_transition()  # the descent (and any spreading) is a planned transition too
-            if plan is not None:
-                timeout = max(timeout, plan.duration_s * 1.5 + 10.0)
+        fleet.set_target(target)
+        plan = fleet.plan_transition()  # the descent (and any spreading) is a planned transition too
+        if plan is not None:
+            timeout = max(timeout, plan.duration_s * 1.5 + 10.0)
         if not await fleet.wait_settled(timeout):
             self.event("unsettled", f"not settled at {LANDING_ALTITUDE_M:g} m within {timeout:.0f} s; landing")
 
@@ -353,7 +346,8 @@ class MissionRun:
         if step.assignment == "optimal":
             positions, _ = fleet._snapshot()
             slots = formations.desired_positions(new.leader, offsets, new.heading_deg, new.altitude_m)
-            new.assignment = assign_slots(np.where(np.isfinite(positions), positions, slots), slots, "optimal")
+            here = np.where(np.isfinite(positions), positions, slots)
+            new = dataclasses.replace(new, assignment=assign_slots(here, slots, "optimal"))
         fleet.set_target(new)
         if not fleet.safety.active.all():
             fleet.reassign()  # a vehicle was lost earlier: the new formation has one slot fewer
@@ -413,7 +407,7 @@ def _plan_text(plan: TransitionPlan) -> str:
     return text
 
 
-def _path_length(start: np.ndarray, path: list[np.ndarray]) -> float:
+def _path_length(start: np.ndarray, path: Sequence[np.ndarray]) -> float:
     points = [start[:2], *[p[:2] for p in path]]
     return float(sum(np.hypot(*(b - a)) for a, b in itertools.pairwise(points)))
 

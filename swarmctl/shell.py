@@ -41,7 +41,7 @@ from swarmctl.clock import now
 from swarmctl.control.assignment import ASSIGNMENTS
 from swarmctl.control.formation import SHAPES, formation_offsets
 from swarmctl.errors import ConfigError, SwarmError, describe_error
-from swarmctl.fleet import secure_text
+from swarmctl.fleet import BackgroundTasks, secure_text
 from swarmctl.mission import (
     AVOIDANCE_MODES,
     DEFAULT_SPACING_M,
@@ -663,7 +663,7 @@ class Shell:
         """Missions a flying command took over, as ``<name> at step <k/n>``."""
         self._resume = asyncio.Event()
         self._resume.set()
-        self._tasks: set[asyncio.Task[None]] = set()
+        self._tasks = BackgroundTasks(self._task_failed)
         self._move_task: asyncio.Task[None] | None = None
         self._securing = False
 
@@ -701,19 +701,12 @@ class Shell:
 
     def spawn(self, coro: Coroutine[Any, Any, None]) -> asyncio.Task[None]:
         """A command in the background; the shell owns it (``close`` awaits it) and reads how it ended."""
-        task = asyncio.create_task(coro)
-        self._tasks.add(task)
-        task.add_done_callback(self._task_done)
-        return task
+        return self._tasks.spawn(coro)
 
-    def _task_done(self, task: asyncio.Task[None]) -> None:
-        self._tasks.discard(task)
-        if task.cancelled():
-            return
-        exc = task.exception()
-        if exc is not None:  # even securing failed: end the session (it lands every vehicle on its way out)
-            self.write(f"error: {describe_error(exc)}")
-            self._end(exc)
+    def _task_failed(self, task: asyncio.Task[None], exc: BaseException) -> None:
+        # even securing failed: end the session (it lands every vehicle on its way out)
+        self.write(f"error: {describe_error(exc)}")
+        self._end(exc)
 
     def _end(self, exc: BaseException) -> None:
         if self.fatal is None:
@@ -865,8 +858,7 @@ class Shell:
         self.run.event("command", f"mission {self.mission_name} taken over at step {self.mission_step}")
         self.mission_task = None
         self._resume.set()
-        if self.fleet.target is not None:
-            self.fleet.target.path.clear()
+        self.fleet.stop_leader()
         return task
 
     def _log_command(self, text: str) -> None:
@@ -969,7 +961,7 @@ class Shell:
             self._take_over()
             target = self.fleet.target
             if target is not None:
-                target.path.clear()
+                self.fleet.stop_leader()
                 self._log_command(f"hold at ({target.leader[0]:.2f}, {target.leader[1]:.2f})")
                 self.write(f"holding: the leader stops at ({target.leader[0]:.1f}, {target.leader[1]:.1f})")
             return None
@@ -1086,7 +1078,7 @@ class Shell:
             self._guarded(self._fly_mission(mission, record, after), f"mission {mission.name}"),
             name=f"mission-{mission.name}",
         )
-        self.mission_task.add_done_callback(self._task_done)
+        self.mission_task.add_done_callback(self._tasks.done)
 
     async def _wait_mission_end(self, task: asyncio.Task[None]) -> None:
         if self.background:

@@ -1,0 +1,130 @@
+"""What the fleet's parts share: :class:`FleetSettings` and :class:`FleetState`.
+
+The fleet (:mod:`.fleet`), its loop (:mod:`.loop`), its commands (:mod:`.commands`), its recovery
+(:mod:`.recovery`) and its avoidance (:mod:`.avoidance`) each hold the one :class:`FleetState` of their fleet:
+the vehicles, the law, the log and the monitors, the target flown now, and how the flight stands.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarmctl.control.law import FormationLaw
+from swarmctl.errors import ConfigError, SafetyAbort
+from swarmctl.fleet.target import FormationTarget
+from swarmctl.log import FlightLog
+from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
+from swarmctl.safety import SafetyMonitor, SafetyPolicy
+from swarmctl.vehicles.base import SwarmBatch, TelemetryArrays, Vehicle, find_batch, telemetry_arrays
+
+__all__ = ["FleetSettings", "FleetState"]
+
+
+@dataclass(frozen=True)
+class FleetSettings:
+    rate_hz: float = 20.0
+    collision_distance_m: float = 1.0
+    near_miss_m: float | None = None
+    """A pair closer than this is a near miss (None: the collision distance plus NEAR_MISS_MARGIN_M)."""
+    settle_tolerance_m: float = 0.3
+    settle_dwell_s: float = 1.0
+    command_retries: int = 3
+    retry_backoff_s: float = 0.5
+    offboard_confirm_s: float = 3.0
+    send_timeout_s: float = 0.5
+    command_concurrency: int | None = None
+    """Commands (arm, land, hold, offboard start ...) in flight at once; None: as the backend says, see
+    :meth:`~swarmctl.fleet.commands.FleetCommands.limit_for`. The others wait their turn, and their own timeout
+    starts when they are sent."""
+
+    def __post_init__(self) -> None:
+        if self.command_concurrency is not None and self.command_concurrency < 1:
+            raise ConfigError(f"command_concurrency must be >= 1, got {self.command_concurrency!r}")
+        if not 1.0 <= self.rate_hz <= 50.0:
+            raise ConfigError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
+        if self.near_miss_m is not None and not self.near_miss_m > self.collision_distance_m:
+            raise ConfigError(
+                f"near_miss_m must be above the collision distance ({self.collision_distance_m:g} m), "
+                f"got {self.near_miss_m!r}"
+            )
+
+
+class FleetState:
+    """The vehicles, the law, the log and the monitors of one fleet, and how its flight stands now."""
+
+    def __init__(
+        self,
+        vehicles: Sequence[Vehicle],
+        law: FormationLaw,
+        settings: FleetSettings,
+        log: FlightLog | None,
+        safety: SafetyPolicy | None,
+    ) -> None:
+        if not vehicles:
+            raise ConfigError("a fleet needs at least one vehicle")
+        self.vehicles = list(vehicles)
+        self.names = [v.name for v in self.vehicles]
+        self.law = law
+        self.settings = settings
+        self.log = log or FlightLog(None, self.names)
+        self.safety = SafetyMonitor(safety or SafetyPolicy(), self.names)
+        self.stats = LoopStats(settings.rate_hz)
+        self.separation = SeparationTracker(settings.collision_distance_m, self.names, settings.near_miss_m)
+        self.settle = SettleTracker(settings.settle_tolerance_m, settings.settle_dwell_s)
+        self.batch: tuple[SwarmBatch, np.ndarray] | None = find_batch(self.vehicles)
+        """The backend's plural path to every vehicle (and their rows in it), or None: one sender per vehicle."""
+        declared = [getattr(v, "command_timeout_s", None) for v in self.vehicles]
+        own = max((float(d) for d in declared if isinstance(d, (int, float)) and math.isfinite(d)), default=0.0)
+        self.one_command_s = max(5.0, own + 4.0)
+        """The fleet's own bound on one vehicle's command outside a plural operation (a release, a re-admission,
+        a geofence landing): above the backend's bound for a busy swarm, plus a mode confirmation."""
+        self.t0 = 0.0
+        self.target: FormationTarget | None = None
+        self.step_index = 0
+        self.monitoring = False
+        """True once every vehicle has been told to land or hold: the loop logs, but commands nothing."""
+        self.in_offboard = False
+        """The vehicles fly offboard: lost ones are taken out of it and rejoined ones put back."""
+        self.abort: SafetyAbort | None = None
+        """The safety policy stopped the mission (waits raise it, see :meth:`check`)."""
+        self.failure: BaseException | None = None
+        self.failure_source = "control loop"
+        self._yaw_deg = 0.0
+        """The yaw every setpoint asks for: the formation's heading (kept while landing or holding)."""
+
+    def telemetry(self) -> TelemetryArrays:
+        """Every vehicle's latest telemetry as arrays (from the backend's batch where it has one)."""
+        if self.batch is not None:
+            batch, rows = self.batch
+            return batch.telemetry_arrays(rows)
+        return telemetry_arrays([v.telemetry for v in self.vehicles])
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        tel = self.telemetry()
+        return tel.position_ned, tel.velocity_ned
+
+    def fail(self, exc: BaseException, source: str | None = None) -> bool:
+        """Record what failed the flight (the first failure only); True if this one was recorded."""
+        if self.failure is not None:
+            return False
+        self.failure = exc
+        if source is not None:
+            self.failure_source = source
+        return True
+
+    def incident(self, t: float, kind: str, indices: list[int], action: str) -> None:
+        incident = self.safety.record(t - self.t0, kind, [int(i) for i in indices], action)
+        self.log.event(t, kind, f"{kind.replace('_', ' ')}: {action}", incident.vehicles)
+
+    @property
+    def setpoint_yaw_deg(self) -> float:
+        """Every vehicle faces the formation's heading (0 north, 90 east); a station-keeping target (after
+        takeoff, while securing) keeps the last one, so nothing turns on its way down."""
+        target = self.target
+        if target is not None and target.fixed_positions is None:
+            self._yaw_deg = float(target.heading_deg)
+        return self._yaw_deg
