@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Awaitable, Callable, Coroutine, Sequence
+from collections.abc import Callable, Coroutine, Sequence
 from typing import Any
 
 import numpy as np
@@ -70,6 +70,12 @@ class Fleet(FleetStatus):
         self.on_tick = on_tick
         self.avoider = Avoidance(state, planner, avoidance)
         self.commands = FleetCommands(state)
+        self.each = self.commands.each
+        """One operation on every vehicle, one result each (see :meth:`FleetCommands.each
+        <swarmctl.fleet.commands.FleetCommands.each>`)."""
+        self.each_or_raise = self.commands.each_or_raise
+        """... asked again where that is safe, raising if some still failed (see :meth:`FleetCommands.each_or_raise
+        <swarmctl.fleet.commands.FleetCommands.each_or_raise>`)."""
         self.recovery = Recovery(state)
         self.loop = FormationLoop(state, self.recovery, self._ticked)
         self.observers = self.loop.observers
@@ -81,23 +87,6 @@ class Fleet(FleetStatus):
         self.log.t0 = t0
 
     # -- the parts' operations, as the fleet's ----------------------------------------------------------
-
-    async def each(
-        self,
-        operation: Callable[[Vehicle], Awaitable[object]],
-        vehicles: Sequence[Vehicle] | None = None,
-        *,
-        what: str = "",
-        bounded: bool = True,
-    ) -> list[VehicleResult]:
-        """See :meth:`FleetCommands.each <swarmctl.fleet.commands.FleetCommands.each>`."""
-        return await self.commands.each(operation, vehicles, what=what, bounded=bounded)
-
-    async def each_or_raise(
-        self, what: str, operation: Callable[[Vehicle], Awaitable[object]], retries: int = 0, *, bounded: bool = True
-    ) -> list[VehicleResult]:
-        """See :meth:`FleetCommands.each_or_raise <swarmctl.fleet.commands.FleetCommands.each_or_raise>`."""
-        return await self.commands.each_or_raise(what, operation, retries, bounded=bounded)
 
     def set_avoidance(self, mode: str) -> None:
         """``planned``: plan every formation change and run the safety layer; ``paper``: eq. 17-19 only."""
