@@ -4,6 +4,7 @@ control, and under planned avoidance spread so that no two slots are closer than
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import numpy as np
@@ -39,25 +40,22 @@ async def descend_in_formation(fleet: Fleet, mission: Mission, event: Callable[[
     timeout = (target.altitude_m - LANDING_ALTITUDE_M) / min(u_max_z, 1.5) * 2.0 + 5.0
     event("descend", f"descending in formation to {LANDING_ALTITUDE_M:g} m before landing")
     # The leader stops where it is (a move still under way would drag the descent along its path).
-    target.path.clear()
-    target.speed_mps = 0.0
-    target.altitude_m = LANDING_ALTITUDE_M
-    target.leader[2] = -LANDING_ALTITUDE_M
+    target = dataclasses.replace(target.stopped(), speed_mps=0.0).at_altitude(LANDING_ALTITUDE_M)
     if target.fixed_positions is not None:  # holding where the takeoff left them: descend there
-        target.fixed_positions = target.fixed_positions.copy()
-        target.fixed_positions[:, 2] = -LANDING_ALTITUDE_M
+        fixed = target.fixed_positions.copy()
+        fixed[:, 2] = -LANDING_ALTITUDE_M
+        target = dataclasses.replace(target, fixed_positions=fixed)
     elif fleet.avoidance == "planned":
         spread = landing_spread(fleet, target, mission.collision_distance_m)
         if spread > 1.0:
-            target.offsets = target.offsets * spread
-            if target.spacing_m is not None:
-                target.spacing_m *= spread
+            target = target.spread(spread)
             event("spread", f"spreading the formation {spread:.2f} x for PX4's landing, "
                             f"to {LANDING_SPACING_MARGIN_M + mission.collision_distance_m:g} m or more")
             timeout += 30.0
-        plan = fleet.plan_transition()  # the descent (and any spreading) is a planned transition too
-        if plan is not None:
-            timeout = max(timeout, plan.duration_s * 1.5 + 10.0)
+    fleet.set_target(target)
+    plan = fleet.plan_transition()  # the descent (and any spreading) is a planned transition too
+    if plan is not None:
+        timeout = max(timeout, plan.duration_s * 1.5 + 10.0)
     if not await fleet.wait_settled(timeout):
         event("unsettled", f"not settled at {LANDING_ALTITUDE_M:g} m within {timeout:.0f} s; landing")
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import itertools
 import logging
 import math
@@ -225,10 +226,7 @@ class MissionRun:
             case MoveStep():
                 await self._move(step)
             case AltitudeStep():
-                target = self._require_target()
-                target.altitude_m = step.altitude_m
-                target.leader[2] = -step.altitude_m
-                fleet.settle.reset()
+                fleet.set_target(self._require_target().at_altitude(step.altitude_m))
             case LandStep():
                 await descend_in_formation(fleet, mission, self.event)
                 await fleet.land(mission.land_timeout_s)
@@ -263,10 +261,8 @@ class MissionRun:
     async def _move(self, step: MoveStep) -> None:
         """The virtual leader travels the waypoints at the step's speed; returns on arrival."""
         fleet = self.fleet
-        target = self._require_target()
-        target.path = [np.array([p[0], p[1]], dtype=float) for p in step.waypoints]
-        target.speed_mps = step.speed_mps
-        fleet.settle.reset()
+        target = self._require_target().moving_along(step.waypoints, step.speed_mps)
+        fleet.set_target(target)
         length = _path_length(target.leader[:2], target.path)
         timeout = length / step.speed_mps * 1.5 + 10.0
         if not await fleet.wait_leader_arrived(timeout):
@@ -299,7 +295,8 @@ class MissionRun:
         if step.assignment == "optimal":
             positions, _ = fleet._snapshot()
             slots = formations.desired_positions(new.leader, offsets, new.heading_deg, new.altitude_m)
-            new.assignment = assign_slots(np.where(np.isfinite(positions), positions, slots), slots, "optimal")
+            here = np.where(np.isfinite(positions), positions, slots)
+            new = dataclasses.replace(new, assignment=assign_slots(here, slots, "optimal"))
         fleet.set_target(new)
         if not fleet.safety.active.all():
             fleet.reassign()  # a vehicle was lost earlier: the new formation has one slot fewer
@@ -359,7 +356,7 @@ def _plan_text(plan: TransitionPlan) -> str:
     return text
 
 
-def _path_length(start: np.ndarray, path: list[np.ndarray]) -> float:
+def _path_length(start: np.ndarray, path: Sequence[np.ndarray]) -> float:
     points = [start[:2], *[p[:2] for p in path]]
     return float(sum(np.hypot(*(b - a)) for a, b in itertools.pairwise(points)))
 

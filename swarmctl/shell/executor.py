@@ -230,9 +230,9 @@ class Executor:
     def _hold(self, command: Hold, line: int) -> None:
         self.flight.require_flying("hold")
         self.missions.take_over()
+        self.fleet.stop_leader()
         target = self.fleet.target
         if target is not None:
-            target.path.clear()
             self.flight.log_command(f"hold at ({target.leader[0]:.2f}, {target.leader[1]:.2f})")
             self.flight.write(f"holding: the leader stops at ({target.leader[0]:.1f}, {target.leader[1]:.1f})")
 

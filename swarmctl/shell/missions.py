@@ -65,9 +65,7 @@ class MissionControl:
         self.taken_over.append(f"{self.name} at step {self.step}")
         self.flight.run.event("command", f"mission {self.name} taken over at step {self.step}")
         self.cleared()
-        target = self.flight.fleet.target
-        if target is not None:
-            target.path.clear()
+        self.flight.fleet.stop_leader()
         return task
 
     def pause(self) -> None:

@@ -18,7 +18,7 @@ from typing import Any
 
 from swarmctl.clock import now
 from swarmctl.errors import SwarmError, describe_error
-from swarmctl.fleet import secure_text
+from swarmctl.fleet import BackgroundTasks, secure_text
 from swarmctl.mission import FormationStep, Mission, parse_mission
 from swarmctl.mission.replay import EXIT_CODES, MissionRun, cancel_on_signals, exit_code, safe_action
 from swarmctl.shell.commands import Command, CommandError, Quit, parse_command
@@ -57,7 +57,7 @@ class Shell:
         """An error no command expects (a fault of swarmctl itself): the swarm is landed and the session ends."""
         self.stop_input: Callable[[], None] | None = None
         """Set by the session: stops reading lines (a fatal error in a command running in the background)."""
-        self._tasks: set[asyncio.Task[None]] = set()
+        self._tasks = BackgroundTasks(self._task_failed)
         self._securing = False
 
     # -- the flight, as the session and the web view read it ------------------------------------------------
@@ -133,25 +133,18 @@ class Shell:
 
     def spawn(self, coro: Coroutine[Any, Any, None]) -> asyncio.Task[None]:
         """A command in the background; the shell owns it (``close`` awaits it) and reads how it ended."""
-        task = asyncio.create_task(coro)
-        self._tasks.add(task)
-        task.add_done_callback(self._task_done)
-        return task
+        return self._tasks.spawn(coro)
 
     def _launch(self, coro: Coroutine[Any, Any, None], label: str, name: str) -> asyncio.Task[None]:
         """The mission's task: guarded as a command is, watched as a command is, stopped by ``close``."""
         task = asyncio.create_task(self._guarded(coro, label), name=name)
-        task.add_done_callback(self._task_done)
+        task.add_done_callback(self._tasks.done)  # watched, not owned: close() stops it with the mission
         return task
 
-    def _task_done(self, task: asyncio.Task[None]) -> None:
-        self._tasks.discard(task)
-        if task.cancelled():
-            return
-        exc = task.exception()
-        if exc is not None:  # even securing failed: end the session (it lands every vehicle on its way out)
-            self.write(f"error: {describe_error(exc)}")
-            self._end(exc)
+    def _task_failed(self, task: asyncio.Task[None], exc: BaseException) -> None:
+        # even securing failed: end the session (it lands every vehicle on its way out)
+        self.write(f"error: {describe_error(exc)}")
+        self._end(exc)
 
     def _end(self, exc: BaseException) -> None:
         if self.fatal is None:

@@ -1,0 +1,319 @@
+"""The fleet: the swarm's lifecycle over any vehicle backend.
+
+Lifecycle (all or nothing): connect every vehicle concurrently with a timeout (if one does not come up, the error
+names it and nothing takes off); arm and take off together; start the control loop (:mod:`.loop`), which streams
+setpoints, and only then start offboard (with bounded retries, confirmed from telemetry); fly; land together.
+Whatever happens (an error, a refused command, cancellation by Ctrl-C or SIGTERM), :meth:`Fleet.secure` ends with
+every vehicle holding or landing, and the setpoint stream keeps running until each vehicle has left offboard.
+
+The fleet's parts: its plural commands (:mod:`.commands`), its loop (:mod:`.loop`), its recovery of lost and
+fenced-out vehicles (:mod:`.recovery`) and its avoidance (:mod:`.avoidance`), sharing one :mod:`.state`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable, Coroutine, Sequence
+from typing import Any
+
+import numpy as np
+
+from swarmctl.clock import now
+from swarmctl.control.law import FormationLaw
+from swarmctl.control.planner import PlannerParams, TransitionPlan
+from swarmctl.errors import BackendError, CommandTimeout, SwarmError, describe_error
+from swarmctl.fleet.avoidance import Avoidance
+from swarmctl.fleet.commands import FleetCommands
+from swarmctl.fleet.loop import FormationLoop
+from swarmctl.fleet.plural import VehicleResult, names_text, secure_text
+from swarmctl.fleet.recovery import Recovery
+from swarmctl.fleet.state import FleetSettings, FleetState
+from swarmctl.fleet.status import FleetStatus
+from swarmctl.fleet.target import FormationTarget
+from swarmctl.report.log import FlightLog
+from swarmctl.safety import SafetyPolicy
+from swarmctl.tasks import cancel_and_wait
+from swarmctl.vehicles.base import FlightMode, Vehicle
+
+__all__ = ["CONNECT_PROGRESS_S", "Fleet"]
+
+logger = logging.getLogger(__name__)
+
+CONNECT_PROGRESS_S = 3.0
+"""How often a connect still waiting says which vehicles it waits for."""
+
+
+class Fleet(FleetStatus):
+    """Drives a list of vehicles as one swarm. Create, then ``connect``, ``takeoff``, ``start_formation_control``."""
+
+    STOP_MARGIN_M = Avoidance.STOP_MARGIN_M
+    REPULSION_FRACTION = Avoidance.REPULSION_FRACTION
+
+    def __init__(
+        self,
+        vehicles: Sequence[Vehicle],
+        law: FormationLaw,
+        settings: FleetSettings | None = None,
+        log: FlightLog | None = None,
+        on_tick: Callable[[Fleet], None] | None = None,
+        safety: SafetyPolicy | None = None,
+        planner: PlannerParams | None = None,
+        avoidance: str | None = None,
+    ) -> None:
+        self.state = state = FleetState(vehicles, law, settings or FleetSettings(), log, safety)
+        self.vehicles, self.names, self.law, self.settings = state.vehicles, state.names, law, state.settings
+        self.log, self.safety, self.stats = state.log, state.safety, state.stats
+        self.settle = state.settle
+        self.on_connect_progress: Callable[[list[str], list[str]], None] | None = None
+        """Told, while connecting, which vehicles are up and which are still awaited (see :meth:`connect`)."""
+        self.on_tick = on_tick
+        self.avoider = Avoidance(state, planner, avoidance)
+        self.commands = FleetCommands(state)
+        self.each = self.commands.each
+        """One operation on every vehicle, one result each (see :meth:`FleetCommands.each
+        <swarmctl.fleet.commands.FleetCommands.each>`)."""
+        self.each_or_raise = self.commands.each_or_raise
+        """... asked again where that is safe, raising if some still failed (see :meth:`FleetCommands.each_or_raise
+        <swarmctl.fleet.commands.FleetCommands.each_or_raise>`)."""
+        self.recovery = Recovery(state)
+        self.loop = FormationLoop(state, self.recovery, self._ticked)
+        self.observers = self.loop.observers
+        self._airborne = False
+
+    def mark_start(self, t0: float) -> None:
+        """Times in the log, the events and the collision records are counted from ``t0`` (mission start)."""
+        self.state.t0 = t0
+        self.log.t0 = t0
+
+    # -- the parts' operations, as the fleet's ----------------------------------------------------------
+
+    def set_avoidance(self, mode: str) -> None:
+        """``planned``: plan every formation change and run the safety layer; ``paper``: eq. 17-19 only."""
+        self.avoider.set_mode(mode)
+
+    def plan_transition(self) -> TransitionPlan | None:
+        """Plan the way into the current target's slots (see :meth:`Avoidance.plan_transition
+        <swarmctl.fleet.avoidance.Avoidance.plan_transition>`)."""
+        return self.avoider.plan_transition()
+
+    def reassign(self, rebuild: bool = True) -> None:
+        """Give the formation's slots to the active vehicles (see :meth:`Recovery.reassign
+        <swarmctl.fleet.recovery.Recovery.reassign>`)."""
+        self.recovery.reassign(rebuild)
+
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> asyncio.Task[None]:
+        """A safety action in the background, owned by the recovery (stop_loop ends it)."""
+        return self.recovery.spawn(coro)
+
+    def _snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.state.snapshot()
+
+    def _tick(self, t: float, dt: float, stalled: bool) -> None:
+        """One tick of the loop (the loop calls it through the fleet, every period)."""
+        self.loop.tick(t, dt, stalled)
+
+    def _ticked(self) -> None:
+        if self.on_tick is not None:
+            self.on_tick(self)
+
+    # -- the target ---------------------------------------------------------------------------------------
+
+    def set_target(self, target: FormationTarget) -> None:
+        """Fly ``target`` from the next tick on (a new target: targets are never changed in place)."""
+        self.state.target = target
+        self.settle.reset()
+
+    def stop_leader(self) -> None:
+        """The leader stops where it is (its path dropped); the formation keeps its slots."""
+        if self.state.target is not None:
+            self.state.target = self.state.target.stopped()
+
+    # -- lifecycle ----------------------------------------------------------------------------------------
+
+    async def connect(self, timeout_s: float) -> None:
+        """Connect to every vehicle; if any does not come up, disconnect all and raise (nothing flies).
+
+        While some are still missing, ``on_connect_progress(connected, waiting)`` (names) is called every
+        ``CONNECT_PROGRESS_S`` seconds."""
+        connected: list[str] = []
+
+        async def one(v: Vehicle) -> None:
+            await v.connect(timeout_s)
+            connected.append(v.name)
+
+        async def report() -> None:
+            while True:
+                await asyncio.sleep(CONNECT_PROGRESS_S)
+                if self.on_connect_progress is not None:
+                    self.on_connect_progress(list(connected), [n for n in self.names if n not in connected])
+
+        reporter = asyncio.create_task(report(), name="connect-progress")
+        try:
+            await self.each_or_raise("connect", one, bounded=False)  # a wait: it must not hold a command slot
+        except SwarmError:
+            await self.each(lambda v: v.disconnect(), bounded=False)
+            raise
+        finally:
+            await cancel_and_wait([reporter])
+        self.log.event(now(), "connected", f"{len(self.vehicles)} vehicles ready", self.names)
+
+    async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
+        """Arm and take off together; returns when every vehicle holds at the altitude."""
+        retries = self.settings.command_retries
+        self._airborne = True  # from the first arm command on: if one fails, the others may be armed already
+        await self.each_or_raise("arm", lambda v: v.arm(), retries)
+        self.log.event(now(), "armed", "all vehicles armed", self.names)
+
+        async def climb(v: Vehicle) -> None:
+            try:
+                async with asyncio.timeout(timeout_s):
+                    await v.takeoff(altitude_m)
+            except TimeoutError:
+                raise CommandTimeout(
+                    f"takeoff to {altitude_m:g} m not done within {timeout_s:g} s "
+                    f"(height {-v.telemetry.position_ned[2]:.1f} m, mode {v.telemetry.flight_mode.value})",
+                    v.name,
+                ) from None
+
+        # The climbs are waits, not commands: all together (a backend bounds its own requests, see each()).
+        await self.each_or_raise("takeoff", climb, retries, bounded=False)
+        self.log.event(now(), "takeoff", f"all vehicles holding at {altitude_m:g} m", self.names)
+
+    async def start_formation_control(self, target: FormationTarget) -> None:
+        """Start the loop (setpoints streaming), then switch every vehicle to offboard, confirmed."""
+        state = self.state
+        state.target = target
+        state.monitoring = False
+        if not self.loop.tasks:
+            self._reset_for_flight()
+            self.law.reset(*state.snapshot())
+            self.loop.start(lambda t, dt, stalled: self._tick(t, dt, stalled))  # _tick looked up every tick
+        # PX4 refuses offboard without a setpoint stream: wait until a few setpoints have gone out (or the loop
+        # died trying: then its own error, not a timeout, is what went wrong).
+        streaming = await self.loop.wait_streaming(5.0)
+        self.check()
+        if not streaming:
+            raise BackendError("the control loop sent no setpoint within 5 s")
+        await asyncio.sleep(3.0 / self.settings.rate_hz)
+        await self.each_or_raise("offboard start", lambda v: v.start_offboard(), self.settings.command_retries)
+        await self.commands.confirm_mode(FlightMode.OFFBOARD, self.settings.offboard_confirm_s)
+        state.in_offboard = True
+        self.log.event(now(), "offboard", "all vehicles in offboard", self.names)
+
+    def _reset_for_flight(self) -> None:
+        """A new flight (also after a landing in the same session) starts with nothing carried over."""
+        state = self.state
+        state.safety.reset()
+        state.abort = None
+        state.failure = None
+        state.failure_source = "control loop"
+        self.loop.reset()
+        state.separation.restart()
+        self.recovery.reset()
+
+    async def wait_settled(self, timeout_s: float) -> bool:
+        """Wait until the formation has settled; False on timeout (the swarm keeps flying)."""
+        self.settle.reset()
+        deadline = now() + timeout_s
+        while now() < deadline:
+            self.check()
+            if self.settle.settled and not (self.target and self.target.moving):
+                return True
+            await asyncio.sleep(1.0 / self.settings.rate_hz)
+        return False
+
+    async def wait_leader_arrived(self, timeout_s: float) -> bool:
+        deadline = now() + timeout_s
+        while self.target is not None and self.target.moving:
+            self.check()
+            if now() >= deadline:
+                return False
+            await asyncio.sleep(1.0 / self.settings.rate_hz)
+        return True
+
+    async def sleep(self, seconds: float) -> None:
+        deadline = now() + seconds
+        while now() < deadline:
+            self.check()
+            await asyncio.sleep(min(0.25, deadline - now()))
+
+    async def land(self, timeout_s: float) -> None:
+        """Land every vehicle (setpoints keep streaming until each left offboard) and wait for touchdown."""
+        self.state.in_offboard = False  # no vehicle is taken out of, or put back into, offboard from here on
+        await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
+        self.state.monitoring = True  # PX4 flies the landing: no more setpoints, but the log goes on
+        self.log.event(now(), "land", "all vehicles landing", self.names)
+        await self._wait_landed(timeout_s)
+        await self.stop_loop()
+        self._airborne = False
+        self.log.event(now(), "landed", "all vehicles landed", self.names)
+
+    async def _wait_landed(self, timeout_s: float, check: bool = True) -> None:
+        """Wait for every reachable vehicle to be down and disarmed; ``check``: fail early if the loop died or
+        the safety policy stopped the mission (not while securing the swarm after exactly that)."""
+        deadline = now() + timeout_s
+        while True:
+            # A vehicle whose link is gone cannot be watched (nor landed): its last state stays in the summary.
+            tel = self.state.telemetry()
+            flying = [self.names[i] for i in np.nonzero(tel.connected & (tel.armed | ~tel.landed))[0]]
+            if not flying:
+                return
+            if now() >= deadline:
+                raise BackendError(f"{names_text(flying, self.names)} not landed after {timeout_s:g} s")
+            if check:
+                self.check()
+            await asyncio.sleep(0.1)
+
+    async def secure(self, action: str = "land", timeout_s: float = 90.0) -> list[VehicleResult]:
+        """Bring every vehicle to a safe state after a fault or interruption: land (or hold), never raising."""
+        state = self.state
+        state.abort = None  # being handled here
+        state.in_offboard = False
+        if not self.airborne:
+            await self.stop_loop()
+            return []
+        self.log.event(now(), "secure", f"{action} every vehicle", self.names)
+        if state.target is not None:
+            # Keep streaming, but only to stop: nothing should chase a formation while we bring them down.
+            n = len(self.vehicles)
+            state.target = FormationTarget(leader=np.zeros(3), offsets=np.zeros((n, 3)), assignment=np.arange(n),
+                                           fixed_positions=self._hold_positions())
+        operation = (lambda v: v.land()) if action == "land" else (lambda v: v.hold())
+        deadline = now() + timeout_s
+        results = await self.commands.until_done(operation, action, deadline)
+        self.log.event(now(), "secured", secure_text(action, results, self.names), self.names)
+        state.monitoring = True
+        if action == "land":
+            try:
+                await self._wait_landed(max(1.0, deadline - now()), check=False)
+                self._airborne = False
+            except BackendError as exc:
+                self.log.event(now(), "error", str(exc))
+        else:
+            await asyncio.sleep(3.0 / self.settings.rate_hz)
+        await self.stop_loop()
+        return results
+
+    def _hold_positions(self) -> np.ndarray:
+        positions, _ = self.state.snapshot()
+        fallback = self.target.desired() if self.target is not None else np.zeros_like(positions)
+        return np.where(np.isfinite(positions), positions, fallback)
+
+    async def stop_loop(self) -> None:
+        """Stop the loop, the senders and every background task, and wait for each (their owner is here)."""
+        if self.state.monitoring and self.loop.tasks:
+            # A link that dropped since the last tick (the wait for touchdown may end on exactly that) is reported.
+            self.recovery.watch_links(now(), self.state.telemetry())
+        tasks = self.loop.take_tasks() + self.recovery.tasks.take()
+        for exc in await cancel_and_wait(tasks):
+            # The loop's and the background tasks' errors were reported when they happened (their callbacks).
+            logger.debug("fleet task ended with %r", exc)
+
+    def check(self) -> None:
+        """Raise if the loop died or the safety policy stopped the mission (waits call this)."""
+        state = self.state
+        if state.failure is not None:
+            raise SwarmError(f"{state.failure_source} failed: {describe_error(state.failure)}") from state.failure
+        if state.abort is not None:
+            raise state.abort
