@@ -13,6 +13,7 @@ from swarmctl.fleet.loop import FormationLoop
 from swarmctl.fleet.recovery import Recovery
 from swarmctl.fleet.state import FleetState
 from swarmctl.fleet.target import FormationTarget
+from swarmctl.forwarding import forwarded
 from swarmctl.report import SeparationTracker
 from swarmctl.vehicles.base import SwarmBatch
 
@@ -29,85 +30,44 @@ class FleetStatus:
     avoider: Avoidance
     _airborne: bool
 
-    @property
-    def target(self) -> FormationTarget | None:
-        """The target flown now (replaced, never changed: see :meth:`~swarmctl.fleet.Fleet.set_target`)."""
-        return self.state.target
-
-    @property
-    def t0(self) -> float:
-        return self.state.t0
-
-    @property
-    def step_index(self) -> int:
-        return self.state.step_index
-
-    @step_index.setter
-    def step_index(self, index: int) -> None:
-        self.state.step_index = index
-
-    @property
-    def separation(self) -> SeparationTracker:
-        """The separations seen in flight (a caller may put its own tracker in, as the pre-flight check does)."""
-        return self.state.separation
-
-    @separation.setter
-    def separation(self, tracker: SeparationTracker) -> None:
-        self.state.separation = tracker
-
-    @property
-    def monitoring(self) -> bool:
-        """True once every vehicle has been told to land or hold: the loop logs, but commands nothing."""
-        return self.state.monitoring
-
-    @property
-    def avoidance(self) -> str:
-        """``planned`` or ``paper`` (see :meth:`~swarmctl.fleet.Fleet.set_avoidance`)."""
-        return self.avoider.mode
-
-    @property
-    def planner(self) -> PlannerParams | None:
-        """How formation changes are planned (``avoidance: planned``); None: the paper's unplanned steps."""
-        return self.avoider.planner
-
-    @property
-    def command_limit(self) -> int:
-        """Commands in flight at once in a plural operation."""
-        return self.commands.limit
-
-    @property
-    def command_records(self) -> list[dict[str, object]]:
-        """Per vehicle, every plural command that failed or needed more than one attempt."""
-        return self.commands.records
+    target = forwarded[FormationTarget | None](
+        "state.target",
+        "The target flown now (replaced, never changed: see :meth:`~swarmctl.fleet.Fleet.set_target`).",
+    )
+    t0 = forwarded[float]("state.t0")
+    step_index = forwarded[int]("state.step_index", writable=True)
+    separation = forwarded[SeparationTracker](
+        "state.separation",
+        "The separations seen in flight (a caller may put its own tracker in, as the pre-flight check does).",
+        writable=True,
+    )
+    monitoring = forwarded[bool](
+        "state.monitoring",
+        "True once every vehicle has been told to land or hold: the loop logs, but commands nothing.",
+    )
+    avoidance = forwarded[str](
+        "avoider.mode", "``planned`` or ``paper`` (see :meth:`~swarmctl.fleet.Fleet.set_avoidance`)."
+    )
+    planner = forwarded[PlannerParams | None](
+        "avoider.planner",
+        "How formation changes are planned (``avoidance: planned``); None: the paper's unplanned steps.",
+    )
+    command_limit = forwarded[int]("commands.limit", "Commands in flight at once in a plural operation.")
+    command_records = forwarded[list[dict[str, object]]](
+        "commands.records", "Per vehicle, every plural command that failed or needed more than one attempt."
+    )
 
     @property
     def airborne(self) -> bool:
         """Some vehicle may be armed or flying: the fleet owes it a safe end (hold or land)."""
         return self._airborne or bool(self.state.telemetry().armed.any())
 
-    @property
-    def positions(self) -> np.ndarray:
-        return self.loop.positions
-
-    @property
-    def errors(self) -> np.ndarray:
-        return self.loop.errors
-
-    @property
-    def last_command(self) -> np.ndarray:
-        return self.loop.last_command
-
-    @property
-    def nonfinite_blocked(self) -> int:
-        return self.loop.nonfinite_blocked
-
-    @property
-    def geofence_clamps(self) -> int:
-        return self.recovery.geofence_clamps
-
-    @property
-    def setpoint_yaw_deg(self) -> float:
-        return self.state.setpoint_yaw_deg
+    positions = forwarded[np.ndarray]("loop.positions")
+    errors = forwarded[np.ndarray]("loop.errors")
+    last_command = forwarded[np.ndarray]("loop.last_command")
+    nonfinite_blocked = forwarded[int]("loop.nonfinite_blocked")
+    geofence_clamps = forwarded[int]("recovery.geofence_clamps")
+    setpoint_yaw_deg = forwarded[float]("state.setpoint_yaw_deg")
 
     @property
     def min_separation_m(self) -> float:

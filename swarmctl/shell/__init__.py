@@ -11,44 +11,14 @@ Layers, so that each can be tested alone:
   terminal, a pipe or a file; whatever ends the session, every vehicle is secured before it returns.
 """
 
-from swarmctl.shell.commands import (
-    COMMANDS,
-    Abort,
-    Altitude,
-    Avoidance,
-    Command,
-    CommandError,
-    CommandSpec,
-    Formation,
-    Heading,
-    Help,
-    Hold,
-    Land,
-    Log,
-    Move,
-    Pause,
-    Quit,
-    Repulsion,
-    Resume,
-    RunMission,
-    Sleep,
-    Spacing,
-    Status,
-    Takeoff,
-    WaitMission,
-    WaitSettled,
-    completions,
-    help_text,
-    parse_command,
-)
+from swarmctl.shell import commands
+from swarmctl.shell.commands import *
 from swarmctl.shell.session import Shell, run_session, shell_mission
 from swarmctl.shell.sources import LineSource, ListSource, PromptSource, ScriptSource, history_path, printer
 from swarmctl.shell.status import format_status, status_line
 
 __all__ = [
-    "COMMANDS", "Abort", "Altitude", "Avoidance", "Command", "CommandError", "CommandSpec", "Formation", "Heading",
-    "Help", "Hold", "Land", "LineSource", "ListSource", "Log", "Move", "Pause", "PromptSource", "Quit", "Repulsion",
-    "Resume", "RunMission", "ScriptSource", "Shell", "Sleep", "Spacing", "Status", "Takeoff", "WaitMission",
-    "WaitSettled", "completions", "format_status", "help_text", "history_path", "parse_command", "printer",
+    "LineSource", "ListSource", "PromptSource", "ScriptSource", "Shell", "format_status", "history_path", "printer",
     "run_session", "shell_mission", "status_line",
 ]
+__all__ += commands.__all__

@@ -230,23 +230,14 @@ class MessageHandler:
         )
 
     def _on_mission_upload(self, msg: Any, now: float) -> None:
-        self._v.send(
-            self._v.mav.mission_ack_encode(
-                msg.get_srcSystem(),
-                msg.get_srcComponent(),
-                MAV.MAV_MISSION_UNSUPPORTED,
-                getattr(msg, "mission_type", 0),
-                0,
-            )
-        )
+        self._mission_ack(msg, MAV.MAV_MISSION_UNSUPPORTED)
 
     def _on_mission_clear_all(self, msg: Any, now: float) -> None:
+        self._mission_ack(msg, MAV.MAV_MISSION_ACCEPTED)
+
+    def _mission_ack(self, msg: Any, result: int) -> None:
         self._v.send(
             self._v.mav.mission_ack_encode(
-                msg.get_srcSystem(),
-                msg.get_srcComponent(),
-                MAV.MAV_MISSION_ACCEPTED,
-                getattr(msg, "mission_type", 0),
-                0,
+                msg.get_srcSystem(), msg.get_srcComponent(), result, getattr(msg, "mission_type", 0), 0
             )
         )

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from swarmctl.forwarding import forwarded
 from swarmctl.sim.autopilot import SimAutopilot
 from swarmctl.sim.faults import Faults
 from swarmctl.sim.geo import ned_to_geodetic
@@ -91,13 +92,8 @@ class SimVehicle(asyncio.DatagramProtocol):
     def name(self) -> str:
         return f"sim{self.sysid}"
 
-    @property
-    def mode(self) -> Px4Mode:
-        return self.autopilot.mode
-
-    @property
-    def armed(self) -> bool:
-        return self.autopilot.armed
+    mode = forwarded[Px4Mode]("autopilot.mode")
+    armed = forwarded[bool]("autopilot.armed")
 
     @property
     def params(self) -> dict[str, float]:

@@ -14,6 +14,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from swarmctl.errors import ConfigError
+from swarmctl.forwarding import forwarded
 from swarmctl.sim.autopilot.failsafes import (
     OFFBOARD_RESUME_S,
     LandDetector,
@@ -90,17 +91,9 @@ class SimAutopilot:
     def param(self, name: str) -> float:
         return self.params[name]
 
-    @property
-    def in_air(self) -> bool:
-        return self._landing.in_air
-
-    @property
-    def yaw_rad(self) -> float:
-        return self._nav.yaw_rad
-
-    @property
-    def yaw_rate_rad_s(self) -> float:
-        return self._nav.yaw_rate_rad_s
+    in_air = forwarded[bool]("_landing.in_air")
+    yaw_rad = forwarded[float]("_nav.yaw_rad")
+    yaw_rate_rad_s = forwarded[float]("_nav.yaw_rate_rad_s")
 
     @property
     def system_status(self) -> int:

@@ -23,6 +23,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from swarmctl.errors import BackendError, CommandTimeout, ConfigError, ConnectError
+from swarmctl.forwarding import forwarded
 from swarmctl.frames import GeoPoint
 from swarmctl.vehicles.base import EMPTY_TELEMETRY, FlightMode, Telemetry
 from swarmctl.vehicles.mavsdk.errors import map_mavsdk_error, mavsdk_errors
@@ -77,10 +78,10 @@ class MavsdkVehicle:
     def __repr__(self) -> str:
         return f"MavsdkVehicle({self._name!r}, {self._url!r}, sysid={self.sysid})"
 
-    @property
-    def command_concurrency(self) -> int:
-        """Commands the whole swarm lets into its core at once (the fleet sizes its plural operations by it)."""
-        return self._swarm.command_concurrency
+    command_concurrency = forwarded[int](
+        "_swarm.command_concurrency",
+        "Commands the whole swarm lets into its core at once (the fleet sizes its plural operations by it).",
+    )
 
     @property
     def command_timeout_s(self) -> float:
@@ -95,24 +96,16 @@ class MavsdkVehicle:
             return EMPTY_TELEMETRY
         return self._streams.snapshot()
 
-    @property
-    def global_position(self) -> GeoPoint | None:
-        """The latest global position (None before the first valid sample)."""
-        return self._streams.global_position
-
-    @property
-    def relative_altitude_m(self) -> float:
-        """Height above home (PX4 resets home at arming), NaN before the first sample."""
-        return self._streams.relative_altitude_m
-
-    @property
-    def stream_restarts(self) -> dict[str, int]:
-        """How many times each telemetry stream failed or ended and was subscribed again."""
-        return self._streams.stream_restarts
-
-    @property
-    def _samples(self) -> dict[str, _Sample]:
-        return self._streams.samples
+    global_position = forwarded[GeoPoint | None](
+        "_streams.global_position", "The latest global position (None before the first valid sample)."
+    )
+    relative_altitude_m = forwarded[float](
+        "_streams.relative_altitude_m", "Height above home (PX4 resets home at arming), NaN before the first sample."
+    )
+    stream_restarts = forwarded[dict[str, int]](
+        "_streams.stream_restarts", "How many times each telemetry stream failed or ended and was subscribed again."
+    )
+    _samples = forwarded[dict[str, _Sample]]("_streams.samples")
 
     def _sample(self, stream: str) -> _Sample:
         return self._streams.sample(stream)
