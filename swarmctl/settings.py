@@ -23,7 +23,7 @@ import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Real
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 import numpy as np
 
@@ -38,6 +38,7 @@ __all__ = [
     "gain",
     "limited",
     "ned_axes",
+    "ned_property",
     "non_negative",
     "one_of",
     "positive",
@@ -70,6 +71,29 @@ def axis_values(value: Gain, name: str, owner: str) -> np.ndarray:
 def ned_axes(horizontal: float, vertical: float) -> np.ndarray:
     """A setting given for the horizontal and the vertical axes as a (3,) float array (north, east, down)."""
     return np.array([horizontal, horizontal, vertical], dtype=float)
+
+
+class ned_property:
+    """A read-only (3,) array attribute (north, east, down) of a settings class, from its fields ``<name>_xy``
+    and ``<name>_z``: ``vel_p = ned_property()`` is ``ned_axes(self.vel_p_xy, self.vel_p_z)``."""
+
+    def __init__(self, doc: str | None = None) -> None:
+        self.__doc__ = doc
+        self.name = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> ned_property: ...
+
+    @overload
+    def __get__(self, obj: object, owner: type | None = None) -> np.ndarray: ...
+
+    def __get__(self, obj: object | None, owner: type | None = None) -> ned_property | np.ndarray:
+        if obj is None:
+            return self
+        return ned_axes(getattr(obj, f"{self.name}_xy"), getattr(obj, f"{self.name}_z"))
 
 
 def _is_number(value: object) -> bool:

@@ -89,8 +89,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmctl.control.controller import (
+    Controller,
     ControllerSettings,
-    check_count,
     check_dt,
     check_params,
     check_states,
@@ -99,6 +99,7 @@ from swarmctl.control.controller import (
 from swarmctl.control.eso import ExtendedStateObserver
 from swarmctl.control.han import TrackingDifferentiator, fal
 from swarmctl.errors import ConfigError
+from swarmctl.forwarding import forwarded
 from swarmctl.settings import Gain, flag, gain, limited, speed
 
 __all__ = ["AdrcController", "AdrcParams"]
@@ -186,7 +187,7 @@ class AdrcParams(ControllerSettings):
             )
 
 
-class AdrcController:
+class AdrcController(Controller):
     """First-order ADRC for ``n`` vehicles x 3 axes, stepped as (n, 3) arrays at a fixed ``dt``: the
     :class:`~swarmctl.control.han.TrackingDifferentiator`, the
     :class:`~swarmctl.control.eso.ExtendedStateObserver` and the NLSEF with the limit between them.
@@ -198,8 +199,7 @@ class AdrcController:
 
     def __init__(self, params: AdrcParams, dt: float, n: int) -> None:
         self.params = check_params(params, AdrcParams)
-        self.dt = check_dt(dt)
-        self.n = check_count(n)
+        super().__init__(dt, n)
         params.validate_for(self.dt)
         self._td = TrackingDifferentiator(params.axis("r"), params.axis("h0"), self.dt)
         self._eso = ExtendedStateObserver(params, self.dt, self.n)
@@ -232,28 +232,20 @@ class AdrcController:
         self.added_extra = np.zeros_like(y)
         self._initialised = True
 
-    def step(
-        self,
-        reference: np.ndarray,
-        measured: np.ndarray,
-        extra: np.ndarray | None = None,
-        reference_rate: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """One sample: update the ESO (with the last committed command) and the TD; the limited command.
+    def _step(self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None) -> np.ndarray:
+        """One sample: update the ESO (with the last committed command) and the TD; the limited command, plus
+        ``extra`` shaped for PX4's loop.
 
-        ``extra`` (N, 3), a velocity asked on top of the position control (the repulsion), is added after the
-        limit (eq. 19); the law limits the sum. ``reference_rate`` (N, 3): the reference is a planned transition
-        moving at this velocity; it is then the transition itself (v1 = reference, v2 = its rate), which is the
-        TD's job otherwise: arranging the transition process. None: the TD arranges it, as in the paper."""
-        v = check_states(reference, self.n, "reference")
-        y = check_states(measured, self.n, "measured")
+        With ``reference_rate`` the reference is a planned transition moving at that velocity; it is then the
+        transition itself (v1 = reference, v2 = its rate), which is the TD's job otherwise: arranging the
+        transition process. None: the TD arranges it, as in the paper."""
         if not self._initialised:
             self.reset(y)
         self._eso.update(y)
-        if reference_rate is None:
+        if v_rate is None:
             fh = self._td.track(v)
         else:
-            fh = self._td.follow(v, check_states(reference_rate, self.n, "reference_rate"))
+            fh = self._td.follow(v, check_states(v_rate, self.n, "reference_rate"))
         command = self._nlsef(fh)
         self.added_extra = np.zeros_like(command)
         if extra is not None:
@@ -294,17 +286,6 @@ class AdrcController:
         """(n, 3) z2: the ESO's estimate of the total disturbance f (m/s)."""
         return self._eso.z2.copy()
 
-    @property
-    def tracked_reference(self) -> np.ndarray:
-        """(n, 3) v1: the TD's smoothed reference."""
-        return self._td.v1.copy()
-
-    @property
-    def reference_rate(self) -> np.ndarray:
-        """(n, 3) v2: the TD's estimate of the reference's rate."""
-        return self._td.v2.copy()
-
-    @property
-    def estimated_position(self) -> np.ndarray:
-        """(n, 3) z1: the ESO's estimate of the position."""
-        return self._eso.z1.copy()
+    tracked_reference = forwarded[np.ndarray]("_td.v1", "(n, 3) v1: the TD's smoothed reference.", copy=True)
+    reference_rate = forwarded[np.ndarray]("_td.v2", "(n, 3) v2: the TD's estimate of the reference's rate.", copy=True)
+    estimated_position = forwarded[np.ndarray]("_eso.z1", "(n, 3) z1: the ESO's estimate of the position.", copy=True)

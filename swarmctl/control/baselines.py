@@ -23,14 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmctl.control.controller import (
-    ControllerSettings,
-    check_count,
-    check_dt,
-    check_params,
-    check_states,
-    limit,
-)
+from swarmctl.control.controller import Controller, ControllerSettings, check_params, check_states, limit
 from swarmctl.settings import Gain, gain, speed
 
 __all__ = ["PController", "PParams", "PidController", "PidParams"]
@@ -63,13 +56,12 @@ class PidParams(ControllerSettings):
     tracking_time_s: float = speed(0.3)
     """Back-calculation time constant: how fast the integral follows a saturated command."""
 
-class PController:
+class PController(Controller):
     """``u = limit(kp*(reference - measured))`` for ``n`` vehicles x 3 axes; stateless."""
 
     def __init__(self, params: PParams, dt: float, n: int) -> None:
         self.params = check_params(params, PParams)
-        self.dt = check_dt(dt)
-        self.n = check_count(n)
+        super().__init__(dt, n)
         self._kp = params.axis("kp")
         self._u_max = params.u_max
 
@@ -79,17 +71,8 @@ class PController:
         if reference is not None:
             check_states(reference, self.n, "reference")
 
-    def step(
-        self,
-        reference: np.ndarray,
-        measured: np.ndarray,
-        extra: np.ndarray | None = None,
-        reference_rate: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """``reference_rate`` (a planned, moving reference's velocity) is fed forward; None: a fixed reference."""
-        v = check_states(reference, self.n, "reference")
-        y = check_states(measured, self.n, "measured")
-        ahead = 0.0 if reference_rate is None else check_states(reference_rate, self.n, "reference_rate")
+    def _step(self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None) -> np.ndarray:
+        ahead = 0.0 if v_rate is None else check_states(v_rate, self.n, "reference_rate")
         return add_extra(limit(self._kp * (v - y) + ahead, self._u_max), extra, self.n)
 
     def commit(self, applied: np.ndarray) -> None:
@@ -102,7 +85,7 @@ class PController:
         return np.zeros((self.n, 3))
 
 
-class PidController:
+class PidController(Controller):
     """PID with derivative on measurement and back-calculation anti-windup, ``n`` vehicles x 3 axes.
 
     Per sample: ``u = step(reference, measured)``, then ``commit(applied)`` with the command actually sent.
@@ -111,8 +94,7 @@ class PidController:
 
     def __init__(self, params: PidParams, dt: float, n: int) -> None:
         self.params = check_params(params, PidParams)
-        self.dt = check_dt(dt)
-        self.n = check_count(n)
+        super().__init__(dt, n)
         self._kp = params.axis("kp")
         self._ki = params.axis("ki")
         self._kd = params.axis("kd")
@@ -138,16 +120,7 @@ class PidController:
         self._pending = False
         self._initialised = True
 
-    def step(
-        self,
-        reference: np.ndarray,
-        measured: np.ndarray,
-        extra: np.ndarray | None = None,
-        reference_rate: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """``reference_rate`` (a planned, moving reference's velocity) is fed forward; None: a fixed reference."""
-        v = check_states(reference, self.n, "reference")
-        y = check_states(measured, self.n, "measured")
+    def _step(self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None) -> np.ndarray:
         if not self._initialised:
             self.reset(y, v)
         dt = self.dt
@@ -158,8 +131,8 @@ class PidController:
         error = v - y
         rate = (y - self._last_measured) / dt
         unlimited = self._kp * error + self._integral - self._kd * rate
-        if reference_rate is not None:
-            unlimited = unlimited + check_states(reference_rate, self.n, "reference_rate")
+        if v_rate is not None:
+            unlimited = unlimited + check_states(v_rate, self.n, "reference_rate")
         command = limit(unlimited, self._u_max)
         self._last_error = error
         self._last_measured = y

@@ -1,16 +1,18 @@
-"""What the position controllers (ADRC, P, PID) share: the base of their parameters, the checks of their
-arguments (parameters, step, vehicle count, (N, 3) state arrays) and the per-axis output limit of eq. 16."""
+"""What the position controllers (ADRC, P, PID) share: their interface (:class:`Controller`), the base of their
+parameters, the checks of their arguments (parameters, step, vehicle count, (N, 3) state arrays) and the per-axis
+output limit of eq. 16."""
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import TypeVar
 
 import numpy as np
 
 from swarmctl.errors import ConfigError
-from swarmctl.settings import axis_values, check_limits, ned_axes
+from swarmctl.settings import axis_values, check_limits, ned_property
 
-__all__ = ["ControllerSettings", "check_count", "check_dt", "check_params", "check_states", "limit"]
+__all__ = ["Controller", "ControllerSettings", "check_count", "check_dt", "check_params", "check_states", "limit"]
 
 S = TypeVar("S", bound="ControllerSettings")
 
@@ -30,10 +32,47 @@ class ControllerSettings:
         """The named gain as a (3,) array (north, east, down)."""
         return axis_values(getattr(self, name), name, type(self).__name__)
 
+    u_max = ned_property("(3,) per-axis output limit (north, east, down).")
+
+
+class Controller(ABC):
+    """A position controller for ``n`` vehicles x 3 axes, stepping (n, 3) arrays: reference and measured position
+    -> velocity command, at a fixed step ``dt``. Per sample: ``u = step(reference, measured)``, then
+    ``commit(applied)`` with the command actually sent."""
+
+    def __init__(self, dt: float, n: int) -> None:
+        self.dt = check_dt(dt)
+        self.n = check_count(n)
+
+    @abstractmethod
+    def reset(self, measured: np.ndarray, reference: np.ndarray | None = None) -> None: ...
+
+    def step(
+        self,
+        reference: np.ndarray,
+        measured: np.ndarray,
+        extra: np.ndarray | None = None,
+        reference_rate: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """One sample: the velocity command (n, 3), limited per axis (eq. 16).
+
+        ``extra`` (n, 3), a velocity asked on top of the position control (the repulsion), is added after the
+        limit (eq. 19); the law limits the sum. ``reference_rate`` (n, 3), a planned, moving reference's
+        velocity, is fed forward; None: a fixed reference."""
+        v = check_states(reference, self.n, "reference")
+        y = check_states(measured, self.n, "measured")
+        return self._step(v, y, extra, reference_rate)
+
+    @abstractmethod
+    def _step(self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None) -> np.ndarray:
+        """``step`` with ``reference`` and ``measured`` checked (``v``, ``y``); ``v_rate``: its ``reference_rate``."""
+
+    @abstractmethod
+    def commit(self, applied: np.ndarray) -> None: ...
+
     @property
-    def u_max(self) -> np.ndarray:
-        """(3,) per-axis output limit (north, east, down)."""
-        return ned_axes(self.u_max_xy, self.u_max_z)
+    @abstractmethod
+    def disturbance(self) -> np.ndarray: ...
 
 
 def check_params(params: object, kind: type[S]) -> S:

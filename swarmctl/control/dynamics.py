@@ -41,7 +41,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from swarmctl.errors import ConfigError
-from swarmctl.settings import check_limits, limited, ned_axes, non_negative, positive
+from swarmctl.settings import check_limits, limited, ned_property, non_negative, positive
 
 __all__ = ["GRAVITY", "PX4_PARAM_FIELDS", "PX4_SITL_ESTIMATOR", "DynamicsParams", "PointMassDynamics", "WindParams"]
 
@@ -122,22 +122,10 @@ class DynamicsParams:
         changes = {PX4_PARAM_FIELDS[name]: float(value) for name, value in params.items() if name in PX4_PARAM_FIELDS}
         return replace(self, **changes)
 
-    @property
-    def vel_p(self) -> np.ndarray:
-        """(3,) velocity P gains (north, east, down)."""
-        return ned_axes(self.vel_p_xy, self.vel_p_z)
-
-    @property
-    def vel_i(self) -> np.ndarray:
-        return ned_axes(self.vel_i_xy, self.vel_i_z)
-
-    @property
-    def vel_d(self) -> np.ndarray:
-        return ned_axes(self.vel_d_xy, self.vel_d_z)
-
-    @property
-    def drag(self) -> np.ndarray:
-        return ned_axes(self.drag_xy, self.drag_z)
+    vel_p = ned_property("(3,) velocity P gains (north, east, down).")
+    vel_i = ned_property("(3,) velocity I gains (north, east, down).")
+    vel_d = ned_property("(3,) velocity D gains (north, east, down).")
+    drag = ned_property("(3,) linear drag per unit mass (1/s; north, east, down).")
 
 
 @dataclass(frozen=True)

@@ -18,14 +18,13 @@ zero command but remain obstacles in the repulsion of the others.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from swarmctl.control.adrc import AdrcController, AdrcParams
 from swarmctl.control.barrier import SafetyLayer
 from swarmctl.control.baselines import PController, PidController, PidParams, PParams
-from swarmctl.control.controller import check_states
+from swarmctl.control.controller import Controller, check_states
 from swarmctl.control.repulsion import RepulsionParams, remove_approach, repulsion_velocity
 from swarmctl.errors import ConfigError
 
@@ -42,26 +41,6 @@ __all__ = [
 CONTROLLER_KINDS = ("adrc", "p", "pid")
 
 ControllerParams = AdrcParams | PParams | PidParams
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """A position controller stepping (N, 3) arrays: reference and measured position -> velocity command."""
-
-    def reset(self, measured: np.ndarray, reference: np.ndarray | None = None) -> None: ...
-
-    def step(
-        self,
-        reference: np.ndarray,
-        measured: np.ndarray,
-        extra: np.ndarray | None = None,
-        reference_rate: np.ndarray | None = None,
-    ) -> np.ndarray: ...
-
-    def commit(self, applied: np.ndarray) -> None: ...
-
-    @property
-    def disturbance(self) -> np.ndarray: ...
 
 
 _PARAMS = {"adrc": AdrcParams, "p": PParams, "pid": PidParams}
@@ -129,16 +108,11 @@ class FormationLaw:
         """If set, eq. 17 acts within at most this distance (``avoidance: planned`` fits it to the formation, so
         that neighbours in a formation tighter than the safe distance are not pushed off their slots)."""
 
-    def step(
-        self,
-        desired: np.ndarray,
-        measured: np.ndarray,
-        active: np.ndarray | None = None,
-        velocities: np.ndarray | None = None,
-        desired_rate: np.ndarray | None = None,
-    ) -> LawOutput:
-        """One tick: desired slot positions and measured positions (N, 3) -> :class:`LawOutput`, committed."""
-        out = self.compute(desired, measured, active, velocities, desired_rate)
+    def step(self, desired: np.ndarray, measured: np.ndarray, **inputs: np.ndarray | None) -> LawOutput:
+        """One tick: desired slot positions and measured positions (N, 3) -> :class:`LawOutput`, committed.
+
+        ``inputs``: :meth:`compute`'s other arguments (``active``, ``velocities``, ``desired_rate``), by name."""
+        out = self.compute(desired, measured, **inputs)
         self.commit(out.command)
         return out
 

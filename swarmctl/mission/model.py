@@ -20,6 +20,17 @@ if TYPE_CHECKING:
     from swarmctl.control.law import AdrcParams, PidParams, PParams
     from swarmctl.control.repulsion import RepulsionParams
 
+__all__ = [
+    "AVOIDANCE_MODES", "DEFAULT_ALTITUDE_M", "DEFAULT_COLLISION_DISTANCE_M", "DEFAULT_CONNECT_TIMEOUT_S",
+    "DEFAULT_HOLD_TIMEOUT_S", "DEFAULT_LAND_TIMEOUT_S", "DEFAULT_RATE_HZ", "DEFAULT_SETTLE_DWELL_S",
+    "DEFAULT_SETTLE_TOLERANCE_M", "DEFAULT_SPACING_M", "DEFAULT_SPAWN_SPACING_M", "DEFAULT_TAKEOFF_TIMEOUT_S",
+    "FAULT_KINDS", "MAX_ALTITUDE_M", "MAX_DISTANCE_M", "MAX_DURATION_S", "MAX_FILE_BYTES", "MAX_NESTING",
+    "MAX_RATE_HZ", "MAX_SPACING_M", "MAX_SPEED_MPS", "MAX_VEHICLES", "MAX_VERTICAL_SPEED_MPS", "MIN_RATE_HZ",
+    "PLANNED_SPACING_MARGIN_M", "PX4_LAND_SPEED_MPS", "PX4_TAKEOFF_SPEED_MPS", "SPAWN_LAYOUTS",
+    "SPAWN_MARGIN_M", "STEP_KINDS", "AltitudeStep", "FaultSpec", "FormationStep", "GeoOrigin", "HoldStep",
+    "LandStep", "Mission", "MoveStep", "Step", "TakeoffStep", "default_timeouts", "planned_spacing_error",
+]
+
 # Limits of the format. They bound what a ground station should ever be asked to fly, so that a typo such as
 # an extra zero is caught before takeoff rather than in the air.
 MAX_VEHICLES = 1000
