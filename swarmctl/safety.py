@@ -75,7 +75,8 @@ class Geofence:
         p = np.asarray(positions, dtype=float)
         below = -p[:, 2] <= self.ceiling_m
         if self.radius_m is not None:
-            return (np.hypot(p[:, 0], p[:, 1]) <= self.radius_m) & below
+            inside: np.ndarray = (np.hypot(p[:, 0], p[:, 1]) <= self.radius_m) & below
+            return inside
         return _polygon_inside(np.asarray(self.polygon, dtype=float), p[:, :2]) & below
 
     def inward(self, positions: np.ndarray) -> np.ndarray:
@@ -119,7 +120,8 @@ def _polygon_inside(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
     x1, y1 = polygon[:, 0][None, :], polygon[:, 1][None, :]
     x2, y2 = np.roll(polygon[:, 0], -1)[None, :], np.roll(polygon[:, 1], -1)[None, :]
     crosses = ((y1 > y) != (y2 > y)) & (x < (x2 - x1) * (y - y1) / np.where(y2 == y1, 1e-12, y2 - y1) + x1)
-    return np.count_nonzero(crosses, axis=1) % 2 == 1
+    inside: np.ndarray = np.count_nonzero(crosses, axis=1) % 2 == 1
+    return inside
 
 
 BLIND_MEMORY_S = 60.0

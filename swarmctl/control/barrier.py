@@ -67,7 +67,8 @@ class BarrierParams:
         """:meth:`reach_m` for an array of closing speeds (against an obstacle only one vehicle brakes)."""
         a = self.max_accel_mps2
         v = closing_speed_mps
-        return self.stop_distance_m + v * self.response_s + v * v / (2.0 * a) + 1e-9
+        reach: np.ndarray = self.stop_distance_m + v * self.response_s + v * v / (2.0 * a) + 1e-9
+        return reach
 
 
 def allowed_closing_speed(gap: np.ndarray, accel: np.ndarray, response_s: float) -> np.ndarray:

@@ -57,6 +57,7 @@ def clearing_shift(
         if gaps[k] > best_clear:
             best, best_clear = shifts[k], float(gaps[k])
         if gaps[k] >= distance:
-            return shifts[k].copy()
+            shift: np.ndarray = shifts[k].copy()
+            return shift
         radius += step_m
     return best.copy()

@@ -74,4 +74,5 @@ def check_states(array: np.ndarray, n: int, name: str) -> np.ndarray:
 
 def limit(command: np.ndarray, u_max: np.ndarray) -> np.ndarray:
     """Eq. 16, per axis: ``u`` if ``|u| < u_max`` else ``u_max*sign(u)``."""
-    return np.minimum(np.maximum(command, -u_max), u_max)
+    limited: np.ndarray = np.minimum(np.maximum(command, -u_max), u_max)
+    return limited

@@ -213,7 +213,8 @@ class PointMassDynamics:
 
     def disturbance(self) -> np.ndarray:
         """The drift velocity acting on each vehicle now (wind + gusts + injected), (N, 3)."""
-        return np.asarray(self.wind.mean, dtype=float) + self.gust + self.extra_disturbance
+        drift: np.ndarray = np.asarray(self.wind.mean, dtype=float) + self.gust + self.extra_disturbance
+        return drift
 
     def limit_setpoint(self, velocity_setpoint: np.ndarray) -> np.ndarray:
         """Clip a velocity setpoint like PX4 does: horizontal norm, then up/down speed separately."""

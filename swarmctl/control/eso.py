@@ -99,12 +99,14 @@ class Px4VelocityLoopModel:
 
     def step(self, state: np.ndarray, setpoint: np.ndarray) -> np.ndarray:
         """The state one step later with ``setpoint`` (N, 3) held."""
-        return np.einsum("aij,naj->nai", self._phi, state) + self._gamma * setpoint[..., None]
+        stepped: np.ndarray = np.einsum("aij,naj->nai", self._phi, state) + self._gamma * setpoint[..., None]
+        return stepped
 
     @property
     def plateau_gain(self) -> np.ndarray:
         """(3,) what a setpoint needs to be multiplied by for PX4's P term alone to fly it against drag."""
-        return (self._p + self._drag) / self._p
+        gain: np.ndarray = (self._p + self._drag) / self._p
+        return gain
 
     @staticmethod
     def velocity(state: np.ndarray) -> np.ndarray:
@@ -117,7 +119,8 @@ class Px4VelocityLoopModel:
         gives and adds what drag takes; the attitude lag is left to the observer."""
         w, integral, filtered = state[..., 0], state[..., 1], state[..., 3]
         accel = (wanted - w) / np.where(tau > 0, tau, 1.0) + self._drag * w
-        return w + (accel - integral + self._d * filtered) / self._p
+        setpoint: np.ndarray = w + (accel - integral + self._d * filtered) / self._p
+        return setpoint
 
 
 class ExtendedStateObserver:

@@ -205,7 +205,7 @@ def desired_positions(
         raise ConfigError(f"offsets must have shape (N, 3), got {o.shape}")
     if not math.isfinite(heading_deg):
         raise ConfigError(f"heading_deg must be finite, got {heading_deg!r}")
-    out = lead + o @ rotation_about_down(heading_deg).T
+    out: np.ndarray = lead + o @ rotation_about_down(heading_deg).T
     if altitude_m is not None:
         alt = np.asarray(altitude_m, dtype=float)
         if alt.ndim not in (0, 1) or (alt.ndim == 1 and alt.shape != (len(o),)) or not np.isfinite(alt).all():

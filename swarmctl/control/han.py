@@ -50,7 +50,7 @@ def fhan(
     sa -= np.sign(a - d)
     sa *= 0.5
     sign_a = np.sign(a)
-    out = a / d  # -r*(a/d - sign(a))*sa - r*sign(a)
+    out: np.ndarray = a / d  # -r*(a/d - sign(a))*sa - r*sign(a)
     out -= sign_a
     out *= sa
     out += sign_a

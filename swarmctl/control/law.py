@@ -17,6 +17,7 @@ zero command but remain obstacles in the repulsion of the others.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Protocol, runtime_checkable
 
@@ -64,8 +65,12 @@ class Controller(Protocol):
     def disturbance(self) -> np.ndarray: ...
 
 
-_PARAMS = {"adrc": AdrcParams, "p": PParams, "pid": PidParams}
-_CONTROLLERS = {"adrc": AdrcController, "p": PController, "pid": PidController}
+_PARAMS: dict[str, type[ControllerParams]] = {"adrc": AdrcParams, "p": PParams, "pid": PidParams}
+_CONTROLLERS: dict[str, Callable[..., Controller]] = {
+    "adrc": AdrcController,
+    "p": PController,
+    "pid": PidController,
+}
 
 
 def _check_kind(kind: str) -> str:

@@ -164,7 +164,8 @@ class TransitionPlan:
         t -= self.climb_s
         if t < self.cross_s or self.climb_s == 0.0:
             s = trapezoid_progress(t, self.cross_s, self.cross_ramp_s)
-            return self.start + up + s * (self.goal - self.start)
+            offsets: np.ndarray = self.start + up + s * (self.goal - self.start)
+            return offsets
         t -= self.cross_s
         return self.goal + (1.0 - trapezoid_progress(t, self.climb_s, self.climb_ramp_s)) * up
 
@@ -176,7 +177,8 @@ class TransitionPlan:
             return trapezoid_rate(t, self.climb_s, self.climb_ramp_s) * up
         t -= self.climb_s
         if t < self.cross_s or self.climb_s == 0.0:
-            return trapezoid_rate(t, self.cross_s, self.cross_ramp_s) * (self.goal - self.start)
+            rates: np.ndarray = trapezoid_rate(t, self.cross_s, self.cross_ramp_s) * (self.goal - self.start)
+            return rates
         t -= self.cross_s
         return -trapezoid_rate(t, self.climb_s, self.climb_ramp_s) * up
 

@@ -16,8 +16,8 @@ import numpy as np
 from swarmctl.control.law import FormationLaw
 from swarmctl.errors import ConfigError, SafetyAbort
 from swarmctl.fleet.target import FormationTarget
-from swarmctl.report.log import FlightLog
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
+from swarmctl.report.log import FlightLog
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.vehicles.base import SwarmBatch, TelemetryArrays, Vehicle, find_batch, telemetry_arrays
 

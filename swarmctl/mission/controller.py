@@ -4,6 +4,7 @@ parameter dataclass declares and within the physical range :data:`CONTROLLER_BOU
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from typing import Any, Union
@@ -89,7 +90,7 @@ class ControllerSection:
         # Apply each override alone first, so that a bad value is reported at its own line.
         for key, (value_node, value) in overrides.items():
             self.r.build(
-                lambda k=key, v=value: dataclasses.replace(defaults, **{k: v}),
+                functools.partial(dataclasses.replace, defaults, **{key: value}),
                 value_node,
                 f"controller.{key}",
                 owner,

@@ -17,7 +17,8 @@ from swarmctl.report import NEAR_MISS_MARGIN_M
 from swarmctl.safety import SafetyPolicy
 
 if TYPE_CHECKING:
-    from swarmctl.control.law import AdrcParams, PidParams, PParams
+    from swarmctl.control.adrc import AdrcParams
+    from swarmctl.control.baselines import PidParams, PParams
     from swarmctl.control.repulsion import RepulsionParams
 
 # Limits of the format. They bound what a ground station should ever be asked to fly, so that a typo such as

@@ -18,13 +18,15 @@ import os
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, NoReturn
+from typing import NoReturn, TypeVar
 
 import yaml
 import yaml.constructor
 
 from swarmctl.errors import ConfigError, MissionError
 from swarmctl.mission.model import MAX_ALTITUDE_M, MAX_DISTANCE_M, MAX_DURATION_S, MAX_FILE_BYTES, MAX_NESTING
+
+_T = TypeVar("_T")
 
 _STANDARD_TAG_PREFIX = "tag:yaml.org,2002:"
 # Plain data only: no python/* objects, no binary, no sets, no merge tricks.
@@ -153,7 +155,8 @@ class _BoundedLoader(yaml.SafeLoader):
         self._depth += 1
         try:
             if self._depth > MAX_NESTING:
-                raise _TooDeep(self.peek_event().start_mark.line + 1)
+                # types-PyYAML leaves Parser.peek_event unannotated (only --strict reports the call)
+                raise _TooDeep(self.peek_event().start_mark.line + 1)  # type: ignore[no-untyped-call, unused-ignore]
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
@@ -177,7 +180,7 @@ class Reader:
         line = where if isinstance(where, int) else line_of(where)
         self.warnings.append(f"{self.source}:{line}: warning: {what}")
 
-    def build(self, make: Callable[..., Any], where: yaml.Node | int, path: str, owner: str) -> Any:
+    def build(self, make: Callable[[], _T], where: yaml.Node | int, path: str, owner: str) -> _T:
         """Call a parameter constructor; its ConfigError/ValueError/TypeError becomes a MissionError at ``where``."""
         try:
             return make()

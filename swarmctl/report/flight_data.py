@@ -83,7 +83,8 @@ class FlightData:
     @property
     def slot_error(self) -> np.ndarray:
         """(T, N) distance of each vehicle from its desired slot."""
-        return np.linalg.norm(self.position - self.desired, axis=2)
+        error: np.ndarray = np.linalg.norm(self.position - self.desired, axis=2)
+        return error
 
     def min_separation(self) -> np.ndarray:
         """(T,) the smallest pairwise 3-D distance at each tick (NaN with fewer than two vehicles)."""
@@ -92,7 +93,8 @@ class FlightData:
             return np.full(self.t.shape, np.nan)
         i, j = np.triu_indices(n, 1)
         distances = np.linalg.norm(self.position[:, i] - self.position[:, j], axis=2)
-        return np.nanmin(np.where(np.isfinite(distances), distances, np.inf), axis=1)
+        separation: np.ndarray = np.nanmin(np.where(np.isfinite(distances), distances, np.inf), axis=1)
+        return separation
 
 
 @dataclass(frozen=True)

@@ -79,7 +79,7 @@ def mode_from_custom(main_mode: int, sub_mode: int) -> Px4Mode | None:
 
 def base_mode_for(mode: Px4Mode, armed: bool) -> int:
     """HEARTBEAT.base_mode as PX4 fills it: 29 (AUTO disarmed), 157 (AUTO armed), 145 (OFFBOARD armed)."""
-    flags = MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV.MAV_MODE_FLAG_STABILIZE_ENABLED
+    flags: int = MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV.MAV_MODE_FLAG_STABILIZE_ENABLED
     if mode.is_auto:
         flags |= MAV.MAV_MODE_FLAG_GUIDED_ENABLED | MAV.MAV_MODE_FLAG_AUTO_ENABLED
     elif mode in (Px4Mode.MANUAL, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.STABILIZED):

@@ -442,7 +442,7 @@ class SimSwarm:
         ``target`` NaN = axis not position-controlled; ``feed_forward`` NaN = 0; ``limits`` columns are
         (max horizontal speed, max up speed, max down speed)."""
         error = np.where(np.isfinite(target), target - position, 0.0)
-        setpoint = np.where(np.isfinite(feed_forward), feed_forward, 0.0) + POSITION_GAIN * error
+        setpoint: np.ndarray = np.where(np.isfinite(feed_forward), feed_forward, 0.0) + POSITION_GAIN * error
         horizontal = np.hypot(setpoint[:, 0], setpoint[:, 1])
         scale = np.minimum(1.0, limits[:, 0] / np.maximum(horizontal, 1e-12))
         setpoint[:, :2] *= scale[:, None]

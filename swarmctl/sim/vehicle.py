@@ -257,7 +257,7 @@ class SimVehicle(asyncio.DatagramProtocol):
 
     def set_interval(self, message_id: int, interval_us: float, now: float) -> int:
         if message_id not in self._messages.builders:
-            return MAV.MAV_RESULT_DENIED
+            return int(MAV.MAV_RESULT_DENIED)
         if not math.isfinite(interval_us) or interval_us == 0:
             hz = DEFAULT_STREAM_RATES_HZ.get(message_id)
             interval = 1.0 / hz if hz else None
@@ -267,5 +267,5 @@ class SimVehicle(asyncio.DatagramProtocol):
             interval = interval_us / 1e6
         self._intervals[message_id] = interval
         self._next_due.setdefault(message_id, now)
-        return MAV.MAV_RESULT_ACCEPTED
+        return int(MAV.MAV_RESULT_ACCEPTED)
 

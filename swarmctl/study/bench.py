@@ -227,11 +227,12 @@ def _control_step(quick: bool) -> list[dict[str, Any]]:
     """The pure control tick (law step, repulsion by each pair search) for N = 4 ... 10000, printed as a table."""
     import numpy as np
 
+    from swarmctl.control.repulsion import KDTREE_MIN_VEHICLES
     from swarmctl.study import safety_bench as control_bench
 
     rng = np.random.default_rng(0)
     repeats = 100 if quick else 500
-    print(f"control tick, microseconds p50 / p99 (KD-tree from N >= {control_bench.KDTREE_MIN_VEHICLES})")
+    print(f"control tick, microseconds p50 / p99 (KD-tree from N >= {KDTREE_MIN_VEHICLES})")
     print(f"{'N':>6} {'law step':>17} {'repulsion':>17} {'all-pairs':>17} {'KD-tree':>17}")
 
     def cell(value: tuple[float, float] | None) -> str:

@@ -145,7 +145,8 @@ def fit(recording: Recording, start: DynamicsParams | None = None) -> DynamicsPa
 
     def residual(x: np.ndarray) -> np.ndarray:
         params = replace(base, **dict(zip(FIT_FIELDS, map(float, x))))
-        return (replay(recording, params)[1] - recording.velocity).ravel()
+        errors: np.ndarray = (replay(recording, params)[1] - recording.velocity).ravel()
+        return errors
 
     result = least_squares(residual, np.clip(x0, lower, upper), bounds=(lower, upper), diff_step=np.full(len(FIT_FIELDS), 1e-2), max_nfev=60)
     return replace(base, **dict(zip(FIT_FIELDS, map(float, result.x))))

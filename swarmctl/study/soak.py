@@ -15,6 +15,7 @@ import argparse
 import asyncio
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -82,7 +83,7 @@ def soak_mission_text(n: int, faults: int, seed: int, minutes: float) -> str:
     ) + "\n"
 
 
-async def _fly(text: str) -> tuple[dict, list, SeparationTracker]:
+async def _fly(text: str) -> tuple[dict[str, Any], list[str], SeparationTracker]:
     mission = parse_mission(text, source="<soak>")
     async with mock_swarm_for(mission) as swarm:
         fleet = build_fleet(mission, swarm.vehicles)
@@ -107,7 +108,7 @@ async def _fly(text: str) -> tuple[dict, list, SeparationTracker]:
         return run.summary(), unsafe, truth
 
 
-def run_soak(faults: int = 100, vehicles: int = 6, seed: int = 1, minutes: float = 12.0) -> dict:
+def run_soak(faults: int = 100, vehicles: int = 6, seed: int = 1, minutes: float = 12.0) -> dict[str, Any]:
     text = soak_mission_text(vehicles, faults, seed, minutes)
     wall = time.perf_counter()
     summary, unsafe, truth = clock.run(_fly(text), math.inf)

@@ -393,7 +393,7 @@ class MockSwarm:
         dyn = self.dynamics
         p, v = dyn.position[rows], dyn.velocity[rows]
         limits = dyn.params
-        stop = p.copy()
+        stop: np.ndarray = p.copy()
         stop[:, :2] += v[:, :2] * np.hypot(v[:, 0], v[:, 1])[:, None] / (2.0 * limits.max_accel_xy)
         brake = np.where(v[:, 2] > 0, limits.max_accel_up, limits.max_accel_down)
         stop[:, 2] += v[:, 2] * np.abs(v[:, 2]) / (2.0 * brake)
@@ -414,7 +414,8 @@ class MockSwarm:
             self.hold_point[rows] = self._stopping_points(rows)
             mode[rows] = MODE[settings.offboard_loss_action]
             offboard &= ~lost
-        sp = _HOLD_GAIN * (self.hold_point - position)  # hold (and the horizontal part of takeoff and land)
+        # hold (and the horizontal part of takeoff and land)
+        sp: np.ndarray = _HOLD_GAIN * (self.hold_point - position)
         if offboard.any():
             sp = np.where(offboard[:, None], self.setpoint, sp)
         takeoff = flying & (mode == _TAKEOFF)

@@ -139,7 +139,7 @@ class Navigator:
         return Guidance((hold[0], hold[1], hold[2]), _NAN3, *auto), False
 
     def _land_speed(self, pos: np.ndarray) -> float:
-        height = -pos[2]
+        height: float = -pos[2]
         p = self._params
         fast, slow = p["MPC_Z_V_AUTO_DN"], p["MPC_LAND_SPEED"]
         alt1, alt2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]

@@ -25,8 +25,8 @@ from swarmctl.sim.px4 import MAV, PARAM_SPECS, PARAMS_BY_NAME, Px4Mode
 
 __all__ = ["SimAutopilot", "validate_params"]
 
-ACCEPTED = MAV.MAV_RESULT_ACCEPTED
-TEMPORARILY_REJECTED = MAV.MAV_RESULT_TEMPORARILY_REJECTED
+ACCEPTED: int = MAV.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED: int = MAV.MAV_RESULT_TEMPORARILY_REJECTED
 
 TAKEOFF_RACE_M = 0.25
 """An OFFBOARD request this close to the end of takeoff is overridden by the switch to HOLD (trace section 8)."""
@@ -105,20 +105,20 @@ class SimAutopilot:
     @property
     def system_status(self) -> int:
         if not self.ready:
-            return MAV.MAV_STATE_UNINIT
+            return int(MAV.MAV_STATE_UNINIT)
         if self.failsafe:
-            return MAV.MAV_STATE_CRITICAL
-        return MAV.MAV_STATE_ACTIVE if self.armed else MAV.MAV_STATE_STANDBY
+            return int(MAV.MAV_STATE_CRITICAL)
+        return int(MAV.MAV_STATE_ACTIVE) if self.armed else int(MAV.MAV_STATE_STANDBY)
 
     @property
     def landed_state(self) -> int:
         if not self.in_air:
-            return MAV.MAV_LANDED_STATE_ON_GROUND
+            return int(MAV.MAV_LANDED_STATE_ON_GROUND)
         if self.mode is Px4Mode.TAKEOFF:
-            return MAV.MAV_LANDED_STATE_TAKEOFF
+            return int(MAV.MAV_LANDED_STATE_TAKEOFF)
         if self.mode is Px4Mode.LAND or (self.mode is Px4Mode.RETURN_TO_LAUNCH and self._nav.rtl_phase == "land"):
-            return MAV.MAV_LANDED_STATE_LANDING
-        return MAV.MAV_LANDED_STATE_IN_AIR
+            return int(MAV.MAV_LANDED_STATE_LANDING)
+        return int(MAV.MAV_LANDED_STATE_IN_AIR)
 
     def offboard_signal(self, now: float) -> bool:
         """PX4's offboard check: a setpoint newer than COM_OF_LOSS_T."""

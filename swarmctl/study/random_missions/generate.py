@@ -94,7 +94,8 @@ def _custom_offsets(rng: np.random.Generator, n: int, spacing: float) -> np.ndar
     cells = rng.choice(side * side, size=n, replace=False)
     points = np.column_stack([cells // side, cells % side]).astype(float) * pitch
     points += rng.uniform(-0.09 * pitch, 0.09 * pitch, size=points.shape)
-    return points - points.mean(axis=0)
+    centred: np.ndarray = points - points.mean(axis=0)
+    return centred
 
 
 def _nearest_pair(points: np.ndarray) -> float:
