@@ -7,11 +7,12 @@ for it); the swarm returned is an async context manager whose value has ``.vehic
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from swarmctl.errors import ConfigError
 
 if TYPE_CHECKING:
+    from swarmctl.mission import Mission
     from swarmctl.vehicles.mavsdk import MavsdkSwarm
     from swarmctl.vehicles.mock import MockSwarm
 
@@ -22,7 +23,7 @@ BACKENDS = ("mock", "mavsdk")
 
 
 def open_backend(
-    backend: str, urls: Sequence[str] = (), mission: Any = None, *, vehicles: int | None = None
+    backend: str, urls: Sequence[str] = (), mission: Mission | None = None, *, vehicles: int | None = None
 ) -> MockSwarm | MavsdkSwarm:
     """The swarm that flies ``mission`` on ``backend``.
 

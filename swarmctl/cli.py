@@ -15,7 +15,7 @@ import logging
 import sys
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from swarmctl import __version__
 from swarmctl.backends import BACKENDS, open_backend
@@ -31,6 +31,11 @@ from swarmctl.outputs import (
     print_result,
     write_summary,
 )
+
+if TYPE_CHECKING:
+    from swarmctl.mission import Mission
+    from swarmctl.mission.replay import MissionRun
+    from swarmctl.view.server import ViewServer
 
 __all__ = ["main"]
 
@@ -365,7 +370,9 @@ def _shell(args: argparse.Namespace) -> int:
     return _run_shell(args, backend, urls, speed)
 
 
-def _run_shell(args: argparse.Namespace, backend: str, urls: list[str], speed: float, mission: Any = None) -> int:
+def _run_shell(
+    args: argparse.Namespace, backend: str, urls: list[str], speed: float, mission: Mission | None = None
+) -> int:
     """``swarmctl shell`` (``mission`` None) and ``swarmctl fly MISSION --interactive`` (or ``--view``): a shell
     session; returns the exit code."""
     from swarmctl import clock
@@ -385,7 +392,7 @@ def _run_shell(args: argparse.Namespace, backend: str, urls: list[str], speed: f
     return code
 
 
-def _shell_mission(args: argparse.Namespace, urls: list[str]) -> Any:
+def _shell_mission(args: argparse.Namespace, urls: list[str]) -> Mission:
     """The mission ``swarmctl shell`` flies: ``--vehicles`` vehicles (default one per connection, mock 4)."""
     from swarmctl.shell import shell_mission
 
@@ -399,7 +406,7 @@ def _shell_mission(args: argparse.Namespace, urls: list[str]) -> Any:
 
 
 async def _shell_flight(
-    args: argparse.Namespace, backend: str, urls: list[str], base: Any, mission: Any, lines: str,
+    args: argparse.Namespace, backend: str, urls: list[str], base: Mission, mission: Mission | None, lines: str,
     summary: dict[str, object],
 ) -> int:
     """Open the backend, the log and the web view (``--view``), then the session with its ``lines``."""
@@ -418,7 +425,9 @@ async def _shell_flight(
     return code
 
 
-async def _shell_session(run: Any, view: Any, write: Callable[[str], None], mission: Any, lines: str) -> int:
+async def _shell_session(
+    run: MissionRun, view: ViewServer | None, write: Callable[[str], None], mission: Mission | None, lines: str
+) -> int:
     """The session, its lines typed at the terminal, sent by the web page only (``fly --view``) or read from
     stdin (a script)."""
     from swarmctl.shell import PromptSource, ScriptSource, Shell, history_path, run_session, status_line
@@ -446,7 +455,7 @@ async def _shell_session(run: Any, view: Any, write: Callable[[str], None], miss
 
 
 async def _fly_backend(
-    backend: str, urls: list[str], mission: Any, args: argparse.Namespace, progress: Progress,
+    backend: str, urls: list[str], mission: Mission, args: argparse.Namespace, progress: Progress,
     summary: dict[str, object],
 ) -> int:
     from swarmctl.mission.replay import fly_mission
@@ -461,8 +470,8 @@ async def _fly_backend(
 
 @contextlib.asynccontextmanager
 async def _flight(
-    args: argparse.Namespace, backend: str, urls: list[str], mission: Any, write: Callable[[str], None]
-) -> AsyncIterator[Any]:
+    args: argparse.Namespace, backend: str, urls: list[str], mission: Mission, write: Callable[[str], None]
+) -> AsyncIterator[MissionRun]:
     """The run of ``mission`` on the backend opened and its flight log (``--log``); its events, incidents and
     connect progress are written with ``write``."""
     from swarmctl.mission.replay import MissionRun, build_fleet

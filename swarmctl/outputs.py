@@ -13,9 +13,14 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from swarmctl.errors import ConfigError
+
+if TYPE_CHECKING:
+    from swarmctl.fleet import Fleet
+    from swarmctl.mission import Mission
+    from swarmctl.mission.replay import MissionRun
 
 __all__ = [
     "Progress", "check_directory", "check_outputs", "collisions_text", "connect_reporter", "plot_flight",
@@ -32,7 +37,7 @@ class Progress:
         self.live = stream.isatty() if live is None else live
         self._last = 0.0
         self._shown = False
-        self.run: Any = None
+        self.run: MissionRun | None = None
 
     def event(self, text: str) -> None:
         try:
@@ -41,7 +46,7 @@ class Progress:
         except OSError:  # a closed pipe (`| head`) must not stop the flight; the log has the events
             self.live = False
 
-    def tick(self, fleet: Any) -> None:
+    def tick(self, fleet: Fleet) -> None:
         if not self.live or self.run is None:
             return
         wall = time.monotonic()
@@ -199,7 +204,7 @@ def write_summary(path: str | None, summary: dict[str, object]) -> None:
         Path(path).write_text(json.dumps(summary, indent=2) + "\n")
 
 
-def preflight_report(mission: Any, quiet: bool) -> bool:
+def preflight_report(mission: Mission, quiet: bool) -> bool:
     """``fly``'s pre-flight check, before anything connects: predict the plan, say the result in one line; on a
     conflict the mission does not expect, print the one refusal line and return False (nothing flies)."""
     from swarmctl.mission.preflight import predict
@@ -216,7 +221,7 @@ def preflight_report(mission: Any, quiet: bool) -> bool:
     return True
 
 
-def prediction_report(mission: Any, plot_dir: Path | None = None) -> int:
+def prediction_report(mission: Mission, plot_dir: Path | None = None) -> int:
     """The prediction of a valid mission: a line per step, the verdict (and with ``plot_dir`` its log and
     figures there); 2 and the refusal line on a conflict the mission does not expect."""
     from swarmctl.mission.preflight import predict
@@ -241,7 +246,7 @@ def prediction_report(mission: Any, plot_dir: Path | None = None) -> int:
     return 0
 
 
-def plot_flight(log_dir: str, mission: Any, quiet: bool) -> None:
+def plot_flight(log_dir: str, mission: Mission, quiet: bool) -> None:
     """``fly --plot``: record what the figures need to know about the mission, then draw them into the log."""
     from swarmctl.report.flight_data import write_mission_info
     from swarmctl.report.plot import describe, plot_log

@@ -11,12 +11,15 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarmctl.errors import ConfigError
 from swarmctl.report.log import TICK_COLUMNS
+
+if TYPE_CHECKING:
+    from swarmctl.mission import Mission
 
 __all__ = [
     "CollisionMarker",
@@ -236,7 +239,7 @@ def _wind_tuple(value: object) -> tuple[float, float, float] | None:
     return wind if all(math.isfinite(v) for v in wind) else None  # type: ignore[return-value]
 
 
-def write_mission_info(directory: Path | str, mission: Any, controller_params: object | None = None) -> Path:
+def write_mission_info(directory: Path | str, mission: Mission, controller_params: object | None = None) -> Path:
     """Write ``directory/mission.json``: what the plots need to know about the mission that was flown."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

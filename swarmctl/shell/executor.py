@@ -21,6 +21,7 @@ from swarmctl.mission import (
     HoldStep,
     LandStep,
     MoveStep,
+    Step,
     TakeoffStep,
     load_mission,
 )
@@ -312,7 +313,7 @@ class Executor:
         previous = self.missions.take_over()
         return self.step(AltitudeStep(line, command.altitude_m), previous, text=f"altitude {command.altitude_m:g}")
 
-    async def step(self, step: Any, previous: asyncio.Task[None] | None = None, text: str | None = None) -> None:
+    async def step(self, step: Step, previous: asyncio.Task[None] | None = None, text: str | None = None) -> None:
         """A command's step: wait for the mission it took over to stop, log the command, carry the step out."""
         if previous is not None:
             await wait_done([previous])  # the mission it takes over from stops first (our own cancel still stops us)

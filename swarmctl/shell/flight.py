@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
 
 from swarmctl.clock import now
 from swarmctl.control.formation import formation_offsets
@@ -16,13 +15,14 @@ from swarmctl.mission import (
     AltitudeStep,
     FormationStep,
     LandStep,
+    Step,
     TakeoffStep,
     default_timeouts,
     planned_spacing_error,
 )
 from swarmctl.mission.replay import MissionRun
 from swarmctl.shell.commands import CommandError
-from swarmctl.vehicles.base import LandedState
+from swarmctl.vehicles.base import LandedState, Vehicle
 
 __all__ = ["Flight"]
 
@@ -62,7 +62,7 @@ class Flight:
             raise CommandError(f"{name}: no formation yet: give one first (formation SHAPE)")
         return self.formation
 
-    def airborne(self) -> list[Any]:
+    def airborne(self) -> list[Vehicle]:
         """Vehicles that telemetry shows in the air (unknown is not in the air: no sample yet, or a dead link)."""
         flying = (LandedState.TAKING_OFF, LandedState.IN_AIR, LandedState.LANDING)
         return [v for v in self.fleet.vehicles if v.telemetry.in_air or v.telemetry.landed_state in flying]
@@ -115,7 +115,7 @@ class Flight:
 
     # -- steps ------------------------------------------------------------------------------------------
 
-    async def carry_out(self, step: Any, index: int | None) -> None:
+    async def carry_out(self, step: Step, index: int | None) -> None:
         """Begin the step's metrics and execute it through the mission replay (one code path with missions).
 
         ``index`` None: a command's step, appended to the run's steps; else the index of a step of the run's own

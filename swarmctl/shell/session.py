@@ -19,7 +19,7 @@ from typing import Any
 from swarmctl.clock import now
 from swarmctl.errors import SwarmError, describe_error
 from swarmctl.fleet import BackgroundTasks, secure_text
-from swarmctl.mission import FormationStep, Mission, parse_mission
+from swarmctl.mission import FormationStep, Mission, Step, parse_mission
 from swarmctl.mission.replay import EXIT_CODES, MissionRun, cancel_on_signals, exit_code, safe_action
 from swarmctl.shell.commands import Command, CommandError, Quit, parse_command
 from swarmctl.shell.executor import Action, Executor
@@ -94,7 +94,7 @@ class Shell:
         """:meth:`MissionControl.start`: fly ``mission``'s steps in a task of its own."""
         self.missions.start(mission, record=record, after=after)
 
-    async def _step(self, step: Any, previous: asyncio.Task[None] | None = None, text: str | None = None) -> None:
+    async def _step(self, step: Step, previous: asyncio.Task[None] | None = None, text: str | None = None) -> None:
         await self.executor.step(step, previous, text)
 
     # -- lines ----------------------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,16 +11,19 @@ from swarmctl.clock import now
 from swarmctl.mission import FormationStep
 from swarmctl.report import min_separation
 
+if TYPE_CHECKING:
+    from swarmctl.fleet import Fleet, FormationTarget
+
 __all__ = ["format_status", "status_line"]
 
 
-def _loop_rate_hz(fleet: Any) -> float:
+def _loop_rate_hz(fleet: Fleet) -> float:
     """Measured loop rate over the last second of ticks (NaN before two ticks)."""
     periods = fleet.stats.periods_s[-int(fleet.settings.rate_hz) :]
     return 1.0 / float(np.mean(periods)) if periods else math.nan
 
 
-def _formation_text(formation: FormationStep | None, target: Any) -> str:
+def _formation_text(formation: FormationStep | None, target: FormationTarget | None) -> str:
     if target is None:
         return "none"
     if formation is None or target.fixed_positions is not None:
@@ -32,7 +35,7 @@ def _formation_text(formation: FormationStep | None, target: Any) -> str:
     return f"{what}, heading {formation.heading_deg:g} deg, {formation.assignment}"
 
 
-def format_status(fleet: Any, formation: FormationStep | None, state: str, mission: str | None = None) -> str:
+def format_status(fleet: Fleet, formation: FormationStep | None, state: str, mission: str | None = None) -> str:
     """The ``status`` table: one row per vehicle, then the swarm's formation, settling, separation and loop."""
     t = now()
     rows = [("vehicle", "mode", "armed", "north", "east", "alt", "slot err", "battery", "link age")]
@@ -80,7 +83,7 @@ def format_status(fleet: Any, formation: FormationStep | None, state: str, missi
     return "\n".join(lines)
 
 
-def status_line(fleet: Any, formation: FormationStep | None, state: str) -> str:
+def status_line(fleet: Fleet, formation: FormationStep | None, state: str) -> str:
     """The one-line live status (the terminal's bottom bar)."""
     target = fleet.target
     shape = "none" if target is None else ("hold" if formation is None or target.fixed_positions is not None

@@ -23,11 +23,14 @@ import platform
 import subprocess
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from swarmctl import clock
 from swarmctl.backends import open_backend
 from swarmctl.study.sim_process import SimProcess
+
+if TYPE_CHECKING:
+    from swarmctl.mission import Mission
 
 __all__ = ["SCALE_SIZES", "fly_benchmark", "grid_mission", "main", "mission_for"]
 
@@ -35,7 +38,7 @@ SCALE_SIZES = (10, 100, 1000)
 """The swarm sizes of the scale rows."""
 
 
-def mission_for(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Any:
+def mission_for(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Mission:
     from swarmctl.mission import parse_mission
 
     spacing = 3.0
@@ -57,7 +60,7 @@ steps:
     return parse_mission(text, source=f"<bench {n}>")
 
 
-def grid_mission(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Any:
+def grid_mission(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Mission:
     """Take off, fly into a grid formation, hold it ``hold_s``, land: a flight whose length does not grow with N
     (the grid is where the vehicles spawn, so nobody crosses the swarm)."""
     from swarmctl.mission import parse_mission
@@ -89,7 +92,7 @@ async def _fly(mission: Any) -> dict[str, Any]:
 
 
 def fly_benchmark(
-    n: int, speed: float = math.inf, rate_hz: float = 20.0, hold_s: float = 20.0, mission: Any = None
+    n: int, speed: float = math.inf, rate_hz: float = 20.0, hold_s: float = 20.0, mission: Mission | None = None
 ) -> dict[str, Any]:
     """Fly ``mission`` (default: :func:`mission_for`) on the mock swarm; its real-time factor and loop figures."""
     mission = mission_for(n, rate_hz, hold_s) if mission is None else mission
@@ -251,7 +254,7 @@ _JITTER_KEYS = ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_
 """The loop figures of a real-time row."""
 
 
-def _hold_mission(name: str, n: int, rate_hz: float, seconds: float, shape: str) -> Any:
+def _hold_mission(name: str, n: int, rate_hz: float, seconds: float, shape: str) -> Mission:
     """Take off, fly into formation ``shape`` (3 m), hold it ``seconds``, land: the flight a real-time row times."""
     from swarmctl.mission import parse_mission
 

@@ -31,7 +31,7 @@ import asyncio
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry, Telemetry
 from swarmctl.vehicles.mock_faults import FAULT_KINDS, VehicleFaults
 from swarmctl.vehicles.mock_link import LANDED_CODE, MODE, MODES, PublishedTelemetry
 from swarmctl.vehicles.spawn import spawn_positions
+
+if TYPE_CHECKING:
+    from swarmctl.mission import Mission
 
 __all__ = ["MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
 
@@ -486,7 +489,7 @@ class MockSwarm:
             self.link.publish(t, np.ones(len(self.vehicles), dtype=bool))
 
 
-def mock_swarm_for(mission: Any, settings: MockSettings | None = None) -> MockSwarm:
+def mock_swarm_for(mission: Mission, settings: MockSettings | None = None) -> MockSwarm:
     """The mock swarm a mission asks for: its vehicle count, spawn layout, wind, noise and seed."""
     base = settings or MockSettings()
     dynamics = replace(

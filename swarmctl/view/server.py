@@ -30,12 +30,18 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self
 
 from aiohttp import WSMsgType, web
 
 from swarmctl.errors import ConfigError
 from swarmctl.view.state import Trails, snapshot
+
+if TYPE_CHECKING:
+    import argparse
+
+    from swarmctl.mission.replay import MissionRun
+    from swarmctl.shell import Shell
 
 __all__ = [
     "PAGE_COMMANDS",
@@ -151,7 +157,7 @@ class ViewServer:
 
     def __init__(
         self,
-        run: Any,
+        run: MissionRun,
         address: ViewAddress | None = None,
         *,
         token: str | None = None,
@@ -165,7 +171,7 @@ class ViewServer:
         self.rate_hz = rate_hz
         self.queue_frames = queue_frames
         self.send_timeout_s = send_timeout_s
-        self.shell: Any = None
+        self.shell: Shell | None = None
         self.viewers: set[_Viewer] = set()
         self.frames = 0
         self.dropped = 0
@@ -178,7 +184,7 @@ class ViewServer:
         self._publisher: asyncio.Task[None] | None = None
         self._senders: set[asyncio.Task[None]] = set()
 
-    def attach(self, shell: Any) -> None:
+    def attach(self, shell: Shell) -> None:
         self.shell = shell
 
     @property
@@ -372,10 +378,10 @@ class WatchSource:
     interactive = True  # commands (from the page) run in the background, as typed ones do
 
     def __init__(self, poll_s: float = 0.1) -> None:
-        self.shell: Any = None
+        self.shell: Shell | None = None
         self.poll_s = poll_s
 
-    def attach(self, shell: Any) -> None:
+    def attach(self, shell: Shell) -> None:
         self.shell = shell
 
     async def readline(self) -> str | None:
@@ -400,11 +406,11 @@ class WatchSource:
         return None
 
 
-def attaching(*targets: Any) -> Callable[[Any], None]:
+def attaching(*targets: Any) -> Callable[[Shell], None]:
     """An ``on_shell`` callback that hands the session's shell to each target (a callable, or an object with
     ``attach``; None is skipped)."""
 
-    def attach(shell: Any) -> None:
+    def attach(shell: Shell) -> None:
         for target in targets:
             if target is None:
                 continue
@@ -413,7 +419,7 @@ def attaching(*targets: Any) -> Callable[[Any], None]:
     return attach
 
 
-async def start_view(args: Any, run: Any, write: Callable[[str], None]) -> ViewServer | None:
+async def start_view(args: argparse.Namespace, run: MissionRun, write: Callable[[str], None]) -> ViewServer | None:
     """The started view of ``run`` if ``args.view`` asks for one (its URL and any warning written), else None."""
     text = getattr(args, "view", None)
     if text is None:

@@ -10,12 +10,17 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from swarmctl.clock import now
 from swarmctl.report import min_separation
+
+if TYPE_CHECKING:
+    from swarmctl.mission.replay import MissionRun
+    from swarmctl.shell import Shell
 
 __all__ = ["Trails", "snapshot"]
 
@@ -29,7 +34,7 @@ def _num(value: float, digits: int = 3) -> float | None:
     return round(float(value), digits) if math.isfinite(value) else None
 
 
-def _point(p: Any) -> list[float | None]:
+def _point(p: Sequence[float] | np.ndarray) -> list[float | None]:
     return [_num(p[0]), _num(p[1]), _num(p[2]) if len(p) > 2 else None]
 
 
@@ -62,7 +67,7 @@ def _close_pairs(positions: np.ndarray, distance_m: float) -> list[list[int]]:
     return [[int(i[c]), int(j[c])] for c in close]
 
 
-def snapshot(run: Any, shell: Any, trails: Trails) -> dict[str, Any]:
+def snapshot(run: MissionRun, shell: Shell | None, trails: Trails) -> dict[str, Any]:
     """The state of the flight now, as plain JSON-ready values (one frame of the view)."""
     fleet = run.fleet
     t = now()

@@ -7,10 +7,10 @@ import asyncio
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,10 @@ from swarmctl.study.random_missions.generate import (
     mission_text,
 )
 from swarmctl.study.sim_process import SimProcess
+
+if TYPE_CHECKING:
+    from swarmctl.mission.replay import MissionRun
+    from swarmctl.report import SeparationTracker
 
 __all__ = [
     "MissionResult",
@@ -92,14 +96,14 @@ class MissionResult:
 class _NearMisses:
     """Fleet observer: a SeparationTracker at the near-miss distance on the positions the fleet sees."""
 
-    tracker: Any
-    run: Any
+    tracker: SeparationTracker
+    run: MissionRun
 
     def __call__(self, t: float, positions: np.ndarray, _desired: np.ndarray) -> None:
         self.tracker.update(t - self.run.t0, positions)
 
 
-def _pairs(events: Sequence[Any]) -> int:
+def _pairs(events: Sequence[object]) -> int:
     """The distinct pairs among separation events (``{"vehicles": [a, b], ...}``): a pair that hovers about
     the threshold makes an event each time it comes back in, but it is one pair."""
     return len({tuple(sorted(e["vehicles"])) for e in events if isinstance(e, dict) and "vehicles" in e})
@@ -195,7 +199,7 @@ def run_benchmark(
     configs: Sequence[str] = CONFIGS,
     jobs: int = 2,
     indices: Sequence[int] | None = None,
-    progress: Any = None,
+    progress: Callable[[str], None] | None = None,
 ) -> list[MissionResult]:
     """Fly missions ``0 .. count-1`` (or ``indices``) of ``seed`` on the mock under every configuration."""
     for config in configs:
@@ -217,7 +221,7 @@ def run_benchmark(
         return results
 
 
-def _report(progress: Any, done: int, total: int) -> None:
+def _report(progress: Callable[[str], None] | None, done: int, total: int) -> None:
     if progress is not None and (done == total or done % max(1, total // 20) == 0):
         progress(f"{done}/{total} flights")
 
@@ -248,7 +252,7 @@ def _start_sim(draw: MissionDraw) -> SimProcess:
 
 
 def fly_mavsdk(
-    indices: Sequence[int], seed: int = 1, configs: Sequence[str] = CONFIGS, progress: Any = None
+    indices: Sequence[int], seed: int = 1, configs: Sequence[str] = CONFIGS, progress: Callable[[str], None] | None = None
 ) -> list[MissionResult]:
     """Missions ``indices`` of ``seed`` with 4 to 10 vehicles, each flown in real time over MAVSDK against a
     fresh ``swarmctl sim`` under every configuration."""
