@@ -37,6 +37,7 @@ import numpy as np
 from swarmctl.control.dynamics import PX4_SITL_ESTIMATOR, DynamicsParams, PointMassDynamics
 from swarmctl.errors import ConfigError
 from swarmctl.frames import GeoPoint, ned_to_geodetic
+from swarmctl.study.machine import machine_text
 
 __all__ = [
     "DEFAULT_RECORDING",
@@ -373,8 +374,6 @@ def load_saved(folders: Sequence[Path]) -> dict[str, list[FlightFigures]]:
 
 def results_section(results: dict[str, list[FlightFigures]], replay_rows: list[tuple[str, float, float]]) -> str:
     """The markdown section of docs/results.md: the replay of PX4's step response and the backends side by side."""
-    from swarmctl.study.compare.results import _machine
-
     replay = "\n".join(
         [f"| {'phase'} | velocity RMS (m/s) |", "|---|---|"]
         + [f"| {name} | {v:.3f} |" for name, v, _ in replay_rows]
@@ -382,7 +381,7 @@ def results_section(results: dict[str, list[FlightFigures]], replay_rows: list[t
     return f"""{RESULTS_BEGIN}
 ## The PX4 model against real PX4 SITL
 
-Machine: {_machine()}. Real PX4: PX4-Autopilot main (v1.18-dev), SIH quadrotor, headless, 4 instances on this
+Machine: {machine_text()}. Real PX4: PX4-Autopilot main (v1.18-dev), SIH quadrotor, headless, 4 instances on this
 machine, flown over MAVSDK 4.x. Regenerate with
 `python -m swarmctl.study.fidelity --missions --flights 5 --results docs/` (with `PX4_DIR` set; about an hour), or
 from kept flights with `--from DIR ... --results docs/`.

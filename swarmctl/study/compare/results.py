@@ -5,15 +5,11 @@ from __future__ import annotations
 
 import contextlib
 import io
-import os
-import platform
 import time
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from swarmctl.control.adrc import AdrcParams
 from swarmctl.control.baselines import PidParams, PParams
@@ -45,21 +41,9 @@ from swarmctl.study.compare.tune import (
     format_tuning,
     tune,
 )
+from swarmctl.study.machine import machine_text
 
 __all__ = ["write_results"]
-
-
-def _machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    return (
-        f"{cpu}, {os.cpu_count()} logical CPUs; {platform.system()} {platform.release()}; "
-        f"Python {platform.python_version()}, numpy {np.__version__}"
-    )
 
 
 def write_results(docs: Path | str, quick_bench: bool = False, jobs: int = 2) -> Path:
@@ -198,7 +182,7 @@ Regenerate everything on this page (tables and figures) with one command from th
 python -m swarmctl.study.compare --results docs/
 ```
 
-(`--quick-bench` runs `swarmctl bench --quick` instead of the full benchmark). Machine: {_machine()}.
+(`--quick-bench` runs `swarmctl bench --quick` instead of the full benchmark). Machine: {machine_text()}.
 The comparison flew {len(results)} flights in {compare_s:.0f} s of wall time; the benchmark took {bench_s:.0f} s.
 
 ## ADRC against P and PID
