@@ -15,7 +15,7 @@ import logging
 import sys
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from swarmctl import __version__
 from swarmctl.backends import BACKENDS, open_backend
@@ -36,6 +36,8 @@ if TYPE_CHECKING:
     from swarmctl.mission import Mission
     from swarmctl.mission.replay import MissionRun
     from swarmctl.view.server import ViewServer
+
+    SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]  # what add_subparsers returns
 
 __all__ = ["main"]
 
@@ -89,7 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_fly_parser(sub: Any) -> None:
+def _add_fly_parser(sub: SubParsers) -> None:
     fly = sub.add_parser("fly", help="fly a mission script", description="Fly a mission script.")
     fly.add_argument("mission", help="mission file (YAML), see missions/README.md")
     _add_backend_arguments(fly)
@@ -119,7 +121,7 @@ def _add_fly_parser(sub: Any) -> None:
     )
 
 
-def _add_shell_parser(sub: Any) -> None:
+def _add_shell_parser(sub: SubParsers) -> None:
     shell = sub.add_parser(
         "shell", help="fly the swarm by hand: an interactive command shell (or a script on stdin)",
         description="Fly the swarm by hand, one command at a time; `help` lists the commands. From a pipe or a "
@@ -138,7 +140,7 @@ def _add_shell_parser(sub: Any) -> None:
     _add_view_arguments(shell)
 
 
-def _add_validate_parser(sub: Any) -> None:
+def _add_validate_parser(sub: SubParsers) -> None:
     validate = sub.add_parser(
         "validate", help="check a mission file without flying: its syntax, then its predicted flight",
         description="Check mission files without flying: the syntax and limits, then the pre-flight prediction "
@@ -156,7 +158,7 @@ def _add_validate_parser(sub: Any) -> None:
     )
 
 
-def _add_tool_parsers(sub: Any) -> None:
+def _add_tool_parsers(sub: SubParsers) -> None:
     # Listed for --help only: main() hands their arguments to their own parsers.
     sub.add_parser("sim", help="run N PX4-like MAVLink vehicles (see `swarmctl sim --help`)", add_help=False)
     sub.add_parser("experiments", help="the paper's experiments, closed loop without asyncio", add_help=False)

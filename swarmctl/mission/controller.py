@@ -7,12 +7,15 @@ import dataclasses
 import functools
 import types
 import typing
-from typing import Any, Union
+from typing import TYPE_CHECKING, Any, Union
 
 import yaml
 
 from swarmctl.mission.model import MAX_SPEED_MPS, MAX_VERTICAL_SPEED_MPS
 from swarmctl.mission.reader import ANY, Range, Reader, type_name
+
+if TYPE_CHECKING:
+    from swarmctl.control.law import ControllerParams
 
 CONTROLLER_BOUNDS: dict[str, Range] = {
     # ADRC (swarmctl.control.adrc.AdrcParams)
@@ -52,7 +55,7 @@ class ControllerSection:
 
     def parse(
         self, node: yaml.Node | None, rate_node: yaml.Node | None, rate_hz: float
-    ) -> tuple[str, Any]:
+    ) -> tuple[str, ControllerParams]:
         from swarmctl.control import law
 
         kinds = tuple(law.CONTROLLER_KINDS)
