@@ -23,6 +23,7 @@ from swarmctl.errors import ConfigError
 
 if TYPE_CHECKING:
     from swarmctl.mission import Mission
+    from swarmctl.vehicles.mock import MockSwarm
 
 __all__ = [
     "CONDITIONS",
@@ -140,7 +141,7 @@ def variant(mission: Mission, kind: str, params: ControllerParams, condition: Co
 class _Recorder:
     """Fleet observer: true positions (read from the mock physics) and desired slots at every tick."""
 
-    swarm: Any
+    swarm: MockSwarm
     t: list[float]
     true: list[np.ndarray]
     desired: list[np.ndarray]
