@@ -15,7 +15,7 @@ import logging
 import sys
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from swarmctl import __version__
 from swarmctl.backends import BACKENDS, open_backend
@@ -31,6 +31,13 @@ from swarmctl.outputs import (
     print_result,
     write_summary,
 )
+
+if TYPE_CHECKING:
+    from swarmctl.mission import Mission
+    from swarmctl.mission.replay import MissionRun
+    from swarmctl.view.server import ViewServer
+
+    SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]  # what add_subparsers returns
 
 __all__ = ["main"]
 
@@ -84,7 +91,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_fly_parser(sub: Any) -> None:
+def _add_fly_parser(sub: SubParsers) -> None:
     fly = sub.add_parser("fly", help="fly a mission script", description="Fly a mission script.")
     fly.add_argument("mission", help="mission file (YAML), see missions/README.md")
     _add_backend_arguments(fly)
@@ -114,7 +121,7 @@ def _add_fly_parser(sub: Any) -> None:
     )
 
 
-def _add_shell_parser(sub: Any) -> None:
+def _add_shell_parser(sub: SubParsers) -> None:
     shell = sub.add_parser(
         "shell", help="fly the swarm by hand: an interactive command shell (or a script on stdin)",
         description="Fly the swarm by hand, one command at a time; `help` lists the commands. From a pipe or a "
@@ -133,7 +140,7 @@ def _add_shell_parser(sub: Any) -> None:
     _add_view_arguments(shell)
 
 
-def _add_validate_parser(sub: Any) -> None:
+def _add_validate_parser(sub: SubParsers) -> None:
     validate = sub.add_parser(
         "validate", help="check a mission file without flying: its syntax, then its predicted flight",
         description="Check mission files without flying: the syntax and limits, then the pre-flight prediction "
@@ -151,7 +158,7 @@ def _add_validate_parser(sub: Any) -> None:
     )
 
 
-def _add_tool_parsers(sub: Any) -> None:
+def _add_tool_parsers(sub: SubParsers) -> None:
     # Listed for --help only: main() hands their arguments to their own parsers.
     sub.add_parser("sim", help="run N PX4-like MAVLink vehicles (see `swarmctl sim --help`)", add_help=False)
     sub.add_parser("experiments", help="the paper's experiments, closed loop without asyncio", add_help=False)
@@ -365,7 +372,9 @@ def _shell(args: argparse.Namespace) -> int:
     return _run_shell(args, backend, urls, speed)
 
 
-def _run_shell(args: argparse.Namespace, backend: str, urls: list[str], speed: float, mission: Any = None) -> int:
+def _run_shell(
+    args: argparse.Namespace, backend: str, urls: list[str], speed: float, mission: Mission | None = None
+) -> int:
     """``swarmctl shell`` (``mission`` None) and ``swarmctl fly MISSION --interactive`` (or ``--view``): a shell
     session; returns the exit code."""
     from swarmctl import clock
@@ -385,7 +394,7 @@ def _run_shell(args: argparse.Namespace, backend: str, urls: list[str], speed: f
     return code
 
 
-def _shell_mission(args: argparse.Namespace, urls: list[str]) -> Any:
+def _shell_mission(args: argparse.Namespace, urls: list[str]) -> Mission:
     """The mission ``swarmctl shell`` flies: ``--vehicles`` vehicles (default one per connection, mock 4)."""
     from swarmctl.shell import shell_mission
 
@@ -399,7 +408,7 @@ def _shell_mission(args: argparse.Namespace, urls: list[str]) -> Any:
 
 
 async def _shell_flight(
-    args: argparse.Namespace, backend: str, urls: list[str], base: Any, mission: Any, lines: str,
+    args: argparse.Namespace, backend: str, urls: list[str], base: Mission, mission: Mission | None, lines: str,
     summary: dict[str, object],
 ) -> int:
     """Open the backend, the log and the web view (``--view``), then the session with its ``lines``."""
@@ -418,7 +427,9 @@ async def _shell_flight(
     return code
 
 
-async def _shell_session(run: Any, view: Any, write: Callable[[str], None], mission: Any, lines: str) -> int:
+async def _shell_session(
+    run: MissionRun, view: ViewServer | None, write: Callable[[str], None], mission: Mission | None, lines: str
+) -> int:
     """The session, its lines typed at the terminal, sent by the web page only (``fly --view``) or read from
     stdin (a script)."""
     from swarmctl.shell import PromptSource, ScriptSource, Shell, history_path, run_session, status_line
@@ -446,7 +457,7 @@ async def _shell_session(run: Any, view: Any, write: Callable[[str], None], miss
 
 
 async def _fly_backend(
-    backend: str, urls: list[str], mission: Any, args: argparse.Namespace, progress: Progress,
+    backend: str, urls: list[str], mission: Mission, args: argparse.Namespace, progress: Progress,
     summary: dict[str, object],
 ) -> int:
     from swarmctl.mission.replay import fly_mission
@@ -461,8 +472,8 @@ async def _fly_backend(
 
 @contextlib.asynccontextmanager
 async def _flight(
-    args: argparse.Namespace, backend: str, urls: list[str], mission: Any, write: Callable[[str], None]
-) -> AsyncIterator[Any]:
+    args: argparse.Namespace, backend: str, urls: list[str], mission: Mission, write: Callable[[str], None]
+) -> AsyncIterator[MissionRun]:
     """The run of ``mission`` on the backend opened and its flight log (``--log``); its events, incidents and
     connect progress are written with ``write``."""
     from swarmctl.mission.replay import MissionRun, build_fleet

@@ -17,6 +17,7 @@ zero command but remain obstacles in the repulsion of the others.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -43,8 +44,12 @@ CONTROLLER_KINDS = ("adrc", "p", "pid")
 ControllerParams = AdrcParams | PParams | PidParams
 
 
-_PARAMS = {"adrc": AdrcParams, "p": PParams, "pid": PidParams}
-_CONTROLLERS = {"adrc": AdrcController, "p": PController, "pid": PidController}
+_PARAMS: dict[str, type[ControllerParams]] = {"adrc": AdrcParams, "p": PParams, "pid": PidParams}
+_CONTROLLERS: dict[str, Callable[..., Controller]] = {
+    "adrc": AdrcController,
+    "p": PController,
+    "pid": PidController,
+}
 
 
 def _check_kind(kind: str) -> str:

@@ -4,14 +4,18 @@ parameter dataclass declares and within the physical range :data:`CONTROLLER_BOU
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
-from typing import Any, Union
+from typing import TYPE_CHECKING, Any, Union
 
 import yaml
 
 from swarmctl.mission.model import MAX_SPEED_MPS, MAX_VERTICAL_SPEED_MPS
 from swarmctl.mission.reader import ANY, Range, Reader, type_name
+
+if TYPE_CHECKING:
+    from swarmctl.control.law import ControllerParams
 
 CONTROLLER_BOUNDS: dict[str, Range] = {
     # ADRC (swarmctl.control.adrc.AdrcParams)
@@ -51,7 +55,7 @@ class ControllerSection:
 
     def parse(
         self, node: yaml.Node | None, rate_node: yaml.Node | None, rate_hz: float
-    ) -> tuple[str, Any]:
+    ) -> tuple[str, ControllerParams]:
         from swarmctl.control import law
 
         kinds = tuple(law.CONTROLLER_KINDS)
@@ -89,7 +93,7 @@ class ControllerSection:
         # Apply each override alone first, so that a bad value is reported at its own line.
         for key, (value_node, value) in overrides.items():
             self.r.build(
-                lambda k=key, v=value: dataclasses.replace(defaults, **{k: v}),
+                functools.partial(dataclasses.replace, defaults, **{key: value}),
                 value_node,
                 f"controller.{key}",
                 owner,

@@ -11,12 +11,15 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from swarmctl.errors import ConfigError
 from swarmctl.report.log import TICK_COLUMNS
+
+if TYPE_CHECKING:
+    from swarmctl.mission import Mission
 
 __all__ = [
     "CollisionMarker",
@@ -83,7 +86,8 @@ class FlightData:
     @property
     def slot_error(self) -> np.ndarray:
         """(T, N) distance of each vehicle from its desired slot."""
-        return np.linalg.norm(self.position - self.desired, axis=2)
+        error: np.ndarray = np.linalg.norm(self.position - self.desired, axis=2)
+        return error
 
     def min_separation(self) -> np.ndarray:
         """(T,) the smallest pairwise 3-D distance at each tick (NaN with fewer than two vehicles)."""
@@ -92,7 +96,8 @@ class FlightData:
             return np.full(self.t.shape, np.nan)
         i, j = np.triu_indices(n, 1)
         distances = np.linalg.norm(self.position[:, i] - self.position[:, j], axis=2)
-        return np.nanmin(np.where(np.isfinite(distances), distances, np.inf), axis=1)
+        separation: np.ndarray = np.nanmin(np.where(np.isfinite(distances), distances, np.inf), axis=1)
+        return separation
 
 
 @dataclass(frozen=True)
@@ -234,7 +239,7 @@ def _wind_tuple(value: object) -> tuple[float, float, float] | None:
     return wind if all(math.isfinite(v) for v in wind) else None  # type: ignore[return-value]
 
 
-def write_mission_info(directory: Path | str, mission: Any, controller_params: object | None = None) -> Path:
+def write_mission_info(directory: Path | str, mission: Mission, controller_params: object | None = None) -> Path:
     """Write ``directory/mission.json``: what the plots need to know about the mission that was flown."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

@@ -31,7 +31,7 @@ import asyncio
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry, Telemetry
 from swarmctl.vehicles.mock_faults import FAULT_KINDS, VehicleFaults
 from swarmctl.vehicles.mock_link import LANDED_CODE, MODE, MODES, PublishedTelemetry
 from swarmctl.vehicles.spawn import spawn_positions
+
+if TYPE_CHECKING:
+    from swarmctl.mission import Mission
 
 __all__ = ["MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
 
@@ -393,7 +396,7 @@ class MockSwarm:
         dyn = self.dynamics
         p, v = dyn.position[rows], dyn.velocity[rows]
         limits = dyn.params
-        stop = p.copy()
+        stop: np.ndarray = p.copy()
         stop[:, :2] += v[:, :2] * np.hypot(v[:, 0], v[:, 1])[:, None] / (2.0 * limits.max_accel_xy)
         brake = np.where(v[:, 2] > 0, limits.max_accel_up, limits.max_accel_down)
         stop[:, 2] += v[:, 2] * np.abs(v[:, 2]) / (2.0 * brake)
@@ -414,7 +417,8 @@ class MockSwarm:
             self.hold_point[rows] = self._stopping_points(rows)
             mode[rows] = MODE[settings.offboard_loss_action]
             offboard &= ~lost
-        sp = _HOLD_GAIN * (self.hold_point - position)  # hold (and the horizontal part of takeoff and land)
+        # hold (and the horizontal part of takeoff and land)
+        sp: np.ndarray = _HOLD_GAIN * (self.hold_point - position)
         if offboard.any():
             sp = np.where(offboard[:, None], self.setpoint, sp)
         takeoff = flying & (mode == _TAKEOFF)
@@ -485,7 +489,7 @@ class MockSwarm:
             self.link.publish(t, np.ones(len(self.vehicles), dtype=bool))
 
 
-def mock_swarm_for(mission: Any, settings: MockSettings | None = None) -> MockSwarm:
+def mock_swarm_for(mission: Mission, settings: MockSettings | None = None) -> MockSwarm:
     """The mock swarm a mission asks for: its vehicle count, spawn layout, wind, noise and seed."""
     base = settings or MockSettings()
     dynamics = replace(
