@@ -14,17 +14,8 @@ from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any
 
 from swarmctl.errors import ConfigError
-from swarmctl.mission import (
-    DEFAULT_SPACING_M,
-    AltitudeStep,
-    FormationStep,
-    HoldStep,
-    LandStep,
-    MoveStep,
-    Step,
-    TakeoffStep,
-    load_mission,
-)
+from swarmctl.mission import DEFAULT_SPACING_M, Step, load_mission
+from swarmctl.mission.model import AltitudeStep, FormationStep, HoldStep, LandStep, MoveStep, TakeoffStep
 from swarmctl.shell.commands import (
     DEFAULT_MOVE_SPEED_MPS,
     DEFAULT_WAIT_TIMEOUT_S,

@@ -12,17 +12,12 @@ drives PX4 through MAVSDK:
 - land descends at MPC_LAND_SPEED and disarms on touchdown;
 - telemetry arrives at ``telemetry_rate_hz`` with ``latency_s`` and measurement noise.
 
-One physics task steps every vehicle together from one snapshot at ``physics_rate_hz``, so the order of vehicles
-never changes the result: the swarm's state is a set of arrays (one row per vehicle: modes, armed, setpoints,
-hold points, fault masks, the telemetry last published) and each step is a few array operations for all of them,
-the dynamics included. A vehicle's :class:`~swarmctl.vehicles.base.Telemetry` object is built only when it is
+One physics task steps every vehicle together from one snapshot at ``physics_rate_hz`` (the order of vehicles
+never changes the result): the swarm's state is a set of arrays, one row per vehicle, and each step is a few
+array operations for all of them. A vehicle's :class:`~swarmctl.vehicles.base.Telemetry` object is built only when it is
 read. The swarm also offers the fleet a plural path (:class:`~swarmctl.vehicles.base.SwarmBatch`): telemetry as
-arrays and all setpoints in one call. Randomness comes only from ``seed``. Fault injection
-(:meth:`MockVehicle.inject`; the fault model is :mod:`swarmctl.vehicles.mock_faults`) covers: ``never_connect``,
-``drop_link`` / ``restore_link``, ``freeze_telemetry`` / ``unfreeze_telemetry``, ``refuse`` (a command name, some
-times), ``no_answer`` (the same, but the command is never acknowledged while the link stays up: a busy autopilot
-or ground core), ``nan_telemetry``, ``gust`` (a drift velocity for a duration) and ``kill``; ``clear``
-(``fault=``) ends any of them.
+arrays and all setpoints in one call. Randomness comes only from ``seed``. Faults are injected with
+:meth:`MockVehicle.inject`; :mod:`swarmctl.vehicles.mock_faults` lists them and what each does.
 """
 
 from __future__ import annotations
