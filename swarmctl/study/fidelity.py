@@ -233,7 +233,7 @@ def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir:
         first = ned_to_geodetic(spawn_positions(n, layout, spacing)[0], GeoPoint(*ORIGIN))
         sim_layout = {"grid": "rows"}.get(layout, layout)
         with SimProcess(n, [
-            "--layout", sim_layout, "--spacing", f"{spacing:g}", "--home", ",".join(f"{v:.9f}" for v in first),
+            "--layout", sim_layout, "--spacing", f"{spacing:g}", "--home=" + ",".join(f"{v:.9f}" for v in first),
             "--estimator-drift", f"{drift:g}", "--param", "COM_OBL_RC_ACT=5",
         ], env=_ENV) as sim:  # fmt: skip
             connect = [a for k in range(n) for a in ("--connect", f"udpin://0.0.0.0:{sim.base_port + k}")]
@@ -245,7 +245,7 @@ def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir:
     home = ",".join(f"{v}" for v in ORIGIN)
     started = subprocess.run(
         [*launcher, "start", "--vehicles", str(n), "--px4-dir", str(px4_dir), "--layout", layout,
-         "--spacing", f"{spacing:g}", "--home", home, "--run-dir", str(run_dir)],
+         "--spacing", f"{spacing:g}", f"--home={home}", "--run-dir", str(run_dir)],
         capture_output=True, text=True, check=False,
     )
     if started.returncode != 0:

@@ -21,3 +21,14 @@ def test_a_simulator_that_cannot_start_says_why() -> None:
     message = str(caught.value)
     assert message.startswith("swarmctl sim exited with code 2 before serving: ")
     assert "spiral" in message and "\n" not in message
+
+
+def test_a_random_mission_with_a_westerly_wind_starts_its_simulator() -> None:
+    """A wind whose first component is negative used to read as an option, so the simulator never started."""
+    from swarmctl.study.random_missions.fly import _start_sim
+    from swarmctl.study.random_missions.generate import MAVSDK_VEHICLES, generate
+
+    draw = generate(1, 12, MAVSDK_VEHICLES)
+    assert draw.wind_mean is not None and draw.wind_mean[0] < 0
+    with _start_sim(draw) as sim:
+        assert sim.exit_note() == ""

@@ -245,8 +245,9 @@ def _start_sim(draw: MissionDraw) -> SimProcess:
     }
     return SimProcess(n, [
         "--layout", {"grid": "rows"}.get(draw.spawn_layout, draw.spawn_layout),
-        "--spacing", f"{draw.spawn_spacing_m:g}", "--home", ",".join(f"{v:.9f}" for v in first),
-        "--wind", ",".join(f"{v:g}" for v in wind), "--gust-std", f"{draw.gust_std:g}",
+        # NAME=VALUE: a value starting with '-' (a westerly wind, a western longitude) is not an option
+        "--spacing", f"{draw.spawn_spacing_m:g}", "--home=" + ",".join(f"{v:.9f}" for v in first),
+        "--wind=" + ",".join(f"{v:g}" for v in wind), "--gust-std", f"{draw.gust_std:g}",
         "--seed", str(draw.flight_seed), "--param", "COM_OBL_RC_ACT=5",
     ], env=env)  # fmt: skip
 
