@@ -59,6 +59,7 @@ class FormationLoop:
         """The loop and the senders while they run; their owner is :meth:`stop`."""
         self._streaming = asyncio.Event()
         self._last_tick_t: float | None = None
+        self._sample_times = np.full(len(state.vehicles), np.nan)
 
     def reset(self) -> None:
         """A new flight: no setpoint sent yet, no previous tick."""
@@ -149,6 +150,7 @@ class FormationLoop:
             if not state.safety.active[k]:
                 continue  # released to Hold: a setpoint would pull it back into offboard
             v = self._commands[k]
+            state.stats.record_latency(now() - self._sample_times[k : k + 1])
             try:
                 async with asyncio.timeout(state.settings.send_timeout_s):
                     await vehicle.set_velocity_ned((float(v[0]), float(v[1]), float(v[2])), state.setpoint_yaw_deg)
@@ -167,6 +169,7 @@ class FormationLoop:
             send = state.safety.active & np.all(np.isfinite(commands), axis=1)
             if not send.any():
                 continue
+            state.stats.record_latency(now() - self._sample_times[send])
             try:
                 async with asyncio.timeout(state.settings.send_timeout_s):
                     await batch.set_velocities_ned(rows[send], commands[send], state.setpoint_yaw_deg)
@@ -195,7 +198,7 @@ class FormationLoop:
         measured = np.where(np.isfinite(measured), measured, desired)
         out = state.law.compute(desired, measured, state.safety.active, tel.velocity_ned, target.desired_rate())
         command = self._command(t, out.command, measured, stalled)
-        self._send(command)
+        self._send(command, tel.timestamp_s)
         watched = self._judge(t, tel.position_ned, goal, measured)
         for observer in self.observers:
             observer(t, watched, goal)
@@ -219,11 +222,13 @@ class FormationLoop:
             state.incident(t, "loop_stall", list(range(len(state.names))), "zero velocity sent")
         return command
 
-    def _send(self, command: np.ndarray) -> None:
+    def _send(self, command: np.ndarray, sample_times: np.ndarray) -> None:
+        """Hand ``command`` to the senders; ``sample_times``: when the telemetry it was computed from arrived."""
         # The observer learns what is really sent (after the fence, the zeroing of bad commands and stalls):
         # fed the law's own command, it would take every clamp for a disturbance and wind up to the limit.
         self.state.law.commit(command)
         self._commands = command
+        self._sample_times = np.where(np.isfinite(sample_times), sample_times, np.nan)
         self.last_command = command
         for event in self._command_ready:
             event.set()

@@ -317,6 +317,9 @@ class LoopStats:
     compute_s: list[float] = field(default_factory=list)
     cpu_s: list[float] = field(default_factory=list)
     """The CPU time of each tick, where known (what a busy machine does not inflate)."""
+    latency_s: list[float] = field(default_factory=list)
+    """Telemetry to setpoint: from a sample's arrival to the setpoint computed from it being handed to the
+    backend, one value per vehicle and setpoint."""
     _last: float | None = None
 
     @property
@@ -345,9 +348,13 @@ class LoopStats:
             self.slow += 1
         self.ticks += 1
 
+    def record_latency(self, latency_s: np.ndarray) -> None:
+        """Telemetry-to-setpoint latencies of setpoints handed over now (NaN: no sample yet, not counted)."""
+        self.latency_s.extend(float(v) for v in latency_s[np.isfinite(latency_s)])
+
     def as_dict(self) -> dict[str, object]:
-        def ms(q: float) -> float | None:
-            v = percentile(self.periods_s, q)
+        def ms(q: float, values: list[float] = self.periods_s) -> float | None:
+            v = percentile(values, q)
             return None if v is None else round(v * 1e3, 3)
 
         def us(q: float, values: list[float] = self.compute_s) -> float | None:
@@ -365,4 +372,6 @@ class LoopStats:
             "compute_p99_us": us(99),
             "compute_cpu_p50_us": us(50, self.cpu_s),
             "compute_cpu_p99_us": us(99, self.cpu_s),
+            "latency_p50_ms": ms(50, self.latency_s),
+            "latency_p99_ms": ms(99, self.latency_s),
         }

@@ -192,7 +192,8 @@ def _realtime_rows(quick: bool) -> dict[str, Any]:
 def _mavsdk_rows(quick: bool) -> list[dict[str, Any]]:
     """The loop period in real time over MAVSDK against `swarmctl sim`, at 20 and 50 Hz."""
     print("\nloop period in real time over MAVSDK (4 simulated PX4-like vehicles, `swarmctl sim` in its own process)")
-    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'compute p99 us':>15}")
+    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'compute p99 us':>15} "
+          f"{'telemetry->setpoint p50 ms':>27} {'p99 ms':>7}")
     mavsdk_rows = []
     for rate in (20.0, 50.0):
         row = _mavsdk_jitter(4, rate, seconds=3.0 if quick else 10.0)
@@ -202,7 +203,8 @@ def _mavsdk_rows(quick: bool) -> list[dict[str, Any]]:
             continue
         print(
             f"{4:>5} {rate:>4.0f} {row['period_p50_ms']:>14.3f} {row['period_p99_ms']:>8.3f} "
-            f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f}"
+            f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f} {row['latency_p50_ms']:>27.1f} "
+            f"{row['latency_p99_ms']:>7.1f}"
         )
     return mavsdk_rows
 
@@ -250,7 +252,8 @@ def _control_step(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
-_JITTER_KEYS = ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us")
+_JITTER_KEYS = ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us",
+                "latency_p50_ms", "latency_p99_ms")
 """The loop figures of a real-time row."""
 
 

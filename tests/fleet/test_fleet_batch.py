@@ -145,3 +145,20 @@ def test_a_batch_sender_that_dies_stops_the_flight_and_lands(tmp_path, monkeypat
     assert code == 1
     assert "setpoints failed" in summary["error"] and "encoder fault" in summary["error"], summary["error"]
     assert summary["all_landed"]
+
+
+def test_telemetry_to_setpoint_latency_is_measured_on_both_sender_paths(tmp_path, monkeypatch):
+    """From a sample's arrival to the setpoint computed from it being handed over: in simulated time that is
+    the sample's age at the tick, so between 0 and the telemetry period (20 Hz on the mock) plus a tick."""
+    figures = []
+    for name in ("batched", "per-vehicle"):
+        if name == "per-vehicle":
+            monkeypatch.setattr(mock.MockVehicle, "batch", lambda self: None)
+        code, summary, _ = fly(tmp_path, name)
+        assert code == 0, summary["error"]
+        loop = summary["loop"]
+        figures.append((loop["latency_p50_ms"], loop["latency_p99_ms"]))
+    for p50, p99 in figures:
+        assert 0.0 <= p50 <= p99 <= 1e3 / 20 + 1e3 / 50
+        assert p99 > 1.0  # samples do age between the telemetry's 20 Hz and the loop's 50 Hz
+    assert figures[0] == figures[1]
