@@ -15,6 +15,7 @@ from swarmctl.errors import ConfigError
 from swarmctl.study.random_missions.fly import MissionResult, fly_mavsdk, run_benchmark
 from swarmctl.study.random_missions.generate import (
     CONFIGS,
+    DEFAULT_CONFIGS,
     MAVSDK_VEHICLES,
     MAX_VEHICLES,
     generate,
@@ -79,7 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--jobs", type=int, default=min(2, os.cpu_count() or 1), help="flights in parallel (2)"
     )
-    parser.add_argument("--configs", type=_configs, default=CONFIGS, help="comma-separated (planned,paper)")
+    parser.add_argument(
+        "--configs", type=_configs, default=DEFAULT_CONFIGS, help="comma-separated: planned,paper (default), unplanned"
+    )
     parser.add_argument("--json", metavar="FILE", help="write every flight's result as JSON")
     parser.add_argument("--worst", type=int, default=0, metavar="K", help="list the K worst flights")
     parser.add_argument(

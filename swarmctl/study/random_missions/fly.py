@@ -20,6 +20,7 @@ from swarmctl.errors import ConfigError
 from swarmctl.mission import Mission, parse_mission
 from swarmctl.study.random_missions.generate import (
     CONFIGS,
+    DEFAULT_CONFIGS,
     MAVSDK_VEHICLES,
     NEAR_MISS_MARGIN_M,
     ORIGIN,
@@ -196,7 +197,7 @@ def run_benchmark(
     count: int,
     vehicles: tuple[int, int] = (2, 50),
     seed: int = 1,
-    configs: Sequence[str] = CONFIGS,
+    configs: Sequence[str] = DEFAULT_CONFIGS,
     jobs: int = 2,
     indices: Sequence[int] | None = None,
     progress: Callable[[str], None] | None = None,
@@ -253,7 +254,7 @@ def _start_sim(draw: MissionDraw) -> SimProcess:
 
 
 def fly_mavsdk(
-    indices: Sequence[int], seed: int = 1, configs: Sequence[str] = CONFIGS, progress: Callable[[str], None] | None = None
+    indices: Sequence[int], seed: int = 1, configs: Sequence[str] = DEFAULT_CONFIGS, progress: Callable[[str], None] | None = None
 ) -> list[MissionResult]:
     """Missions ``indices`` of ``seed`` with 4 to 10 vehicles, each flown in real time over MAVSDK against a
     fresh ``swarmctl sim`` under every configuration."""

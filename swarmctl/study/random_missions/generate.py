@@ -16,6 +16,7 @@ from swarmctl.mission import AVOIDANCE_MODES, PLANNED_SPACING_MARGIN_M, SPAWN_LA
 __all__ = [
     "COLLISION_DISTANCE_M",
     "CONFIGS",
+    "DEFAULT_CONFIGS",
     "NEAR_MISS_MARGIN_M",
     "SPACING_FLOOR_M",
     "SPAWN_FLOOR_M",
@@ -26,8 +27,12 @@ __all__ = [
     "random_mission",
 ]
 
-CONFIGS = AVOIDANCE_MODES
-"""``planned`` (the mission as drawn) and ``paper`` (the baseline: every step optimal, eq. 17-19 only)."""
+CONFIGS = (*AVOIDANCE_MODES, "unplanned")
+"""``planned`` (the mission as drawn), ``paper`` (the baseline: every step optimal, eq. 17-19 only) and
+``unplanned`` (the mission as drawn under ``avoidance: paper``: its own assignments, ``fixed`` by default, the
+transitions as they were flown before planning)."""
+DEFAULT_CONFIGS = AVOIDANCE_MODES
+"""What the benchmark flies unless told: planned and the paper baseline."""
 COLLISION_DISTANCE_M = 1.0
 NEAR_MISS_MARGIN_M = 0.5
 MAX_VEHICLES = 100
@@ -193,7 +198,7 @@ def _formation_line(f: FormationDraw, assignment: str) -> str:
 
 
 def mission_text(draw: MissionDraw, config: str = "planned") -> str:
-    """The drawn mission as YAML for ``config``: ``planned`` as drawn, ``paper`` the baseline (see above)."""
+    """The drawn mission as YAML for ``config`` (:data:`CONFIGS`)."""
     if config not in CONFIGS:
         raise ConfigError(f"configuration {config!r} is not known; allowed: {', '.join(CONFIGS)}")
     lines = [
@@ -205,7 +210,7 @@ def mission_text(draw: MissionDraw, config: str = "planned") -> str:
         f"spawn: {{layout: {draw.spawn_layout}, spacing_m: {draw.spawn_spacing_m:g}}}",
         f"seed: {draw.flight_seed}",
     ]
-    if config == "paper":
+    if config in ("paper", "unplanned"):
         lines.append("avoidance: paper")
     if draw.wind_mean is not None:
         gusts = f", gust_std: {draw.gust_std:g}, gust_tau_s: 2" if draw.gust_std > 0 else ""

@@ -84,9 +84,23 @@ def _column(f: dict[str, Any]) -> list[str]:
     ]  # fmt: skip
 
 
+def _per_step_ratio(results: Sequence[MissionResult], backend: str, other: str) -> float | None:
+    """The median over formation steps settled under both ``planned`` and ``other`` of their settle-time ratio
+    (the same step of the same mission)."""
+    by_mission = {(r.index, r.config): r for r in results if r.backend == backend}
+    ratios = [
+        a / b
+        for (index, config), r in by_mission.items() if config == "planned" and (index, other) in by_mission
+        for a, b in zip(r.settle_s, by_mission[(index, other)].settle_s)
+        if a is not None and b is not None and b > 0
+    ]  # fmt: skip
+    return float(np.median(ratios)) if ratios else None
+
+
 def format_table(results: Sequence[MissionResult]) -> str:
     """A markdown table: :data:`TABLE_ROWS`, one column per configuration and backend (as first flown),
-    and per backend flown under both configurations the ratio of the median settle times, planned / paper."""
+    and per backend and baseline flown the ratio of the median settle times, planned / baseline, and the median of
+    the per-step ratios."""
     figures = {key: summarise(rows) for key, rows in _groups(results).items()}
     columns = {key: _column(f) for key, f in figures.items()}
     lines = [
@@ -98,14 +112,18 @@ def format_table(results: Sequence[MissionResult]) -> str:
         for k, row in enumerate(TABLE_ROWS)
     ]
     for backend in dict.fromkeys(b for _, b in figures):
-        planned, paper = figures.get(("planned", backend)), figures.get(("paper", backend))
-        if planned is None or paper is None:
-            continue
-        a, b = planned["settle_median_s"], paper["settle_median_s"]
-        ratio = "-" if a is None or not b else f"{a / b:.2f}"
-        lines.append(
-            f"| median settle time, planned / paper ({backend}) | {ratio} |" + " |" * (len(figures) - 1)
-        )
+        planned = figures.get(("planned", backend))
+        for other in ("paper", "unplanned"):
+            baseline = figures.get((other, backend))
+            if planned is None or baseline is None:
+                continue
+            a, b = planned["settle_median_s"], baseline["settle_median_s"]
+            ratio = "-" if a is None or not b else f"{a / b:.2f}"
+            per_step = _per_step_ratio(results, backend, other)
+            lines.append(
+                f"| median settle time, planned / {other} ({backend}); median per-step ratio | {ratio}; "
+                f"{'-' if per_step is None else f'{per_step:.2f}'} |" + " |" * (len(figures) - 1)
+            )
     return "\n".join(lines)
 
 
