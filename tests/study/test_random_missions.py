@@ -14,6 +14,7 @@ from swarmctl.mission import SPAWN_LAYOUTS, load_mission, parse_mission
 from swarmctl.study.random_missions import (
     COLLISION_DISTANCE_M,
     CONFIGS,
+    DEFAULT_CONFIGS,
     TABLE_ROWS,
     MissionResult,
     _near_miss_count,
@@ -62,17 +63,24 @@ def _check(draw, flown, vehicles: tuple[int, int]) -> None:
         if step.kind == "move":
             assert step.speed_mps < planned.controller_params.u_max_xy
             assert steps[k + 1].kind == "hold"
-    for step in formations:
+    for step in formations:  # never closer than avoidance planned holds: the collision distance + 0.5 m
         if step.offsets is None:
-            assert step.spacing_m > planned.collision_distance_m
+            assert step.spacing_m >= planned.collision_distance_m + 0.5
         else:
             slots = np.array(step.offsets)
             i, j = np.triu_indices(len(slots), 1)
-            assert float(np.min(np.hypot(*(slots[i] - slots[j]).T))) > planned.collision_distance_m
+            assert float(np.min(np.hypot(*(slots[i] - slots[j]).T))) >= planned.collision_distance_m + 0.5
     # The baseline is the same mission with every assignment optimal.
     base = [s for s in paper.steps if s.kind == "formation"]
     assert [s.assignment for s in base] == ["optimal"] * len(base)
     assert [replace(s, assignment="optimal", line=0) for s in formations] == [replace(s, line=0) for s in base]
+    # "unplanned" is the mission as drawn under the paper's method: its own assignments, fixed by default.
+    unplanned = flown["unplanned"]
+    assert unplanned.avoidance == "paper"
+    drawn = [f.assignment for f in draw.formations]
+    assert [s.assignment for s in unplanned.steps if s.kind == "formation"] == [
+        "fixed" if a == "default" else a for a in drawn
+    ]
 
 
 def test_every_generated_mission_parses_and_the_set_covers_what_it_should():
@@ -175,7 +183,8 @@ def test_the_table_prints_the_right_percentiles():
     assert rows["settle time per formation step: p90 (s)"] == ["90.00", "180.00"]
     assert rows["unsettled formation steps"] == ["2 of 103", "2 of 103"]
     assert rows["of which at a spacing below the repulsion's safe distance"] == ["1", "1"]
-    assert rows["median settle time, planned / paper (mock)"][0] == "0.50"
+    # ratio of the medians; median of the per-step ratios (step k of mission k: k against 2 k, k > 0)
+    assert rows["median settle time, planned / paper (mock); median per-step ratio"][0] == "0.50; 0.50"
 
 
 def test_the_worst_flights_come_first_with_the_command_that_flies_them_again():
@@ -191,7 +200,7 @@ def test_write_mission_writes_what_the_benchmark_flies(tmp_path, capsys):
     target = tmp_path / "m.yaml"
     assert main(["--seed", "4", "--vehicles", "3..8", "--only", "2", "--write-mission", str(target)]) == 0
     draw = generate(4, 2, (3, 8))
-    for config in CONFIGS:
+    for config in DEFAULT_CONFIGS:  # planned and paper, unless --configs says otherwise
         path = tmp_path / f"m-{config}.yaml"
         assert path.read_text() == mission_text(draw, config)
         assert load_mission(path).vehicles == draw.vehicles

@@ -59,6 +59,7 @@ from swarmctl.study.random_missions.fly import (
 from swarmctl.study.random_missions.generate import (
     COLLISION_DISTANCE_M,
     CONFIGS,
+    DEFAULT_CONFIGS,
     NEAR_MISS_MARGIN_M,
     FormationDraw,
     MissionDraw,
@@ -71,6 +72,7 @@ from swarmctl.study.random_missions.table import TABLE_ROWS, format_table, forma
 __all__ = [
     "COLLISION_DISTANCE_M",
     "CONFIGS",
+    "DEFAULT_CONFIGS",
     "NEAR_MISS_MARGIN_M",
     "TABLE_ROWS",
     "FormationDraw",
