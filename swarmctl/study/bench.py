@@ -23,10 +23,13 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from swarmctl import clock
 from swarmctl.backends import open_backend
+from swarmctl.errors import ConfigError
 from swarmctl.study.sim_process import SimProcess
 
 if TYPE_CHECKING:
@@ -115,7 +118,28 @@ def fly_benchmark(
     }
 
 
-def main(json_path: str | None = None, quick: bool = False) -> int:
+def parse_scale_sizes(text: str) -> list[tuple[int, float]]:
+    """``10@50,100@20`` -> [(10, 50.0), (100, 20.0)]; a clear error otherwise."""
+    sizes = []
+    for item in text.split(","):
+        n, _, rate = item.partition("@")
+        try:
+            size = (int(n), float(rate))
+        except ValueError:
+            size = (0, 0.0)
+        if not (1 <= size[0] <= 250 and 1.0 <= size[1] <= 100.0):
+            raise ConfigError(f"--mavsdk-scale: {item!r}: allowed: N@HZ with 1 <= N <= 250 and 1 <= HZ <= 100, "
+                              "comma-separated (e.g. 10@50,100@20)")  # fmt: skip
+        sizes.append(size)
+    return sizes
+
+
+def main(json_path: str | None = None, quick: bool = False, mavsdk_scale: str | None = None) -> int:
+    if mavsdk_scale:
+        rows = mavsdk_scale_rows(parse_scale_sizes(mavsdk_scale))
+        if json_path:
+            Path(json_path).write_text(json.dumps({"mavsdk_scale": rows}, indent=2) + "\n")
+        return 0
     results: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpu": platform.processor(),
                     "cpus": os.cpu_count()},
@@ -349,15 +373,31 @@ def _start_sim(n: int) -> SimProcess:
 
 def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     """The same short hold as :func:`_jitter`, flown through MAVSDK against `swarmctl sim`."""
+    row = mavsdk_flight(n, rate_hz, seconds, "row")
+    if "error" in row:
+        return {"error": row["error"]}
+    return {k: row[k] for k in _JITTER_KEYS}
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def mavsdk_flight(n: int, rate_hz: float, seconds: float, shape: str = "grid") -> dict[str, Any]:
+    """Take off, ``shape``, hold ``seconds``, land: ``n`` vehicles over MAVSDK against a fresh `swarmctl sim`, in
+    real time. The loop's figures, the telemetry-to-setpoint latency, and how much of a core the ground station
+    (this process, MAVSDK's core included) and the simulator used; ``error`` when the flight did not complete."""
     from swarmctl.errors import SwarmError
     from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
     from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
 
-    mission = _hold_mission("jitter-mavsdk", n, rate_hz, seconds, "row")
+    mission = _hold_mission(f"mavsdk-{n}", n, rate_hz, seconds, shape)
     try:
         sim = _start_sim(n)
     except SwarmError as exc:
-        return {"error": str(exc)}
+        return {"vehicles": n, "rate_hz": rate_hz, "error": str(exc)}
 
     async def fly() -> dict[str, Any]:
         async with MavsdkSwarm(px4_sitl_urls(n, sim.base_port)) as swarm:
@@ -365,13 +405,40 @@ def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
             await fly_mission(run, handle_signals=False)
             return run.summary()
 
+    started, started_cpu, sim_cpu = time.perf_counter(), time.process_time(), _cpu_s(sim.proc.pid)
     try:
         summary = asyncio.run(fly())
+        wall = time.perf_counter() - started
+        used = {"ground_station_core_pct": round(100 * (time.process_time() - started_cpu) / wall, 1),
+                "sim_core_pct": round(100 * (_cpu_s(sim.proc.pid) - sim_cpu) / wall, 1)}  # fmt: skip
     except SwarmError as exc:
-        return {"error": "; ".join(filter(None, [str(exc), sim.exit_note()]))}
+        return {"vehicles": n, "rate_hz": rate_hz, "error": "; ".join(filter(None, [str(exc), sim.exit_note()]))}
     finally:
         sim.stop()
-    if summary["outcome"] != "completed":
-        return {"error": f"flight {summary['outcome']}: {summary['error']}"}
     loop = summary["loop"]
-    return {k: loop[k] for k in _JITTER_KEYS}
+    row: dict[str, Any] = {"vehicles": n, "rate_hz": rate_hz, "outcome": summary["outcome"], **used,
+                           **{k: loop[k] for k in _JITTER_KEYS}}  # fmt: skip
+    if summary["outcome"] != "completed":
+        row["error"] = f"flight {summary['outcome']}: {summary['error']}"
+    return row
+
+
+def mavsdk_scale_rows(sizes: Sequence[tuple[int, float]], seconds: float = 20.0) -> list[dict[str, Any]]:
+    """``swarmctl bench --mavsdk-scale N@HZ,...``: :func:`mavsdk_flight` for each size, printed as a table."""
+    print(f"grid held {seconds:g} s over MAVSDK against `swarmctl sim`, in real time")
+    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'latency p50 ms':>15} "
+          f"{'p99 ms':>7} {'station % core':>15} {'sim % core':>11}")  # fmt: skip
+    rows = []
+    for n, rate in sizes:
+        row = mavsdk_flight(n, rate, seconds)
+        rows.append(row)
+        if "ground_station_core_pct" not in row:
+            print(f"{n:>5} {rate:>4.0f} {row['error']}")
+            continue
+        ms = {k: "-" if row[k] is None else f"{row[k]:.1f}" for k in _JITTER_KEYS if k.endswith("_ms")}
+        print(f"{n:>5} {rate:>4.0f} {ms['period_p50_ms']:>14} {ms['period_p99_ms']:>8} {row['overruns']:>9} "
+              f"{ms['latency_p50_ms']:>15} {ms['latency_p99_ms']:>7} {row['ground_station_core_pct']:>15.1f} "
+              f"{row['sim_core_pct']:>11.1f}")  # fmt: skip
+        if "error" in row:
+            print(f"      {row['error']}")
+    return rows
