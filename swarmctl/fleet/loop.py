@@ -60,6 +60,7 @@ class FormationLoop:
         self._streaming = asyncio.Event()
         self._last_tick_t: float | None = None
         self._sample_times = np.full(len(state.vehicles), np.nan)
+        self._counted_times = np.full(len(state.vehicles), np.nan)
 
     def reset(self) -> None:
         """A new flight: no setpoint sent yet, no previous tick."""
@@ -136,6 +137,7 @@ class FormationLoop:
             state.failure = exc
             logger.exception("control loop failed")
             self._commands[:] = 0.0
+            self._sample_times[:] = np.nan  # the zero velocity is computed from nothing
             for event in self._command_ready:
                 event.set()
             raise
@@ -150,7 +152,7 @@ class FormationLoop:
             if not state.safety.active[k]:
                 continue  # released to Hold: a setpoint would pull it back into offboard
             v = self._commands[k]
-            state.stats.record_latency(now() - self._sample_times[k : k + 1])
+            state.stats.record_latency(self._fresh_latency(np.array([k])))
             try:
                 async with asyncio.timeout(state.settings.send_timeout_s):
                     await vehicle.set_velocity_ned((float(v[0]), float(v[1]), float(v[2])), state.setpoint_yaw_deg)
@@ -169,7 +171,7 @@ class FormationLoop:
             send = state.safety.active & np.all(np.isfinite(commands), axis=1)
             if not send.any():
                 continue
-            state.stats.record_latency(now() - self._sample_times[send])
+            state.stats.record_latency(self._fresh_latency(np.nonzero(send)[0]))
             try:
                 async with asyncio.timeout(state.settings.send_timeout_s):
                     await batch.set_velocities_ned(rows[send], commands[send], state.setpoint_yaw_deg)
@@ -198,7 +200,7 @@ class FormationLoop:
         measured = np.where(np.isfinite(measured), measured, desired)
         out = state.law.compute(desired, measured, state.safety.active, tel.velocity_ned, target.desired_rate())
         command = self._command(t, out.command, measured, stalled)
-        self._send(command, tel.timestamp_s)
+        self._send(command, np.full(len(command), np.nan) if stalled else tel.timestamp_s)
         watched = self._judge(t, tel.position_ned, goal, measured)
         for observer in self.observers:
             observer(t, watched, goal)
@@ -222,8 +224,18 @@ class FormationLoop:
             state.incident(t, "loop_stall", list(range(len(state.names))), "zero velocity sent")
         return command
 
+    def _fresh_latency(self, rows: np.ndarray) -> np.ndarray:
+        """For the setpoints of ``rows`` handed over now, the time since their sample arrived, for the first
+        setpoint computed from each sample only (NaN for the others): a sample reused by later ticks is not a
+        longer latency, it is no new sample."""
+        times = self._sample_times[rows]
+        fresh = times != self._counted_times[rows]
+        self._counted_times[rows] = times
+        return np.where(fresh, now() - times, np.nan)
+
     def _send(self, command: np.ndarray, sample_times: np.ndarray) -> None:
-        """Hand ``command`` to the senders; ``sample_times``: when the telemetry it was computed from arrived."""
+        """Hand ``command`` to the senders; ``sample_times``: when the telemetry it was computed from arrived
+        (NaN where it was not computed from telemetry: a stall's zero velocity)."""
         # The observer learns what is really sent (after the fence, the zeroing of bad commands and stalls):
         # fed the law's own command, it would take every clamp for a disturbance and wind up to the limit.
         self.state.law.commit(command)

@@ -67,7 +67,7 @@ def planned_spacing_error(spacing_m: float, collision_distance_m: float) -> str 
     if spacing_m >= least - 1e-9:
         return None
     return (
-        f"closest slots {spacing_m:.3g} m apart, within {PLANNED_SPACING_MARGIN_M:g} m of the collision distance "
+        f"closest slots {spacing_m:g} m apart, within {PLANNED_SPACING_MARGIN_M:g} m of the collision distance "
         f"({collision_distance_m:g} m): avoidance planned does not hold a formation that tight in wind and gusts"
     )
 

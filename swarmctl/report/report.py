@@ -299,6 +299,31 @@ class SeparationTracker:
         return [(int(i[c]), int(j[c])) for c in np.nonzero(began)[0]]
 
 
+class LatencyHistogram:
+    """Latencies counted in 0.1 ms bins up to 2 s (one more bin for longer ones): a flight of any length and
+    size costs the same 160 KB, and a percentile is good to the bin."""
+
+    BIN_S = 1e-4
+    BINS = 20_000
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
+
+    def add(self, latency_s: np.ndarray) -> None:
+        values = latency_s[np.isfinite(latency_s)]
+        if values.size:
+            bins = np.clip((np.maximum(values, 0.0) / self.BIN_S).astype(np.int64), 0, self.BINS)
+            np.add.at(self.counts, bins, 1)
+
+    def percentile_ms(self, q: float) -> float | None:
+        """The ``q``-th percentile in milliseconds (the middle of its bin; None before any value)."""
+        total = int(self.counts.sum())
+        if total == 0:
+            return None
+        k = int(np.searchsorted(np.cumsum(self.counts), max(1, math.ceil(q / 100.0 * total))))
+        return round((k + 0.5) * self.BIN_S * 1e3, 2)
+
+
 @dataclass
 class LoopStats:
     """The control loop's figures. ``overruns`` counts the ticks that did not keep the period: deadlines that
@@ -317,9 +342,9 @@ class LoopStats:
     compute_s: list[float] = field(default_factory=list)
     cpu_s: list[float] = field(default_factory=list)
     """The CPU time of each tick, where known (what a busy machine does not inflate)."""
-    latency_s: list[float] = field(default_factory=list)
-    """Telemetry to setpoint: from a sample's arrival to the setpoint computed from it being handed to the
-    backend, one value per vehicle and setpoint."""
+    latency: LatencyHistogram = field(default_factory=lambda: LatencyHistogram())
+    """Telemetry to setpoint: from a sample's arrival to the first setpoint computed from it being handed to the
+    backend, one value per vehicle and new sample."""
     _last: float | None = None
 
     @property
@@ -349,8 +374,8 @@ class LoopStats:
         self.ticks += 1
 
     def record_latency(self, latency_s: np.ndarray) -> None:
-        """Telemetry-to-setpoint latencies of setpoints handed over now (NaN: no sample yet, not counted)."""
-        self.latency_s.extend(float(v) for v in latency_s[np.isfinite(latency_s)])
+        """Telemetry-to-setpoint latencies of setpoints handed over now (NaN: not counted)."""
+        self.latency.add(latency_s)
 
     def as_dict(self) -> dict[str, object]:
         def ms(q: float, values: list[float] = self.periods_s) -> float | None:
@@ -372,6 +397,6 @@ class LoopStats:
             "compute_p99_us": us(99),
             "compute_cpu_p50_us": us(50, self.cpu_s),
             "compute_cpu_p99_us": us(99, self.cpu_s),
-            "latency_p50_ms": ms(50, self.latency_s),
-            "latency_p99_ms": ms(99, self.latency_s),
+            "latency_p50_ms": self.latency.percentile_ms(50),
+            "latency_p99_ms": self.latency.percentile_ms(99),
         }

@@ -136,6 +136,13 @@ class Executor:
             self.flight.check_planned(
                 "avoidance", self.flight.formation, "switch to avoidance planned", "widen the formation first"
             )
+            if self.missions.running and self.missions.mission is not None:  # its steps to come would fly planned
+                for step in self.missions.mission.steps:
+                    if isinstance(step, FormationStep):
+                        self.flight.check_planned(
+                            "avoidance", step, f"switch to avoidance planned while {self.missions.name} runs "
+                            f"(its formation at line {step.line})", "stop the mission or widen that formation",
+                        )
         self.fleet.set_avoidance(command.mode)
         self.flight.log_command(f"avoidance {command.mode}")
         self.flight.write(f"avoidance {command.mode}" + (

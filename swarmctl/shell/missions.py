@@ -26,6 +26,8 @@ class MissionControl:
         self.launch = launch
         self.task: asyncio.Task[None] | None = None
         self.name: str | None = None
+        self.mission: Mission | None = None
+        """The mission flying (or last flown)."""
         self.step: str | None = None
         self.completed: list[str] = []
         """Missions flown to their last step."""
@@ -92,6 +94,7 @@ class MissionControl:
         ``record`` True appends its steps to the session's steps; False: they are already the run's mission steps.
         """
         self.name = mission.name
+        self.mission = mission
         self.step = "0"
         self._resume.set()
         self.task = self.launch(self._fly(mission, record, after), f"mission {mission.name}", f"mission-{mission.name}")

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 from swarmctl import clock
 from swarmctl.backends import open_backend
 from swarmctl.errors import ConfigError
+from swarmctl.mission.model import MAX_RATE_HZ, MIN_RATE_HZ
 from swarmctl.study.sim_process import SimProcess
 
 if TYPE_CHECKING:
@@ -127,9 +128,11 @@ def parse_scale_sizes(text: str) -> list[tuple[int, float]]:
             size = (int(n), float(rate))
         except ValueError:
             size = (0, 0.0)
-        if not (1 <= size[0] <= 250 and 1.0 <= size[1] <= 100.0):
-            raise ConfigError(f"--mavsdk-scale: {item!r}: allowed: N@HZ with 1 <= N <= 250 and 1 <= HZ <= 100, "
-                              "comma-separated (e.g. 10@50,100@20)")  # fmt: skip
+        if not (1 <= size[0] <= 250 and MIN_RATE_HZ <= size[1] <= MAX_RATE_HZ):
+            raise ConfigError(
+                f"--mavsdk-scale: {item!r}: allowed: N@HZ with 1 <= N <= 250 and {MIN_RATE_HZ:g} <= HZ <= "
+                f"{MAX_RATE_HZ:g}, comma-separated (e.g. 10@50,100@20)"
+            )
         sizes.append(size)
     return sizes
 
@@ -367,8 +370,9 @@ def _mavsdk_memory(n: int = 4) -> float:
     return (many - one) / (n - 1)
 
 
-def _start_sim(n: int) -> SimProcess:
-    return SimProcess(n, ["--layout", "row", "--spacing", "3"])
+def _start_sim(n: int, layout: str = "row") -> SimProcess:
+    """The simulator with ``n`` vehicles 3 m apart in ``layout`` (``rows``: the grid formation's own)."""
+    return SimProcess(n, ["--layout", layout, "--spacing", "3"])
 
 
 def _mavsdk_jitter(n: int, rate_hz: float, seconds: float) -> dict[str, Any]:
@@ -394,8 +398,8 @@ def mavsdk_flight(n: int, rate_hz: float, seconds: float, shape: str = "grid") -
     from swarmctl.vehicles.mavsdk import MavsdkSwarm, px4_sitl_urls
 
     mission = _hold_mission(f"mavsdk-{n}", n, rate_hz, seconds, shape)
-    try:
-        sim = _start_sim(n)
+    try:  # spawned where the formation will be, so that the hold is a hold, not the way there
+        sim = _start_sim(n, {"grid": "rows"}.get(shape, "row"))
     except SwarmError as exc:
         return {"vehicles": n, "rate_hz": rate_hz, "error": str(exc)}
 
@@ -405,13 +409,13 @@ def mavsdk_flight(n: int, rate_hz: float, seconds: float, shape: str = "grid") -
             await fly_mission(run, handle_signals=False)
             return run.summary()
 
-    started, started_cpu, sim_cpu = time.perf_counter(), time.process_time(), _cpu_s(sim.proc.pid)
     try:
+        started, started_cpu, sim_cpu = time.perf_counter(), time.process_time(), _cpu_s(sim.proc.pid)
         summary = asyncio.run(fly())
         wall = time.perf_counter() - started
         used = {"ground_station_core_pct": round(100 * (time.process_time() - started_cpu) / wall, 1),
                 "sim_core_pct": round(100 * (_cpu_s(sim.proc.pid) - sim_cpu) / wall, 1)}  # fmt: skip
-    except SwarmError as exc:
+    except (SwarmError, OSError) as exc:  # one row failed: the others still fly
         return {"vehicles": n, "rate_hz": rate_hz, "error": "; ".join(filter(None, [str(exc), sim.exit_note()]))}
     finally:
         sim.stop()

@@ -206,9 +206,13 @@ def _mission_copy(name: str, directory: Path, drift: float) -> tuple[Path, dict[
 def _fly(mission: Path, out: Path, args: Sequence[str]) -> dict[str, object]:
     log = out.with_suffix("")
     cmd = [sys.executable, "-m", "swarmctl", "fly", str(mission), "--quiet", "--summary", str(out), "--log", str(log), *args]
-    subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False, env=_ENV)
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False, env=_ENV)
+    except subprocess.TimeoutExpired:
+        raise ConfigError(f"{mission.name}: the flight did not end within 900 s ({' '.join(cmd)})") from None
     if not out.exists():
-        raise ConfigError(f"{mission.name}: the flight wrote no summary ({' '.join(cmd)})")
+        said = " | ".join(done.stderr.strip().splitlines()[-3:]) or "no output"
+        raise ConfigError(f"{mission.name}: the flight wrote no summary (exit {done.returncode}: {said}; {' '.join(cmd)})")
     loaded: dict[str, object] = json.loads(out.read_text())
     return loaded
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from swarmctl.report import LoopStats, SeparationTracker
 
@@ -125,3 +126,17 @@ def test_the_kdtree_and_every_pair_give_the_same_separation_figures_and_events()
         assert pairs.events and pairs.near_miss_events  # the walk brings pairs close
         for field in ("events", "near_miss_events", "min_separation_m", "min_pair"):
             assert getattr(tree, field) == getattr(pairs, field), field
+
+
+def test_latency_percentiles_come_from_a_fixed_histogram():
+    from swarmctl.report.report import LatencyHistogram
+
+    histogram = LatencyHistogram()
+    assert histogram.percentile_ms(50) is None
+    histogram.add(np.array([np.nan, -1.0]))  # NaN is not counted; a negative (clock) value counts as 0
+    histogram.add(np.arange(1, 100) * 1e-3)  # 1 ... 99 ms
+    assert histogram.percentile_ms(50) == pytest.approx(49.05, abs=0.1)
+    assert histogram.percentile_ms(99) == pytest.approx(98.05, abs=0.1)
+    histogram.add(np.array([5.0]))  # beyond 2 s: the overflow bin, still counted
+    assert histogram.percentile_ms(100) > 2000.0
+    assert histogram.counts.nbytes == 8 * (LatencyHistogram.BINS + 1)  # whatever the flight's length

@@ -464,3 +464,24 @@ def test_fly_interactive_reports_a_taken_over_mission_as_taken_over(tmp_path, mo
     assert "taking over: mission fig12-wedge-to-column-repulsion stopped at step" in out
     assert json.loads(summary_path.read_text())["outcome"] == "taken over"
     assert "fig12-wedge-to-column-repulsion: taken over in" in out
+
+
+def test_avoidance_planned_is_refused_while_a_mission_with_a_tight_formation_runs(run_sim, tmp_path):
+    tight = tmp_path / "tight.yaml"
+    tight.write_text("name: tight\nvehicles: 4\navoidance: paper\nsteps:\n  - takeoff\n"
+                     "  - formation: {shape: row, spacing_m: 3}\n  - hold: {duration_s: 20}\n"
+                     "  - formation: {shape: row, spacing_m: 1.2}\n  - hold: {duration_s: 5}\n  - land\n")
+
+    async def body(shell: Shell, out: list[str]) -> None:
+        await shell.handle_line("avoidance paper", "error")
+        await shell.handle_line(f"run {tight}", "error")
+        await asyncio.sleep(5.0)
+        assert shell.mission_running
+        out.clear()
+        await shell.handle_line("avoidance planned", "error")  # its 1.2 m row is still to come
+        assert shell.fleet.avoidance == "paper"
+        assert any("cannot switch to avoidance planned while tight runs (its formation at line 8)" in line
+                   and "closest slots 1.2 m apart" in line for line in out), out
+        await shell.handle_line("quit --leave-flying", "error")
+
+    with_shell(run_sim, body)

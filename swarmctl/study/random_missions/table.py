@@ -87,11 +87,14 @@ def _column(f: dict[str, Any]) -> list[str]:
 def _per_step_ratio(results: Sequence[MissionResult], backend: str, other: str) -> float | None:
     """The median over formation steps settled under both ``planned`` and ``other`` of their settle-time ratio
     (the same step of the same mission)."""
-    by_mission = {(r.index, r.config): r for r in results if r.backend == backend}
+    def mission(r: MissionResult) -> tuple[object, ...]:
+        return (r.seed, tuple(r.vehicles_range), r.index)
+
+    baseline = {mission(r): r for r in results if r.backend == backend and r.config == other}
     ratios = [
         a / b
-        for (index, config), r in by_mission.items() if config == "planned" and (index, other) in by_mission
-        for a, b in zip(r.settle_s, by_mission[(index, other)].settle_s)
+        for r in results if r.backend == backend and r.config == "planned" and mission(r) in baseline
+        for a, b in zip(r.settle_s, baseline[mission(r)].settle_s)
         if a is not None and b is not None and b > 0
     ]  # fmt: skip
     return float(np.median(ratios)) if ratios else None
