@@ -137,12 +137,11 @@ class Executor:
                 "avoidance", self.flight.formation, "switch to avoidance planned", "widen the formation first"
             )
             if self.missions.running and self.missions.mission is not None:  # its steps to come would fly planned
-                for step in self.missions.mission.steps:
-                    if isinstance(step, FormationStep):
-                        self.flight.check_planned(
-                            "avoidance", step, f"switch to avoidance planned while {self.missions.name} runs "
-                            f"(its formation at line {step.line})", "stop the mission or widen that formation",
-                        )
+                self.flight.check_planned_steps(
+                    "avoidance", self.missions.mission.steps,
+                    lambda line: f"switch to avoidance planned while {self.missions.name} runs (its formation at line {line})",
+                    "stop the mission or widen that formation",
+                )
         self.fleet.set_avoidance(command.mode)
         self.flight.log_command(f"avoidance {command.mode}")
         self.flight.write(f"avoidance {command.mode}" + (
@@ -247,12 +246,10 @@ class Executor:
         if mission.vehicles != n:
             raise CommandError(f"run: {command.path} flies {mission.vehicles} vehicles; this swarm has {n}")
         if self.fleet.avoidance == "planned":
-            for step in mission.steps:
-                if isinstance(step, FormationStep):
-                    flight.check_planned(
-                        "run", step, f"fly {command.path}:{step.line} with this session's avoidance planned",
-                        "a wider formation",
-                    )
+            flight.check_planned_steps(
+                "run", mission.steps, lambda line: f"fly {command.path}:{line} with this session's avoidance planned",
+                "a wider formation",
+            )
         previous = self.missions.take_over()
         flight.log_command(f"run {command.path}")
         self.missions.start(mission, record=True, after=previous)

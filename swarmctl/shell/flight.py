@@ -5,7 +5,7 @@ anything is sent, and the carrying out of one step through the mission replay (o
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from swarmctl.clock import now
 from swarmctl.control.formation import formation_offsets
@@ -94,6 +94,14 @@ class Flight:
                 f"{name}: cannot {doing}: {why}; allowed: {allowed} "
                 f"(at least {collision + PLANNED_SPACING_MARGIN_M:g} m), or avoidance paper"
             )
+
+    def check_planned_steps(
+        self, name: str, steps: Sequence[Step], doing: Callable[[int], str], allowed: str
+    ) -> None:
+        """:meth:`check_planned` for every formation step of ``steps``; ``doing`` is said of a step's line."""
+        for step in steps:
+            if isinstance(step, FormationStep):
+                self.check_planned(name, step, doing(step.line), allowed)
 
     def check_spacing(self, name: str, shape: str, spacing: float) -> None:
         limit = self.run.mission.collision_distance_m
