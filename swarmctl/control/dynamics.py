@@ -29,15 +29,17 @@ Ornstein-Uhlenbeck gusts plus injected gust events): exactly the "total disturba
 observer has to estimate.
 
 Frame: NED (x north, y east, z down), metres; the ground is z = ground_z (per vehicle, default 0).
-Pure: numpy only; the only randomness is the Generator passed in (seeded), time only advances through ``dt``.
+Pure: numpy, and numba to compile the velocity loop; the only randomness is the Generator passed in (seeded), time only advances through ``dt``.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 
+import numba
 import numpy as np
 
 from swarmctl.errors import ConfigError
@@ -144,6 +146,92 @@ class WindParams:
         check_limits(self, "WindParams.", plain=True)
 
 
+@dataclass(frozen=True)
+class _LoopGains:
+    """The velocity loop's constants as arrays, computed once per :class:`DynamicsParams`."""
+
+    p: np.ndarray
+    i: np.ndarray
+    d: np.ndarray
+    drag: np.ndarray
+    tau: np.ndarray
+    a_max: float
+
+    @classmethod
+    def of(cls, params: DynamicsParams) -> _LoopGains:
+        return cls(params.vel_p, params.vel_i, params.vel_d, params.drag,
+                   np.array([params.attitude_tau_s, params.attitude_tau_s, params.thrust_tau_s]),
+                   GRAVITY * np.tan(np.radians(params.tilt_max_deg)))
+
+
+def _velocity_loop_python(
+    position: np.ndarray, velocity: np.ndarray, integral: np.ndarray, acceleration: np.ndarray,
+    accel_filtered: np.ndarray, ground_z: np.ndarray, targets: np.ndarray, drift: np.ndarray,
+    gain_p: np.ndarray, gain_i: np.ndarray, gain_d: np.ndarray, drag: np.ndarray, lag: np.ndarray,
+    a_max: float, d_lag: float, h: float,
+) -> None:
+    """PX4's velocity loop and the airframe for ``len(targets)`` substeps of ``h`` seconds, in place.
+
+    Per vehicle and substep: the PID's acceleration setpoint, the tilt limit with PX4's tracking anti-windup,
+    the attitude and thrust lags, drag, the drift (only while airborne) and the ground. Scalar loops for numba:
+    one compiled call per physics step instead of ~40 small numpy operations per substep, with the arithmetic in
+    the order of the numpy form it replaced (a recorded flight replays to 1e-9 m: tests/vehicles)."""
+    n = position.shape[0]
+    accel_sp = np.empty(3)
+    error = np.empty(3)
+    anti_windup = 2.0 / gain_p[0]
+    for s in range(targets.shape[0]):
+        for k in range(n):
+            for a in range(3):
+                error[a] = targets[s, k, a] - velocity[k, a]
+                accel_sp[a] = gain_p[a] * error[a] + integral[k, a] - gain_d[a] * accel_filtered[k, a]
+            scale = min(1.0, a_max / max(math.hypot(accel_sp[0], accel_sp[1]), 1e-12))
+            airborne = not position[k, 2] >= ground_z[k] - 0.05
+            for a in range(3):
+                produced = accel_sp[a]
+                if a < 2:
+                    produced = accel_sp[a] * scale
+                    error[a] -= anti_windup * (accel_sp[a] - produced)
+                integral[k, a] += gain_i[a] * error[a] * h
+                if a == 2:
+                    integral[k, 2] = min(max(integral[k, 2], -GRAVITY), GRAVITY)
+                acceleration[k, a] += (produced - acceleration[k, a]) * lag[a]
+                before = velocity[k, a]
+                velocity[k, a] = before + (acceleration[k, a] - drag[a] * before) * h
+                # PX4's D term acts on the measured acceleration, low-passed (MPC_VELD_LP, 5 Hz).
+                accel_filtered[k, a] += ((velocity[k, a] - before) / h - accel_filtered[k, a]) * d_lag
+                position[k, a] = position[k, a] + (velocity[k, a] + (drift[k, a] if airborne else 0.0)) * h
+            # The ground stops a descent; a vehicle resting on it does not slide, and PX4 resets its loop there.
+            if position[k, 2] >= ground_z[k]:
+                position[k, 2] = ground_z[k]
+                if targets[s, k, 2] >= 0.0:
+                    for a in range(3):
+                        velocity[k, a] = 0.0
+                        integral[k, a] = 0.0
+                        acceleration[k, a] = 0.0
+                        accel_filtered[k, a] = 0.0
+                velocity[k, 2] = min(velocity[k, 2], 0.0)
+
+
+_velocity_loop: Callable[..., None] = numba.njit(cache=True)(_velocity_loop_python)
+
+
+def _limit_setpoint_python(sp: np.ndarray, max_xy: float, max_up: float, max_down: float) -> None:
+    """PX4's setpoint limits, in place on (N, 3): the horizontal norm, then the climb and descent speeds. PX4
+    ignores non-finite setpoint fields: they become 0, so nothing integrates NaN."""
+    for k in range(sp.shape[0]):
+        for a in range(3):
+            if not math.isfinite(sp[k, a]):
+                sp[k, a] = 0.0
+        scale = min(1.0, max_xy / max(math.hypot(sp[k, 0], sp[k, 1]), 1e-12))
+        sp[k, 0] *= scale
+        sp[k, 1] *= scale
+        sp[k, 2] = min(max(sp[k, 2], -max_up), max_down)
+
+
+_limit_setpoint: Callable[..., None] = numba.njit(cache=True)(_limit_setpoint_python)
+
+
 @dataclass
 class PointMassDynamics:
     """State and step of N simulated vehicles. All vehicles step together from one snapshot.
@@ -172,6 +260,8 @@ class PointMassDynamics:
     _pending: deque[tuple[float, np.ndarray]] = field(init=False, repr=False)
     _time: float = field(init=False, repr=False, default=0.0)
     _acting: np.ndarray = field(init=False, repr=False)
+    _gains: _LoopGains | None = field(init=False, repr=False, default=None)
+    _gains_of: DynamicsParams | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         self.position = np.array(self.position, dtype=float, copy=True)
@@ -208,11 +298,7 @@ class PointMassDynamics:
         """Clip a velocity setpoint like PX4 does: horizontal norm, then up/down speed separately."""
         p = self.params
         sp = np.array(velocity_setpoint, dtype=float, copy=True)
-        sp[~np.isfinite(sp)] = 0.0  # PX4 ignores non-finite setpoint fields; never integrate NaN
-        horizontal = np.hypot(sp[:, 0], sp[:, 1])
-        scale = np.minimum(1.0, p.max_speed_xy / np.maximum(horizontal, 1e-12))
-        sp[:, :2] *= scale[:, None]
-        sp[:, 2] = np.clip(sp[:, 2], -p.max_speed_up, p.max_speed_down)
+        _limit_setpoint(sp, p.max_speed_xy, p.max_speed_up, p.max_speed_down)
         return sp
 
     def step(self, velocity_setpoint: np.ndarray, dt: float) -> None:
@@ -226,9 +312,23 @@ class PointMassDynamics:
         self._step_gusts(dt)
         substeps = max(1, int(np.ceil(dt / _SUBSTEP_S - 1e-9)))
         h = dt / substeps
-        for k in range(substeps):
-            self._substep(self._acting_setpoint(self._time + k * h), h)
+        targets = np.stack([self._acting_setpoint(self._time + k * h) for k in range(substeps)])
+        gains = self._loop_gains()
+        # New position and velocity arrays, as before: a caller may hold the old ones as a snapshot.
+        self.position = self.position.copy()
+        self.velocity = self.velocity.copy()
+        _velocity_loop(
+            self.position, self.velocity, self.integral, self.acceleration, self._accel_filtered, self.ground_z,
+            targets, self.disturbance() + self.estimator_drift, gains.p, gains.i, gains.d, gains.drag,
+            -np.expm1(-h / gains.tau), gains.a_max, -np.expm1(-h * 2.0 * np.pi * 5.0), h,
+        )
         self._time += dt
+
+    def _loop_gains(self) -> _LoopGains:
+        if self._gains is None or self._gains_of is not self.params:
+            self._gains = _LoopGains.of(self.params)
+            self._gains_of = self.params
+        return self._gains
 
     def _acting_setpoint(self, now: float) -> np.ndarray:
         """The setpoint PX4 acts on at ``now``: the newest one sent at least ``setpoint_delay_s`` before."""
@@ -236,41 +336,6 @@ class PointMassDynamics:
         while self._pending and self._pending[0][0] <= due:
             self._acting = self._pending.popleft()[1]
         return self._acting
-
-    def _substep(self, target: np.ndarray, h: float) -> None:
-        p = self.params
-        gain_p = p.vel_p
-        error = target - self.velocity
-        accel_sp = gain_p * error + self.integral - p.vel_d * self._accel_filtered
-        # Tilt limit on the horizontal acceleration, with PX4's tracking anti-windup of the integral.
-        a_max = GRAVITY * np.tan(np.radians(p.tilt_max_deg))
-        horizontal = np.hypot(accel_sp[:, 0], accel_sp[:, 1])
-        scale = np.minimum(1.0, a_max / np.maximum(horizontal, 1e-12))
-        produced = accel_sp.copy()
-        produced[:, :2] *= scale[:, None]
-        error[:, :2] -= (2.0 / gain_p[0]) * (accel_sp[:, :2] - produced[:, :2])
-        self.integral += p.vel_i * error * h
-        np.clip(self.integral[:, 2], -GRAVITY, GRAVITY, out=self.integral[:, 2])
-        lag = -np.expm1(-h / np.array([p.attitude_tau_s, p.attitude_tau_s, p.thrust_tau_s]))
-        self.acceleration += (produced - self.acceleration) * lag
-        before = self.velocity
-        self.velocity = before + (self.acceleration - p.drag * before) * h
-        # PX4's D term acts on the measured acceleration, low-passed (MPC_VELD_LP, 5 Hz).
-        self._accel_filtered += ((self.velocity - before) / h - self._accel_filtered) * -np.expm1(
-            -h * 2.0 * np.pi * 5.0
-        )
-
-        airborne = ~self.on_ground
-        drift = (self.disturbance() + self.estimator_drift) * airborne[:, None]
-        self.position = self.position + (self.velocity + drift) * h
-
-        # The ground stops a descent; a vehicle resting on it does not slide, and PX4 resets its loop there.
-        below = self.position[:, 2] >= self.ground_z
-        self.position[below, 2] = self.ground_z[below]
-        resting = below & (target[:, 2] >= 0.0)
-        for state in (self.velocity, self.integral, self.acceleration, self._accel_filtered):
-            state[resting] = 0.0
-        self.velocity[below, 2] = np.minimum(self.velocity[below, 2], 0.0)
 
     def _step_gusts(self, dt: float) -> None:
         drift_std = self.params.estimator_drift_std_mps

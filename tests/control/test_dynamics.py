@@ -129,3 +129,27 @@ def test_measurement_noise_is_seeded_and_scaled() -> None:
 def test_bad_arguments_raise_config_error(factory: object, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         factory()  # type: ignore[operator]
+
+
+def test_compiled_velocity_loop_computes_what_its_python_source_does() -> None:
+    # The loop runs compiled; its Python source (what NUMBA_DISABLE_JIT=1 runs) must give the same numbers,
+    # through the tilt limit, the anti-windup, the ground and a vehicle resting on it.
+    from swarmctl.control import dynamics
+
+    rng = np.random.default_rng(3)
+    n = 6
+    position = rng.normal(0.0, 3.0, (n, 3))
+    position[:, 2] = [-5.0, -0.01, 0.0, -2.0, 0.0, -0.2]
+    ground = np.zeros(n)
+    targets = rng.normal(0.0, 4.0, (3, n, 3))
+    targets[:, 4, 2] = 0.5  # resting on the ground, asked down
+    drift = rng.normal(0.0, 0.5, (n, 3))
+    gains = dynamics._LoopGains.of(DynamicsParams())
+    states = [[position.copy(), *(rng.normal(0.0, 1.0, (n, 3)) for _ in range(4))] for _ in range(2)]
+    states[1] = [a.copy() for a in states[0]]
+    for loop, state in zip((dynamics._velocity_loop, dynamics._velocity_loop_python), states, strict=True):
+        loop(*state, ground, targets, drift, gains.p, gains.i, gains.d, gains.drag,
+             -np.expm1(-0.005 / gains.tau), gains.a_max, 0.1, 0.005)
+    for compiled, python in zip(*states, strict=True):
+        assert_allclose(compiled, python, rtol=0, atol=1e-12)
+    assert not np.allclose(states[0][0], position)
