@@ -15,18 +15,22 @@ steps:
   - takeoff
   - formation: {shape: row, spacing_m: 2.5, heading_deg: 0, assignment: optimal}
   - hold: {until: settled, timeout_s: 30}
+  - hold: {duration_s: 3}   # hold the formation: the RMS error after settling is measured over this
   - move: {to: [12.0, 0.0], speed_mps: 1.0}
   - hold: {until: settled, timeout_s: 20}
   - formation: {shape: column, spacing_m: 2.5, heading_deg: 90, assignment: optimal}
   - hold: {until: settled, timeout_s: 30}
+  - hold: {duration_s: 3}   # hold the formation: the RMS error after settling is measured over this
   - move: {to: [12.0, 12.0], speed_mps: 1.0}
   - hold: {until: settled, timeout_s: 20}
   - formation: {shape: triangle, spacing_m: 2.5, heading_deg: 180, assignment: optimal}
   - hold: {until: settled, timeout_s: 30}
+  - hold: {duration_s: 3}   # hold the formation: the RMS error after settling is measured over this
   - move: {waypoints: [[6.0, 12.0], [0.0, 12.0]], speed_mps: 1.0}
   - hold: {until: settled, timeout_s: 20}
   - formation: {shape: wedge, spacing_m: 2.5, heading_deg: 270, assignment: optimal}
   - hold: {until: settled, timeout_s: 30}
+  - hold: {duration_s: 3}   # hold the formation: the RMS error after settling is measured over this
   - move: {to: [0.0, 0.0], speed_mps: 1.0}
   - hold: {until: settled, timeout_s: 20}
   - land
