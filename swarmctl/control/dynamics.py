@@ -147,21 +147,33 @@ class WindParams:
 
 
 @dataclass(frozen=True)
-class _LoopGains:
-    """The velocity loop's constants as arrays, computed once per :class:`DynamicsParams`."""
+class _LoopConstants:
+    """The velocity loop's constants for one :class:`DynamicsParams` and physics step ``dt``, computed once."""
 
+    params: DynamicsParams
+    dt: float
+    substeps: int
+    h: float
+    """The substep (s): ``dt`` split into steps of at most ``_SUBSTEP_S``."""
     p: np.ndarray
     i: np.ndarray
     d: np.ndarray
     drag: np.ndarray
-    tau: np.ndarray
+    lag: np.ndarray
+    """Per substep, the fraction of the way the attitude (horizontal) and thrust (vertical) go to their setpoint."""
     a_max: float
+    """The horizontal acceleration the tilt limit allows."""
+    d_lag: float
+    """Per substep, the D term's low-pass (MPC_VELD_LP, 5 Hz)."""
 
     @classmethod
-    def of(cls, params: DynamicsParams) -> _LoopGains:
-        return cls(params.vel_p, params.vel_i, params.vel_d, params.drag,
-                   np.array([params.attitude_tau_s, params.attitude_tau_s, params.thrust_tau_s]),
-                   GRAVITY * np.tan(np.radians(params.tilt_max_deg)))
+    def of(cls, params: DynamicsParams, dt: float) -> _LoopConstants:
+        substeps = max(1, math.ceil(dt / _SUBSTEP_S - 1e-9))
+        h = dt / substeps
+        tau = np.array([params.attitude_tau_s, params.attitude_tau_s, params.thrust_tau_s])
+        return cls(params, dt, substeps, h, params.vel_p, params.vel_i, params.vel_d, params.drag,
+                   -np.expm1(-h / tau), GRAVITY * math.tan(math.radians(params.tilt_max_deg)),
+                   float(-np.expm1(-h * 2.0 * np.pi * 5.0)))
 
 
 def _velocity_loop_python(
@@ -260,8 +272,7 @@ class PointMassDynamics:
     _pending: deque[tuple[float, np.ndarray]] = field(init=False, repr=False)
     _time: float = field(init=False, repr=False, default=0.0)
     _acting: np.ndarray = field(init=False, repr=False)
-    _gains: _LoopGains | None = field(init=False, repr=False, default=None)
-    _gains_of: DynamicsParams | None = field(init=False, repr=False, default=None)
+    _loop: _LoopConstants | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         self.position = np.array(self.position, dtype=float, copy=True)
@@ -310,25 +321,23 @@ class PointMassDynamics:
             raise ConfigError(f"velocity_setpoint must have shape ({self.n}, 3), got {shape}")
         self._pending.append((self._time, self.limit_setpoint(velocity_setpoint)))
         self._step_gusts(dt)
-        substeps = max(1, int(np.ceil(dt / _SUBSTEP_S - 1e-9)))
-        h = dt / substeps
-        targets = np.stack([self._acting_setpoint(self._time + k * h) for k in range(substeps)])
-        gains = self._loop_gains()
+        loop = self._loop_for(dt)
+        targets = np.stack([self._acting_setpoint(self._time + k * loop.h) for k in range(loop.substeps)])
         # New position and velocity arrays, as before: a caller may hold the old ones as a snapshot.
         self.position = self.position.copy()
         self.velocity = self.velocity.copy()
         _velocity_loop(
             self.position, self.velocity, self.integral, self.acceleration, self._accel_filtered, self.ground_z,
-            targets, self.disturbance() + self.estimator_drift, gains.p, gains.i, gains.d, gains.drag,
-            -np.expm1(-h / gains.tau), gains.a_max, -np.expm1(-h * 2.0 * np.pi * 5.0), h,
+            targets, self.disturbance() + self.estimator_drift, loop.p, loop.i, loop.d, loop.drag, loop.lag,
+            loop.a_max, loop.d_lag, loop.h,
         )
         self._time += dt
 
-    def _loop_gains(self) -> _LoopGains:
-        if self._gains is None or self._gains_of is not self.params:
-            self._gains = _LoopGains.of(self.params)
-            self._gains_of = self.params
-        return self._gains
+    def _loop_for(self, dt: float) -> _LoopConstants:
+        loop = self._loop
+        if loop is None or loop.params is not self.params or loop.dt != dt:
+            loop = self._loop = _LoopConstants.of(self.params, dt)
+        return loop
 
     def _acting_setpoint(self, now: float) -> np.ndarray:
         """The setpoint PX4 acts on at ``now``: the newest one sent at least ``setpoint_delay_s`` before."""

@@ -35,6 +35,12 @@ from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindPar
 from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
 from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry, TelemetryArrays
+from swarmctl.vehicles.mock_autopilot import (
+    TAKEOFF_SPEED_MPS,
+    after_physics,
+    stopping_point,
+    velocity_setpoints,
+)
 from swarmctl.vehicles.mock_faults import FAULT_KINDS, VehicleFaults
 from swarmctl.vehicles.mock_link import LANDED_CODE, MODE, MODES, PublishedTelemetry
 from swarmctl.vehicles.spawn import spawn_positions
@@ -44,10 +50,6 @@ if TYPE_CHECKING:
 
 __all__ = ["MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
 
-_HOLD_GAIN = 1.0  # 1/s: PX4-like position hold, a gentle P loop on position
-_TAKEOFF_SPEED = 1.5  # MPC_TKO_SPEED
-_LAND_SPEED = 0.7  # MPC_LAND_SPEED
-_ALT_REACHED_M = 0.15
 
 
 @dataclass(frozen=True)
@@ -179,7 +181,7 @@ class MockVehicle:
         ground = swarm.dynamics.position[k]
         swarm.hold_point[k] = (ground[0], ground[1], swarm.dynamics.ground_z[k] - altitude_m)
         swarm.mode[k] = _TAKEOFF
-        timeout = swarm.settings.command_timeout_s + altitude_m / _TAKEOFF_SPEED * 3 + 10.0
+        timeout = swarm.settings.command_timeout_s + altitude_m / TAKEOFF_SPEED_MPS * 3 + 10.0
         try:
             async with asyncio.timeout(timeout):
                 while swarm.mode[k] == _TAKEOFF:
@@ -313,6 +315,10 @@ class MockSwarm:
         names = names or [f"uav{k + 1}" for k in range(n)]
         self.vehicles = [MockVehicle(self, k, names[k]) for k in range(n)]
         self._gusts: list[tuple[int, np.ndarray, float]] = []
+        self._gusting = False
+        """Gust events acted in the last step (their disturbance is cleared once the last one ends)."""
+        self._setpoints = np.zeros((n, 3))
+        """What each autopilot hands the velocity loop in this physics step."""
         self._task: asyncio.Task[None] | None = None
 
     async def __aenter__(self) -> Self:
@@ -383,70 +389,14 @@ class MockSwarm:
     def _enter_hold(self, k: int) -> None:
         self.mode[k] = _HOLD
         self.offboard_failsafe[k] = False
-        self.hold_point[k] = self._stopping_points(np.array([k]))[0]
+        self._stopping_point(k)
 
-    def _stopping_points(self, rows: np.ndarray) -> np.ndarray:
-        """Where each vehicle comes to rest braking at the acceleration limit: PX4 holds there, not where it was
-        when the hold began (it does not fly back)."""
+    def _stopping_point(self, k: int) -> None:
+        """Vehicle ``k`` holds where it comes to rest braking at the acceleration limit."""
         dyn = self.dynamics
-        p, v = dyn.position[rows], dyn.velocity[rows]
         limits = dyn.params
-        stop: np.ndarray = p.copy()
-        stop[:, :2] += v[:, :2] * np.hypot(v[:, 0], v[:, 1])[:, None] / (2.0 * limits.max_accel_xy)
-        brake = np.where(v[:, 2] > 0, limits.max_accel_up, limits.max_accel_down)
-        stop[:, 2] += v[:, 2] * np.abs(v[:, 2]) / (2.0 * brake)
-        return stop
-
-    def _velocity_setpoints(self, t: float, position: np.ndarray) -> np.ndarray:
-        """What PX4's controllers ask of the velocity loop in each vehicle's mode (and the mode changes that
-        decides: offboard loss, takeoff altitude reached)."""
-        settings = self.settings
-        mode = self.mode
-        killed = self.faults["kill"]
-        flying = self.armed & ~killed
-        offboard = flying & (mode == _OFFBOARD)
-        lost = offboard & (t - self.last_setpoint_at > settings.offboard_loss_timeout_s)
-        if lost.any():
-            rows = np.nonzero(lost)[0]
-            self.offboard_failsafe[rows] = True
-            self.hold_point[rows] = self._stopping_points(rows)
-            mode[rows] = MODE[settings.offboard_loss_action]
-            offboard &= ~lost
-        # hold (and the horizontal part of takeoff and land)
-        sp: np.ndarray = _HOLD_GAIN * (self.hold_point - position)
-        if offboard.any():
-            sp = np.where(offboard[:, None], self.setpoint, sp)
-        takeoff = flying & (mode == _TAKEOFF)
-        if takeoff.any():
-            rows = np.nonzero(takeoff)[0]
-            climb = self.hold_point[rows, 2] - position[rows, 2]
-            sp[rows, 2] = np.maximum(-_TAKEOFF_SPEED, np.minimum(_TAKEOFF_SPEED, 1.5 * climb))
-            mode[rows[np.abs(climb) < _ALT_REACHED_M]] = _HOLD
-        land = flying & (mode == _LAND)
-        if land.any():
-            sp[land, 2] = _LAND_SPEED
-        if not flying.all():
-            sp[~flying] = 0.0
-        if killed.any():
-            # a dead autopilot: the airframe comes down (at the descent limit, a kind stand-in for a fall)
-            sp[killed] = (0.0, 0.0, settings.dynamics.max_speed_down)
-        return sp
-
-    def _after_physics(self, t: float, on_ground: np.ndarray) -> None:
-        killed = self.faults["kill"]
-        if killed.any():
-            self.armed[killed & on_ground] = False
-        down = self.armed & (self.mode == _LAND) & on_ground
-        if down.any():
-            first = down & np.isnan(self.touchdown_at)
-            confirmed = down & ~first & (t - self.touchdown_at >= 0.5)  # the land detector, then auto-disarm
-            self.touchdown_at[first] = t
-            self.armed[confirmed] = False
-            self.mode[confirmed] = _HOLD
-        drain = self.settings.battery_drain_pct_per_min / 60.0 / self.settings.physics_rate_hz
-        battery = self.battery_pct
-        np.subtract(battery, drain, out=battery, where=self.armed)
-        np.maximum(battery, 0.0, out=battery, where=self.armed)
+        stopping_point(self.hold_point[k], dyn.position[k], dyn.velocity[k], limits.max_accel_xy,
+                       limits.max_accel_up, limits.max_accel_down)
 
     def _add_gust(self, index: int, velocity: np.ndarray, duration_s: float) -> None:
         self._gusts.append((index, velocity, now() + duration_s))
@@ -467,16 +417,27 @@ class MockSwarm:
 
     def _step(self, t: float, dt: float, sample: bool) -> None:
         dyn = self.dynamics
+        settings = self.settings
+        limits = dyn.params
         positions = dyn.position.copy()  # one snapshot for every vehicle's decision
-        setpoints = self._velocity_setpoints(t, positions)
-        extra = np.zeros_like(dyn.extra_disturbance)
-        self._gusts = [g for g in self._gusts if g[2] > t]
-        for index, velocity, _ in self._gusts:
-            extra[index] += velocity
-        dyn.extra_disturbance = extra
-        dyn.step(setpoints, dt)
+        killed = self.faults["kill"]
+        velocity_setpoints(
+            t, positions, dyn.velocity, self.mode, self.armed, killed, self.last_setpoint_at, self.setpoint,
+            self.hold_point, self.offboard_failsafe, settings.offboard_loss_timeout_s,
+            MODE[settings.offboard_loss_action], limits.max_accel_xy, limits.max_accel_up, limits.max_accel_down,
+            settings.dynamics.max_speed_down, self._setpoints,
+        )
+        if self._gusts or self._gusting:
+            extra = np.zeros_like(dyn.extra_disturbance)
+            self._gusts = [g for g in self._gusts if g[2] > t]
+            for index, velocity, _ in self._gusts:
+                extra[index] += velocity
+            dyn.extra_disturbance = extra
+            self._gusting = bool(self._gusts)
+        dyn.step(self._setpoints, dt)
         on_ground = dyn.on_ground
-        self._after_physics(t, on_ground)
+        drain = settings.battery_drain_pct_per_min / 60.0 / settings.physics_rate_hz
+        after_physics(t, on_ground, self.mode, self.armed, killed, self.touchdown_at, self.battery_pct, drain)
         if sample:
             measured_pos, measured_vel = dyn.measure()
             self._sample(t, measured_pos, measured_vel, on_ground)

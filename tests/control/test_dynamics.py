@@ -144,12 +144,12 @@ def test_compiled_velocity_loop_computes_what_its_python_source_does() -> None:
     targets = rng.normal(0.0, 4.0, (3, n, 3))
     targets[:, 4, 2] = 0.5  # resting on the ground, asked down
     drift = rng.normal(0.0, 0.5, (n, 3))
-    gains = dynamics._LoopGains.of(DynamicsParams())
+    loop = dynamics._LoopConstants.of(DynamicsParams(), 0.005)
     states = [[position.copy(), *(rng.normal(0.0, 1.0, (n, 3)) for _ in range(4))] for _ in range(2)]
     states[1] = [a.copy() for a in states[0]]
-    for loop, state in zip((dynamics._velocity_loop, dynamics._velocity_loop_python), states, strict=True):
-        loop(*state, ground, targets, drift, gains.p, gains.i, gains.d, gains.drag,
-             -np.expm1(-0.005 / gains.tau), gains.a_max, 0.1, 0.005)
+    for velocity_loop, state in zip((dynamics._velocity_loop, dynamics._velocity_loop_python), states, strict=True):
+        velocity_loop(*state, ground, targets, drift, loop.p, loop.i, loop.d, loop.drag, loop.lag, loop.a_max,
+                      loop.d_lag, loop.h)
     for compiled, python in zip(*states, strict=True):
         assert_allclose(compiled, python, rtol=0, atol=1e-12)
     assert not np.allclose(states[0][0], position)
