@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarmctl.errors import ConfigError
+from swarmctl.settings import REQUIRED, check_limits, limited
 
 __all__ = ["EARTH_RADIUS_M", "GeoPoint", "geodetic_to_ned", "ned_to_geodetic", "ned_to_geopoints"]
 
@@ -40,19 +41,12 @@ EARTH_RADIUS_M = 6_371_000.0
 class GeoPoint:
     """A geodetic position: latitude and longitude in degrees (WGS-84), altitude in metres above mean sea level."""
 
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
+    lat_deg: float = limited(REQUIRED, -90.0, 90.0)
+    lon_deg: float = limited(REQUIRED, -180.0, 180.0)
+    alt_m: float = limited(REQUIRED)
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.lat_deg) and -90.0 <= self.lat_deg <= 90.0):
-            raise ConfigError(f"GeoPoint.lat_deg must be a finite number in [-90, 90], got {self.lat_deg!r}")
-        if not (np.isfinite(self.lon_deg) and -180.0 <= self.lon_deg <= 180.0):
-            raise ConfigError(
-                f"GeoPoint.lon_deg must be a finite number in [-180, 180], got {self.lon_deg!r}"
-            )
-        if not np.isfinite(self.alt_m):
-            raise ConfigError(f"GeoPoint.alt_m must be a finite number, got {self.alt_m!r}")
+        check_limits(self, "GeoPoint.")
 
     def as_array(self) -> np.ndarray:
         """``[lat_deg, lon_deg, alt_m]`` as a float array of shape (3,)."""

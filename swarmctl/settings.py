@@ -2,9 +2,11 @@
 
 A field takes its default and its limit from one of the helpers (:func:`limited`, :func:`positive`,
 :func:`non_negative`, :func:`gain`, :func:`speed`, :func:`flag`, :func:`one_of`); the limit is kept in the
-field's metadata. The dataclass's ``__post_init__`` calls :func:`check_limits` with the prefix its messages
-start with (``"AdrcParams."``, ``"planner "``, ...), which checks every limited field in declaration order and
-raises :class:`~swarmctl.errors.ConfigError` naming the field, the rule and the value::
+field's metadata; a field the caller must give has :data:`REQUIRED` as its default
+(``lat_deg: float = limited(REQUIRED, -90.0, 90.0)``). The dataclass's ``__post_init__`` calls
+:func:`check_limits` with the prefix its messages start with (``"AdrcParams."``, ``"planner "``, ...), which
+checks every limited field in declaration order and raises :class:`~swarmctl.errors.ConfigError` naming the
+field, the rule and the value::
 
     @dataclass(frozen=True)
     class PlannerParams:
@@ -20,6 +22,7 @@ Pure: numpy only (the control package uses it).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Real
@@ -30,6 +33,7 @@ import numpy as np
 from swarmctl.errors import ConfigError
 
 __all__ = [
+    "REQUIRED",
     "Gain",
     "Limit",
     "axis_values",
@@ -51,6 +55,9 @@ Gain = float | tuple[float, float, float]
 """A gain for all three axes, or one per axis (north, east, down)."""
 
 _KEY = "swarmctl.limit"
+
+REQUIRED: Any = dataclasses.MISSING
+"""The default of a limited field that has none: the caller must give it."""
 
 
 def axis_values(value: Gain, name: str, owner: str) -> np.ndarray:
@@ -104,8 +111,8 @@ def _is_number(value: object) -> bool:
 class Limit:
     """What a field allows. ``kind``: ``number`` (a finite real), ``gain`` (a :data:`Gain`, every axis
     checked), ``speed`` (a number, then a finite speed > 0), ``flag`` (a bool), ``choice`` (one of
-    ``allowed``). ``rule`` overrides the generated wording after "must be"; ``message`` the whole message
-    (formatted with ``prefix``, ``name`` and ``value``)."""
+    ``allowed``: strings, or other values such as enum members). ``rule`` overrides the generated wording after
+    "must be"; ``message`` the whole message (formatted with ``prefix``, ``name`` and ``value``)."""
 
     kind: str = "number"
     low: float | None = None
@@ -115,7 +122,7 @@ class Limit:
     unit: str = ""
     integer: bool = False
     optional: bool = False
-    allowed: tuple[str, ...] = ()
+    allowed: tuple[object, ...] = ()
     rule: str | None = None
     message: str | None = None
 
@@ -131,6 +138,13 @@ class Limit:
 
     def within(self, value: np.ndarray | float) -> bool:
         """Whether ``value`` (a number or an array, every element) is finite and inside the bounds."""
+        if isinstance(value, Real):  # a scalar: no array needed (settings are built often, e.g. per telemetry fix)
+            number = float(value)
+            return (
+                math.isfinite(number)
+                and (self.low is None or (number > self.low if self.low_open else number >= self.low))
+                and (self.high is None or (number < self.high if self.high_open else number <= self.high))
+            )
         array = np.asarray(value, dtype=float)
         ok = np.isfinite(array)
         if self.low is not None:
@@ -151,7 +165,7 @@ class Limit:
                 raise ConfigError(
                     self.message.format(prefix=prefix, name=name, value=value)
                     if self.message
-                    else f"{prefix}{name} {value!r} is not allowed; use one of {', '.join(self.allowed)}"
+                    else f"{prefix}{name} {value!r} is not allowed; use one of {', '.join(map(str, self.allowed))}"
                 )
         elif self.kind == "gain":
             # Gain fields belong to classes whose prefix is "Owner.", the owner axis_values names.
@@ -168,7 +182,14 @@ class Limit:
             and (not self.integer or isinstance(value, (int, np.integer)))
             and self.within(value)  # type: ignore[arg-type]
         ):
-            self._fail(value, name, prefix, self.bound() if plain else f"a finite number {self.bound()}")
+            self._fail(value, name, prefix, self._number_rule(plain))
+
+    def _number_rule(self, plain: bool) -> str:
+        """``a finite number > 0``, ``an integer >= 1``, ``a finite number`` (no bound); ``plain``: ``> 0``."""
+        bound = self.bound()
+        if plain and bound and not self.integer:
+            return bound
+        return f"{'an integer' if self.integer else 'a finite number'} {bound}".rstrip()
 
     def _fail(self, value: object, name: str, prefix: str, rule: str) -> None:
         if self.message is not None:
@@ -228,8 +249,8 @@ def flag(default: T) -> T:
     return _field(default, Limit("flag"))
 
 
-def one_of(default: T, allowed: Sequence[str], *, message: str | None = None) -> T:
-    """A field whose value is one of ``allowed``."""
+def one_of(default: T, allowed: Sequence[object], *, message: str | None = None) -> T:
+    """A field whose value is one of ``allowed`` (strings, or enum members and the like, named by ``str``)."""
     return _field(default, Limit("choice", allowed=tuple(allowed), message=message))
 
 
@@ -238,8 +259,15 @@ def check_limits(settings: Any, prefix: str, *, plain: bool = False) -> None:
 
     Messages read ``{prefix}{field} must be {rule}, got {value!r}``; ``plain``: a number's rule is only its
     bound (``> 0``), else ``a finite number > 0``."""
-    for item in dataclasses.fields(settings):
-        limit = item.metadata.get(_KEY)
-        if limit is not None:
-            limit.check(getattr(settings, item.name), item.name, prefix, plain)
+    cls = type(settings)
+    limits = _LIMITS.get(cls)
+    if limits is None:
+        fields = dataclasses.fields(cls)
+        limits = _LIMITS[cls] = tuple((item.name, item.metadata[_KEY]) for item in fields if _KEY in item.metadata)
+    for name, limit in limits:
+        limit.check(getattr(settings, name), name, prefix, plain)
+
+
+_LIMITS: dict[type, tuple[tuple[str, Limit], ...]] = {}
+"""Per dataclass, its limited fields in declaration order with their limits (read once)."""
 

@@ -19,6 +19,7 @@ from swarmctl.fleet.target import FormationTarget
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
 from swarmctl.report.log import FlightLog
 from swarmctl.safety import SafetyMonitor, SafetyPolicy
+from swarmctl.settings import check_limits, limited, non_negative, positive
 from swarmctl.vehicles.base import SwarmBatch, TelemetryArrays, Vehicle, find_batch, telemetry_arrays
 
 __all__ = ["FleetSettings", "FleetState"]
@@ -26,26 +27,25 @@ __all__ = ["FleetSettings", "FleetState"]
 
 @dataclass(frozen=True)
 class FleetSettings:
-    rate_hz: float = 20.0
-    collision_distance_m: float = 1.0
-    near_miss_m: float | None = None
+    rate_hz: float = limited(20.0, 1.0, 50.0, unit="Hz")
+    collision_distance_m: float = positive(1.0)
+    near_miss_m: float | None = limited(None, 0.0, low_open=True, optional=True, rule="None or a finite number > 0")
     """A pair closer than this is a near miss (None: the collision distance plus NEAR_MISS_MARGIN_M)."""
-    settle_tolerance_m: float = 0.3
-    settle_dwell_s: float = 1.0
-    command_retries: int = 3
-    retry_backoff_s: float = 0.5
-    offboard_confirm_s: float = 3.0
-    send_timeout_s: float = 0.5
-    command_concurrency: int | None = None
+    settle_tolerance_m: float = positive(0.3)
+    settle_dwell_s: float = non_negative(1.0)
+    command_retries: int = limited(3, 0, integer=True)
+    retry_backoff_s: float = non_negative(0.5)
+    offboard_confirm_s: float = positive(3.0)
+    send_timeout_s: float = positive(0.5)
+    command_concurrency: int | None = limited(
+        None, 1, integer=True, optional=True, rule="None or an integer >= 1"
+    )
     """Commands (arm, land, hold, offboard start ...) in flight at once; None: as the backend says, see
     :meth:`~swarmctl.fleet.commands.FleetCommands.limit_for`. The others wait their turn, and their own timeout
     starts when they are sent."""
 
     def __post_init__(self) -> None:
-        if self.command_concurrency is not None and self.command_concurrency < 1:
-            raise ConfigError(f"command_concurrency must be >= 1, got {self.command_concurrency!r}")
-        if not 1.0 <= self.rate_hz <= 50.0:
-            raise ConfigError(f"rate_hz must be within 1..50 Hz, got {self.rate_hz!r}")
+        check_limits(self, "")
         if self.near_miss_m is not None and not self.near_miss_m > self.collision_distance_m:
             raise ConfigError(
                 f"near_miss_m must be above the collision distance ({self.collision_distance_m:g} m), "

@@ -24,6 +24,7 @@ import numpy as np
 
 from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindParams
 from swarmctl.errors import ConfigError
+from swarmctl.settings import REQUIRED, check_limits, limited, non_negative, one_of, positive
 from swarmctl.sim.autopilot import POSITION_GAIN, SimAutopilot, validate_params
 from swarmctl.sim.geo import ned_to_geodetic
 from swarmctl.sim.vehicle import SimVehicle
@@ -34,37 +35,46 @@ __all__ = ["DEFAULT_HOME", "SimClock", "SimConfig", "SimSwarm", "free_udp_port_b
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 """PX4 SITL's default home (Zurich), as PX4_HOME_LAT/LON/ALT."""
 MAX_SUBSTEPS_PER_TICK = 50
+SPAWN_LAYOUTS = ("grid", "row", "column", "rows")
 
 
 @dataclass(frozen=True)
 class SimConfig:
     """Everything that defines a simulated swarm. Validated on construction (raises ConfigError)."""
 
-    n: int
+    n: int = limited(
+        REQUIRED, 1, 250, integer=True, message="--vehicles must be an integer from 1 to 250, got {value!r}"
+    )
     base_port: int = 14540
     home: tuple[float, float, float] = DEFAULT_HOME
-    spacing_m: float = 5.0
-    layout: str = "grid"
+    spacing_m: float = positive(5.0, message="--spacing must be a finite number > 0, got {value!r}")
+    layout: str = one_of(
+        "grid",
+        SPAWN_LAYOUTS,
+        message=f"--layout {{value!r}} is not allowed; use one of {', '.join(SPAWN_LAYOUTS)}",
+    )
     """Spawn layout: grid (filled north first, like the recorded SITL), row (a line east) or column (south)."""
-    speed_factor: float = 1.0
+    speed_factor: float = positive(1.0, message="--speed-factor must be a finite number > 0, got {value!r}")
     wind: WindParams = field(default_factory=WindParams)
     seed: int = 0
     params: Mapping[str, float] = field(default_factory=dict)
-    boot_delay_s: float = 1.5
-    physics_rate_hz: float = 100.0
+    boot_delay_s: float = non_negative(1.5)
+    physics_rate_hz: float = positive(100.0)
     local_base_port: int | None = None
     """First local UDP port (vehicle K binds local_base_port + K); 0 = any free port (never an API port);
     None = base_port + 40 like PX4 (14580+K) where that collides with no API port (up to 40 vehicles), else any
     free port. A given base whose ports overlap the API ports is refused, naming both ranges."""
     host: str = "127.0.0.1"
-    position_noise_m: float = 0.0
-    velocity_noise_mps: float = 0.0
-    estimator_drift_mps: float = 0.0
+    position_noise_m: float = non_negative(0.0)
+    velocity_noise_mps: float = non_negative(0.0)
+    estimator_drift_mps: float = limited(
+        0.0, 0.0, 2.0, message="--estimator-drift must be from 0 to 2 m/s, got {value!r}"
+    )
     """Std of each vehicle's velocity-estimate drift, m/s (real PX4 SITL: about 0.2)."""
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.n, int) and 1 <= self.n <= 250):
-            raise ConfigError(f"--vehicles must be an integer from 1 to 250, got {self.n!r}")
+        check_limits(self, "")
+        # The port ranges depend on n, and home's bounds differ per coordinate: checked here.
         if not 1 <= self.base_port <= 65535 - self.n + 1:
             raise ConfigError(
                 f"--base-port must leave room for {self.n} ports below 65536, got {self.base_port}"
@@ -74,17 +84,6 @@ class SimConfig:
             raise ConfigError(
                 f"--home must be LAT,LON,ALT with |LAT| < 90 and |LON| <= 180, got {self.home!r}"
             )
-        for name in ("spacing_m", "speed_factor", "physics_rate_hz"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                flag = {"spacing_m": "--spacing", "speed_factor": "--speed-factor"}.get(name, name)
-                raise ConfigError(f"{flag} must be a finite number > 0, got {value!r}")
-        if self.layout not in SPAWN_LAYOUTS:
-            raise ConfigError(f"--layout {self.layout!r} is not allowed; use one of {', '.join(SPAWN_LAYOUTS)}")
-        if not (math.isfinite(self.estimator_drift_mps) and 0 <= self.estimator_drift_mps <= 2):
-            raise ConfigError(f"--estimator-drift must be from 0 to 2 m/s, got {self.estimator_drift_mps!r}")
-        if not (math.isfinite(self.boot_delay_s) and self.boot_delay_s >= 0):
-            raise ConfigError(f"boot_delay_s must be >= 0, got {self.boot_delay_s!r}")
         if self.local_base_port is not None and not 0 <= self.local_base_port <= 65535 - self.n + 1:
             raise ConfigError(
                 f"--local-base-port must be 0 or leave room for {self.n} ports below 65536, got {self.local_base_port}"
@@ -142,9 +141,6 @@ def _overlap(first_a: int, first_b: int, n: int) -> bool:
 
 def _span(first: int, n: int) -> str:
     return str(first) if n == 1 else f"{first}..{first + n - 1}"
-
-
-SPAWN_LAYOUTS = ("grid", "row", "column", "rows")
 
 
 def spawn_offsets(n: int, spacing_m: float, layout: str = "grid") -> np.ndarray:

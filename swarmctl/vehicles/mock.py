@@ -33,6 +33,7 @@ import numpy as np
 from swarmctl.clock import now
 from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindParams
 from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
+from swarmctl.settings import check_limits, non_negative, one_of, positive
 from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry, TelemetryArrays
 from swarmctl.vehicles.mock_faults import FAULT_KINDS, VehicleFaults
@@ -54,26 +55,24 @@ _ALT_REACHED_M = 0.15
 class MockSettings:
     """Behaviour of the simulated vehicles (PX4 defaults where PX4 has a parameter)."""
 
-    physics_rate_hz: float = 100.0
-    telemetry_rate_hz: float = 20.0
-    latency_s: float = 0.0
-    boot_s: float = 1.0
-    command_delay_s: float = 0.02
-    command_timeout_s: float = 2.0
-    offboard_loss_timeout_s: float = 1.0  # COM_OF_LOSS_T
-    offboard_loss_action: FlightMode = FlightMode.HOLD  # COM_OBL_RC_ACT = 5
-    offboard_stream_window_s: float = 1.0
-    heartbeat_timeout_s: float = 1.5
-    battery_drain_pct_per_min: float = 1.5
+    physics_rate_hz: float = positive(100.0)
+    telemetry_rate_hz: float = positive(20.0)
+    latency_s: float = non_negative(0.0)
+    boot_s: float = non_negative(1.0)
+    command_delay_s: float = non_negative(0.02)
+    command_timeout_s: float = positive(2.0)
+    offboard_loss_timeout_s: float = positive(1.0)  # COM_OF_LOSS_T
+    offboard_loss_action: FlightMode = one_of(  # COM_OBL_RC_ACT = 5
+        FlightMode.HOLD, (FlightMode.HOLD, FlightMode.LAND)
+    )
+    offboard_stream_window_s: float = positive(1.0)
+    heartbeat_timeout_s: float = positive(1.5)
+    battery_drain_pct_per_min: float = non_negative(1.5)
     dynamics: DynamicsParams = field(default_factory=DynamicsParams)
     wind: WindParams = field(default_factory=WindParams)
 
     def __post_init__(self) -> None:
-        for name in ("physics_rate_hz", "telemetry_rate_hz", "command_timeout_s", "offboard_loss_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"MockSettings.{name} must be > 0")
-        if self.offboard_loss_action not in (FlightMode.HOLD, FlightMode.LAND):
-            raise ConfigError("MockSettings.offboard_loss_action must be HOLD or LAND")
+        check_limits(self, "MockSettings.")
 
 
 _OFFBOARD, _TAKEOFF, _LAND, _HOLD = (MODE[m] for m in (FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND,

@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from swarmctl.errors import ConfigError
+from swarmctl.settings import check_limits, limited, positive
 
 __all__ = ["MAVSDK_ATTEMPT_S", "MAVSDK_COMMAND_CONCURRENCY", "MAVSDK_SENDS", "MavsdkTimeouts", "set_core_timeout"]
 
@@ -37,44 +37,29 @@ class MavsdkTimeouts:
     The defaults are for a small swarm; :class:`MavsdkSwarm` sizes them for its own (:meth:`for_swarm`) unless
     it is given timeouts."""
 
-    command_s: float = 5.0
+    command_s: float = positive(5.0)
     """One MAVSDK request (arm, takeoff, land, hold, mode change, parameter set) until its answer, from the
     moment it is let into the core (not while it waits its turn)."""
-    command_attempt_s: float = MAVSDK_ATTEMPT_S
+    command_attempt_s: float = positive(MAVSDK_ATTEMPT_S)
     """MAVSDK's wait for an acknowledgement per send, set on the core (it sends MAVSDK_SENDS times)."""
-    setpoint_s: float = 1.0
+    setpoint_s: float = positive(1.0)
     """One ``set_velocity_ned`` (a send, no answer)."""
-    mode_confirm_s: float = 3.0
+    mode_confirm_s: float = positive(3.0)
     """How long a mode change may take to show in telemetry (PX4 reports the mode at ~1 Hz)."""
-    offboard_attempts: int = 1
+    offboard_attempts: int = limited(1, 1, integer=True)
     """How many times one start_offboard call asks (and waits for OFFBOARD) before it gives up. The fleet retries
     a refused start itself, with backoff: that is the one retry layer, so this stays 1 under a fleet (more only
     for a vehicle driven without one)."""
-    takeoff_margin_s: float = 20.0
-    takeoff_climb_mps: float = 0.7
+    takeoff_margin_s: float = positive(20.0)
+    takeoff_climb_mps: float = positive(0.7)
     """takeoff waits at most ``takeoff_margin_s + altitude / takeoff_climb_mps`` (PX4 climbs at MPC_TKO_SPEED)."""
-    takeoff_altitude_tolerance_m: float = 0.5
-    disconnect_s: float = 3.0
-    poll_s: float = 0.1
+    takeoff_altitude_tolerance_m: float = positive(0.5)
+    disconnect_s: float = positive(3.0)
+    poll_s: float = positive(0.1)
     """Polling period while waiting for discovery, health and mode changes."""
 
     def __post_init__(self) -> None:
-        for name in (
-            "command_s",
-            "command_attempt_s",
-            "setpoint_s",
-            "mode_confirm_s",
-            "takeoff_margin_s",
-            "takeoff_climb_mps",
-            "takeoff_altitude_tolerance_m",
-            "disconnect_s",
-            "poll_s",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"MavsdkTimeouts.{name} must be a finite number > 0, got {value!r}")
-        if self.offboard_attempts < 1:
-            raise ConfigError(f"MavsdkTimeouts.offboard_attempts must be >= 1, got {self.offboard_attempts}")
+        check_limits(self, "MavsdkTimeouts.")
 
     def for_swarm(self, vehicles: int) -> MavsdkTimeouts:
         """These bounds for ``vehicles`` on one core: beyond SMALL_SWARM, MAVSDK's wait per send grows by
