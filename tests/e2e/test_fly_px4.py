@@ -21,7 +21,7 @@ from swarmctl.cli import main
 from swarmctl.mission import load_mission
 from swarmctl.sim.swarm import free_udp_port_block
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]

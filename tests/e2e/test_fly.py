@@ -15,7 +15,7 @@ import pytest
 
 from swarmctl.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 COLLIDING = {"fig11-wedge-to-column.yaml"}
 

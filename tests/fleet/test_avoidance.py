@@ -10,7 +10,7 @@ import pytest
 
 from swarmctl.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def mission_text(name: str, vehicles: int, formations: list[str], header: str = "") -> str:

@@ -13,7 +13,7 @@ import pytest
 
 from swarmctl.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FIG11 = ROOT / "missions" / "fig11-wedge-to-column.yaml"
 
 # Four vehicles, fixed slots, the paper's unplanned steps and no repulsion: wedge -> column sends the rear-left
