@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 import swarmctl.mission.parser as mission_module
-from swarmctl.study.compare import DEFAULT_MISSIONS, _mission_path
 from swarmctl.errors import ConfigError
+from swarmctl.study.compare import DEFAULT_MISSIONS, _mission_path
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p.name for p in (ROOT / "missions").glob("*.yaml"))

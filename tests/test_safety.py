@@ -416,7 +416,7 @@ def test_securing_asks_a_refusing_vehicle_again_until_it_lands(tmp_path, monkeyp
 
 
 def test_a_vehicle_the_geofence_landed_is_never_readmitted(tmp_path, monkeypatch):
-    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+    _code, summary, _swarm = fly_text(tmp_path, monkeypatch, """\
         name: fence-land
         vehicles: 4
         spawn: {layout: row, spacing_m: 3}
@@ -496,7 +496,7 @@ def test_a_loop_dying_on_its_first_tick_reports_its_own_error_at_once(tmp_path, 
     def corrupt(t, out):
         raise RuntimeError("numerical blow-up")
 
-    code, summary, rows, swarm = run_with_law(monkeypatch, tmp_path, corrupt)
+    code, summary, _rows, _swarm = run_with_law(monkeypatch, tmp_path, corrupt)
     assert code == 1
     assert "control loop failed" in summary["error"] and "numerical blow-up" in summary["error"], summary["error"]
     events = {e["kind"]: e["t_s"] for e in summary["events"]}
@@ -507,7 +507,7 @@ def test_a_loop_dying_on_its_first_tick_reports_its_own_error_at_once(tmp_path, 
 def test_a_takeoff_that_times_out_says_why_for_each_vehicle(tmp_path, monkeypatch):
     # The timeout is long enough for PX4's climb speed (shorter ones are refused); these vehicles climb slower.
     monkeypatch.setattr(mock, "_TAKEOFF_SPEED", 0.2)
-    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+    code, summary, _swarm = fly_text(tmp_path, monkeypatch, """\
         name: slow-takeoff
         vehicles: 3
         altitude_m: 10
@@ -562,7 +562,7 @@ def test_a_fault_that_cannot_be_injected_aborts_the_flight_when_it_happens(tmp_p
 
 
 def test_a_mission_that_completes_is_not_failed_by_a_fault_task_that_ends_cleanly(tmp_path, monkeypatch):
-    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+    code, summary, _swarm = fly_text(tmp_path, monkeypatch, """\
         name: clean-faults
         vehicles: 3
         faults: [{at_s: 12, vehicle: 2, kind: gust, velocity: [0, 1, 0], duration_s: 1}]
@@ -573,7 +573,7 @@ def test_a_mission_that_completes_is_not_failed_by_a_fault_task_that_ends_cleanl
 
 def test_the_end_says_what_securing_really_did_when_every_vehicle_is_gone(tmp_path, monkeypatch):
     faults = ", ".join(f"{{at_s: 14, vehicle: {k}, kind: kill}}" for k in (1, 2, 3, 4))
-    code, summary, rows, swarm = fly(tmp_path, monkeypatch, "all-killed", f"""
+    code, summary, _rows, _swarm = fly(tmp_path, monkeypatch, "all-killed", f"""
         safety: {{on_vehicle_lost: hold}}
         faults: [{faults}]
         """)

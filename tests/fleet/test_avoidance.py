@@ -121,7 +121,7 @@ def test_a_transition_past_a_lost_vehicle_keeps_clear_of_it(tmp_path: Path) -> N
         "steps:\n  - takeoff\n  - formation: {shape: column}\n  - hold: {duration_s: 10}\n"
         "  - formation: {shape: row}\n  - hold: {until: settled, timeout_s: 40}\n  - land\n"
     )
-    code, summary = fly(tmp_path, text)
+    _code, summary = fly(tmp_path, text)
     assert summary["collisions"] == 0, summary["collision_events"]
     assert summary["min_separation_m"] >= 1.5  # the lost vehicle counts, where it is dead-reckoned to be
     assert any(i["kind"] in ("link_lost", "telemetry_stale") and i["vehicles"] == ["uav3"] for i in summary["incidents"])

@@ -143,7 +143,7 @@ def test_a_move_out_of_the_geofence_is_a_warning_since_the_fence_holds_the_vehic
             "  - formation: {shape: row}\n  - move: {to: [12, 0], speed_mps: 2}\n  - land\n")
     mission = parse_mission(text, source="w.yaml")
     assert mission.warnings == (
-        "w.yaml:7: warning: steps[2].move: the leader leaves the geofence at [12, 0]; the fence will hold the "
-        "vehicles back",
+        ("w.yaml:7: warning: steps[2].move: the leader leaves the geofence at [12, 0]; the fence will hold the "
+        "vehicles back"),
     )
     assert parse_mission(text.replace("[12, 0]", "[5, 0]")).warnings == ()

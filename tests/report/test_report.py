@@ -107,7 +107,7 @@ def test_the_kdtree_and_every_pair_give_the_same_separation_figures_and_events()
         spacing = rng.uniform(0.8, 2.5)
         p = np.array([[k // cols * spacing, k % cols * spacing, -5.0] for k in range(n)])
         v = np.zeros_like(p)
-        kinds = dict(collision_distance_m=1.0, names=names, near_miss_m=1.5 if seed % 2 else None)
+        kinds = {"collision_distance_m": 1.0, "names": names, "near_miss_m": 1.5 if seed % 2 else None}
         pairs = SeparationTracker(**kinds, kdtree_min_vehicles=10**9)
         tree = SeparationTracker(**kinds, kdtree_min_vehicles=2)
         for t in range(100):

@@ -100,24 +100,24 @@ ERRORS = [
     ("fromation wedge", "'fromation' is not a command (did you mean 'formation'?); type help for the list"),
     ("xyzzy", "'xyzzy' is not a command; type help for the list"),
     ("formation", "formation: missing SHAPE; usage: formation SHAPE [spacing S] [heading DEG] [assign fixed|optimal]"),
-    ("formation wege", "formation: 'wege' is not a formation (did you mean 'wedge'?); shapes: row, column, triangle, "
-     "wedge, circle, grid"),
+    ("formation wege", ("formation: 'wege' is not a formation (did you mean 'wedge'?); shapes: row, column, triangle, "
+     "wedge, circle, grid")),
     ("formation star", "formation: 'star' is not a formation; shapes: row, column, triangle, wedge, circle, grid"),
     ("formation row spacing -2", "formation: spacing -2 is not allowed; allowed: > 0 m and <= 100 m"),
     ("formation row spacing 0", "formation: spacing 0 is not allowed; allowed: > 0 m and <= 100 m"),
-    ("formation row spacing wide", "formation: spacing 'wide' is not a number; usage: formation SHAPE [spacing S] "
-     "[heading DEG] [assign fixed|optimal]"),
+    ("formation row spacing wide", ("formation: spacing 'wide' is not a number; usage: formation SHAPE [spacing S] "
+     "[heading DEG] [assign fixed|optimal]")),
     ("formation row spacing nan", "formation: spacing nan is not allowed; allowed: > 0 m and <= 100 m"),
     ("formation row heading 400", "formation: heading 400 is not allowed; allowed: >= -360 deg and <= 360 deg"),
-    ("formation row spacing", "formation: option 'spacing' needs a value; usage: formation SHAPE [spacing S] "
-     "[heading DEG] [assign fixed|optimal]"),
-    ("formation row spacing 3 spacing 4", "formation: option 'spacing' given twice; usage: formation SHAPE "
-     "[spacing S] [heading DEG] [assign fixed|optimal]"),
-    ("formation row spacng 3", "formation: unknown option 'spacng' (did you mean 'spacing'?); usage: formation "
-     "SHAPE [spacing S] [heading DEG] [assign fixed|optimal]"),
+    ("formation row spacing", ("formation: option 'spacing' needs a value; usage: formation SHAPE [spacing S] "
+     "[heading DEG] [assign fixed|optimal]")),
+    ("formation row spacing 3 spacing 4", ("formation: option 'spacing' given twice; usage: formation SHAPE "
+     "[spacing S] [heading DEG] [assign fixed|optimal]")),
+    ("formation row spacng 3", ("formation: unknown option 'spacng' (did you mean 'spacing'?); usage: formation "
+     "SHAPE [spacing S] [heading DEG] [assign fixed|optimal]")),
     ("formation row assign best", "formation: assign 'best' is not an assignment; allowed: fixed, optimal"),
-    ("formation row assign optimla", "formation: assign 'optimla' is not an assignment (did you mean 'optimal'?); "
-     "allowed: fixed, optimal"),
+    ("formation row assign optimla", ("formation: assign 'optimla' is not an assignment (did you mean 'optimal'?); "
+     "allowed: fixed, optimal")),
     ("avoidance papr", "avoidance: 'papr' is not an avoidance mode (did you mean 'paper'?); usage: avoidance planned|paper"),
     ("avoidance", "avoidance: missing planned or paper; usage: avoidance planned|paper"),
     ("spacing", "spacing: missing S; usage: spacing S"),
@@ -137,8 +137,8 @@ ERRORS = [
     ("altitude", "altitude: missing ALT; usage: altitude ALT"),
     ("altitude -3", "altitude: ALT -3 is not allowed; allowed: > 0 m and <= 120 m"),
     ("repulsion", "repulsion: missing on, off, gain G or safe D; usage: repulsion on|off|gain G|safe D"),
-    ("repulsion of", "repulsion: 'of' is not a repulsion setting (did you mean 'off'?); usage: repulsion "
-     "on|off|gain G|safe D"),
+    ("repulsion of", ("repulsion: 'of' is not a repulsion setting (did you mean 'off'?); usage: repulsion "
+     "on|off|gain G|safe D")),
     ("repulsion gain", "repulsion: missing G; usage: repulsion on|off|gain G|safe D"),
     ("repulsion gain 0", "repulsion: gain 0 is not allowed; allowed: > 0 1/s and <= 100 1/s"),
     ("repulsion safe -2", "repulsion: safe -2 is not allowed; allowed: > 0 m and <= 100 m"),
@@ -152,8 +152,8 @@ ERRORS = [
     ("pause 3", "pause: unexpected argument '3'; usage: pause"),
     ("resume x", "resume: unexpected argument 'x'; usage: resume"),
     ("wait", "wait: missing what to wait for (settled or mission); usage: wait settled|mission [timeout S]"),
-    ("wait setled", "wait: 'setled' is not something to wait for (did you mean 'settled'?); usage: wait "
-     "settled|mission [timeout S]"),
+    ("wait setled", ("wait: 'setled' is not something to wait for (did you mean 'settled'?); usage: wait "
+     "settled|mission [timeout S]")),
     ("wait settled timeout -1", "wait: timeout -1 is not allowed; allowed: > 0 s and <= 3600 s"),
     ("wait settled after 3", "wait: unknown option 'after'; usage: wait settled|mission [timeout S]"),
     ("sleep", "sleep: missing S (seconds); usage: sleep S"),

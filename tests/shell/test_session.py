@@ -133,11 +133,11 @@ def test_bad_lines_report_their_number_and_the_session_goes_on(run_sim):
     assert errors == [
         "line 1: 'takeof' is not a command (did you mean 'takeoff'?); type help for the list",
         "line 2: move: not flying: takeoff first",
-        "line 4: formation: 'wege' is not a formation (did you mean 'wedge'?); shapes: row, column, triangle, "
-        "wedge, circle, grid",
+        ("line 4: formation: 'wege' is not a formation (did you mean 'wedge'?); shapes: row, column, triangle, "
+        "wedge, circle, grid"),
         "line 5: formation: spacing -2 is not allowed; allowed: > 0 m and <= 100 m",
-        "line 8: spacing: spacing 0.5 m puts neighbouring slots within the collision distance (1 m); "
-        "allowed: > 1 m",
+        ("line 8: spacing: spacing 0.5 m puts neighbouring slots within the collision distance (1 m); "
+        "allowed: > 1 m"),
     ]
     summary = run.summary()
     assert summary["all_landed"] is True
@@ -182,7 +182,7 @@ def test_end_of_input_while_flying_lands_and_exits_0(run_sim):
 
 
 def test_move_before_formation_and_takeoff_twice_are_refused(run_sim):
-    code, out, run = session(run_sim, ["takeoff", "move 3 0", "altitude 8", "takeoff", "wait settled", "land"])
+    code, out, _run = session(run_sim, ["takeoff", "move 3 0", "altitude 8", "takeoff", "wait settled", "land"])
     assert code == 0
     assert "line 2: move: no formation yet: give one first (formation SHAPE)" in out
     assert "line 3: altitude: no formation yet: give one first (formation SHAPE)" in out
@@ -259,7 +259,7 @@ def test_quit_lands_first(run_sim):
 
 
 def test_a_second_takeoff_after_landing_flies_again(run_sim):
-    code, out, run = session(run_sim, ["takeoff", "land", "takeoff", "formation row", "wait settled", "land"])
+    code, _out, run = session(run_sim, ["takeoff", "land", "takeoff", "formation row", "wait settled", "land"])
     assert code == 0
     summary = run.summary()
     assert [s["kind"] for s in summary["steps"]].count("takeoff") == 2
@@ -285,7 +285,7 @@ def test_run_mission_from_the_shell_skips_its_takeoff_when_flying(run_sim):
 def test_run_refuses_a_mission_for_another_swarm_size(run_sim, tmp_path):
     other = tmp_path / "six.yaml"
     other.write_text("name: six\nvehicles: 6\nsteps:\n  - takeoff\n  - land\n")
-    code, out, run = session(run_sim, [f"run {other}", f"run {tmp_path / 'missing.yaml'}"])
+    _code, out, _run = session(run_sim, [f"run {other}", f"run {tmp_path / 'missing.yaml'}"])
     assert f"line 1: run: {other} flies 6 vehicles; this swarm has 4" in out
     assert any(line.startswith("line 2: run: ") and "cannot read mission file" in line for line in out)
 
@@ -367,7 +367,7 @@ def test_shell_refuses_more_vehicles_than_connections(capsys):
 
 
 def test_status_table_has_a_row_per_vehicle_and_the_swarm_lines(run_sim):
-    code, out, run = session(run_sim, ["takeoff", "formation wedge", "wait settled", "status", "land"])
+    _code, out, _run = session(run_sim, ["takeoff", "formation wedge", "wait settled", "status", "land"])
     out = "\n".join(out).splitlines()
     start = next(i for i, line in enumerate(out) if line.startswith("vehicle"))
     header = out[start].split()

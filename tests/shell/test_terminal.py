@@ -34,7 +34,8 @@ class Terminal:
         # prints a message above the prompt the terminal is briefly in cooked mode, where Ctrl-C is SIGINT.
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "swarmctl", *args], stdin=slave, stdout=slave, stderr=slave, env=env, cwd=ROOT,
-            start_new_session=True, preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),
+            start_new_session=True,
+            preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),  # noqa: PLW1509 (TIOCSCTTY must run in the child)
         )
         os.close(slave)
         self.master = master

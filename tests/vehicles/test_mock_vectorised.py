@@ -12,7 +12,6 @@ import pytest
 
 from swarmctl.vehicles.base import EMPTY_TELEMETRY, FlightMode, find_batch, telemetry_arrays
 from swarmctl.vehicles.mock import MockSwarm
-
 from tests.vehicles import mock_scenario
 
 

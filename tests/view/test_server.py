@@ -18,8 +18,8 @@ from swarmctl import clock
 from swarmctl.errors import ConfigError
 from swarmctl.mission.replay import MissionRun, build_fleet
 from swarmctl.shell import CommandError, ListSource, parse_command, run_session, shell_mission
-from swarmctl.view.server import ViewAddress, ViewServer, attaching, check_bind, parse_view_address
 from swarmctl.vehicles.mock import mock_swarm_for
+from swarmctl.view.server import ViewAddress, ViewServer, attaching, check_bind, parse_view_address
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -147,15 +147,17 @@ def test_a_viewer_that_stops_reading_loses_frames_not_ticks() -> None:
         await writer.drain()
         reader._transport.pause_reading()  # type: ignore[attr-defined]  # stop reading: the kernel buffer fills
         frames_seen = []
-        async with aiohttp.ClientSession() as session:
-            async with session.ws_connect(f"{base(view)}/ws?token={view.token}") as ws:
-                await until(lambda: view.shell is not None and view.shell.state == "flying")
-                started = time.monotonic()  # frames buffered during the takeoff are read first
-                async with asyncio.timeout(30):
-                    while time.monotonic() - started < 4.0:
-                        msg = json.loads((await ws.receive()).data)
-                        if msg["type"] == "state":
-                            frames_seen.append(msg["loop"]["ticks"])
+        async with (
+            aiohttp.ClientSession() as session,
+            session.ws_connect(f"{base(view)}/ws?token={view.token}") as ws,
+        ):
+            await until(lambda: view.shell is not None and view.shell.state == "flying")
+            started = time.monotonic()  # frames buffered during the takeoff are read first
+            async with asyncio.timeout(30):
+                while time.monotonic() - started < 4.0:
+                    msg = json.loads((await ws.receive()).data)
+                    if msg["type"] == "state":
+                        frames_seen.append(msg["loop"]["ticks"])
         stalled = [v for v in view.viewers]
         writer.close()
         return {"frames": frames_seen, "viewers": len(stalled),
@@ -232,7 +234,7 @@ def test_loopback_rule() -> None:
 def _swarmctl(*args: str, stdin: str = "") -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "swarmctl", *args], input=stdin, capture_output=True, text=True, timeout=120,
-        cwd=ROOT,
+        cwd=ROOT, check=False,
     )
 
 
