@@ -150,7 +150,8 @@ class Fleet(FleetStatus):
 
         reporter = asyncio.create_task(report(), name="connect-progress")
         try:
-            await self.each_or_raise("connect", one, bounded=False)  # a wait: it must not hold a command slot
+            async with self.state.messages.watching():
+                await self.each_or_raise("connect", one, bounded=False)  # a wait: must not hold a command slot
         except SwarmError:
             await self.each(lambda v: v.disconnect(), bounded=False)
             raise
@@ -160,6 +161,10 @@ class Fleet(FleetStatus):
 
     async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
         """Arm and take off together; returns when every vehicle holds at the altitude."""
+        async with self.state.messages.watching():  # the loop does not run yet: PX4's messages are watched here
+            await self._take_off(altitude_m, timeout_s)
+
+    async def _take_off(self, altitude_m: float, timeout_s: float) -> None:
         retries = self.settings.command_retries
         self._airborne = True  # from the first arm command on: if one fails, the others may be armed already
         await self.each_or_raise("arm", lambda v: v.arm(), retries)
@@ -189,6 +194,11 @@ class Fleet(FleetStatus):
             self._reset_for_flight()
             self.law.reset(*state.snapshot())
             self.loop.start(lambda t, dt, stalled: self._tick(t, dt, stalled))  # _tick looked up every tick
+        async with state.messages.watching():  # the loop may die before it collects them
+            await self._start_offboard()
+
+    async def _start_offboard(self) -> None:
+        state = self.state
         # PX4 refuses offboard without a setpoint stream: wait until a few setpoints have gone out (or the loop
         # died trying: then its own error, not a timeout, is what went wrong).
         streaming = await self.loop.wait_streaming(5.0)
@@ -241,11 +251,12 @@ class Fleet(FleetStatus):
     async def land(self, timeout_s: float) -> None:
         """Land every vehicle (setpoints keep streaming until each left offboard) and wait for touchdown."""
         self.state.in_offboard = False  # no vehicle is taken out of, or put back into, offboard from here on
-        await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
-        self.state.monitoring = True  # PX4 flies the landing: no more setpoints, but the log goes on
-        self.log.event(now(), "land", "all vehicles landing", self.names)
-        await self._wait_landed(timeout_s)
-        await self.stop_loop()
+        async with self.state.messages.watching():  # to the last "Disarmed", after the loop has stopped
+            await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
+            self.state.monitoring = True  # PX4 flies the landing: no more setpoints, but the log goes on
+            self.log.event(now(), "land", "all vehicles landing", self.names)
+            await self._wait_landed(timeout_s)
+            await self.stop_loop()
         self._airborne = False
         self.log.event(now(), "landed", "all vehicles landed", self.names)
 
@@ -267,6 +278,10 @@ class Fleet(FleetStatus):
 
     async def secure(self, action: str = "land", timeout_s: float = 90.0) -> list[VehicleResult]:
         """Bring every vehicle to a safe state after a fault or interruption: land (or hold), never raising."""
+        async with self.state.messages.watching():  # PX4's reasons for the fault, and its landing, are logged
+            return await self._secure(action, timeout_s)
+
+    async def _secure(self, action: str, timeout_s: float) -> list[VehicleResult]:
         state = self.state
         state.abort = None  # being handled here
         state.in_offboard = False
@@ -309,6 +324,7 @@ class Fleet(FleetStatus):
         for exc in await cancel_and_wait(tasks):
             # The loop's and the background tasks' errors were reported when they happened (their callbacks).
             logger.debug("fleet task ended with %r", exc)
+        self.state.messages.collect()
 
     def check(self) -> None:
         """Raise if the loop died or the safety policy stopped the mission (waits call this)."""

@@ -184,6 +184,7 @@ class FormationLoop:
         state = self.state
         assert state.target is not None
         tel = state.telemetry()
+        state.messages.maybe_collect(t)
         if state.monitoring:
             self._monitor_tick(t, tel)
             return

@@ -15,6 +15,7 @@ import numpy as np
 
 from swarmctl.control.law import FormationLaw
 from swarmctl.errors import ConfigError, SafetyAbort
+from swarmctl.fleet.messages import AutopilotMessages
 from swarmctl.fleet.target import FormationTarget
 from swarmctl.report import LoopStats, SeparationTracker, SettleTracker
 from swarmctl.report.log import FlightLog
@@ -71,6 +72,8 @@ class FleetState:
         self.law = law
         self.settings = settings
         self.log = log or FlightLog(None, self.names)
+        self.messages = AutopilotMessages(self.vehicles, self.log)
+        """The autopilots' status texts, collected into the log."""
         self.safety = SafetyMonitor(safety or SafetyPolicy(), self.names)
         self.stats = LoopStats(settings.rate_hz)
         self.separation = SeparationTracker(settings.collision_distance_m, self.names, settings.near_miss_m)

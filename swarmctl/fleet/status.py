@@ -67,6 +67,11 @@ class FleetStatus:
     last_command = forwarded[np.ndarray]("loop.last_command")
     nonfinite_blocked = forwarded[int]("loop.nonfinite_blocked")
     geofence_clamps = forwarded[int]("recovery.geofence_clamps")
+
+    @property
+    def autopilot_warnings(self) -> int:
+        """The autopilots' WARNING-or-worse messages logged so far."""
+        return self.state.messages.warnings
     setpoint_yaw_deg = forwarded[float]("state.setpoint_yaw_deg")
 
     @property

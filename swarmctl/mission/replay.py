@@ -332,6 +332,7 @@ class MissionRun:
             "exit_code": self.exit_code,
             "nonfinite_commands_blocked": fleet.nonfinite_blocked,
             "geofence_clamps": fleet.geofence_clamps,
+            "autopilot_warnings": fleet.autopilot_warnings,
             "incidents": [i.as_dict() for i in fleet.safety.incidents],
             "faults_injected": self.faults_injected,
             "commands": fleet.command_records,

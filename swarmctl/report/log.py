@@ -8,7 +8,7 @@
 in the swarm's common NED frame (metres, m/s): position and velocity from telemetry, the desired slot position,
 the velocity command sent, the ESO's disturbance estimate and the repulsive velocity. ``<dir>/events.csv`` has
 ``t_s, kind, vehicles, text``: step starts, formation changes, settling, collisions, near misses, faults,
-errors. Rows are buffered and flushed at least once a second of wall time and when the log closes, so an aborted
+errors, and the autopilots' own messages (kind ``autopilot``, e.g. ``PX4 CRITICAL: Failsafe activated``). Rows are buffered and flushed at least once a second of wall time and when the log closes, so an aborted
 flight keeps everything up to its last tick.
 """
 
@@ -23,7 +23,7 @@ from typing import TextIO
 
 import numpy as np
 
-__all__ = ["CONSOLE_EVENT_KINDS", "EVENT_COLUMNS", "TICK_COLUMNS", "FlightLog", "console_listener"]
+__all__ = ["CONSOLE_EVENT_KINDS", "EVENT_COLUMNS", "SHOWN_SEVERITIES", "TICK_COLUMNS", "FlightLog", "console_listener"]
 
 logger = logging.getLogger(__name__)
 
@@ -36,17 +36,23 @@ CONSOLE_EVENT_KINDS = frozenset({
     "loop_stall", "separation_breach", "collision", "near_miss", "retry", "error",
 })
 """Incidents the operator is shown as they happen (the fleet writes them to the log; steps are shown anyway)."""
+SHOWN_SEVERITIES = frozenset({"WARNING", "ERROR", "CRITICAL", "ALERT", "EMERGENCY"})
+"""The autopilot messages (``autopilot`` events) the operator is shown: WARNING and worse."""
 
 
 def console_listener(
     write: Callable[[str], None], order: Sequence[str] | None = None
 ) -> Callable[[dict[str, object]], None]:
     """A :attr:`FlightLog.listener` that writes every incident as one line: ``[t s] vehicles: what: action``,
-    the vehicles short at any N (``uav1-uav100 (100 vehicles)``, runs found in ``order``, the fleet's names)."""
+    the vehicles short at any N (``uav1-uav100 (100 vehicles)``, runs found in ``order``, the fleet's names), and
+    every autopilot message of WARNING or worse (``uav2: PX4 CRITICAL: Failsafe activated``)."""
     from swarmctl.fleet.plural import names_text
 
     def listen(record: dict[str, object]) -> None:
-        if record["kind"] in CONSOLE_EVENT_KINDS:
+        shown = record["kind"] in CONSOLE_EVENT_KINDS or (
+            record["kind"] == "autopilot" and record.get("severity") in SHOWN_SEVERITIES
+        )
+        if shown:
             vehicles = record["vehicles"]
             text = str(record["text"])
             if record["kind"] in ("collision", "near_miss"):
@@ -115,9 +121,14 @@ class FlightLog:
             return
         self._maybe_flush()
 
-    def event(self, t: float, kind: str, text: str, vehicles: list[str] | tuple[str, ...] = ()) -> None:
+    def event(
+        self, t: float, kind: str, text: str, vehicles: list[str] | tuple[str, ...] = (), severity: str | None = None
+    ) -> None:
+        """Log one event at clock time ``t``; ``severity``: an autopilot message's (kept in the record only)."""
         t -= self.t0
         record: dict[str, object] = {"t_s": round(t, 3), "kind": kind, "vehicles": list(vehicles), "text": text}
+        if severity is not None:
+            record["severity"] = severity
         self.events.append(record)
         if self.listener is not None:
             try:

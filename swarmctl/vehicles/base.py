@@ -9,6 +9,8 @@ A backend knows nothing of formations. The fleet drives vehicles only through :c
   (the vehicle holds), ``await set_velocity_ned(v_ned, yaw_deg)``, ``await hold()``, ``await land()`` (returns
   once the command is accepted; watch ``telemetry.landed``), ``await disconnect()``.
 - ``telemetry``: the latest :class:`Telemetry`, always available without awaiting.
+- ``take_messages()``: the autopilot's own status texts (:class:`AutopilotMessage`, PX4's STATUSTEXT) received
+  since the last call, oldest first; never blocks.
 
 Every awaited call is bounded by a timeout inside the backend and raises a
 :class:`~swarmctl.errors.BackendError` subclass on failure. Positions and velocities are in the swarm's common
@@ -30,8 +32,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 __all__ = [
-    "FlightMode", "LandedState", "SwarmBatch", "Telemetry", "TelemetryArrays", "Vehicle", "find_batch",
-    "telemetry_arrays",
+    "SEVERITIES", "WARNING_SEVERITIES", "AutopilotMessage", "FlightMode", "LandedState", "SwarmBatch", "Telemetry",
+    "TelemetryArrays", "Vehicle", "find_batch", "latest_warning", "telemetry_arrays",
 ]
 
 
@@ -82,6 +84,37 @@ class Telemetry:
         return self.landed_state is LandedState.ON_GROUND and not self.in_air
 
 
+SEVERITIES = ("DEBUG", "INFO", "NOTICE", "WARNING", "ERROR", "CRITICAL", "ALERT", "EMERGENCY")
+"""MAVLink's status text severities, least severe first (MAVSDK's StatusTextType names)."""
+WARNING_SEVERITIES = frozenset(SEVERITIES[SEVERITIES.index("WARNING"):])
+"""The severities an operator is shown (WARNING and worse)."""
+
+
+@dataclass(frozen=True)
+class AutopilotMessage:
+    """One status text from a vehicle's autopilot (PX4's STATUSTEXT): when it arrived (the fleet's clock), its
+    severity (one of :data:`SEVERITIES`) and the text."""
+
+    time_s: float
+    severity: str
+    text: str
+
+    @property
+    def warning(self) -> bool:
+        """WARNING or worse."""
+        return self.severity in WARNING_SEVERITIES
+
+
+def latest_warning(messages: Sequence[AutopilotMessage], since_s: float) -> AutopilotMessage | None:
+    """The most recent WARNING-or-worse message that arrived after ``since_s``, or None."""
+    for message in reversed(messages):
+        if message.time_s <= since_s:
+            return None
+        if message.warning:
+            return message
+    return None
+
+
 EMPTY_TELEMETRY = Telemetry(
     timestamp_s=float("-inf"),
     position_ned=(float("nan"),) * 3,
@@ -126,6 +159,10 @@ class Vehicle(Protocol):
     async def land(self) -> None: ...
 
     async def disconnect(self) -> None: ...
+
+    def take_messages(self) -> list[AutopilotMessage]:
+        """The autopilot's status texts received since the last call, oldest first (never blocks)."""
+        ...
 
 
 @dataclass(frozen=True)

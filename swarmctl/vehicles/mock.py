@@ -35,7 +35,7 @@ from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindPar
 from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
 from swarmctl.settings import check_limits, non_negative, one_of, positive
 from swarmctl.tasks import cancel_and_wait
-from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry, TelemetryArrays
+from swarmctl.vehicles.base import AutopilotMessage, FlightMode, LandedState, Telemetry, TelemetryArrays
 from swarmctl.vehicles.mock_autopilot import (
     TAKEOFF_SPEED_MPS,
     after_physics,
@@ -44,13 +44,13 @@ from swarmctl.vehicles.mock_autopilot import (
 )
 from swarmctl.vehicles.mock_faults import FAULT_KINDS, VehicleFaults
 from swarmctl.vehicles.mock_link import LANDED_CODE, MODE, MODES, PublishedTelemetry
+from swarmctl.vehicles.mock_messages import ARMING_DENIED, OFFBOARD_DENIED, MockMessages
 from swarmctl.vehicles.spawn import spawn_positions
 
 if TYPE_CHECKING:
     from swarmctl.mission import Mission
 
 __all__ = ["MockSettings", "MockSwarm", "MockVehicle", "mock_swarm_for", "spawn_positions"]
-
 
 
 @dataclass(frozen=True)
@@ -164,6 +164,7 @@ class MockVehicle:
         await self._command("arm")
         swarm, k = self._swarm, self.index
         if now() < swarm.ready_at[k]:
+            swarm.messages.say(k, "CRITICAL", ARMING_DENIED)
             raise CommandRefused("arming refused: not ready (position estimate not yet valid)", self.name)
         if swarm.armed[k]:
             return
@@ -194,8 +195,10 @@ class MockVehicle:
         await self._command("start_offboard")
         swarm, k = self._swarm, self.index
         if not swarm.armed[k]:
+            swarm.messages.say(k, "CRITICAL", OFFBOARD_DENIED)
             raise CommandRefused("offboard refused: not armed", self.name)
         if now() - swarm.last_setpoint_at[k] > swarm.settings.offboard_stream_window_s:
+            swarm.messages.say(k, "CRITICAL", OFFBOARD_DENIED)
             raise CommandRefused("offboard refused: no setpoint stream", self.name)
         swarm.mode[k] = _OFFBOARD
         swarm.offboard_failsafe[k] = False
@@ -222,6 +225,10 @@ class MockVehicle:
 
     async def disconnect(self) -> None:
         self._swarm.connected[self.index] = False
+
+    def take_messages(self) -> list[AutopilotMessage]:
+        """The PX4-like status texts said since the last call (see :mod:`~swarmctl.vehicles.mock_messages`)."""
+        return self._swarm.messages.take(self.index)
 
     # -- the plural path -------------------------------------------------------------------------------
 
@@ -318,6 +325,8 @@ class MockSwarm:
         """Gust events acted in the last step (their disturbance is cleared once the last one ends)."""
         self._setpoints = np.zeros((n, 3))
         """What each autopilot hands the velocity loop in this physics step."""
+        self.messages = MockMessages(n)
+        """What each autopilot says (PX4's status texts), until taken."""
         self._task: asyncio.Task[None] | None = None
 
     async def __aenter__(self) -> Self:
@@ -420,12 +429,14 @@ class MockSwarm:
         limits = dyn.params
         positions = dyn.position.copy()  # one snapshot for every vehicle's decision
         killed = self.faults["kill"]
-        velocity_setpoints(
+        lost = velocity_setpoints(
             t, positions, dyn.velocity, self.mode, self.armed, killed, self.last_setpoint_at, self.setpoint,
             self.hold_point, self.offboard_failsafe, settings.offboard_loss_timeout_s,
             MODE[settings.offboard_loss_action], limits.max_accel_xy, limits.max_accel_up, limits.max_accel_down,
-            settings.dynamics.max_speed_down, self._setpoints,
+            settings.dynamics.max_speed_down, self._setpoints, self.messages.lost_rows,
         )
+        if lost:
+            self.messages.offboard_lost(t, lost, self._link_up())
         if self._gusts or self._gusting:
             extra = np.zeros_like(dyn.extra_disturbance)
             self._gusts = [g for g in self._gusts if g[2] > t]

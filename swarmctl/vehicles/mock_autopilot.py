@@ -52,16 +52,20 @@ def _velocity_setpoints_python(
     t: float, position: np.ndarray, velocity: np.ndarray, mode: np.ndarray, armed: np.ndarray,
     killed: np.ndarray, last_setpoint_at: np.ndarray, setpoint: np.ndarray, hold_point: np.ndarray,
     offboard_failsafe: np.ndarray, loss_timeout_s: float, loss_mode: int, accel_xy: float, accel_up: float,
-    accel_down: float, max_speed_down: float, out: np.ndarray,
-) -> None:
+    accel_down: float, max_speed_down: float, out: np.ndarray, lost_rows: np.ndarray,
+) -> int:
     """What PX4's controllers ask of the velocity loop in each vehicle's mode, into ``out`` (N, 3), and the
     mode changes that decides: offboard loss (the stopping point becomes the hold point), takeoff altitude
-    reached (hold)."""
+    reached (hold). Returns how many vehicles lost offboard in this step; their rows are the first ones of
+    ``lost_rows`` (N,)."""
+    lost = 0
     for k in range(position.shape[0]):
         flying = armed[k] and not killed[k]
         offboard = flying and mode[k] == _OFFBOARD
         if offboard and t - last_setpoint_at[k] > loss_timeout_s:
             offboard_failsafe[k] = True
+            lost_rows[lost] = k
+            lost += 1
             stopping_point(hold_point[k], position[k], velocity[k], accel_xy, accel_up, accel_down)
             mode[k] = loss_mode
             offboard = False
@@ -82,9 +86,10 @@ def _velocity_setpoints_python(
             out[k, 0] = 0.0
             out[k, 1] = 0.0
             out[k, 2] = max_speed_down
+    return lost
 
 
-velocity_setpoints: Callable[..., None] = numba.njit(cache=True)(_velocity_setpoints_python)
+velocity_setpoints: Callable[..., int] = numba.njit(cache=True)(_velocity_setpoints_python)
 
 
 def _after_physics_python(

@@ -18,7 +18,7 @@ from swarmctl.errors import BackendError, CommandRefused, CommandTimeout, NoAnsw
 from swarmctl.fleet.plural import VehicleResult, failure_text, names_text, run_each, secure_text
 from swarmctl.mission.replay import build_fleet
 from swarmctl.shell import shell_mission
-from swarmctl.vehicles.base import EMPTY_TELEMETRY, Telemetry
+from swarmctl.vehicles.base import EMPTY_TELEMETRY, AutopilotMessage, Telemetry
 from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkTimeouts, px4_sitl_urls
 
 NAMES = [f"uav{k + 1}" for k in range(100)]
@@ -134,6 +134,9 @@ class Fake:
     async def set_velocity_ned(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None: ...
 
     async def disconnect(self) -> None: ...
+
+    def take_messages(self) -> list[AutopilotMessage]:
+        return []
 
 
 def fleet_of(fakes: list[Fake]):  # type: ignore[no-untyped-def]

@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 import logging
 import math
+from collections import deque
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any
@@ -21,7 +22,14 @@ from mavsdk.asyncio.plugins.telemetry import LandedState as MavsdkLandedState
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from swarmctl.frames import GeoPoint, geodetic_to_ned
-from swarmctl.vehicles.base import FlightMode, LandedState, Telemetry
+from swarmctl.vehicles.base import (
+    SEVERITIES,
+    AutopilotMessage,
+    FlightMode,
+    LandedState,
+    Telemetry,
+    latest_warning,
+)
 
 __all__ = ["TelemetryStreams", "flight_mode"]
 
@@ -31,6 +39,8 @@ _NAN3 = (math.nan, math.nan, math.nan)
 
 _FLIGHT_MODES = {mode.name: mode for mode in FlightMode}
 _LANDED_STATES = {state.name: state for state in LandedState}
+_KEPT_MESSAGES = 50
+"""How many of the autopilot's status texts are kept (the most recent ones)."""
 
 
 def flight_mode(mode: MavsdkFlightMode) -> FlightMode:
@@ -73,6 +83,9 @@ class TelemetryStreams:
         """How many times each telemetry stream failed or ended and was subscribed again."""
         self.connected = False
         self._ned_cache: tuple[Any, GeoPoint | None, tuple[float, float, float]] | None = None
+        self.messages: deque[AutopilotMessage] = deque(maxlen=_KEPT_MESSAGES)
+        """The autopilot's most recent status texts, oldest first."""
+        self._unread: deque[AutopilotMessage] = deque(maxlen=_KEPT_MESSAGES)
 
     def sample(self, stream: str) -> _Sample:
         return self.samples.get(stream) or _Sample()
@@ -165,6 +178,26 @@ class TelemetryStreams:
             missing.append("position sample")
         return missing
 
+    def take_messages(self) -> list[AutopilotMessage]:
+        """The status texts received since the last call, oldest first."""
+        taken = list(self._unread)
+        self._unread.clear()
+        return taken
+
+    def reason(self, since_s: float) -> str:
+        """``; PX4 said: "..."`` with the autopilot's most recent WARNING-or-worse text newer than ``since_s``,
+        or nothing: what an error adds to say why PX4 did what it did."""
+        message = latest_warning(self.messages, since_s)
+        return "" if message is None else f'; PX4 said: "{message.text}"'
+
+    def _keep_message(self, value: Any, time_s: float) -> None:
+        severity = getattr(getattr(value, "type", None), "name", None)
+        if severity not in SEVERITIES:
+            severity = "INFO"
+        message = AutopilotMessage(time_s, str(severity), str(getattr(value, "text", "")))
+        self.messages.append(message)
+        self._unread.append(message)
+
     # -- pumps ----------------------------------------------------------------------------------------------
 
     def start(self, telemetry: TelemetryAsync, system: System) -> None:
@@ -182,11 +215,21 @@ class TelemetryStreams:
             self._pumps.append(
                 asyncio.create_task(self.pump(stream, subscribe), name=f"{self._name}:{stream}")
             )
+        self._pumps.append(asyncio.create_task(
+            self.pump("status_text", telemetry.subscribe_status_text, self._keep_message),
+            name=f"{self._name}:status_text",
+        ))
         self._pumps.append(asyncio.create_task(self._watch_link(system), name=f"{self._name}:link"))
 
-    async def pump(self, stream: str, subscribe: Callable[[], AsyncIterator[Any]]) -> None:
-        """Keep the latest value of one stream. A stream that fails (or ends) is subscribed again after a short
-        pause, each time logged, so mode, armed or landed never freeze silently at their last value."""
+    async def pump(
+        self,
+        stream: str,
+        subscribe: Callable[[], AsyncIterator[Any]],
+        keep: Callable[[Any, float], None] | None = None,
+    ) -> None:
+        """Keep the latest value of one stream (and hand each value with its time to ``keep``, if given: the
+        status texts keep every one). A stream that fails (or ends) is subscribed again after a short pause,
+        each time logged, so mode, armed or landed never freeze silently at their last value."""
         # One subscription per stream per vehicle (a second one on the same system would replace the first).
         loop = asyncio.get_running_loop()
         sample = self.samples.setdefault(stream, _Sample())
@@ -196,6 +239,8 @@ class TelemetryStreams:
                 async for value in subscribe():
                     sample.value = value
                     sample.time_s = loop.time()
+                    if keep is not None:
+                        keep(value, sample.time_s)
                     pause_s = self._poll_s()
                 reason = "ended"
             except asyncio.CancelledError:
@@ -246,3 +291,4 @@ class TelemetryStreams:
         self.connected = False
         self.samples = {}
         self._ned_cache = None
+        self.messages.clear()

@@ -25,7 +25,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from swarmctl.errors import BackendError, CommandTimeout, ConfigError, ConnectError
 from swarmctl.forwarding import forwarded
 from swarmctl.frames import GeoPoint
-from swarmctl.vehicles.base import EMPTY_TELEMETRY, FlightMode, Telemetry
+from swarmctl.vehicles.base import EMPTY_TELEMETRY, AutopilotMessage, FlightMode, Telemetry
 from swarmctl.vehicles.mavsdk.errors import map_mavsdk_error, mavsdk_errors
 from swarmctl.vehicles.mavsdk.offboard import OffboardSetpoints
 from swarmctl.vehicles.mavsdk.telemetry import TelemetryStreams, _Sample, flight_mode
@@ -39,6 +39,11 @@ __all__ = ["MavsdkVehicle"]
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
+
+REASON_WINDOW_S = 10.0
+"""An error quotes PX4's most recent warning from this long before it (PX4's reason for what it did)."""
+REASON_WAIT_S = 0.25
+"""How long a refused command waits for PX4's status text when it has not arrived with the answer."""
 
 
 class MavsdkVehicle:
@@ -106,6 +111,27 @@ class MavsdkVehicle:
         "_streams.stream_restarts", "How many times each telemetry stream failed or ended and was subscribed again."
     )
     _samples = forwarded[dict[str, _Sample]]("_streams.samples")
+
+    def take_messages(self) -> list[AutopilotMessage]:
+        """PX4's status texts received since the last call, oldest first (each with its arrival time)."""
+        return self._streams.take_messages()
+
+    @property
+    def messages(self) -> list[AutopilotMessage]:
+        """PX4's most recent status texts (the last 50), oldest first, whether taken or not."""
+        return list(self._streams.messages)
+
+    async def _with_reason(self, exc: BaseException, since_s: float, wait_s: float = 0.0) -> None:
+        """Append PX4's most recent warning since ``since_s`` to the error's message (waiting up to ``wait_s``
+        for one that may still be on its way, as PX4 sends its reason beside the command's answer)."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + wait_s
+        reason = self._streams.reason(since_s)
+        while not reason and loop.time() < deadline and self._system is not None:
+            await asyncio.sleep(min(0.05, max(0.0, deadline - loop.time())))
+            reason = self._streams.reason(since_s)
+        if reason and exc.args and isinstance(exc.args[0], str):
+            exc.args = (exc.args[0] + reason, *exc.args[1:])
 
     def _sample(self, stream: str) -> _Sample:
         return self._streams.sample(stream)
@@ -219,8 +245,13 @@ class MavsdkVehicle:
             async with mavsdk_errors(self._name, what, timeout):
                 return await call()
             raise AssertionError("unreachable")  # pragma: no cover  (mypy: the context manager may swallow)
-        async with self._swarm._request_slots, mavsdk_errors(self._name, what, timeout):
-            return await call()
+        since_s = asyncio.get_running_loop().time() - REASON_WINDOW_S
+        try:
+            async with self._swarm._request_slots, mavsdk_errors(self._name, what, timeout):
+                return await call()
+        except BackendError as exc:
+            await self._with_reason(exc, since_s, REASON_WAIT_S)
+            raise
         raise AssertionError("unreachable")  # pragma: no cover
 
     @property
@@ -263,6 +294,16 @@ class MavsdkVehicle:
                 while True:
                     if not streams.connected:
                         raise CommandTimeout("link lost during takeoff (heartbeat timeout)", self._name)
+                    armed = streams.sample("armed")
+                    if armed.value is not None and armed.time_s > commanded_s and not armed.value:
+                        # PX4 gave the takeoff up (a failsafe landed it, a preflight check failed): say so now.
+                        error = CommandTimeout(
+                            f"disarmed during takeoff to {altitude_m:g} m "
+                            f"(height {self.relative_altitude_m:.2f} m, mode {self.telemetry.flight_mode.name})",
+                            self._name,
+                        )
+                        await self._with_reason(error, loop.time() - REASON_WINDOW_S, REASON_WAIT_S)
+                        raise error
                     if reached_s is None and streams.climbed_m(start_alt_m) >= target_m:
                         reached_s = loop.time()
                     mode = streams.sample("flight_mode")
@@ -281,11 +322,13 @@ class MavsdkVehicle:
                         return
                     await asyncio.sleep(timeouts.poll_s)
         except TimeoutError:
-            raise CommandTimeout(
+            error = CommandTimeout(
                 f"takeoff to {altitude_m:g} m did not end in HOLD within {bound_s:g} s "
                 f"(height {self.relative_altitude_m:.2f} m, mode {self.telemetry.flight_mode.name})",
                 self._name,
-            ) from None
+            )
+            await self._with_reason(error, loop.time() - REASON_WINDOW_S)
+            raise error from None
 
     async def set_velocity_ned(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None:
         north, east, down = (float(v) for v in velocity_ned)
