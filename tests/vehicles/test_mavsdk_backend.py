@@ -215,6 +215,23 @@ async def test_refused_command_keeps_the_result_name() -> None:
         await wait_until(lambda: vehicle.telemetry.armed, 3.0, "armed in telemetry")
 
 
+async def test_px4s_status_texts_arrive_and_a_refusal_quotes_px4s_reason() -> None:
+    async with one_connected_vehicle() as (px4, vehicle):
+        vehicle.take_messages()  # whatever PX4 said while booting
+        # On the ground, disarmed, in LAND: PX4 takes the mode, says so, and refuses to arm in it, saying why.
+        await vehicle.land()
+        with pytest.raises(CommandRefused) as refused:
+            await vehicle.arm()
+        assert not px4.armed
+        error = str(refused.value)
+        assert error.startswith("uav1: arm refused: "), error
+        assert error.endswith('; PX4 said: "Arming denied: not in an armable mode"'), error
+        await wait_until(lambda: len(vehicle.messages) >= 2, 3.0, "both status texts")
+        said = [(m.severity, m.text) for m in vehicle.take_messages()]
+        assert said == [("INFO", "Landing at current position"), ("CRITICAL", "Arming denied: not in an armable mode")]
+        assert vehicle.take_messages() == []
+
+
 async def test_mavsdk_waits_per_send_as_long_as_the_swarm_says() -> None:
     # MAVSDK sends a command 4 times, waiting command_attempt_s after each: set on the core through its C API
     # (the Python binding does not wrap it). At MAVSDK's own 0.5 s an unanswered land fails after 2 s.

@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import pytest
 
 from swarmctl import clock
-from swarmctl.errors import CommandRefused, ConfigError
+from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError
 from swarmctl.frames import GeoPoint
 from swarmctl.mission.replay import build_fleet
 from swarmctl.shell import shell_mission
@@ -117,3 +117,82 @@ def test_offboard_start_is_retried_by_the_fleet_only():
 
     clock.run(go(), math.inf)
     assert len(starts) == 4  # the fleet's 1 + 3 retries, each one request: not 4 x 3
+
+
+def status_text(severity: str, text: str) -> SimpleNamespace:
+    """What MAVSDK's status text stream yields (``.type`` a StatusTextType, ``.text``)."""
+    return SimpleNamespace(type=SimpleNamespace(name=severity), text=text)
+
+
+def test_a_vehicle_that_disarms_during_takeoff_fails_at_once_with_px4s_reason():
+    swarm = MavsdkSwarm(URLS[:1], timeouts=MavsdkTimeouts())
+    vehicle = swarm.vehicles[0]
+    streams = vehicle._streams
+
+    async def accepted(*args: object) -> None:
+        return None
+
+    async def takeoff() -> None:
+        # PX4 takes the command, then its simulator stalls: a preflight failure, a failsafe, it lands and disarms.
+        async def px4() -> None:
+            await asyncio.sleep(2.0)
+            t = asyncio.get_running_loop().time()
+            streams._keep_message(status_text("CRITICAL", "Preflight Fail: No valid data from Baro 0"), t)
+            streams._keep_message(status_text("CRITICAL", "Failsafe activated"), t)
+            streams._keep_message(status_text("INFO", "Disarmed by auto disarm on land"), t + 0.5)
+            vehicle._samples["armed"] = _Sample(False, t + 0.5)
+
+        asyncio.get_running_loop().create_task(px4())
+
+    vehicle._action = SimpleNamespace(set_takeoff_altitude=accepted, takeoff=takeoff)
+    vehicle._offboard = SimpleNamespace()
+    vehicle._system = SimpleNamespace()
+    streams.connected = True
+    vehicle._samples["position"] = _Sample(position(47.397742, 8.545594, 488.0), 0.0)
+    vehicle._samples["armed"] = _Sample(True, 0.0)
+    vehicle._samples["flight_mode"] = _Sample(SimpleNamespace(name="HOLD"), 0.0)
+
+    async def go():
+        loop = asyncio.get_running_loop()
+        started = loop.time()
+        with pytest.raises(CommandTimeout) as raised:
+            await vehicle.takeoff(5.0)
+        return loop.time() - started, str(raised.value)
+
+    took_s, error = clock.run(go(), math.inf)
+    assert "uav1: disarmed during takeoff to 5 m" in error, error
+    assert error.endswith('; PX4 said: "Failsafe activated"'), error  # the most recent warning, not the INFO
+    assert took_s < 4.0  # not the takeoff's bound of 27 s
+    assert [m.text for m in vehicle.take_messages()][-1] == "Disarmed by auto disarm on land"
+    assert vehicle.take_messages() == []
+
+
+def test_a_takeoff_that_times_out_says_what_px4_said_last():
+    swarm = MavsdkSwarm(URLS[:1], timeouts=MavsdkTimeouts())
+    vehicle = swarm.vehicles[0]
+    streams = vehicle._streams
+
+    async def accepted(*args: object) -> None:
+        return None
+
+    async def takeoff() -> None:
+        loop = asyncio.get_running_loop()
+        streams._keep_message(status_text("WARNING", "an old warning"), loop.time())  # > 10 s before the end
+        loop.call_later(20.0, lambda: streams._keep_message(status_text("WARNING", "Takeoff: low battery"),
+                                                            loop.time()))
+
+    vehicle._action = SimpleNamespace(set_takeoff_altitude=accepted, takeoff=takeoff)
+    vehicle._offboard = SimpleNamespace()
+    vehicle._system = SimpleNamespace()
+    streams.connected = True
+    vehicle._samples["position"] = _Sample(position(47.397742, 8.545594, 488.0), 0.0)
+    vehicle._samples["flight_mode"] = _Sample(SimpleNamespace(name="HOLD"), 0.0)
+
+    async def go():
+        with pytest.raises(CommandTimeout) as raised:
+            await vehicle.takeoff(5.0)
+        return str(raised.value)
+
+    error = clock.run(go(), math.inf)
+    assert "did not end in HOLD within" in error and error.endswith('; PX4 said: "Takeoff: low battery"'), error
+    assert "an old warning" not in error

@@ -84,6 +84,56 @@ def test_offboard_refused_without_stream_then_loss_falls_back_to_hold_and_resume
     assert moved > 0.8  # it flew north under the velocity setpoint
 
 
+def test_px4s_texts_for_a_refused_offboard_switch_and_the_offboard_loss_failsafe(run_sim):
+    async def main():
+        async with MockSwarm(2) as swarm:
+            v, other = swarm.vehicles
+            await asyncio.gather(v.connect(10.0), other.connect(10.0))
+            await v.arm()
+            await v.takeoff(2.0)
+            assert v.take_messages() == []  # nothing said yet
+            with pytest.raises(CommandRefused):
+                await v.start_offboard()
+            refused = v.take_messages()
+            last_setpoint = now()
+            await v.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
+            await v.start_offboard()
+            await asyncio.sleep(1.6)  # the stream stops: more than COM_OF_LOSS_T
+            failsafe = v.take_messages()
+            return refused, failsafe, last_setpoint, v.take_messages(), other.take_messages(), v.telemetry
+
+    refused, failsafe, last_setpoint, again, other, tel = run_sim(main())
+    assert [(m.severity, m.text) for m in refused] == [
+        ("CRITICAL", "Switching to Offboard is currently not possible")
+    ]
+    assert [(m.severity, m.text) for m in failsafe] == [("CRITICAL", "Failsafe activated")]  # PX4's words
+    assert failsafe[0].warning
+    # said when PX4's COM_OF_LOSS_T (1 s) ran out, not when it was taken
+    assert last_setpoint + 1.0 < failsafe[0].time_s < last_setpoint + 1.1
+    assert again == [] and other == []  # taken once; the other vehicle said nothing
+    assert tel.flight_mode is FlightMode.HOLD
+
+
+def test_a_failsafe_over_a_dropped_link_is_not_heard(run_sim):
+    async def main():
+        async with MockSwarm(1) as swarm:
+            v = swarm.vehicles[0]
+            await v.connect(10.0)
+            await v.arm()
+            await v.takeoff(2.0)
+            await v.set_velocity_ned((0.0, 0.0, 0.0), 0.0)
+            await v.start_offboard()
+            v.inject("drop_link")
+            await asyncio.sleep(1.6)
+            lost = bool(swarm.offboard_failsafe[0]), v.take_messages()
+            v.inject("restore_link")
+            return lost
+
+    failsafe, messages = run_sim(main())
+    assert failsafe  # PX4 did fall back ...
+    assert messages == []  # ... but its text went into the dead link
+
+
 def test_land_descends_and_disarms(run_sim):
     async def main():
         async with MockSwarm(1) as swarm:
