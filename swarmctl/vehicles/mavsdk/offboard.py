@@ -17,7 +17,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 
 from swarmctl.errors import BackendError, CommandRefused, CommandTimeout
 from swarmctl.vehicles.base import FlightMode
-from swarmctl.vehicles.mavsdk.telemetry import TelemetryStreams
+from swarmctl.vehicles.mavsdk.telemetry import REASON_WINDOW_S, TelemetryStreams
 
 if TYPE_CHECKING:
     from swarmctl.vehicles.mavsdk.timeouts import MavsdkTimeouts
@@ -95,7 +95,8 @@ class OffboardSetpoints:
                 "%s: offboard start acknowledged but mode is %s (attempt %d)", self._name, seen.name, attempt
             )
         raise CommandRefused(
-            f"offboard start acknowledged but the mode stayed {seen.name} after {timeouts.offboard_attempts} attempts",
+            f"offboard start acknowledged but the mode stayed {seen.name} after {timeouts.offboard_attempts} attempts"
+            f"{self._streams.reason(loop.time() - REASON_WINDOW_S)}",
             self._name,
         )
 
@@ -113,7 +114,9 @@ class OffboardSetpoints:
                 while self._streams.mode_since(asked_s) in (None, FlightMode.OFFBOARD):
                     await asyncio.sleep(timeouts.poll_s)
         except TimeoutError:
+            since_s = asyncio.get_running_loop().time() - REASON_WINDOW_S
             raise CommandTimeout(
-                f"{what} acknowledged but the mode is still OFFBOARD after {timeouts.mode_confirm_s:g} s",
+                f"{what} acknowledged but the mode is still OFFBOARD after {timeouts.mode_confirm_s:g} s"
+                f"{self._streams.reason(since_s)}",
                 self._name,
             ) from None

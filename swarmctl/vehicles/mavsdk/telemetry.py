@@ -31,7 +31,7 @@ from swarmctl.vehicles.base import (
     latest_warning,
 )
 
-__all__ = ["TelemetryStreams", "flight_mode"]
+__all__ = ["REASON_WINDOW_S", "TelemetryStreams", "flight_mode"]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,8 @@ _FLIGHT_MODES = {mode.name: mode for mode in FlightMode}
 _LANDED_STATES = {state.name: state for state in LandedState}
 _KEPT_MESSAGES = 50
 """How many of the autopilot's status texts are kept (the most recent ones)."""
+REASON_WINDOW_S = 10.0
+"""An error quotes PX4's most recent warning from this long before it (PX4's reason for what it did)."""
 
 
 def flight_mode(mode: MavsdkFlightMode) -> FlightMode:

@@ -28,7 +28,7 @@ from swarmctl.frames import GeoPoint
 from swarmctl.vehicles.base import EMPTY_TELEMETRY, AutopilotMessage, FlightMode, Telemetry
 from swarmctl.vehicles.mavsdk.errors import map_mavsdk_error, mavsdk_errors
 from swarmctl.vehicles.mavsdk.offboard import OffboardSetpoints
-from swarmctl.vehicles.mavsdk.telemetry import TelemetryStreams, _Sample, flight_mode
+from swarmctl.vehicles.mavsdk.telemetry import REASON_WINDOW_S, TelemetryStreams, _Sample, flight_mode
 from swarmctl.vehicles.mavsdk.urls import local_port_hint, parse_connection_url, udp_port_in_use
 
 if TYPE_CHECKING:
@@ -40,8 +40,6 @@ log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 
-REASON_WINDOW_S = 10.0
-"""An error quotes PX4's most recent warning from this long before it (PX4's reason for what it did)."""
 REASON_WAIT_S = 0.25
 """How long a refused command waits for PX4's status text when it has not arrived with the answer."""
 
@@ -245,12 +243,11 @@ class MavsdkVehicle:
             async with mavsdk_errors(self._name, what, timeout):
                 return await call()
             raise AssertionError("unreachable")  # pragma: no cover  (mypy: the context manager may swallow)
-        since_s = asyncio.get_running_loop().time() - REASON_WINDOW_S
         try:
             async with self._swarm._request_slots, mavsdk_errors(self._name, what, timeout):
                 return await call()
         except BackendError as exc:
-            await self._with_reason(exc, since_s, REASON_WAIT_S)
+            await self._with_reason(exc, asyncio.get_running_loop().time() - REASON_WINDOW_S, REASON_WAIT_S)
             raise
         raise AssertionError("unreachable")  # pragma: no cover
 
