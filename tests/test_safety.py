@@ -4,6 +4,7 @@ landed, no vehicle ever receives a non-finite setpoint, the log has every tick, 
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import textwrap
 from pathlib import Path
@@ -506,7 +507,7 @@ def test_a_loop_dying_on_its_first_tick_reports_its_own_error_at_once(tmp_path, 
 
 def test_a_takeoff_that_times_out_says_why_for_each_vehicle(tmp_path, monkeypatch):
     # The timeout is long enough for PX4's climb speed (shorter ones are refused); these vehicles climb slower.
-    monkeypatch.setattr(mock, "_TAKEOFF_SPEED", 0.2)
+    monkeypatch.setattr(mock, "MockSettings", functools.partial(mock.MockSettings, takeoff_speed_mps=0.2))
     code, summary, _swarm = fly_text(tmp_path, monkeypatch, """\
         name: slow-takeoff
         vehicles: 3

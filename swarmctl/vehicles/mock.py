@@ -37,7 +37,6 @@ from swarmctl.settings import check_limits, non_negative, one_of, positive
 from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import AutopilotMessage, FlightMode, LandedState, Telemetry, TelemetryArrays
 from swarmctl.vehicles.mock_autopilot import (
-    TAKEOFF_SPEED_MPS,
     after_physics,
     stopping_point,
     velocity_setpoints,
@@ -70,6 +69,7 @@ class MockSettings:
     offboard_stream_window_s: float = positive(1.0)
     heartbeat_timeout_s: float = positive(1.5)
     battery_drain_pct_per_min: float = non_negative(1.5)
+    takeoff_speed_mps: float = positive(1.5)  # MPC_TKO_SPEED
     dynamics: DynamicsParams = field(default_factory=DynamicsParams)
     wind: WindParams = field(default_factory=WindParams)
 
@@ -181,7 +181,7 @@ class MockVehicle:
         ground = swarm.dynamics.position[k]
         swarm.hold_point[k] = (ground[0], ground[1], swarm.dynamics.ground_z[k] - altitude_m)
         swarm.mode[k] = _TAKEOFF
-        timeout = swarm.settings.command_timeout_s + altitude_m / TAKEOFF_SPEED_MPS * 3 + 10.0
+        timeout = swarm.settings.command_timeout_s + altitude_m / swarm.settings.takeoff_speed_mps * 3 + 10.0
         try:
             async with asyncio.timeout(timeout):
                 while swarm.mode[k] == _TAKEOFF:
@@ -433,7 +433,7 @@ class MockSwarm:
             t, positions, dyn.velocity, self.mode, self.armed, killed, self.last_setpoint_at, self.setpoint,
             self.hold_point, self.offboard_failsafe, settings.offboard_loss_timeout_s,
             MODE[settings.offboard_loss_action], limits.max_accel_xy, limits.max_accel_up, limits.max_accel_down,
-            settings.dynamics.max_speed_down, self._setpoints, self.messages.lost_rows,
+            settings.dynamics.max_speed_down, settings.takeoff_speed_mps, self._setpoints, self.messages.lost_rows,
         )
         if lost:
             self.messages.offboard_lost(t, lost, self._link_up())

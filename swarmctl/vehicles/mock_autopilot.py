@@ -18,11 +18,10 @@ import numpy as np
 from swarmctl.vehicles.base import FlightMode
 from swarmctl.vehicles.mock_link import MODE
 
-__all__ = ["HOLD_GAIN", "TAKEOFF_SPEED_MPS", "after_physics", "stopping_point", "velocity_setpoints"]
+__all__ = ["HOLD_GAIN", "after_physics", "stopping_point", "velocity_setpoints"]
 
 HOLD_GAIN = 1.0
 """1/s: PX4-like position hold, a gentle P loop on position."""
-TAKEOFF_SPEED_MPS = 1.5  # MPC_TKO_SPEED
 _LAND_SPEED = 0.7  # MPC_LAND_SPEED
 _ALT_REACHED_M = 0.15
 _TOUCHDOWN_CONFIRM_S = 0.5
@@ -52,7 +51,7 @@ def _velocity_setpoints_python(
     t: float, position: np.ndarray, velocity: np.ndarray, mode: np.ndarray, armed: np.ndarray,
     killed: np.ndarray, last_setpoint_at: np.ndarray, setpoint: np.ndarray, hold_point: np.ndarray,
     offboard_failsafe: np.ndarray, loss_timeout_s: float, loss_mode: int, accel_xy: float, accel_up: float,
-    accel_down: float, max_speed_down: float, out: np.ndarray, lost_rows: np.ndarray,
+    accel_down: float, max_speed_down: float, takeoff_speed: float, out: np.ndarray, lost_rows: np.ndarray,
 ) -> int:
     """What PX4's controllers ask of the velocity loop in each vehicle's mode, into ``out`` (N, 3), and the
     mode changes that decides: offboard loss (the stopping point becomes the hold point), takeoff altitude
@@ -73,7 +72,7 @@ def _velocity_setpoints_python(
             out[k, a] = setpoint[k, a] if offboard else HOLD_GAIN * (hold_point[k, a] - position[k, a])
         if flying and mode[k] == _TAKEOFF:
             climb = hold_point[k, 2] - position[k, 2]
-            out[k, 2] = max(-TAKEOFF_SPEED_MPS, min(TAKEOFF_SPEED_MPS, 1.5 * climb))
+            out[k, 2] = max(-takeoff_speed, min(takeoff_speed, 1.5 * climb))
             if abs(climb) < _ALT_REACHED_M:
                 mode[k] = _HOLD
         if flying and mode[k] == _LAND:
