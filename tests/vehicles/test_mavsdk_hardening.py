@@ -196,3 +196,12 @@ def test_a_takeoff_that_times_out_says_what_px4_said_last():
     error = clock.run(go(), math.inf)
     assert "did not end in HOLD within" in error and error.endswith('; PX4 said: "Takeoff: low battery"'), error
     assert "an old warning" not in error
+
+
+def test_px4s_trailing_tabs_are_not_part_of_its_messages():
+    # Real PX4 SITL sends "Armed by external command\t" (seen over MAVSDK 4.x).
+    streams = MavsdkSwarm(URLS[:1], timeouts=MavsdkTimeouts()).vehicles[0]._streams
+    streams._keep_message(status_text("INFO", "Armed by external command\t"), 1.0)
+    streams._keep_message(status_text("CRITICAL", "Failsafe activated\n"), 2.0)
+    assert [m.text for m in streams.take_messages()] == ["Armed by external command", "Failsafe activated"]
+    assert streams.reason(0.0) == '; PX4 said: "Failsafe activated"'

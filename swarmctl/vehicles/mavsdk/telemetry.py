@@ -196,7 +196,8 @@ class TelemetryStreams:
         severity = getattr(getattr(value, "type", None), "name", None)
         if severity not in SEVERITIES:
             severity = "INFO"
-        message = AutopilotMessage(time_s, str(severity), str(getattr(value, "text", "")))
+        # PX4 ends some texts with a tab or newline ("Armed by external command\t"): not part of the message.
+        message = AutopilotMessage(time_s, str(severity), str(getattr(value, "text", "")).strip())
         self.messages.append(message)
         self._unread.append(message)
 
