@@ -397,7 +397,9 @@ PX4's recorded answer to offboard velocity steps and a chirp, replayed through t
 
 The shipped missions on every backend from the same spawn (the mission's `spawn` about its `origin`; the mock
 and `swarmctl sim` with PX4 SITL's estimator drift, 0.2 m/s). Per formation step: the median over the flights,
-the worst in brackets; the last columns are the ratio of each backend's median to real PX4's.
+the worst in brackets; the last columns are the ratio of each backend's median to real PX4's. Only the mock
+flies a mission's wind and gusts (`wind-gusts`): real PX4's SIH and `swarmctl sim` fly here without them, so that
+mission's mock row is no comparison.
 
 {format_comparison(results, markdown=True)}
 {RESULTS_END}"""
