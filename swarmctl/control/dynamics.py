@@ -225,7 +225,13 @@ def _velocity_loop_python(
                 velocity[k, 2] = min(velocity[k, 2], 0.0)
 
 
-_velocity_loop: Callable[..., None] = numba.njit(cache=True)(_velocity_loop_python)
+# Compiled when imported, for these types only (from the on-disk cache after the first time): nothing compiles
+# in flight, where a compile would stall a real-time loop for a second.
+_velocity_loop: Callable[..., None] = numba.njit(
+    "void(f8[:, :], f8[:, :], f8[:, :], f8[:, :], f8[:, :], f8[:], f8[:, :, :], f8[:, :], f8[:], f8[:], f8[:], "
+    "f8[:], f8[:], f8, f8, f8)",
+    cache=True,
+)(_velocity_loop_python)
 
 
 def _limit_setpoint_python(sp: np.ndarray, max_xy: float, max_up: float, max_down: float) -> None:
@@ -241,7 +247,7 @@ def _limit_setpoint_python(sp: np.ndarray, max_xy: float, max_up: float, max_dow
         sp[k, 2] = min(max(sp[k, 2], -max_up), max_down)
 
 
-_limit_setpoint: Callable[..., None] = numba.njit(cache=True)(_limit_setpoint_python)
+_limit_setpoint: Callable[..., None] = numba.njit("void(f8[:, :], f8, f8, f8)", cache=True)(_limit_setpoint_python)
 
 
 @dataclass

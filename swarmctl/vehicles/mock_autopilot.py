@@ -44,7 +44,10 @@ def _stopping_point_python(
     out[2] = position[2] + velocity[2] * abs(velocity[2]) / (2.0 * brake)
 
 
-stopping_point: Callable[..., None] = numba.njit(cache=True)(_stopping_point_python)
+# Each compiled when imported, for these types only (see control/dynamics.py): nothing compiles in flight.
+stopping_point: Callable[..., None] = numba.njit("void(f8[:], f8[:], f8[:], f8, f8, f8)", cache=True)(
+    _stopping_point_python
+)
 
 
 def _velocity_setpoints_python(
@@ -88,7 +91,11 @@ def _velocity_setpoints_python(
     return lost
 
 
-velocity_setpoints: Callable[..., int] = numba.njit(cache=True)(_velocity_setpoints_python)
+velocity_setpoints: Callable[..., int] = numba.njit(
+    "intp(f8, f8[:, :], f8[:, :], i1[:], b1[:], b1[:], f8[:], f8[:, :], f8[:, :], b1[:], f8, intp, f8, f8, f8, f8, "
+    "f8, f8[:, :], intp[:])",
+    cache=True,
+)(_velocity_setpoints_python)
 
 
 def _after_physics_python(
@@ -110,4 +117,6 @@ def _after_physics_python(
             battery_pct[k] = max(battery_pct[k] - drain_pct, 0.0)
 
 
-after_physics: Callable[..., None] = numba.njit(cache=True)(_after_physics_python)
+after_physics: Callable[..., None] = numba.njit("void(f8, b1[:], i1[:], b1[:], b1[:], f8[:], f8[:], f8)", cache=True)(
+    _after_physics_python
+)
