@@ -36,12 +36,14 @@ from swarmctl.safety import SafetyPolicy
 from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import FlightMode, Vehicle
 
-__all__ = ["CONNECT_PROGRESS_S", "Fleet"]
+__all__ = ["CONNECT_PROGRESS_S", "LAND_BRAKE_S", "Fleet"]
 
 logger = logging.getLogger(__name__)
 
 CONNECT_PROGRESS_S = 3.0
 """How often a connect still waiting says which vehicles it waits for."""
+LAND_BRAKE_S = 0.5
+"""Zero velocity this long before PX4 lands the swarm (see :meth:`Fleet.land`)."""
 
 
 class Fleet(FleetStatus):
@@ -249,11 +251,23 @@ class Fleet(FleetStatus):
             await asyncio.sleep(min(0.25, deadline - now()))
 
     async def land(self, timeout_s: float) -> None:
-        """Land every vehicle (setpoints keep streaming until each left offboard) and wait for touchdown."""
+        """Land every vehicle (setpoints keep streaming until each left offboard) and wait for touchdown.
+
+        Offboard vehicles first get zero velocity for :data:`LAND_BRAKE_S`: PX4 starts its Land trajectory from
+        the last offboard setpoint (its velocity and acceleration), and from a formation command of 1 m/s it
+        flew on real PX4 SITL up to 6 m sideways at 3 m/s before turning back, through a neighbour's place."""
         self.state.in_offboard = False  # no vehicle is taken out of, or put back into, offboard from here on
         async with self.state.messages.watching():  # to the last "Disarmed", after the loop has stopped
-            await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
-            self.state.monitoring = True  # PX4 flies the landing: no more setpoints, but the log goes on
+            try:
+                if self.loop.tasks and not self.state.monitoring:
+                    self.state.braking = True
+                    self.log.event(now(), "brake", f"zero velocity for {LAND_BRAKE_S:g} s before PX4 lands",
+                                   self.names)
+                    await asyncio.sleep(LAND_BRAKE_S)
+                await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
+                self.state.monitoring = True  # PX4 flies the landing: no more setpoints, but the log goes on
+            finally:
+                self.state.braking = False  # a later takeoff flies formations again
             self.log.event(now(), "land", "all vehicles landing", self.names)
             await self._wait_landed(timeout_s)
             await self.stop_loop()

@@ -223,6 +223,8 @@ class FormationLoop:
             state.stats.stalls += 1
             command = np.zeros_like(command)
             state.incident(t, "loop_stall", list(range(len(state.names))), "zero velocity sent")
+        if state.braking:
+            command = np.zeros_like(command)
         return command
 
     def _fresh_latency(self, rows: np.ndarray) -> np.ndarray:

@@ -92,6 +92,8 @@ class FleetState:
         """True once every vehicle has been told to land or hold: the loop logs, but commands nothing."""
         self.in_offboard = False
         """The vehicles fly offboard: lost ones are taken out of it and rejoined ones put back."""
+        self.braking = False
+        """Every setpoint is zero velocity: the swarm comes to rest before PX4 takes over (see Fleet.land)."""
         self.abort: SafetyAbort | None = None
         """The safety policy stopped the mission (waits raise it, see :meth:`check`)."""
         self.failure: BaseException | None = None

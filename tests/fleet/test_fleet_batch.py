@@ -84,10 +84,14 @@ def test_the_flight_is_the_same_through_the_batch_as_through_per_vehicle_senders
     assert len(batched) == len(per_vehicle)
     flying = [(a, b) for a, b in zip(batched, per_vehicle) if float(a["t_s"]) < t_land]
     assert len(flying) > 1000 and all(a == b for a, b in flying)
-    columns = ("x", "y", "z", "vx", "vy", "vz")
+    # One physics step apart, positions differ by millimetres; so do velocities, except where one of the two has
+    # just touched down (the ground stops it within that step).
     for a, b in zip(batched, per_vehicle):
         assert a["t_s"] == b["t_s"] and a["vehicle"] == b["vehicle"]
-        assert np.allclose([float(a[c]) for c in columns], [float(b[c]) for c in columns], atol=0.05)
+        assert np.allclose([float(a[c]) for c in "xyz"], [float(b[c]) for c in "xyz"], atol=0.05)
+        if max(float(a["z"]), float(b["z"])) < -0.1:
+            assert np.allclose([float(a[c]) for c in ("vx", "vy", "vz")], [float(b[c]) for c in ("vx", "vy", "vz")],
+                               atol=0.05)
 
 
 def test_a_vehicle_released_to_hold_gets_no_setpoint_from_the_batch(tmp_path, monkeypatch):
