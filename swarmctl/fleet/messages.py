@@ -54,7 +54,9 @@ class AutopilotMessages:
                 self.logged += 1
                 if message.warning:
                     self.warnings += 1
-                    logger.warning("%s: PX4 %s: %s", vehicle.name, message.severity, message.text)
+                # INFO, not WARNING: the event itself is what shows warnings to the operator (console_listener);
+                # a logging warning too would print each twice.
+                logger.info("%s: PX4 %s: %s", vehicle.name, message.severity, message.text)
                 self._log.event(
                     message.time_s, "autopilot", f"PX4 {message.severity}: {message.text}", [vehicle.name],
                     severity=message.severity,

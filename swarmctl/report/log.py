@@ -23,6 +23,8 @@ from typing import TextIO
 
 import numpy as np
 
+from swarmctl.vehicles.base import WARNING_SEVERITIES
+
 __all__ = ["CONSOLE_EVENT_KINDS", "EVENT_COLUMNS", "SHOWN_SEVERITIES", "TICK_COLUMNS", "FlightLog", "console_listener"]
 
 logger = logging.getLogger(__name__)
@@ -36,7 +38,7 @@ CONSOLE_EVENT_KINDS = frozenset({
     "loop_stall", "separation_breach", "collision", "near_miss", "retry", "error",
 })
 """Incidents the operator is shown as they happen (the fleet writes them to the log; steps are shown anyway)."""
-SHOWN_SEVERITIES = frozenset({"WARNING", "ERROR", "CRITICAL", "ALERT", "EMERGENCY"})
+SHOWN_SEVERITIES = WARNING_SEVERITIES
 """The autopilot messages (``autopilot`` events) the operator is shown: WARNING and worse."""
 
 

@@ -433,7 +433,7 @@ class MockSwarm:
             t, positions, dyn.velocity, self.mode, self.armed, killed, self.last_setpoint_at, self.setpoint,
             self.hold_point, self.offboard_failsafe, settings.offboard_loss_timeout_s,
             MODE[settings.offboard_loss_action], limits.max_accel_xy, limits.max_accel_up, limits.max_accel_down,
-            settings.dynamics.max_speed_down, settings.takeoff_speed_mps, self._setpoints, self.messages.lost_rows,
+            limits.max_speed_down, settings.takeoff_speed_mps, self._setpoints, self.messages.lost_rows,
         )
         if lost:
             self.messages.offboard_lost(t, lost, self._link_up())

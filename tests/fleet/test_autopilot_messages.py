@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
+import sys
 import textwrap
 
 from swarmctl import clock
@@ -81,3 +83,26 @@ def test_a_vehicle_that_loses_offboard_in_flight_has_px4s_failsafe_in_the_log_su
     )
     shown = capsys.readouterr().err
     assert shown.count("uav2: PX4 CRITICAL: Failsafe activated") == 1, shown  # shown once, as an incident is
+
+
+def test_a_failsafe_is_printed_once_by_the_real_cli_not_again_by_logging(tmp_path):
+    # pytest captures logging itself, so only a process of its own sees what a terminal would.
+    mission = tmp_path / "m.yaml"
+    mission.write_text("name: offboard-lost\nvehicles: 3\n"
+                       "steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 15}}, land]\n")
+    script = textwrap.dedent(f"""\
+        import sys
+        from swarmctl import clock
+        from swarmctl.cli import main
+        from swarmctl.vehicles import mock
+        original = mock.MockSwarm._set_velocities
+        def set_velocities(self, rows, velocities):  # uav2's setpoints stop arriving after 12 s
+            if clock.now() > 12.0:
+                rows, velocities = rows[rows != 1], velocities[rows != 1]
+            return original(self, rows, velocities)
+        mock.MockSwarm._set_velocities = set_velocities
+        sys.exit(main(["fly", {str(mission)!r}, "--speed", "max", "--no-preflight"]))
+        """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
+    output = done.stdout + done.stderr
+    assert output.count("PX4 CRITICAL: Failsafe activated") == 1, output
