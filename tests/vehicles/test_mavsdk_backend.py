@@ -50,13 +50,13 @@ async def stream(vehicles: list[MavsdkVehicle], velocity: tuple[float, float, fl
 
 @asynccontextmanager
 async def one_connected_vehicle(
-    params: dict[str, float] | None = None,
+    params: dict[str, float] | None = None, telemetry_rate_hz: float | None = None
 ) -> AsyncIterator[tuple[SimVehicle, MavsdkVehicle]]:
     """One simulated PX4 (with ``params``) and its MAVSDK vehicle, connected."""
     base = free_udp_port_block(1, host="0.0.0.0")
     async with (
         SimSwarm(1, base_port=base, home=HOME, params=params) as sim,
-        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN) as swarm,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN, telemetry_rate_hz=telemetry_rate_hz) as swarm,
     ):
         (vehicle,) = swarm.vehicles
         await vehicle.connect(timeout_s=15.0)
@@ -201,6 +201,56 @@ async def test_vehicle_that_never_appears_is_named_and_the_others_fly() -> None:
         assert f"heartbeat from sysid 3 on udpin://0.0.0.0:{base + 2}" in str(results[2])
         assert swarm.vehicles[0].telemetry.connected and not swarm.vehicles[2].telemetry.connected
         assert sim.vehicles[0].armed is False
+
+
+async def test_the_swarm_asks_each_vehicle_for_its_stream_rates_and_a_refusal_is_a_warning(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    streams = {
+        MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
+        MAV.MAVLINK_MSG_ID_ATTITUDE: 1.0, MAV.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 1.0,
+    }
+    async with one_connected_vehicle(telemetry_rate_hz=10.0) as (px4, vehicle):
+        assert {mid: px4._intervals[mid] for mid in streams} == pytest.approx(streams)
+        assert vehicle.stream_rates_refused == []
+        before = vehicle.telemetry.timestamp_s
+        await asyncio.sleep(0.5)  # the samples keep coming, at the lean rate
+        assert vehicle.telemetry.timestamp_s > before
+    async with one_connected_vehicle() as (px4, vehicle):  # one vehicle: PX4's own rates, nothing asked
+        assert px4._intervals[MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] == pytest.approx(1 / 50)
+        assert px4._intervals[MAV.MAVLINK_MSG_ID_ATTITUDE] == pytest.approx(1 / 100)
+    base = free_udp_port_block(1, host="0.0.0.0")
+    async with (
+        SimSwarm(1, base_port=base, home=HOME) as sim,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN, telemetry_rate_hz=10.0) as swarm,
+    ):
+        sim.vehicles[0].refuse_command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, times=100, result=MAV.MAV_RESULT_DENIED)
+        with caplog.at_level(logging.WARNING, logger="swarmctl.vehicles.mavsdk.vehicle"):
+            await swarm.vehicles[0].connect(timeout_s=15.0)  # connects all the same
+        refused = ["position", "position_velocity_ned", "attitude_euler", "attitude_quaternion"]
+        assert swarm.vehicles[0].stream_rates_refused == refused
+        assert "uav1: set position rate to 10 Hz refused: COMMAND_DENIED; it keeps PX4's own rate" in caplog.text
+
+
+async def test_the_fleet_sends_every_vehicles_setpoint_through_the_swarms_batch() -> None:
+    base = free_udp_port_block(2, host="0.0.0.0")
+    async with (
+        SimSwarm(2, base_port=base, home=HOME, spacing_m=SPACING_M) as sim,
+        MavsdkSwarm(px4_sitl_urls(2, base), origin=MISSION_ORIGIN) as swarm,
+    ):
+        await asyncio.gather(*(v.connect(timeout_s=15.0) for v in swarm.vehicles))
+        fleet = build_fleet(shell_mission(2), swarm.vehicles)
+        batch, rows = fleet.state.batch  # type: ignore[misc]
+        assert batch is swarm and rows.tolist() == [0, 1]
+        arrays = batch.telemetry_arrays(rows)
+        assert np.array_equal(arrays.position_ned, telemetry_positions(swarm.vehicles), equal_nan=True)
+        await batch.set_velocities_ned(rows, np.array([[0.5, 0.0, 0.0], [0.0, -0.5, 0.0]]), 90.0)
+        await wait_until(
+            lambda: all(v.autopilot.setpoint is not None for v in sim.vehicles), 3.0, "both setpoints in the sim"
+        )
+        assert [tuple(v.autopilot.setpoint.velocity) for v in sim.vehicles] == [(0.5, 0.0, 0.0), (0.0, -0.5, 0.0)]
+        swarm.vehicles[1].set_velocity_ned = swarm.vehicles[1].set_velocity_ned  # type: ignore[method-assign]
+        assert swarm.vehicles[1].batch() is None  # replaced: the fleet drives it through what was put there
 
 
 async def test_refused_command_keeps_the_result_name() -> None:

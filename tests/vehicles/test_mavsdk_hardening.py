@@ -102,11 +102,10 @@ def test_offboard_start_is_retried_by_the_fleet_only():
     async def start() -> None:
         starts.append(1)
 
-    async def set_velocity_ned(setpoint) -> None:
-        return None
-
+    sent = []
     vehicle._action = SimpleNamespace()
-    vehicle._offboard = SimpleNamespace(start=start, set_velocity_ned=set_velocity_ned)
+    native = SimpleNamespace(set_velocity_ned=sent.append)
+    vehicle._offboard = SimpleNamespace(start=start, _plugin=native)
     vehicle._setpoint_streamed = True
     vehicle._samples["flight_mode"] = _Sample(SimpleNamespace(name="HOLD"), math.inf)  # never OFFBOARD
 
@@ -117,6 +116,7 @@ def test_offboard_start_is_retried_by_the_fleet_only():
 
     clock.run(go(), math.inf)
     assert len(starts) == 4  # the fleet's 1 + 3 retries, each one request: not 4 x 3
+    assert len(sent) == 4  # each attempt primes MAVSDK's resend with the last setpoint first
 
 
 def status_text(severity: str, text: str) -> SimpleNamespace:

@@ -91,6 +91,18 @@ def test_swarm_arguments_validated() -> None:
         MavsdkSwarm(px4_sitl_urls(2), executor_workers=0)
     with pytest.raises(ConfigError, match="offboard_attempts"):
         MavsdkTimeouts(offboard_attempts=0)
+    for bad in (0.5, 300.0, float("nan"), -1.0):
+        with pytest.raises(ConfigError, match=r"^telemetry_rate_hz must be 0 \(PX4's own rates\) or from 1 to 250 Hz"):
+            MavsdkSwarm(px4_sitl_urls(2), telemetry_rate_hz=bad)
+
+
+def test_stream_rates_are_px4s_own_for_a_small_swarm_and_lean_beyond_ten_vehicles() -> None:
+    lean = {"position": 20.0, "position_velocity_ned": 20.0, "attitude_euler": 1.0, "attitude_quaternion": 1.0}
+    assert MavsdkSwarm(px4_sitl_urls(10)).stream_rates == {}
+    assert MavsdkSwarm(px4_sitl_urls(11)).stream_rates == lean
+    assert MavsdkSwarm(px4_sitl_urls(11), telemetry_rate_hz=0).stream_rates == {}
+    assert MavsdkSwarm(px4_sitl_urls(2), telemetry_rate_hz=50).stream_rates == {**lean, "position": 50.0,
+                                                                                "position_velocity_ned": 50.0}
 
 
 def test_default_names_sysids_and_executor_size() -> None:

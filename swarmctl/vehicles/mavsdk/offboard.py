@@ -4,6 +4,11 @@ PX4 rules respected here: offboard starts only after a setpoint was streamed (el
 :class:`~swarmctl.errors.CommandRefused`, as PX4 and MAVSDK refuse), and the OFFBOARD mode is confirmed from
 telemetry. MAVSDK resends the last setpoint at 20 Hz by itself until the vehicle leaves OFFBOARD; setpoint calls
 never report a dead link (MAVSDK returns success), so they go without waiting for a request slot.
+
+A setpoint is handed to the core on the event loop's own thread, through the native plugin under MAVSDK's asyncio
+wrapper: the wrapper runs every call in a thread pool, 93 us and a wake-up of the loop per setpoint (2,000 a
+second at 100 vehicles and 20 Hz), where the C call only queues the message, measured on ``swarmctl sim``:
+1.6 us p50, 3.6 us p99, with the link up and with it dead.
 """
 
 from __future__ import annotations
@@ -13,10 +18,13 @@ import logging
 from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
+from mavsdk.asyncio import MavsdkError
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.plugins.offboard import Offboard
 
 from swarmctl.errors import BackendError, CommandRefused, CommandTimeout
 from swarmctl.vehicles.base import FlightMode
+from swarmctl.vehicles.mavsdk.errors import map_mavsdk_error
 from swarmctl.vehicles.mavsdk.telemetry import REASON_WINDOW_S, TelemetryStreams
 
 if TYPE_CHECKING:
@@ -35,6 +43,14 @@ class Request(Protocol):
     ) -> Awaitable[Any]: ...
 
 
+def native_offboard(offboard: OffboardAsync) -> Offboard:
+    """The native plugin under MAVSDK's asyncio wrapper (the one instance: a second would resend on its own)."""
+    plugin = getattr(offboard, "_plugin", None)
+    if plugin is None:
+        raise BackendError(f"this mavsdk ({type(offboard).__module__}) has no native plugin under OffboardAsync")
+    return plugin
+
+
 class OffboardSetpoints:
     """The setpoint stream of one vehicle (the last setpoint, whether one was streamed) and its OFFBOARD mode."""
 
@@ -49,14 +65,17 @@ class OffboardSetpoints:
         """A setpoint went out since the vehicle last left OFFBOARD (PX4 starts offboard only then)."""
         self.last = VelocityNedYaw(0.0, 0.0, 0.0, 0.0)
 
-    async def _send(self, offboard: OffboardAsync, setpoint: VelocityNedYaw) -> None:
-        await self._request(
-            "velocity setpoint", lambda: offboard.set_velocity_ned(setpoint), self._timeouts().setpoint_s,
-            queued=False,
-        )
+    def _send(self, offboard: OffboardAsync, setpoint: VelocityNedYaw) -> None:
+        try:
+            native_offboard(offboard).set_velocity_ned(setpoint)
+        except MavsdkError as exc:
+            raise map_mavsdk_error(exc, self._name, "velocity setpoint") from exc
+        except (RuntimeError, ValueError) as exc:  # e.g. the plugin used after the core was destroyed
+            raise BackendError(f"velocity setpoint: {exc}", self._name) from exc
 
-    async def send(self, offboard: OffboardAsync, setpoint: VelocityNedYaw) -> None:
-        await self._send(offboard, setpoint)
+    def send(self, offboard: OffboardAsync, setpoint: VelocityNedYaw) -> None:
+        """Hand one setpoint to the core (it never waits: no answer comes for a setpoint)."""
+        self._send(offboard, setpoint)
         self.last = setpoint
         self.streamed = True
 
@@ -67,7 +86,7 @@ class OffboardSetpoints:
         if offboard is None:
             return
         try:
-            await self._send(offboard, self.last)
+            self._send(offboard, self.last)
         except BackendError as exc:
             log.debug("%s: zero setpoint not taken: %r", self._name, exc)
 
@@ -80,7 +99,7 @@ class OffboardSetpoints:
         seen = FlightMode.UNKNOWN
         for attempt in range(1, timeouts.offboard_attempts + 1):
             # MAVSDK stops its own resend once the vehicle left OFFBOARD: prime it again with the last setpoint.
-            await self._send(offboard, self.last)
+            self._send(offboard, self.last)
             asked_s = loop.time()
             await self._request("offboard start", offboard.start)
             deadline = asked_s + timeouts.mode_confirm_s

@@ -18,10 +18,13 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 import mavsdk
+import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
 
 from swarmctl.errors import BackendError, ConfigError
 from swarmctl.frames import GeoPoint, geodetic_to_ned
+from swarmctl.vehicles.base import TelemetryArrays, telemetry_arrays
+from swarmctl.vehicles.mavsdk.telemetry import stream_rates
 from swarmctl.vehicles.mavsdk.timeouts import MAVSDK_COMMAND_CONCURRENCY, MavsdkTimeouts, set_core_timeout
 from swarmctl.vehicles.mavsdk.urls import (
     ConnectionEndpoint,
@@ -104,6 +107,7 @@ class MavsdkSwarm:
         timeouts: MavsdkTimeouts | None = None,
         quiet_mavsdk: bool = True,
         command_concurrency: int = MAVSDK_COMMAND_CONCURRENCY,
+        telemetry_rate_hz: float | None = None,
     ) -> None:
         urls = list(urls)
         if not urls:
@@ -138,6 +142,12 @@ class MavsdkSwarm:
             raise ConfigError(f"executor_workers must be >= 1, got {executor_workers}")
         if not (isinstance(command_concurrency, int) and command_concurrency >= 1):
             raise ConfigError(f"command_concurrency must be an integer >= 1, got {command_concurrency!r}")
+        if telemetry_rate_hz is not None and not (
+            telemetry_rate_hz == 0 or (math.isfinite(telemetry_rate_hz) and 1 <= telemetry_rate_hz <= 250)
+        ):
+            raise ConfigError(
+                f"telemetry_rate_hz must be 0 (PX4's own rates) or from 1 to 250 Hz, got {telemetry_rate_hz!r}"
+            )
 
         self._urls = urls
         self._origin = origin
@@ -145,6 +155,8 @@ class MavsdkSwarm:
         self.timeouts = timeouts or MavsdkTimeouts().for_swarm(len(urls))
         """Given, or sized for this many vehicles on one core (:meth:`MavsdkTimeouts.for_swarm`)."""
         self.command_concurrency = command_concurrency
+        self.stream_rates = stream_rates(len(urls), telemetry_rate_hz)
+        """The stream rates each vehicle is asked for at connect (empty: PX4's own), see :func:`stream_rates`."""
         self._request_slots = asyncio.Semaphore(command_concurrency)  # made again at open, on the running loop
         self._quiet = quiet_mavsdk
         self._core: Mavsdk | None = None
@@ -168,6 +180,23 @@ class MavsdkSwarm:
     @property
     def executor_workers(self) -> int:
         return self._workers
+
+    # -- the plural path (SwarmBatch) -----------------------------------------------------------------------
+
+    def telemetry_arrays(self, rows: np.ndarray) -> TelemetryArrays:
+        """What each row's ``telemetry`` says now, as arrays."""
+        vehicles = self.vehicles
+        return telemetry_arrays([vehicles[row].telemetry for row in rows])
+
+    async def set_velocities_ned(self, rows: np.ndarray, velocities_ned: np.ndarray, yaw_deg: float) -> None:
+        """``set_velocity_ned`` for every row, here on the loop's thread: each is queued into the core, none waits.
+        A vehicle whose setpoint is not taken (not connected, the core gone) is logged; the others still get theirs."""
+        vehicles = self.vehicles
+        for row, velocity in zip(rows.tolist(), velocities_ned.tolist()):
+            try:
+                vehicles[row].put_velocity_ned(velocity, yaw_deg)
+            except BackendError as exc:
+                log.debug("%s: setpoint not sent: %r", vehicles[row].name, exc)
 
     # -- used by the vehicles -------------------------------------------------------------------------------
 

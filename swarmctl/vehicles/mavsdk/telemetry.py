@@ -1,5 +1,10 @@
-"""One vehicle's MAVSDK telemetry: a pump task per stream keeping the latest value, the link watcher, and the
-snapshot (:class:`~swarmctl.vehicles.base.Telemetry`) assembled from them without awaiting.
+"""One vehicle's MAVSDK telemetry: the latest value of each stream, the link watcher, and the snapshot
+(:class:`~swarmctl.vehicles.base.Telemetry`) assembled from them without awaiting.
+
+Each stream is a callback on MAVSDK's own callback thread that keeps the latest value and its arrival time, and
+nothing more: the fleet reads the latest sample each tick, so no sample needs to wake the event loop. MAVSDK's
+asyncio generators cost a loop wake-up, a queue and a generator step per sample (at 100 vehicles, 8,000 a second
+for the two motion streams alone). The status texts, each of which is kept, still come through a pump task.
 
 Positions come only from the GLOBAL position stream, projected into the swarm's common NED frame about its origin;
 velocities from LOCAL_POSITION_NED (every PX4 local frame is aligned with true north).
@@ -20,7 +25,9 @@ from mavsdk.asyncio import System
 from mavsdk.asyncio.plugins.telemetry import FlightMode as MavsdkFlightMode
 from mavsdk.asyncio.plugins.telemetry import LandedState as MavsdkLandedState
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.telemetry import Telemetry as NativeTelemetry
 
+from swarmctl.errors import BackendError
 from swarmctl.frames import GeoPoint, geodetic_to_ned
 from swarmctl.vehicles.base import (
     SEVERITIES,
@@ -31,7 +38,7 @@ from swarmctl.vehicles.base import (
     latest_warning,
 )
 
-__all__ = ["REASON_WINDOW_S", "TelemetryStreams", "flight_mode"]
+__all__ = ["REASON_WINDOW_S", "TelemetryStreams", "flight_mode", "stream_rates"]
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +50,37 @@ _KEPT_MESSAGES = 50
 """How many of the autopilot's status texts are kept (the most recent ones)."""
 REASON_WINDOW_S = 10.0
 """An error quotes PX4's most recent warning from this long before it (PX4's reason for what it did)."""
+LATEST_STREAMS = (
+    "position", "position_velocity_ned", "flight_mode", "armed", "in_air", "landed_state", "battery", "health",
+)
+"""The streams of which only the latest value matters (each kept by a callback on MAVSDK's thread)."""
+
+LEAN_ABOVE_VEHICLES = 10
+"""A swarm of more vehicles than this on one core asks each vehicle for lean stream rates by default."""
+LEAN_MOTION_HZ = 20.0
+"""The lean rate of the two motion streams (GLOBAL_POSITION_INT, LOCAL_POSITION_NED; PX4: 50 and 30 Hz)."""
+UNREAD_STREAM_HZ = 1.0
+"""The lean rate of the attitude streams, which swarmctl does not read (PX4: ATTITUDE 100 Hz, quaternion 50)."""
+
+
+def stream_rates(vehicles: int, motion_hz: float | None) -> dict[str, float]:
+    """The rates (Hz, by MAVSDK's ``set_rate_...`` name) to ask each vehicle for; empty: PX4's own.
+
+    ``motion_hz`` None sizes them for the swarm: PX4's own up to :data:`LEAN_ABOVE_VEHICLES` vehicles, lean
+    beyond (at PX4's rates a vehicle sends about 270 messages a second, which MAVSDK's one I/O thread parses and
+    a simulator on the same machine must make: at 100 vehicles neither kept up). 0 keeps PX4's own at any size."""
+    if motion_hz is None:
+        if vehicles <= LEAN_ABOVE_VEHICLES:
+            return {}
+        motion_hz = LEAN_MOTION_HZ
+    if motion_hz == 0:
+        return {}
+    return {
+        "position": motion_hz,
+        "position_velocity_ned": motion_hz,
+        "attitude_euler": UNREAD_STREAM_HZ,
+        "attitude_quaternion": UNREAD_STREAM_HZ,
+    }
 
 
 def flight_mode(mode: MavsdkFlightMode) -> FlightMode:
@@ -54,12 +92,20 @@ def _landed_state(state: MavsdkLandedState) -> LandedState:
     return _LANDED_STATES.get(state.name, LandedState.UNKNOWN)
 
 
-@dataclass
+@dataclass(slots=True)
 class _Sample:
     """The latest value of one stream and when it arrived (loop time)."""
 
     value: Any = None
     time_s: float = -math.inf
+
+
+def native_telemetry(telemetry: TelemetryAsync) -> NativeTelemetry:
+    """The native plugin under MAVSDK's asyncio wrapper (its subscriptions call back on MAVSDK's thread)."""
+    plugin = getattr(telemetry, "_plugin", None)
+    if plugin is None:
+        raise BackendError(f"this mavsdk ({type(telemetry).__module__}) has no native plugin under TelemetryAsync")
+    return plugin
 
 
 class TelemetryStreams:
@@ -80,6 +126,7 @@ class TelemetryStreams:
         self._poll_s = poll_s
         self._on_link_lost = on_link_lost
         self._pumps: list[asyncio.Task[None]] = []
+        self._subscriptions: list[tuple[NativeTelemetry, str, Any]] = []
         self.samples: dict[str, _Sample] = {}
         self.stream_restarts: dict[str, int] = {}
         """How many times each telemetry stream failed or ended and was subscribed again."""
@@ -204,20 +251,23 @@ class TelemetryStreams:
     # -- pumps ----------------------------------------------------------------------------------------------
 
     def start(self, telemetry: TelemetryAsync, system: System) -> None:
-        streams: dict[str, Callable[[], AsyncIterator[Any]]] = {
-            "position": telemetry.subscribe_position,
-            "position_velocity_ned": telemetry.subscribe_position_velocity_ned,
-            "flight_mode": telemetry.subscribe_flight_mode,
-            "armed": telemetry.subscribe_armed,
-            "in_air": telemetry.subscribe_in_air,
-            "landed_state": telemetry.subscribe_landed_state,
-            "battery": telemetry.subscribe_battery,
-            "health": telemetry.subscribe_health,
-        }
-        for stream, subscribe in streams.items():
-            self._pumps.append(
-                asyncio.create_task(self.pump(stream, subscribe), name=f"{self._name}:{stream}")
-            )
+        native = native_telemetry(telemetry)
+        clock = asyncio.get_running_loop().time  # what every sample time is compared with
+        samples = self.samples  # a callback still in flight after reset() writes to the old dict, not the new one
+
+        def keeper(stream: str) -> Callable[[Any, Any], None]:
+            def keep(value: Any, _user_data: Any) -> None:
+                samples[stream] = _Sample(value, clock())  # one store: a reader sees the value with its time
+
+            return keep
+
+        for stream in LATEST_STREAMS:
+            subscribe = getattr(native, f"subscribe_{stream}")
+            try:
+                handle = subscribe(keeper(stream))
+            except Exception as exc:  # without the stream the vehicle cannot be flown: say which one
+                raise BackendError(f"telemetry stream {stream} could not be subscribed: {exc}", self._name) from exc
+            self._subscriptions.append((native, stream, handle))
         self._pumps.append(asyncio.create_task(
             self.pump("status_text", telemetry.subscribe_status_text, self._keep_message),
             name=f"{self._name}:status_text",
@@ -284,6 +334,9 @@ class TelemetryStreams:
             await changes.aclose()
 
     async def stop(self) -> None:
+        subscriptions, self._subscriptions = self._subscriptions, []
+        for native, stream, handle in subscriptions:
+            getattr(native, f"unsubscribe_{stream}")(handle)  # idempotent, and a no-op once the core is gone
         pumps, self._pumps = self._pumps, []
         for task in pumps:
             task.cancel()

@@ -42,8 +42,6 @@ class MavsdkTimeouts:
     moment it is let into the core (not while it waits its turn)."""
     command_attempt_s: float = positive(MAVSDK_ATTEMPT_S)
     """MAVSDK's wait for an acknowledgement per send, set on the core (it sends MAVSDK_SENDS times)."""
-    setpoint_s: float = positive(1.0)
-    """One ``set_velocity_ned`` (a send, no answer)."""
     mode_confirm_s: float = positive(3.0)
     """How long a mode change may take to show in telemetry (PX4 reports the mode at ~1 Hz)."""
     offboard_attempts: int = limited(1, 1, integer=True)

@@ -3,7 +3,8 @@
 :class:`MavsdkVehicle` implements :class:`~swarmctl.vehicles.base.Vehicle`; its telemetry streams
 (:class:`~swarmctl.vehicles.mavsdk.telemetry.TelemetryStreams`) and its offboard setpoints
 (:class:`~swarmctl.vehicles.mavsdk.offboard.OffboardSetpoints`) are its collaborators. Every request goes through
-:meth:`MavsdkVehicle._request`: commands wait for one of the swarm's request slots, setpoints never do.
+:meth:`MavsdkVehicle._request`: commands wait for one of the swarm's request slots; a setpoint is handed to the
+core at once (:meth:`MavsdkVehicle.put_velocity_ned`, also what the swarm's batch calls for every vehicle).
 
 Takeoff returns only once AUTO.TAKEOFF has ended in HOLD at altitude: PX4 acknowledged an offboard request sent
 during the end of the climb and then left the vehicle in HOLD.
@@ -12,9 +13,10 @@ during the end of the climb and then left the vehicle in HOLD.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import math
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from mavsdk.asyncio import Mavsdk, MavsdkError, System
@@ -62,6 +64,8 @@ class MavsdkVehicle:
             name, lambda: swarm.origin, lambda: swarm.timeouts.poll_s, self._on_link_lost
         )
         self._setpoints = OffboardSetpoints(name, lambda: swarm.timeouts, self._streams, self._request)
+        self.stream_rates_refused: list[str] = []
+        """The streams whose rate (:attr:`MavsdkSwarm.stream_rates`) the vehicle did not grant at connect."""
 
     # -- identity -------------------------------------------------------------------------------------------
 
@@ -174,6 +178,7 @@ class MavsdkVehicle:
                 self._action = ActionAsync(system)
                 self._offboard = OffboardAsync(system)
                 self._streams.start(self._telemetry_plugin, system)
+                await self._ask_stream_rates(self._telemetry_plugin)
                 waiting_for = f"sysid {self._sysid} to be ready to arm"
                 while True:
                     missing = self._streams.not_ready()
@@ -191,6 +196,17 @@ class MavsdkVehicle:
             raise
         self._swarm._vehicle_ready(self)
         log.info("%s: connected to sysid %s on %s at %.1f s", self._name, self._sysid, self._url, loop.time())
+
+    async def _ask_stream_rates(self, telemetry: TelemetryAsync) -> None:
+        """Ask for the swarm's stream rates. One not granted is a warning, not a failure: the vehicle still flies,
+        at PX4's own rate for that stream."""
+        for stream, hz in self._swarm.stream_rates.items():
+            set_rate = getattr(telemetry, f"set_rate_{stream}")
+            try:
+                await self._request(f"set {stream} rate to {hz:g} Hz", functools.partial(set_rate, hz))
+            except BackendError as exc:
+                self.stream_rates_refused.append(stream)
+                log.warning("%s: %s; it keeps PX4's own rate", self._name, exc)
 
     async def _discover(self, core: Mavsdk) -> System:
         while True:
@@ -328,11 +344,27 @@ class MavsdkVehicle:
             raise error from None
 
     async def set_velocity_ned(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None:
+        self.put_velocity_ned(velocity_ned, yaw_deg)
+
+    def put_velocity_ned(self, velocity_ned: Sequence[float], yaw_deg: float) -> None:
+        """:meth:`set_velocity_ned` without awaiting: the core queues the setpoint, nothing answers it."""
         north, east, down = (float(v) for v in velocity_ned)
         if not all(math.isfinite(v) for v in (north, east, down, float(yaw_deg))):
             raise ConfigError(f"velocity_ned and yaw_deg must be finite, got {velocity_ned!r}, {yaw_deg!r}")
         _, offboard = self._plugins()
-        await self._setpoints.send(offboard, VelocityNedYaw(north, east, down, float(yaw_deg)))
+        self._setpoints.send(offboard, VelocityNedYaw(north, east, down, float(yaw_deg)))
+
+    def batch(self) -> tuple[MavsdkSwarm, int] | None:
+        """The swarm and this vehicle's row, for the fleet's plural path (:class:`~swarmctl.vehicles.base.SwarmBatch`):
+        one setpoint task for the swarm instead of one per vehicle. None when this vehicle's ``set_velocity_ned``
+        or ``telemetry`` is not its own (replaced, as a test does to watch or break it): the fleet then drives it
+        per vehicle, through exactly what was put there."""
+        cls = type(self)
+        if cls.set_velocity_ned is not _OWN_SET_VELOCITY or cls.telemetry is not _OWN_TELEMETRY:
+            return None
+        if "set_velocity_ned" in vars(self):
+            return None
+        return self._swarm, self._swarm.vehicles.index(self)
 
     async def start_offboard(self) -> None:
         _, offboard = self._plugins()
@@ -357,3 +389,7 @@ class MavsdkVehicle:
         """Not part of the vehicle interface (PX4 disarms by itself after landing); for tests and tools."""
         action, _ = self._plugins()
         await self._request("disarm", action.disarm)
+
+
+_OWN_SET_VELOCITY = MavsdkVehicle.set_velocity_ned
+_OWN_TELEMETRY = MavsdkVehicle.telemetry
