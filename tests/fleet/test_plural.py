@@ -274,6 +274,7 @@ def test_mavsdk_timeouts_are_sized_for_the_swarm() -> None:
     big = MavsdkSwarm(px4_sitl_urls(100)).timeouts
     assert big.command_attempt_s == pytest.approx(2.3)
     assert big.command_s == pytest.approx(4 * 2.3 + 1.0)  # all of MAVSDK's sends fit in our bound
+    assert big.mode_confirm_s == pytest.approx(3.0 + 1.8)  # a mode shows as much later as an answer comes
     given = MavsdkTimeouts(command_s=0.5)
     assert MavsdkSwarm(px4_sitl_urls(100), timeouts=given).timeouts is given
 

@@ -209,6 +209,7 @@ async def test_the_swarm_asks_each_vehicle_for_its_stream_rates_and_a_refusal_is
     streams = {
         MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
         MAV.MAVLINK_MSG_ID_ATTITUDE: 1.0, MAV.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 1.0,
+        MAV.MAVLINK_MSG_ID_ALTITUDE: 1.0, MAV.MAVLINK_MSG_ID_VFR_HUD: 1.0,
     }
     async with one_connected_vehicle(telemetry_rate_hz=10.0) as (px4, vehicle):
         assert {mid: px4._intervals[mid] for mid in streams} == pytest.approx(streams)
@@ -227,7 +228,8 @@ async def test_the_swarm_asks_each_vehicle_for_its_stream_rates_and_a_refusal_is
         sim.vehicles[0].refuse_command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, times=100, result=MAV.MAV_RESULT_DENIED)
         with caplog.at_level(logging.WARNING, logger="swarmctl.vehicles.mavsdk.vehicle"):
             await swarm.vehicles[0].connect(timeout_s=15.0)  # connects all the same
-        refused = ["position", "position_velocity_ned", "attitude_euler", "attitude_quaternion"]
+        refused = ["position", "position_velocity_ned", "attitude_euler", "attitude_quaternion", "altitude",
+                   "fixedwing_metrics"]
         assert swarm.vehicles[0].stream_rates_refused == refused
         assert "uav1: set position rate to 10 Hz refused: COMMAND_DENIED; it keeps PX4's own rate" in caplog.text
 

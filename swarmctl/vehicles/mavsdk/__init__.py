@@ -10,8 +10,11 @@ Shape (the facts behind it are measured on real PX4 SITL, see the project's PX4 
   worker thread for about 2 s. So for its lifetime the swarm installs its OWN ThreadPoolExecutor, sized for the
   swarm (default 4 workers per vehicle + 4), as the running loop's default executor, and restores the previous
   one on exit: one dead vehicle cannot starve the others of threads.
-- :class:`MavsdkVehicle` implements :class:`~swarmctl.vehicles.base.Vehicle`: one pump task per telemetry stream
-  keeping the latest value; :attr:`MavsdkVehicle.telemetry` assembles a snapshot without awaiting.
+- :class:`MavsdkVehicle` implements :class:`~swarmctl.vehicles.base.Vehicle`: a callback on MAVSDK's thread per
+  telemetry stream keeps the latest value (no sample wakes the event loop); :attr:`MavsdkVehicle.telemetry`
+  assembles a snapshot without awaiting. Setpoints go straight to the native plugin, and the swarm is a
+  :class:`~swarmctl.vehicles.base.SwarmBatch`: the fleet sends a tick's setpoints in one call, not one task per
+  vehicle. Beyond 10 vehicles each vehicle is asked for lean stream rates (:func:`.telemetry.stream_rates`).
 
 How one core queues commands (MAVSDK 4.x, read in its C++ core and measured on ``swarmctl sim``): a command
 (arm, land, hold, offboard start ...) is a blocking C call on one of our executor threads; it posts the

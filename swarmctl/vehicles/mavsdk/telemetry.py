@@ -60,15 +60,16 @@ LEAN_ABOVE_VEHICLES = 10
 LEAN_MOTION_HZ = 20.0
 """The lean rate of the two motion streams (GLOBAL_POSITION_INT, LOCAL_POSITION_NED; PX4: 50 and 30 Hz)."""
 UNREAD_STREAM_HZ = 1.0
-"""The lean rate of the attitude streams, which swarmctl does not read (PX4: ATTITUDE 100 Hz, quaternion 50)."""
+"""The lean rate of the streams swarmctl does not read: attitude (PX4: ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50),
+ALTITUDE and VFR_HUD (10 Hz each)."""
 
 
 def stream_rates(vehicles: int, motion_hz: float | None) -> dict[str, float]:
     """The rates (Hz, by MAVSDK's ``set_rate_...`` name) to ask each vehicle for; empty: PX4's own.
 
     ``motion_hz`` None sizes them for the swarm: PX4's own up to :data:`LEAN_ABOVE_VEHICLES` vehicles, lean
-    beyond (at PX4's rates a vehicle sends about 270 messages a second, which MAVSDK's one I/O thread parses and
-    a simulator on the same machine must make: at 100 vehicles neither kept up). 0 keeps PX4's own at any size."""
+    beyond: about 65 messages a second from each vehicle instead of 270, which MAVSDK's one I/O thread parses and
+    a simulator on the same machine must make (at 100 vehicles neither kept up). 0 keeps PX4's own at any size."""
     if motion_hz is None:
         if vehicles <= LEAN_ABOVE_VEHICLES:
             return {}
@@ -80,6 +81,8 @@ def stream_rates(vehicles: int, motion_hz: float | None) -> dict[str, float]:
         "position_velocity_ned": motion_hz,
         "attitude_euler": UNREAD_STREAM_HZ,
         "attitude_quaternion": UNREAD_STREAM_HZ,
+        "altitude": UNREAD_STREAM_HZ,
+        "fixedwing_metrics": UNREAD_STREAM_HZ,
     }
 
 

@@ -62,11 +62,15 @@ class MavsdkTimeouts:
     def for_swarm(self, vehicles: int) -> MavsdkTimeouts:
         """These bounds for ``vehicles`` on one core: beyond SMALL_SWARM, MAVSDK's wait per send grows by
         ATTEMPT_PER_VEHICLE_S a vehicle, and one request may take all of MAVSDK's sends plus a second (so that
-        MAVSDK's own TIMEOUT, with its result name, is what a silent vehicle reports)."""
+        MAVSDK's own TIMEOUT, with its result name, is what a silent vehicle reports). A mode change may take as
+        much longer to show in telemetry (at 100 vehicles on ``swarmctl sim``, some OFFBOARDs showed after 3 s)."""
         extra = max(0, vehicles - SMALL_SWARM)
         attempt_s = self.command_attempt_s + ATTEMPT_PER_VEHICLE_S * extra
         command_s = max(self.command_s, MAVSDK_SENDS * attempt_s + 1.0)
-        return dataclasses.replace(self, command_attempt_s=attempt_s, command_s=command_s)
+        mode_confirm_s = self.mode_confirm_s + (attempt_s - self.command_attempt_s)
+        return dataclasses.replace(
+            self, command_attempt_s=attempt_s, command_s=command_s, mode_confirm_s=mode_confirm_s
+        )
 
 
 def set_core_timeout(core: Any, attempt_s: float) -> None:
