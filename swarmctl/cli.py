@@ -167,6 +167,7 @@ def _add_tool_parsers(sub: SubParsers) -> None:
     bench.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     bench.add_argument("--mavsdk-scale", metavar="N@HZ,...", help="only this: N vehicles at HZ over MAVSDK")
+    bench.add_argument("--results", metavar="DIR", help="also put what is printed into DIR/results.md (docs/)")
 
     from swarmctl.report.plot import add_arguments as add_plot_arguments
 
@@ -212,7 +213,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             from swarmctl.study.bench import main as bench_main
 
-            return bench_main(json_path=args.json, quick=args.quick, mavsdk_scale=args.mavsdk_scale)
+            return bench_main(
+                json_path=args.json, quick=args.quick, mavsdk_scale=args.mavsdk_scale, results=args.results
+            )
         if args.command == "plot":
             from swarmctl.report.plot import describe, plot_log
 

@@ -31,6 +31,8 @@ from swarmctl import clock
 from swarmctl.backends import open_backend
 from swarmctl.errors import ConfigError
 from swarmctl.mission.model import MAX_RATE_HZ, MIN_RATE_HZ
+from swarmctl.study.machine import machine_text
+from swarmctl.study.results_doc import printed, write_section
 from swarmctl.study.sim_process import SimProcess
 
 if TYPE_CHECKING:
@@ -137,12 +139,45 @@ def parse_scale_sizes(text: str) -> list[tuple[int, float]]:
     return sizes
 
 
-def main(json_path: str | None = None, quick: bool = False, mavsdk_scale: str | None = None) -> int:
+BENCH_BEGIN = "<!-- bench: begin (swarmctl bench --results docs/ writes this section) -->"
+BENCH_END = "<!-- bench: end -->"
+SCALE_BEGIN = "<!-- bench-mavsdk-scale: begin (swarmctl bench --mavsdk-scale N@HZ,... --results docs/ writes this section) -->"
+SCALE_END = "<!-- bench-mavsdk-scale: end -->"
+
+
+def main(
+    json_path: str | None = None, quick: bool = False, mavsdk_scale: str | None = None, results: str | None = None
+) -> int:
+    """``swarmctl bench``: print the figures; ``json_path`` also writes them as JSON, ``results`` (a folder) puts
+    what was printed into its ``results.md``, with the machine and the date."""
+    with printed() as output:
+        figures = _scale_only(mavsdk_scale) if mavsdk_scale else _all_figures(quick)
+    if json_path:
+        Path(json_path).write_text(json.dumps(figures, indent=2) + "\n")
+    if results:
+        print(f"wrote {write_section(Path(results), *_section(mavsdk_scale, quick, output.getvalue()))}")
+    return 0
+
+
+def _section(mavsdk_scale: str | None, quick: bool, text: str) -> tuple[str, str, str]:
+    when = time.strftime("%Y-%m-%d", time.gmtime())
+    block = "```\n" + text.strip("\n") + "\n```"
     if mavsdk_scale:
-        rows = mavsdk_scale_rows(parse_scale_sizes(mavsdk_scale))
-        if json_path:
-            Path(json_path).write_text(json.dumps({"mavsdk_scale": rows}, indent=2) + "\n")
-        return 0
+        body = (f"### Many vehicles over MAVSDK\n\n`swarmctl bench --mavsdk-scale {mavsdk_scale} --results docs/` on "
+                f"{machine_text()}, {when}: take off, grid, hold 20 s, land, over MAVSDK against `swarmctl sim`; the "
+                "ground station and the simulator each in its own process, with the share of a core each used over "
+                f"the flight.\n\n{block}")
+        return SCALE_BEGIN, SCALE_END, f"{SCALE_BEGIN}\n{body}\n{SCALE_END}"
+    command = "swarmctl bench --quick --results docs/" if quick else "swarmctl bench --results docs/"
+    body = f"## Benchmark\n\n`{command}` on {machine_text()}, {when}:\n\n{block}"
+    return BENCH_BEGIN, BENCH_END, f"{BENCH_BEGIN}\n{body}\n{BENCH_END}"
+
+
+def _scale_only(mavsdk_scale: str) -> dict[str, Any]:
+    return {"mavsdk_scale": mavsdk_scale_rows(parse_scale_sizes(mavsdk_scale))}
+
+
+def _all_figures(quick: bool) -> dict[str, Any]:
     results: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpu": platform.processor(),
                     "cpus": os.cpu_count()},
@@ -154,11 +189,7 @@ def main(json_path: str | None = None, quick: bool = False, mavsdk_scale: str | 
     results.update(_realtime_rows(quick))
     results["mavsdk_realtime_jitter"] = _mavsdk_rows(quick)
     results["memory"] = _memory_rows()
-    if json_path:
-        with open(json_path, "w") as f:
-            json.dump(results, f, indent=2)
-            f.write("\n")
-    return 0
+    return results
 
 
 def _speed_max_rows(quick: bool) -> list[dict[str, Any]]:

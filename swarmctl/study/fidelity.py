@@ -38,6 +38,7 @@ from swarmctl.control.dynamics import PX4_SITL_ESTIMATOR, DynamicsParams, PointM
 from swarmctl.errors import ConfigError
 from swarmctl.frames import GeoPoint, ned_to_geodetic
 from swarmctl.study.machine import machine_text
+from swarmctl.study.results_doc import write_section
 
 __all__ = [
     "DEFAULT_RECORDING",
@@ -407,16 +408,7 @@ mission's mock row is no comparison.
 
 def write_results_section(docs: Path, section: str) -> Path:
     """Put ``section`` into ``docs/results.md``, replacing the one there (or at the end)."""
-    path = docs / "results.md"
-    text = path.read_text() if path.exists() else "# Results\n"
-    if RESULTS_BEGIN in text and RESULTS_END in text:
-        before, rest = text.split(RESULTS_BEGIN, 1)
-        after = rest.split(RESULTS_END, 1)[1]
-        text = before + section + after
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    path.write_text(text)
-    return path
+    return write_section(docs, RESULTS_BEGIN, RESULTS_END, section)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

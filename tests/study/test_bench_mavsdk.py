@@ -29,3 +29,30 @@ def test_a_short_flight_reports_its_loop_latency_and_cpu() -> None:
     # period or so (well under a second even on a busy machine)
     assert 0.0 <= row["latency_p50_ms"] <= row["latency_p99_ms"] < 1000.0
     assert 0.0 < row["ground_station_core_pct"] < 200.0 and 0.0 < row["sim_core_pct"] < 200.0
+
+
+def test_results_puts_what_was_printed_into_its_own_section_of_results_md(
+    tmp_path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from swarmctl.study import bench
+
+    (tmp_path / "results.md").write_text("# Results\n\nBy hand.\n")
+    printed_rows: list[str] = []
+
+    def rows(sizes: list[tuple[int, float]]) -> list[dict[str, object]]:
+        line = f"   {sizes[0][0]} vehicles, run {len(printed_rows) + 1}"
+        printed_rows.append(line)
+        print(line)
+        return [{"vehicles": sizes[0][0]}]
+
+    monkeypatch.setattr(bench, "mavsdk_scale_rows", rows)
+    for _ in range(2):  # written again: replaced, not appended
+        assert main(["bench", "--mavsdk-scale", "7@20", "--results", str(tmp_path)]) == 0
+    text = (tmp_path / "results.md").read_text()
+    assert text.startswith("# Results\n\nBy hand.\n")
+    assert text.count(bench.SCALE_BEGIN) == 1 and text.count(bench.SCALE_END) == 1
+    section = text.split(bench.SCALE_BEGIN, 1)[1].split(bench.SCALE_END, 1)[0]
+    assert "`swarmctl bench --mavsdk-scale 7@20 --results docs/` on " in section
+    assert "   7 vehicles, run 2\n```" in section and "run 1" not in section
+    out = capsys.readouterr().out
+    assert "   7 vehicles, run 1" in out and f"wrote {tmp_path / 'results.md'}" in out  # still printed

@@ -244,8 +244,10 @@ async def test_the_fleet_sends_every_vehicles_setpoint_through_the_swarms_batch(
         fleet = build_fleet(shell_mission(2), swarm.vehicles)
         batch, rows = fleet.state.batch  # type: ignore[misc]
         assert batch is swarm and rows.tolist() == [0, 1]
-        arrays = batch.telemetry_arrays(rows)
-        assert np.array_equal(arrays.position_ned, telemetry_positions(swarm.vehicles), equal_nan=True)
+        arrays = batch.telemetry_arrays(rows)  # every position projected at once, as each vehicle's own
+        assert np.allclose(arrays.position_ned, telemetry_positions(swarm.vehicles), atol=1e-6)
+        assert np.isfinite(arrays.position_ned).all()
+        assert arrays.armed.tolist() == [False, False] and arrays.connected.tolist() == [True, True]
         await batch.set_velocities_ned(rows, np.array([[0.5, 0.0, 0.0], [0.0, -0.5, 0.0]]), 90.0)
         await wait_until(
             lambda: all(v.autopilot.setpoint is not None for v in sim.vehicles), 3.0, "both setpoints in the sim"

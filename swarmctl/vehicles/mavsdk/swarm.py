@@ -10,6 +10,7 @@ the ``swarmctl.mavsdk`` logger at DEBUG instead of stdout.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 import threading
@@ -184,9 +185,16 @@ class MavsdkSwarm:
     # -- the plural path (SwarmBatch) -----------------------------------------------------------------------
 
     def telemetry_arrays(self, rows: np.ndarray) -> TelemetryArrays:
-        """What each row's ``telemetry`` says now, as arrays."""
-        vehicles = self.vehicles
-        return telemetry_arrays([vehicles[row].telemetry for row in rows])
+        """What each row's ``telemetry`` says now, as arrays, with every position projected in one call (one
+        ``geodetic_to_ned`` a vehicle was most of a tick's time at 100 vehicles)."""
+        chosen = [self.vehicles[row] for row in rows.tolist()]
+        arrays = telemetry_arrays([v._snapshot(project=False) for v in chosen])
+        ned = np.full((len(chosen), 3), np.nan)
+        if self._origin is not None and chosen:
+            geodetic = np.array([v._geodetic() for v in chosen], dtype=float)
+            fixed = np.isfinite(geodetic[:, :2]).all(axis=1)  # as global_position: no fix without lat and lon
+            ned[fixed] = geodetic_to_ned(geodetic[fixed], self._origin)
+        return dataclasses.replace(arrays, position_ned=ned)
 
     async def set_velocities_ned(self, rows: np.ndarray, velocities_ned: np.ndarray, yaw_deg: float) -> None:
         """``set_velocity_ned`` for every row, here on the loop's thread: each is queued into the core, none waits.

@@ -180,7 +180,16 @@ class TelemetryStreams:
         self._ned_cache = (position, origin, ned)  # type: ignore[assignment]
         return ned  # type: ignore[return-value]
 
-    def snapshot(self) -> Telemetry:
+    def geodetic(self) -> tuple[float, float, float]:
+        """The latest position as (latitude deg, longitude deg, altitude m AMSL), NaN before the first sample:
+        what the swarm projects for every vehicle at once (:meth:`MavsdkSwarm.telemetry_arrays`)."""
+        position = self.sample("position").value
+        if position is None:
+            return _NAN3
+        return (position.latitude_deg, position.longitude_deg, position.absolute_altitude_m)
+
+    def snapshot(self, project: bool = True) -> Telemetry:
+        """The latest telemetry; without ``project`` its position is left NaN (the caller projects it)."""
         position = self.sample("position")
         velocity_sample = self.sample("position_velocity_ned")
         velocity = velocity_sample.value
@@ -190,7 +199,7 @@ class TelemetryStreams:
         return Telemetry(
             # The older of the two motion streams: if either stalls, the vehicle's state is stale.
             timestamp_s=position.time_s if velocity is None else min(position.time_s, velocity_sample.time_s),
-            position_ned=self._position_ned(),
+            position_ned=self._position_ned() if project else _NAN3,
             velocity_ned=(
                 _NAN3
                 if velocity is None

@@ -99,9 +99,18 @@ class MavsdkVehicle:
 
     @property
     def telemetry(self) -> Telemetry:
+        return self._snapshot()
+
+    def _snapshot(self, project: bool = True) -> Telemetry:
         if self._system is None:
             return EMPTY_TELEMETRY
-        return self._streams.snapshot()
+        return self._streams.snapshot(project)
+
+    def _geodetic(self) -> tuple[float, float, float]:
+        """The latest (lat, lon, alt AMSL), NaN when not connected (for the swarm's batch)."""
+        if self._system is None:
+            return (math.nan, math.nan, math.nan)
+        return self._streams.geodetic()
 
     global_position = forwarded[GeoPoint | None](
         "_streams.global_position", "The latest global position (None before the first valid sample)."
