@@ -45,8 +45,12 @@ def open_backend(
         return mock_swarm_for(mission)
     from swarmctl.frames import GeoPoint
     from swarmctl.vehicles.mavsdk import MavsdkSwarm
+    from swarmctl.vehicles.mavsdk.telemetry import LEAN_ABOVE_VEHICLES, LEAN_MOTION_HZ
 
     if mission is None:
         return MavsdkSwarm(list(urls))
     origin = None if mission.origin is None else GeoPoint(mission.origin.lat, mission.origin.lon, mission.origin.alt)
-    return MavsdkSwarm(list(urls)[: mission.vehicles], origin=origin)
+    urls = list(urls)[: mission.vehicles]
+    # A lean swarm's motion streams still come at least as often as the loop ticks.
+    motion_hz = None if len(urls) <= LEAN_ABOVE_VEHICLES else max(LEAN_MOTION_HZ, mission.rate_hz)
+    return MavsdkSwarm(urls, origin=origin, telemetry_rate_hz=motion_hz)

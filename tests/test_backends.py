@@ -34,3 +34,16 @@ def test_the_mavsdk_backend_flies_one_vehicle_per_url_about_the_mission_origin()
     assert [v.url for v in swarm.vehicles] == px4_sitl_urls(2)
     assert swarm.origin == GeoPoint(47.397742, 8.545594, 488.0)
     assert open_backend("mavsdk", px4_sitl_urls(1)).origin is None
+
+
+def test_a_large_mavsdk_swarm_asks_for_its_motion_streams_at_least_at_the_loop_rate() -> None:
+    def mission(n: int, rate_hz: float) -> str:
+        return f"name: big\nvehicles: {n}\nrate_hz: {rate_hz}\nsteps:\n  - takeoff\n  - land\n"
+
+    small = open_backend("mavsdk", px4_sitl_urls(10), parse_mission(mission(10, 50), source="<10>"))
+    assert small.stream_rates == {}  # PX4's own rates
+    lean = open_backend("mavsdk", px4_sitl_urls(20), parse_mission(mission(20, 20), source="<20>"))
+    assert lean.stream_rates["position"] == lean.stream_rates["position_velocity_ned"] == 20.0
+    fast = open_backend("mavsdk", px4_sitl_urls(20), parse_mission(mission(20, 50), source="<20>"))
+    assert fast.stream_rates["position"] == fast.stream_rates["position_velocity_ned"] == 50.0
+    assert fast.stream_rates["attitude_euler"] == 1.0
