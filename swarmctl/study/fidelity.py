@@ -190,15 +190,18 @@ class FlightFigures:
         )
 
 
-def _mission_copy(name: str, directory: Path, drift: float) -> tuple[Path, dict[str, object]]:
+def _mission_copy(name: str, directory: Path, drift: float, flight: int = 0) -> tuple[Path, dict[str, object]]:
+    """The mission about :data:`ORIGIN` with ``drift``; flight ``k`` of a series gets the mission's seed + k, so
+    that the mock's drift (and noise, gusts) differ from flight to flight as real PX4's do."""
     import yaml
 
     text = (PROJECT / "missions" / f"{name}.yaml").read_text()
     doc = yaml.safe_load(text)
     noise = dict(doc.get("noise") or {})
     noise["estimator_drift_mps"] = drift
-    extra = {"origin": {"lat": ORIGIN[0], "lon": ORIGIN[1], "alt": ORIGIN[2]}, "noise": noise}
-    body = "\n".join(line for line in text.splitlines() if not line.startswith(("origin:", "noise:")))
+    extra = {"origin": {"lat": ORIGIN[0], "lon": ORIGIN[1], "alt": ORIGIN[2]}, "noise": noise,
+             "seed": int(doc.get("seed", 0)) + flight}  # fmt: skip
+    body = "\n".join(line for line in text.splitlines() if not line.startswith(("origin:", "noise:", "seed:")))
     path = directory / f"{name}.yaml"
     path.write_text(body + "\n" + yaml.safe_dump(extra, default_flow_style=None))
     return path, doc
@@ -224,12 +227,15 @@ def _spawn(doc: dict[str, object]) -> tuple[str, float, int]:
     return str(spawn.get("layout", "grid")), float(spawn.get("spacing_m", 3.0)), int(doc.get("vehicles", 4))  # type: ignore[call-overload]
 
 
-def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir: Path | None) -> FlightFigures:
-    """Fly mission ``name`` once on ``backend`` from the mission's spawn about :data:`ORIGIN`."""
+def fly_backend(
+    backend: str, name: str, directory: Path, drift: float, px4_dir: Path | None, flight: int = 0
+) -> FlightFigures:
+    """Fly mission ``name`` once on ``backend`` from the mission's spawn about :data:`ORIGIN`; ``flight`` (the
+    k-th of a series) seeds the mock's and the simulator's randomness (real PX4's differs by itself)."""
     from swarmctl.study.sim_process import SimProcess
     from swarmctl.vehicles.mock import spawn_positions
 
-    mission, doc = _mission_copy(name, directory, drift)
+    mission, doc = _mission_copy(name, directory, drift, flight)
     layout, spacing, n = _spawn(doc)
     out = directory / f"{name}-{backend}.json"
     if backend == "mock":
@@ -239,7 +245,7 @@ def fly_backend(backend: str, name: str, directory: Path, drift: float, px4_dir:
         sim_layout = {"grid": "rows"}.get(layout, layout)
         with SimProcess(n, [
             "--layout", sim_layout, "--spacing", f"{spacing:g}", "--home=" + ",".join(f"{v:.9f}" for v in first),
-            "--estimator-drift", f"{drift:g}", "--param", "COM_OBL_RC_ACT=5",
+            "--estimator-drift", f"{drift:g}", "--seed", str(flight), "--param", "COM_OBL_RC_ACT=5",
         ], env=_ENV) as sim:  # fmt: skip
             connect = [a for k in range(n) for a in ("--connect", f"udpin://0.0.0.0:{sim.base_port + k}")]
             return FlightFigures.from_summary(backend, _fly(mission, out, connect))
@@ -351,7 +357,7 @@ def compare_missions(
                 for k in range(flights):
                     directory = Path(tmp) / f"{backend}-{k}"
                     directory.mkdir(parents=True, exist_ok=True)
-                    figures = fly_backend(backend, name, directory, drift, px4_dir)
+                    figures = fly_backend(backend, name, directory, drift, px4_dir, k)
                     results.setdefault(name, []).append(figures)
                     print(f"  {name} on {backend} ({k + 1}/{flights}): {figures.outcome}", file=sys.stderr, flush=True)
     return results

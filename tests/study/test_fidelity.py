@@ -69,3 +69,24 @@ def test_kept_flights_make_the_side_by_side_table_and_the_results_section(tmp_pa
     write_results_section(docs, section)  # replaced, not appended twice
     text = (docs / "results.md").read_text()
     assert text.count(RESULTS_BEGIN) == 1 and "kept text" in text
+
+
+def test_each_flight_of_a_series_is_a_fresh_draw_of_the_mocks_and_simulators_randomness(tmp_path: Path) -> None:
+    # Real PX4's estimator drift differs from flight to flight; the mock's and the simulator's are seeded, so a
+    # series that kept the seed would fly the same flight five times and its median would be one sample.
+    import yaml
+
+    from swarmctl.mission import parse_mission
+    from swarmctl.study.fidelity import ORIGIN, _mission_copy
+
+    seeds = []
+    for k in range(3):
+        folder = tmp_path / str(k)
+        folder.mkdir()
+        path, doc = _mission_copy("tour", folder, 0.2, k)
+        copy = yaml.safe_load(path.read_text())
+        seeds.append(copy["seed"])
+        assert copy["noise"]["estimator_drift_mps"] == 0.2
+        assert copy["origin"] == {"lat": ORIGIN[0], "lon": ORIGIN[1], "alt": ORIGIN[2]}
+        parse_mission(path.read_text(), source=str(path))  # still a valid mission
+    assert seeds == [doc["seed"], doc["seed"] + 1, doc["seed"] + 2]
