@@ -33,7 +33,7 @@ import numpy as np
 
 __all__ = [
     "SEVERITIES", "WARNING_SEVERITIES", "AutopilotMessage", "FlightMode", "LandedState", "SwarmBatch", "Telemetry",
-    "TelemetryArrays", "Vehicle", "find_batch", "latest_warning", "telemetry_arrays",
+    "TelemetryArrays", "Vehicle", "find_batch", "latest_warning", "own_methods", "telemetry_arrays", "unreplaced",
 ]
 
 
@@ -210,6 +210,23 @@ class SwarmBatch(Protocol):
     def telemetry_arrays(self, rows: np.ndarray) -> TelemetryArrays: ...
 
     async def set_velocities_ned(self, rows: np.ndarray, velocities_ned: np.ndarray, yaw_deg: float) -> None: ...
+
+
+BATCH_STANDS_IN_FOR = ("set_velocity_ned", "telemetry")
+"""What a swarm's batch does in a vehicle's place."""
+
+
+def own_methods(cls: type) -> dict[str, object]:
+    """``cls``'s own :data:`BATCH_STANDS_IN_FOR` methods, taken once when it is defined (for :func:`unreplaced`)."""
+    return {name: getattr(cls, name) for name in BATCH_STANDS_IN_FOR}
+
+
+def unreplaced(vehicle: object, own: dict[str, object]) -> bool:
+    """True when none of ``own`` has been replaced on the vehicle's class or on the vehicle (as a test does to
+    watch or break it): only then may a batch stand in for the vehicle; otherwise the fleet drives it through what
+    was put there."""
+    cls = type(vehicle)
+    return all(getattr(cls, name) is method and name not in vars(vehicle) for name, method in own.items())
 
 
 def find_batch(vehicles: Sequence[object]) -> tuple[SwarmBatch, np.ndarray] | None:

@@ -35,7 +35,15 @@ from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindPar
 from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
 from swarmctl.settings import check_limits, non_negative, one_of, positive
 from swarmctl.tasks import cancel_and_wait
-from swarmctl.vehicles.base import AutopilotMessage, FlightMode, LandedState, Telemetry, TelemetryArrays
+from swarmctl.vehicles.base import (
+    AutopilotMessage,
+    FlightMode,
+    LandedState,
+    Telemetry,
+    TelemetryArrays,
+    own_methods,
+    unreplaced,
+)
 from swarmctl.vehicles.mock_autopilot import (
     after_physics,
     stopping_point,
@@ -238,12 +246,7 @@ class MockVehicle:
         None when this vehicle's ``set_velocity_ned`` or ``telemetry`` is not the mock's own (replaced on the
         class or the instance, as a test does to watch or break it): the fleet then drives it per vehicle, through
         exactly what was put there."""
-        cls = type(self)
-        if cls.set_velocity_ned is not _OWN_SET_VELOCITY or cls.telemetry is not _OWN_TELEMETRY:
-            return None
-        if "set_velocity_ned" in vars(self):
-            return None
-        return self._swarm, self.index
+        return (self._swarm, self.index) if unreplaced(self, _OWN) else None
 
     # -- fault injection -------------------------------------------------------------------------------
 
@@ -270,8 +273,7 @@ class MockVehicle:
         await self._faults.answer(command, link_up, settings.command_delay_s, settings.command_timeout_s)
 
 
-_OWN_SET_VELOCITY = MockVehicle.set_velocity_ned
-_OWN_TELEMETRY = MockVehicle.telemetry
+_OWN = own_methods(MockVehicle)
 
 
 class MockSwarm:

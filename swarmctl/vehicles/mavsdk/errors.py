@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterator
 
 from mavsdk.asyncio import MavsdkConnectionError, MavsdkError
 
 from swarmctl.errors import BackendError, CommandRefused, ConfigError, ConnectError, NoAnswer, SwarmError
 
-__all__ = ["map_mavsdk_error", "mavsdk_errors"]
+__all__ = ["map_mavsdk_error", "mavsdk_call_errors", "mavsdk_errors"]
 
 _LINK_RESULTS = frozenset({"NO_SYSTEM", "CONNECTION_ERROR"})
 _TIMEOUT_RESULTS = frozenset({"TIMEOUT"})
@@ -42,16 +42,24 @@ def map_mavsdk_error(exc: BaseException, vehicle: str, what: str) -> SwarmError:
     return CommandRefused(f"{what} refused: {name}", vehicle)
 
 
+@contextlib.contextmanager
+def mavsdk_call_errors(vehicle: str, what: str) -> Iterator[None]:
+    """Map every MAVSDK exception the body raises into swarmctl.errors (a call that does not wait)."""
+    try:
+        yield
+    except MavsdkError as exc:
+        raise map_mavsdk_error(exc, vehicle, what) from exc
+    except (RuntimeError, ValueError) as exc:  # e.g. a plugin used after the core was destroyed
+        raise BackendError(f"{what}: {exc}", vehicle) from exc
+
+
 @contextlib.asynccontextmanager
 async def mavsdk_errors(vehicle: str, what: str, timeout_s: float) -> AsyncIterator[None]:
     """Bound the body by ``timeout_s`` and map every MAVSDK exception (and the timeout) into swarmctl.errors."""
     try:
         async with asyncio.timeout(timeout_s):
-            yield
+            with mavsdk_call_errors(vehicle, what):
+                yield
     except TimeoutError as exc:
         raise NoAnswer(f"{what}: no answer within {timeout_s:g} s", vehicle) from exc
-    except MavsdkError as exc:
-        raise map_mavsdk_error(exc, vehicle, what) from exc
-    except (RuntimeError, ValueError) as exc:  # e.g. a plugin used after the core was destroyed
-        raise BackendError(f"{what}: {exc}", vehicle) from exc
 

@@ -18,14 +18,13 @@ import logging
 from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
-from mavsdk.asyncio import MavsdkError
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.plugins.offboard import Offboard
 
 from swarmctl.errors import BackendError, CommandRefused, CommandTimeout
 from swarmctl.vehicles.base import FlightMode
-from swarmctl.vehicles.mavsdk.errors import map_mavsdk_error
-from swarmctl.vehicles.mavsdk.telemetry import REASON_WINDOW_S, TelemetryStreams
+from swarmctl.vehicles.mavsdk.errors import mavsdk_call_errors
+from swarmctl.vehicles.mavsdk.telemetry import REASON_WINDOW_S, TelemetryStreams, native_plugin
 
 if TYPE_CHECKING:
     from swarmctl.vehicles.mavsdk.timeouts import MavsdkTimeouts
@@ -43,14 +42,6 @@ class Request(Protocol):
     ) -> Awaitable[Any]: ...
 
 
-def native_offboard(offboard: OffboardAsync) -> Offboard:
-    """The native plugin under MAVSDK's asyncio wrapper (the one instance: a second would resend on its own)."""
-    plugin = getattr(offboard, "_plugin", None)
-    if plugin is None:
-        raise BackendError(f"this mavsdk ({type(offboard).__module__}) has no native plugin under OffboardAsync")
-    return plugin
-
-
 class OffboardSetpoints:
     """The setpoint stream of one vehicle (the last setpoint, whether one was streamed) and its OFFBOARD mode."""
 
@@ -66,12 +57,9 @@ class OffboardSetpoints:
         self.last = VelocityNedYaw(0.0, 0.0, 0.0, 0.0)
 
     def _send(self, offboard: OffboardAsync, setpoint: VelocityNedYaw) -> None:
-        try:
-            native_offboard(offboard).set_velocity_ned(setpoint)
-        except MavsdkError as exc:
-            raise map_mavsdk_error(exc, self._name, "velocity setpoint") from exc
-        except (RuntimeError, ValueError) as exc:  # e.g. the plugin used after the core was destroyed
-            raise BackendError(f"velocity setpoint: {exc}", self._name) from exc
+        native: Offboard = native_plugin(offboard)
+        with mavsdk_call_errors(self._name, "velocity setpoint"):
+            native.set_velocity_ned(setpoint)
 
     def send(self, offboard: OffboardAsync, setpoint: VelocityNedYaw) -> None:
         """Hand one setpoint to the core (it never waits: no answer comes for a setpoint)."""

@@ -38,7 +38,7 @@ from swarmctl.vehicles.base import (
     latest_warning,
 )
 
-__all__ = ["REASON_WINDOW_S", "TelemetryStreams", "flight_mode", "stream_rates"]
+__all__ = ["REASON_WINDOW_S", "TelemetryStreams", "flight_mode", "native_plugin", "stream_rates"]
 
 log = logging.getLogger(__name__)
 
@@ -103,11 +103,13 @@ class _Sample:
     time_s: float = -math.inf
 
 
-def native_telemetry(telemetry: TelemetryAsync) -> NativeTelemetry:
-    """The native plugin under MAVSDK's asyncio wrapper (its subscriptions call back on MAVSDK's thread)."""
-    plugin = getattr(telemetry, "_plugin", None)
+def native_plugin(wrapper: Any) -> Any:
+    """The native plugin under one of MAVSDK's asyncio wrappers (``TelemetryAsync``, ``OffboardAsync``): the one
+    instance for the system (a second offboard plugin would resend setpoints on its own). Its calls do not go
+    through the wrapper's thread pool, and its subscriptions call back on MAVSDK's thread."""
+    plugin = getattr(wrapper, "_plugin", None)
     if plugin is None:
-        raise BackendError(f"this mavsdk ({type(telemetry).__module__}) has no native plugin under TelemetryAsync")
+        raise BackendError(f"this mavsdk ({type(wrapper).__module__}) has no native plugin under {type(wrapper).__name__}")
     return plugin
 
 
@@ -263,7 +265,7 @@ class TelemetryStreams:
     # -- pumps ----------------------------------------------------------------------------------------------
 
     def start(self, telemetry: TelemetryAsync, system: System) -> None:
-        native = native_telemetry(telemetry)
+        native: NativeTelemetry = native_plugin(telemetry)
         clock = asyncio.get_running_loop().time  # what every sample time is compared with
         samples = self.samples  # a callback still in flight after reset() writes to the old dict, not the new one
 

@@ -75,7 +75,7 @@ class MavsdkTimeouts:
 
 def set_core_timeout(core: Any, attempt_s: float) -> None:
     """Set MAVSDK's wait per command send on the core (``mavsdk_set_timeout_s`` of the C API, which the Python
-    binding does not wrap). The one place that reaches into the binding: without the handle, MAVSDK keeps its
+    binding does not wrap). The one place that reaches into the binding's core: without the handle, MAVSDK keeps its
     0.5 s, said in the log."""
     if math.isclose(attempt_s, MAVSDK_ATTEMPT_S):
         return

@@ -27,7 +27,14 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from swarmctl.errors import BackendError, CommandTimeout, ConfigError, ConnectError
 from swarmctl.forwarding import forwarded
 from swarmctl.frames import GeoPoint
-from swarmctl.vehicles.base import EMPTY_TELEMETRY, AutopilotMessage, FlightMode, Telemetry
+from swarmctl.vehicles.base import (
+    EMPTY_TELEMETRY,
+    AutopilotMessage,
+    FlightMode,
+    Telemetry,
+    own_methods,
+    unreplaced,
+)
 from swarmctl.vehicles.mavsdk.errors import map_mavsdk_error, mavsdk_errors
 from swarmctl.vehicles.mavsdk.offboard import OffboardSetpoints
 from swarmctl.vehicles.mavsdk.telemetry import REASON_WINDOW_S, TelemetryStreams, _Sample, flight_mode
@@ -368,12 +375,7 @@ class MavsdkVehicle:
         one setpoint task for the swarm instead of one per vehicle. None when this vehicle's ``set_velocity_ned``
         or ``telemetry`` is not its own (replaced, as a test does to watch or break it): the fleet then drives it
         per vehicle, through exactly what was put there."""
-        cls = type(self)
-        if cls.set_velocity_ned is not _OWN_SET_VELOCITY or cls.telemetry is not _OWN_TELEMETRY:
-            return None
-        if "set_velocity_ned" in vars(self):
-            return None
-        return self._swarm, self._swarm.vehicles.index(self)
+        return (self._swarm, self._swarm.vehicles.index(self)) if unreplaced(self, _OWN) else None
 
     async def start_offboard(self) -> None:
         _, offboard = self._plugins()
@@ -400,5 +402,4 @@ class MavsdkVehicle:
         await self._request("disarm", action.disarm)
 
 
-_OWN_SET_VELOCITY = MavsdkVehicle.set_velocity_ned
-_OWN_TELEMETRY = MavsdkVehicle.telemetry
+_OWN = own_methods(MavsdkVehicle)
