@@ -150,6 +150,8 @@ def main(
 ) -> int:
     """``swarmctl bench``: print the figures; ``json_path`` also writes them as JSON, ``results`` (a folder) puts
     what was printed into its ``results.md``, with the machine and the date."""
+    if results and not Path(results).is_dir():  # said before the bench runs, not after
+        raise ConfigError(f"--results {results}: not a directory (give the folder of results.md, e.g. docs/)")
     with printed() as output:
         figures = _scale_only(mavsdk_scale) if mavsdk_scale else _all_figures(quick)
     if json_path:

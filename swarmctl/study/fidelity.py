@@ -432,6 +432,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, metavar="DOCS", help="write the section of DOCS/results.md")
     args = parser.parse_args(argv)
     try:
+        if args.results is not None and not args.results.is_dir():  # said before any flight, not after
+            raise ConfigError(f"--results {args.results}: not a directory (give the folder of results.md, e.g. docs/)")
         if args.saved:
             results = load_saved(args.saved)
             if not results:

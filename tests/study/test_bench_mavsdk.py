@@ -56,3 +56,14 @@ def test_results_puts_what_was_printed_into_its_own_section_of_results_md(
     assert "   7 vehicles, run 2\n```" in section and "run 1" not in section
     out = capsys.readouterr().out
     assert "   7 vehicles, run 1" in out and f"wrote {tmp_path / 'results.md'}" in out  # still printed
+
+
+def test_a_results_folder_that_is_not_there_is_one_line_before_anything_runs(
+    tmp_path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from swarmctl.study import bench
+
+    monkeypatch.setattr(bench, "mavsdk_scale_rows", lambda sizes: pytest.fail("the bench ran"))
+    assert main(["bench", "--mavsdk-scale", "7@20", "--results", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"swarmctl: --results {tmp_path / 'missing'}: not a directory (give the folder of results.md, e.g. docs/)\n"

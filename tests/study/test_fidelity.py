@@ -90,3 +90,11 @@ def test_each_flight_of_a_series_is_a_fresh_draw_of_the_mocks_and_simulators_ran
         assert copy["origin"] == {"lat": ORIGIN[0], "lon": ORIGIN[1], "alt": ORIGIN[2]}
         parse_mission(path.read_text(), source=str(path))  # still a valid mission
     assert seeds == [doc["seed"], doc["seed"] + 1, doc["seed"] + 2]
+
+
+def test_a_results_folder_that_is_not_there_is_one_line_before_any_flight(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["--missions", "tour", "--backends", "mock", "--results", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"swarmctl fidelity: --results {tmp_path / 'missing'}: not a directory (give the folder of results.md, e.g. docs/)\n"
