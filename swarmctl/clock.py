@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import asyncio
 import math
+import select
 import selectors
 import time
 from collections.abc import Coroutine
 from typing import Any, TypeVar
 
-__all__ = ["Ticker", "VirtualTimeLoop", "now", "parse_speed", "run"]
+__all__ = ["PreciseSelector", "Ticker", "VirtualTimeLoop", "new_event_loop", "now", "parse_speed", "run"]
 
 T = TypeVar("T")
 
@@ -27,6 +28,26 @@ T = TypeVar("T")
 def now() -> float:
     """Seconds on the running loop's clock (real monotonic, or simulated)."""
     return asyncio.get_running_loop().time()
+
+
+class PreciseSelector(selectors.DefaultSelector):
+    """The platform's selector (epoll on Linux), waking for a timer to the microsecond.
+
+    ``epoll_wait`` takes whole milliseconds and Python rounds a timeout up, so every timed wake-up of the loop
+    came up to 1 ms late: a 50 Hz loop's period p99 was 1.5 ms above its period on an idle machine. ``select()``
+    on the epoll descriptor itself (one descriptor, whatever its number) waits to the microsecond, and then the
+    ready events are collected without waiting."""
+
+    def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+        if timeout is not None and timeout > 0 and hasattr(self, "_selector"):
+            select.select([self._selector.fileno()], [], [], timeout)
+            timeout = 0
+        return super().select(timeout)
+
+
+def new_event_loop() -> asyncio.AbstractEventLoop:
+    """A real-time event loop whose timers are kept to the microsecond (:class:`PreciseSelector`)."""
+    return asyncio.SelectorEventLoop(PreciseSelector())
 
 
 class _VirtualTimeSelector(selectors.BaseSelector):
@@ -79,7 +100,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             raise ValueError(f"speed must be > 0, got {speed!r}")
         self.speed = speed
         self._virtual_now = start_time
-        super().__init__(_VirtualTimeSelector(selectors.DefaultSelector(), self))
+        super().__init__(_VirtualTimeSelector(PreciseSelector(), self))
 
     def time(self) -> float:
         return self._virtual_now
@@ -104,9 +125,8 @@ def parse_speed(text: str) -> float:
 
 def run(main: Coroutine[Any, Any, T], speed: float = 1.0) -> T:
     """Run ``main`` to completion in real time (speed 1) or simulated time (speed > 1, inf = max)."""
-    if speed == 1.0:
-        return asyncio.run(main)
-    with asyncio.Runner(loop_factory=lambda: VirtualTimeLoop(speed)) as runner:
+    factory = new_event_loop if speed == 1.0 else lambda: VirtualTimeLoop(speed)
+    with asyncio.Runner(loop_factory=factory) as runner:
         return runner.run(main)
 
 

@@ -70,3 +70,43 @@ def test_parse_speed():
     for bad in ("0.5", "fast", "-1", "nan"):
         with pytest.raises(ValueError, match="number >= 1 or 'max'"):
             clock.parse_speed(bad)
+
+
+def test_the_precise_selector_waits_its_timeout_to_the_microsecond_and_still_wakes_for_io(monkeypatch) -> None:
+    import select
+    import selectors
+    import socket
+
+    selector = clock.PreciseSelector()
+    a, b = socket.socketpair()
+    try:
+        selector.register(a, selectors.EVENT_READ)
+        started = time.monotonic()
+        assert selector.select(0.002) == []  # nothing ready: not back before its time
+        assert time.monotonic() - started >= 0.002
+        b.send(b"x")
+        started = time.monotonic()
+        ready = selector.select(5.0)
+        assert [key.fileobj for key, _ in ready] == [a] and time.monotonic() - started < 1.0
+        waits = []
+        real_select = select.select
+
+        def spy(r, w, x, timeout):
+            waits.append(timeout)
+            return real_select(r, w, x, timeout)
+
+        monkeypatch.setattr(clock.select, "select", spy)
+        a.recv(1)
+        selector.select(0.0004)
+        assert waits == [0.0004]  # what epoll_wait would have rounded up to 1 ms
+    finally:
+        selector.close()
+        a.close()
+        b.close()
+
+
+def test_real_time_flights_run_on_the_precise_selector() -> None:
+    async def selector_kind() -> type:
+        return type(asyncio.get_running_loop()._selector)  # type: ignore[attr-defined]
+
+    assert clock.run(selector_kind(), 1.0) is clock.PreciseSelector

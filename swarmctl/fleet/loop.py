@@ -129,7 +129,7 @@ class FormationLoop:
                 state.stats.overruns = ticker.overruns
                 started, started_cpu = time.perf_counter(), time.thread_time()
                 tick(t, period, stalled)
-                state.stats.record(now(), time.perf_counter() - started, time.thread_time() - started_cpu)
+                state.stats.record(t, time.perf_counter() - started, time.thread_time() - started_cpu, now())
                 self._streaming.set()
         except asyncio.CancelledError:
             raise

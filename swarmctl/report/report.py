@@ -339,6 +339,11 @@ class LoopStats:
     """Ticks whose own compute (CPU time where known) exceeded the period."""
     stalls: int = 0
     periods_s: list[float] = field(default_factory=list)
+    """From one tick's start (when it reads the telemetry) to the next one's: the period the control law samples
+    at."""
+    handover_periods_s: list[float] = field(default_factory=list)
+    """From one tick's end (its setpoints handed to the backend) to the next one's: what the vehicles see, the
+    period plus the change in compute time."""
     compute_s: list[float] = field(default_factory=list)
     cpu_s: list[float] = field(default_factory=list)
     """The CPU time of each tick, where known (what a busy machine does not inflate)."""
@@ -346,6 +351,7 @@ class LoopStats:
     """Telemetry to setpoint: from a sample's arrival to the first setpoint computed from it being handed to the
     backend, one value per vehicle and new sample."""
     _last: float | None = None
+    _last_end: float | None = None
 
     @property
     def overruns(self) -> int:
@@ -357,15 +363,17 @@ class LoopStats:
 
     def restart(self) -> None:
         """A new flight: the gap to its first tick is not a loop period."""
-        self._last = None
+        self._last = self._last_end = None
 
-    def record(self, t: float, compute_s: float, cpu_s: float | None = None) -> None:
-        """One tick at ``t``: its compute time (wall) and, if known, the CPU time it used; a tick is slow when
-        its CPU time (else its compute time) exceeds the period. CPU time, since a tick descheduled by a busy
-        machine did not itself take long."""
-        if self._last is not None:
+    def record(self, t: float, compute_s: float, cpu_s: float | None = None, ended: float | None = None) -> None:
+        """One tick that started at ``t`` and ended at ``ended`` (default: ``t + compute_s``): its compute time
+        (wall) and, if known, the CPU time it used; a tick is slow when its CPU time (else its compute time)
+        exceeds the period. CPU time, since a tick descheduled by a busy machine did not itself take long."""
+        ended = t + compute_s if ended is None else ended
+        if self._last is not None and self._last_end is not None:
             self.periods_s.append(t - self._last)
-        self._last = t
+            self.handover_periods_s.append(ended - self._last_end)
+        self._last, self._last_end = t, ended
         self.compute_s.append(compute_s)
         if cpu_s is not None:
             self.cpu_s.append(cpu_s)
@@ -393,6 +401,8 @@ class LoopStats:
             "stalls": self.stalls,
             "period_p50_ms": ms(50),
             "period_p99_ms": ms(99),
+            "handover_period_p50_ms": ms(50, self.handover_periods_s),
+            "handover_period_p99_ms": ms(99, self.handover_periods_s),
             "compute_p50_us": us(50),
             "compute_p99_us": us(99),
             "compute_cpu_p50_us": us(50, self.cpu_s),

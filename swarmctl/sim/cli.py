@@ -21,6 +21,7 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from swarmctl import clock
 from swarmctl.control.dynamics import WindParams
 from swarmctl.errors import ConfigError
 from swarmctl.sim.swarm import DEFAULT_HOME, SimConfig, SimSwarm
@@ -214,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         await run(config, faults, stop, lambda line: print(line, file=sys.stderr, flush=True))
 
     try:
-        asyncio.run(_main())
+        clock.run(_main(), 1.0)
     except ConfigError as exc:
         print(f"swarmctl sim: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -237,14 +237,15 @@ def _realtime_rows(quick: bool) -> dict[str, Any]:
         f"p99 {baseline['p99']:.2f} ms, max {baseline['max']:.2f} ms (the floor under every real-time figure)"
     )
     print("\nloop period in real time (mock swarm)")
-    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'compute p99 us':>15}")
+    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'setpoints p99 ms':>17} {'overruns':>9} "
+          f"{'compute p99 us':>15}")
     jitter_rows = []
     for n, rate in ((4, 20.0), (4, 50.0), (10, 20.0), (10, 50.0)):
         row = _jitter(n, rate, seconds=3.0 if quick else 10.0)
         jitter_rows.append(row)
         print(
             f"{n:>5} {rate:>4.0f} {row['period_p50_ms']:>14.3f} {row['period_p99_ms']:>8.3f} "
-            f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f}"
+            f"{row['handover_period_p99_ms']:>17.3f} {row['overruns']:>9} {row['compute_p99_us']:>15.1f}"
         )
     return {"machine_sleep_lateness_ms": baseline, "mock_realtime_jitter": jitter_rows}
 
@@ -252,8 +253,8 @@ def _realtime_rows(quick: bool) -> dict[str, Any]:
 def _mavsdk_rows(quick: bool) -> list[dict[str, Any]]:
     """The loop period in real time over MAVSDK against `swarmctl sim`, at 20 and 50 Hz."""
     print("\nloop period in real time over MAVSDK (4 simulated PX4-like vehicles, `swarmctl sim` in its own process)")
-    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'compute p99 us':>15} "
-          f"{'telemetry->setpoint p50 ms':>27} {'p99 ms':>7}")
+    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'setpoints p99 ms':>17} {'overruns':>9} "
+          f"{'compute p99 us':>15} {'telemetry->setpoint p50 ms':>27} {'p99 ms':>7}")
     mavsdk_rows = []
     for rate in (20.0, 50.0):
         row = _mavsdk_jitter(4, rate, seconds=3.0 if quick else 10.0)
@@ -263,7 +264,8 @@ def _mavsdk_rows(quick: bool) -> list[dict[str, Any]]:
             continue
         print(
             f"{4:>5} {rate:>4.0f} {row['period_p50_ms']:>14.3f} {row['period_p99_ms']:>8.3f} "
-            f"{row['overruns']:>9} {row['compute_p99_us']:>15.1f} {row['latency_p50_ms']:>27.1f} "
+            f"{row['handover_period_p99_ms']:>17.3f} {row['overruns']:>9} {row['compute_p99_us']:>15.1f} "
+            f"{row['latency_p50_ms']:>27.1f} "
             f"{row['latency_p99_ms']:>7.1f}"
         )
     return mavsdk_rows
@@ -312,9 +314,10 @@ def _control_step(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
-_JITTER_KEYS = ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "compute_p50_us", "compute_p99_us",
-                "latency_p50_ms", "latency_p99_ms")
-"""The loop figures of a real-time row."""
+_JITTER_KEYS = ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "handover_period_p99_ms", "compute_p50_us",
+                "compute_p99_us", "latency_p50_ms", "latency_p99_ms")
+"""The loop figures of a real-time row: the period between tick starts, and between setpoint hand-overs (tick
+ends, so the compute time's own jitter is in it)."""
 
 
 def _hold_mission(name: str, n: int, rate_hz: float, seconds: float, shape: str) -> Mission:
@@ -351,7 +354,7 @@ def _machine_jitter(seconds: float) -> dict[str, float]:
 
     import numpy as np
 
-    late = np.asarray(asyncio.run(measure()))
+    late = np.asarray(clock.run(measure(), 1.0))
     return {"p50": round(float(np.percentile(late, 50)), 3), "p99": round(float(np.percentile(late, 99)), 3),
             "max": round(float(late.max()), 3)}
 
@@ -444,7 +447,7 @@ def mavsdk_flight(n: int, rate_hz: float, seconds: float, shape: str = "grid") -
 
     try:
         started, started_cpu, sim_cpu = time.perf_counter(), time.process_time(), _cpu_s(sim.proc.pid)
-        summary = asyncio.run(fly())
+        summary = clock.run(fly(), 1.0)
         wall = time.perf_counter() - started
         used = {"ground_station_core_pct": round(100 * (time.process_time() - started_cpu) / wall, 1),
                 "sim_core_pct": round(100 * (_cpu_s(sim.proc.pid) - sim_cpu) / wall, 1)}  # fmt: skip
@@ -463,8 +466,8 @@ def mavsdk_flight(n: int, rate_hz: float, seconds: float, shape: str = "grid") -
 def mavsdk_scale_rows(sizes: Sequence[tuple[int, float]], seconds: float = 20.0) -> list[dict[str, Any]]:
     """``swarmctl bench --mavsdk-scale N@HZ,...``: :func:`mavsdk_flight` for each size, printed as a table."""
     print(f"grid held {seconds:g} s over MAVSDK against `swarmctl sim`, in real time")
-    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'overruns':>9} {'latency p50 ms':>15} "
-          f"{'p99 ms':>7} {'station % core':>15} {'sim % core':>11}")  # fmt: skip
+    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'setpoints p99 ms':>17} {'overruns':>9} "
+          f"{'latency p50 ms':>15} {'p99 ms':>7} {'station % core':>15} {'sim % core':>11}")  # fmt: skip
     rows = []
     for n, rate in sizes:
         row = mavsdk_flight(n, rate, seconds)
@@ -473,7 +476,8 @@ def mavsdk_scale_rows(sizes: Sequence[tuple[int, float]], seconds: float = 20.0)
             print(f"{n:>5} {rate:>4.0f} {row['error']}")
             continue
         ms = {k: "-" if row[k] is None else f"{row[k]:.1f}" for k in _JITTER_KEYS if k.endswith("_ms")}
-        print(f"{n:>5} {rate:>4.0f} {ms['period_p50_ms']:>14} {ms['period_p99_ms']:>8} {row['overruns']:>9} "
+        print(f"{n:>5} {rate:>4.0f} {ms['period_p50_ms']:>14} {ms['period_p99_ms']:>8} "
+              f"{ms['handover_period_p99_ms']:>17} {row['overruns']:>9} "
               f"{ms['latency_p50_ms']:>15} {ms['latency_p99_ms']:>7} {row['ground_station_core_pct']:>15.1f} "
               f"{row['sim_core_pct']:>11.1f}")  # fmt: skip
         if "error" in row:

@@ -140,3 +140,18 @@ def test_latency_percentiles_come_from_a_fixed_histogram():
     histogram.add(np.array([5.0]))  # beyond 2 s: the overflow bin, still counted
     assert histogram.percentile_ms(100) > 2000.0
     assert histogram.counts.nbytes == 8 * (LatencyHistogram.BINS + 1)  # whatever the flight's length
+
+
+def test_the_period_runs_from_tick_start_to_tick_start_and_the_handover_period_from_end_to_end() -> None:
+    stats = LoopStats(rate_hz=50.0)
+    # ticks start on their deadlines; the second one computes 3 ms longer than the others
+    for k, compute in enumerate([0.001, 0.004, 0.001, 0.001]):
+        stats.record(k * 0.02, compute, ended=k * 0.02 + compute)
+    figures = stats.as_dict()
+    assert stats.periods_s == pytest.approx([0.02, 0.02, 0.02])
+    assert stats.handover_periods_s == pytest.approx([0.023, 0.017, 0.02])
+    assert figures["period_p99_ms"] == pytest.approx(20.0)
+    assert figures["handover_period_p99_ms"] > 22.9
+    stats.restart()  # a new flight: the gap to its first tick is no period of either kind
+    stats.record(5.0, 0.001)
+    assert len(stats.periods_s) == len(stats.handover_periods_s) == 3

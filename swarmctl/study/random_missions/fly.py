@@ -3,7 +3,6 @@ from its summary, and the benchmark's grid of flights."""
 
 from __future__ import annotations
 
-import asyncio
 import math
 import os
 import time
@@ -148,7 +147,7 @@ def fly_mission_text(
     if backend == "mock":
         summary = clock.run(_fly(mission, swarm, "mock"), math.inf)
     else:
-        summary = asyncio.run(_fly(mission, swarm, "mavsdk"))
+        summary = clock.run(_fly(mission, swarm, "mavsdk"), 1.0)
     return summary, time.perf_counter() - started, time.process_time() - cpu
 
 
