@@ -15,7 +15,7 @@ from swarmctl.mission.model import Mission
 
 __all__ = ["LANDING_ALTITUDE_M", "LANDING_SPACING_MARGIN_M", "descend_in_formation", "landing_spread"]
 
-LANDING_ALTITUDE_M = 1.5
+LANDING_ALTITUDE_M = 0.7
 """A landing first brings the formation down to this height (metres) under formation control."""
 LANDING_SPACING_MARGIN_M = 1.0
 """Under planned avoidance a formation tighter than the collision distance plus this is widened before PX4 lands

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from swarmctl.cli import main
+from swarmctl.mission.landing import LANDING_ALTITUDE_M
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
@@ -309,8 +310,8 @@ def test_a_landing_descends_in_formation_before_px4_lands(tmp_path):
     rows = list(csv.DictReader((tmp_path / "log" / "ticks.csv").open()))
     before = [r for r in rows if t_land - 0.2 <= float(r["t_s"]) <= t_land]
     assert {r["vehicle"] for r in before} == {"uav1", "uav2", "uav3", "uav4"}
-    # every vehicle is at about 1.5 m, in its slot, when PX4 is told to land
-    assert all(abs(-float(r["z"]) - 1.5) < 0.3 for r in before)
+    # every vehicle is at about LANDING_ALTITUDE_M (0.7 m), in its slot, when PX4 is told to land
+    assert all(abs(-float(r["z"]) - LANDING_ALTITUDE_M) < 0.3 for r in before)
     assert all(r["xd"] != "" and abs(float(r["x"]) - float(r["xd"])) < 0.3 for r in before)
 
 
@@ -329,4 +330,22 @@ def test_a_landing_right_after_takeoff_descends_where_the_vehicles_hold(tmp_path
     assert code == 0
     t_land = next(e["t_s"] for e in summary["events"] if e["kind"] == "land")
     rows = [r for r in csv.DictReader((tmp_path / "log" / "ticks.csv").open()) if t_land - 0.2 <= float(r["t_s"]) <= t_land]
-    assert rows and all(abs(-float(r["z"]) - 1.5) < 0.3 for r in rows)
+    assert rows and all(abs(-float(r["z"]) - LANDING_ALTITUDE_M) < 0.3 for r in rows)
+
+
+@pytest.mark.parametrize("seed", [43, 46])
+def test_landing_in_wind_with_px4s_estimator_drift_keeps_the_collision_distance(tmp_path, seed):
+    """wind-gusts with real PX4 SITL's estimator drift (0.2 m/s): with PX4's Land flying the last 1.5 m these
+    seeds brought a pair to 0.98 and 0.91 m (gusts and drift push each vehicle its own way, and Land holds each
+    on its own estimate); from LANDING_ALTITUDE_M they keep well clear."""
+    import yaml
+
+    doc = yaml.safe_load((ROOT / "missions" / "wind-gusts.yaml").read_text())
+    doc["noise"]["estimator_drift_mps"] = 0.2
+    doc["seed"] = seed
+    mission = tmp_path / "wind-drift.yaml"
+    mission.write_text(yaml.safe_dump(doc))
+    code, summary = fly(tmp_path, mission, NO_PREFLIGHT)
+    assert code == 0, summary["error"]
+    assert summary["all_landed"] and summary["collisions"] == 0
+    assert summary["min_separation_m"] >= doc["collision_distance_m"] + 0.4
