@@ -16,7 +16,10 @@ from swarmctl.mission.model import Mission
 __all__ = ["LANDING_ALTITUDE_M", "LANDING_SPACING_MARGIN_M", "descend_in_formation", "landing_spread"]
 
 LANDING_ALTITUDE_M = 0.7
-"""A landing first brings the formation down to this height (metres) under formation control."""
+"""A landing first brings the formation down to this height (metres) under formation control. From 1.5 m,
+PX4's Land flew about 2 s on its own; in wind (1 m/s, gusts 0.3 m/s) with PX4 SITL's estimator drift that
+brought pairs 2.5 m apart to 0.91-0.98 m on the mock in 2 of 10 seeds; from 0.7 m the same 10 seeds kept 1.71 m
+or more (tests/e2e/test_fly.py)."""
 LANDING_SPACING_MARGIN_M = 1.0
 """Under planned avoidance a formation tighter than the collision distance plus this is widened before PX4 lands
 it (the last metres are PX4's own, each vehicle on its own estimate, in gusts that push each its own way)."""
@@ -29,7 +32,7 @@ async def descend_in_formation(fleet: Fleet, mission: Mission, event: Callable[[
     PX4's Land mode holds each vehicle on its own drifting estimate: on real PX4 SITL vehicles wandered up to
     1.5 m sideways during a 5 m landing, and two of thirty flights had a pair closer than the collision
     distance after the formation had been held clean. Descending in formation keeps the slots and the
-    repulsion in force until PX4 has only the last metre and a half to fly. The height is in the swarm's
+    repulsion in force until PX4 has only the last LANDING_ALTITUDE_M to fly. The height is in the swarm's
     common frame, like every formation altitude: measured from the frame's origin, not from each
     vehicle's own ground."""
     target = fleet.target

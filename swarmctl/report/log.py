@@ -35,9 +35,10 @@ TICK_COLUMNS = (
 EVENT_COLUMNS = ["t_s", "kind", "vehicles", "text"]
 CONSOLE_EVENT_KINDS = frozenset({
     "telemetry_stale", "link_lost", "bad_telemetry", "rejoin", "rejoin_failed", "geofence", "bad_command",
-    "loop_stall", "separation_breach", "collision", "near_miss", "retry", "error",
+    "loop_stall", "separation_breach", "collision", "near_miss", "retry", "error", "brake",
 })
-"""Incidents the operator is shown as they happen (the fleet writes them to the log; steps are shown anyway)."""
+"""Incidents the operator is shown as they happen (the fleet writes them to the log; steps are shown anyway),
+and the landing's brake (the fleet's own step between the descent and PX4's Land)."""
 SHOWN_SEVERITIES = WARNING_SEVERITIES
 """The autopilot messages (``autopilot`` events) the operator is shown: WARNING and worse."""
 

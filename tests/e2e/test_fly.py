@@ -349,3 +349,13 @@ def test_landing_in_wind_with_px4s_estimator_drift_keeps_the_collision_distance(
     assert code == 0, summary["error"]
     assert summary["all_landed"] and summary["collisions"] == 0
     assert summary["min_separation_m"] >= doc["collision_distance_m"] + 0.4
+
+
+def test_the_landing_brake_is_a_console_line_between_the_descent_and_the_end(tmp_path, capsys):
+    code = main(["fly", str(ROOT / "missions" / "fig09-row-keeping.yaml"), "--speed", "max", NO_PREFLIGHT])
+    assert code == 0
+    lines = capsys.readouterr().err.splitlines()
+    descend = next(i for i, line in enumerate(lines) if "descending in formation" in line)
+    brake = next(i for i, line in enumerate(lines) if "zero velocity for 0.5 s before PX4 lands" in line)
+    assert descend < brake < len(lines) - 1
+    assert lines[brake].endswith("] uav1-uav4: zero velocity for 0.5 s before PX4 lands")
