@@ -386,3 +386,30 @@ async def test_a_stalled_velocity_stream_makes_the_telemetry_stale_though_positi
         # Positions still arrive, but a state with a 2 s old velocity is not fresh.
         assert vehicle.telemetry.timestamp_s < vehicle._sample("position").time_s - 1.0
         assert vehicle.telemetry.connected
+
+
+async def test_mavsdks_callback_thread_keeps_one_python_thread_state(monkeypatch) -> None:
+    """ctypes gives MAVSDK's thread a new Python thread state per callback unless one is kept: the first sample
+    keeps it, and every later sample on that thread finds it kept (a thread-local flag survives only on a kept
+    state), where before each one made and deleted its own."""
+    import threading
+
+    from swarmctl.vehicles.mavsdk import telemetry
+
+    calls: list[tuple[int, bool]] = []  # (thread, did this call keep the state)
+    original = telemetry.keep_thread_state
+
+    def watched() -> bool:
+        kept_now = original()
+        calls.append((threading.get_ident(), kept_now))
+        return kept_now
+
+    monkeypatch.setattr(telemetry, "keep_thread_state", watched)
+    async with one_connected_vehicle():
+        await asyncio.sleep(1.0)
+    loop_thread = threading.get_ident()
+    threads = {thread for thread, _ in calls}
+    assert len(calls) > 50 and loop_thread not in threads  # PX4's rates: ~100 samples a second
+    for thread in threads:
+        on_thread = [kept for t, kept in calls if t == thread]
+        assert on_thread[0] and not any(on_thread[1:]), f"thread {thread}: {on_thread[:5]}..."

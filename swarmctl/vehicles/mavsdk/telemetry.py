@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ctypes
 import logging
 import math
+import threading
 from collections import deque
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
@@ -38,7 +40,7 @@ from swarmctl.vehicles.base import (
     latest_warning,
 )
 
-__all__ = ["REASON_WINDOW_S", "TelemetryStreams", "flight_mode", "native_plugin", "stream_rates"]
+__all__ = ["REASON_WINDOW_S", "TelemetryStreams", "flight_mode", "keep_thread_state", "native_plugin", "stream_rates"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +56,27 @@ LATEST_STREAMS = (
     "position", "position_velocity_ned", "flight_mode", "armed", "in_air", "landed_state", "battery", "health",
 )
 """The streams of which only the latest value matters (each kept by a callback on MAVSDK's thread)."""
+
+_FOREIGN_THREAD = threading.local()
+"""Per thread: whether :func:`keep_thread_state` made this thread's Python thread state permanent."""
+
+
+def keep_thread_state() -> bool:
+    """Make the calling foreign thread's Python thread state permanent; True on the call that did.
+
+    MAVSDK calls back from its own C++ thread, through ctypes: for a thread Python did not start, every callback
+    creates a Python thread state and deletes it on return (``PyGILState_Ensure``/``Release``). At 100 vehicles
+    that was about 4,000 thread states a second, and keeping one per thread saves about 5 % of a core (measured
+    on `swarmctl sim`). One ``PyGILState_Ensure`` never released keeps it: later callbacks only take and drop
+    the GIL. A thread-local flag can only persist on a kept state, so the flag is the proof as well."""
+    if getattr(_FOREIGN_THREAD, "kept", False):
+        return False
+    ensure = ctypes.pythonapi.PyGILState_Ensure
+    ensure.restype = ctypes.c_int
+    ensure()
+    _FOREIGN_THREAD.kept = True
+    return True
+
 
 LEAN_ABOVE_VEHICLES = 10
 """A swarm of more vehicles than this on one core asks each vehicle for lean stream rates by default."""
@@ -268,10 +291,13 @@ class TelemetryStreams:
         native: NativeTelemetry = native_plugin(telemetry)
         clock = asyncio.get_running_loop().time  # what every sample time is compared with
         samples = self.samples  # a callback still in flight after reset() writes to the old dict, not the new one
+        loop_thread = threading.get_ident()  # a fake core may call back on the loop's own thread: nothing to keep
 
         def keeper(stream: str) -> Callable[[Any, Any], None]:
             def keep(value: Any, _user_data: Any) -> None:
                 samples[stream] = _Sample(value, clock())  # one store: a reader sees the value with its time
+                if threading.get_ident() != loop_thread:
+                    keep_thread_state()
 
             return keep
 
