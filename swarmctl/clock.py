@@ -36,12 +36,18 @@ class PreciseSelector(selectors.DefaultSelector):
     ``epoll_wait`` takes whole milliseconds and Python rounds a timeout up, so every timed wake-up of the loop
     came up to 1 ms late: a 50 Hz loop's period p99 was 1.5 ms above its period on an idle machine. ``select()``
     on the epoll descriptor itself (one descriptor, whatever its number) waits to the microsecond, and then the
-    ready events are collected without waiting."""
+    ready events are collected without waiting. A descriptor beyond ``select()``'s range (FD_SETSIZE, 1024 on
+    Linux: a process that had opened that many files before its loop) waits as epoll does."""
+
+    _precise = True
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
-        if timeout is not None and timeout > 0 and hasattr(self, "_selector"):
-            select.select([self._selector.fileno()], [], [], timeout)
-            timeout = 0
+        if timeout is not None and timeout > 0 and self._precise and hasattr(self, "_selector"):
+            try:
+                select.select([self._selector.fileno()], [], [], timeout)
+                timeout = 0
+            except ValueError:  # out of select()'s range: whole milliseconds, as before
+                self._precise = False
         return super().select(timeout)
 
 

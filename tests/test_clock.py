@@ -110,3 +110,19 @@ def test_real_time_flights_run_on_the_precise_selector() -> None:
         return type(asyncio.get_running_loop()._selector)  # type: ignore[attr-defined]
 
     assert clock.run(selector_kind(), 1.0) is clock.PreciseSelector
+
+
+def test_the_precise_selector_waits_as_epoll_does_where_select_cannot_take_its_descriptor(monkeypatch) -> None:
+    selector = clock.PreciseSelector()
+
+    def out_of_range(*args):
+        raise ValueError("filedescriptor out of range in select()")
+
+    monkeypatch.setattr(clock.select, "select", out_of_range)
+    try:
+        started = time.monotonic()
+        assert selector.select(0.003) == []
+        assert time.monotonic() - started >= 0.003  # it still waited, on epoll
+        assert selector._precise is False
+    finally:
+        selector.close()
