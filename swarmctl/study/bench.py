@@ -32,7 +32,7 @@ from swarmctl.backends import open_backend
 from swarmctl.errors import ConfigError
 from swarmctl.mission.model import MAX_RATE_HZ, MIN_RATE_HZ
 from swarmctl.study.machine import machine_text
-from swarmctl.study.results_doc import printed, write_section
+from swarmctl.study.results_doc import check_results_folder, printed, write_section
 from swarmctl.study.sim_process import SimProcess
 
 if TYPE_CHECKING:
@@ -150,8 +150,8 @@ def main(
 ) -> int:
     """``swarmctl bench``: print the figures; ``json_path`` also writes them as JSON, ``results`` (a folder) puts
     what was printed into its ``results.md``, with the machine and the date."""
-    if results and not Path(results).is_dir():  # said before the bench runs, not after
-        raise ConfigError(f"--results {results}: not a directory (give the folder of results.md, e.g. docs/)")
+    if results:
+        check_results_folder(results)
     with printed() as output:
         figures = _scale_only(mavsdk_scale) if mavsdk_scale else _all_figures(quick)
     if json_path:

@@ -38,7 +38,7 @@ from swarmctl.control.dynamics import PX4_SITL_ESTIMATOR, DynamicsParams, PointM
 from swarmctl.errors import ConfigError
 from swarmctl.frames import GeoPoint, ned_to_geodetic
 from swarmctl.study.machine import machine_text
-from swarmctl.study.results_doc import write_section
+from swarmctl.study.results_doc import check_results_folder, write_section
 
 __all__ = [
     "DEFAULT_RECORDING",
@@ -432,8 +432,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, metavar="DOCS", help="write the section of DOCS/results.md")
     args = parser.parse_args(argv)
     try:
-        if args.results is not None and not args.results.is_dir():  # said before any flight, not after
-            raise ConfigError(f"--results {args.results}: not a directory (give the folder of results.md, e.g. docs/)")
+        if args.results is not None:
+            check_results_folder(args.results)
         if args.saved:
             results = load_saved(args.saved)
             if not results:

@@ -10,7 +10,15 @@ from contextlib import contextmanager, redirect_stdout
 from pathlib import Path
 from typing import TextIO
 
-__all__ = ["printed", "write_section"]
+from swarmctl.errors import ConfigError
+
+__all__ = ["check_results_folder", "printed", "write_section"]
+
+
+def check_results_folder(docs: Path | str) -> None:
+    """A ``--results`` folder that is not there is a clear error, said before a study runs (not after it)."""
+    if not Path(docs).is_dir():
+        raise ConfigError(f"--results {docs}: not a directory (give the folder of results.md, e.g. docs/)")
 
 
 def write_section(docs: Path, begin: str, end: str, section: str) -> Path:
