@@ -39,15 +39,20 @@ class PreciseSelector(selectors.DefaultSelector):
     ready events are collected without waiting. A descriptor beyond ``select()``'s range (FD_SETSIZE, 1024 on
     Linux: a process that had opened that many files before its loop) waits as epoll does."""
 
-    _precise = True
+    def __init__(self) -> None:
+        super().__init__()
+        # The descriptor a timed wait selects on: the platform selector's own (None where it has none, as
+        # select() itself, which already keeps microseconds).
+        native = getattr(self, "_selector", None)
+        self._wait_fd: int | None = None if native is None else native.fileno()
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
-        if timeout is not None and timeout > 0 and self._precise and hasattr(self, "_selector"):
+        if timeout is not None and timeout > 0 and self._wait_fd is not None:
             try:
-                select.select([self._selector.fileno()], [], [], timeout)
+                select.select([self._wait_fd], [], [], timeout)
                 timeout = 0
             except ValueError:  # out of select()'s range: whole milliseconds, as before
-                self._precise = False
+                self._wait_fd = None
         return super().select(timeout)
 
 

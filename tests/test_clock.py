@@ -123,6 +123,6 @@ def test_the_precise_selector_waits_as_epoll_does_where_select_cannot_take_its_d
         started = time.monotonic()
         assert selector.select(0.003) == []
         assert time.monotonic() - started >= 0.003  # it still waited, on epoll
-        assert selector._precise is False
+        assert selector._wait_fd is None  # and so on: epoll's milliseconds
     finally:
         selector.close()
