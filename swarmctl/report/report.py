@@ -350,8 +350,8 @@ class LoopStats:
     latency: LatencyHistogram = field(default_factory=lambda: LatencyHistogram())
     """Telemetry to setpoint: from a sample's arrival to the first setpoint computed from it being handed to the
     backend, one value per vehicle and new sample."""
-    _last: float | None = None
-    _last_end: float | None = None
+    _last: tuple[float, float] | None = None
+    """The previous tick's start and end."""
 
     @property
     def overruns(self) -> int:
@@ -363,17 +363,17 @@ class LoopStats:
 
     def restart(self) -> None:
         """A new flight: the gap to its first tick is not a loop period."""
-        self._last = self._last_end = None
+        self._last = None
 
     def record(self, t: float, compute_s: float, cpu_s: float | None = None, ended: float | None = None) -> None:
         """One tick that started at ``t`` and ended at ``ended`` (default: ``t + compute_s``): its compute time
         (wall) and, if known, the CPU time it used; a tick is slow when its CPU time (else its compute time)
         exceeds the period. CPU time, since a tick descheduled by a busy machine did not itself take long."""
         ended = t + compute_s if ended is None else ended
-        if self._last is not None and self._last_end is not None:
-            self.periods_s.append(t - self._last)
-            self.handover_periods_s.append(ended - self._last_end)
-        self._last, self._last_end = t, ended
+        if self._last is not None:
+            self.periods_s.append(t - self._last[0])
+            self.handover_periods_s.append(ended - self._last[1])
+        self._last = (t, ended)
         self.compute_s.append(compute_s)
         if cpu_s is not None:
             self.cpu_s.append(cpu_s)
