@@ -54,6 +54,7 @@ class Avoidance:
             # Switched on in flight: the layer's model of PX4's loop starts from the velocities flown now.
             self._safety_layer.reset(self.state.snapshot()[1] if self.state.vehicles else None)
         self.mode = mode
+        self.state.follow_leader = mode == "planned"
         self.planner = self._planner_params if mode == "planned" else None
         law.safety_layer = self._safety_layer if mode == "planned" else None
 

@@ -127,7 +127,7 @@ class Fleet(FleetStatus):
         self.settle.reset()
 
     def stop_leader(self) -> None:
-        """The leader stops where it is (its path dropped); the formation keeps its slots."""
+        """The leader stops as soon as it can (see :meth:`FormationTarget.stopped`); the formation keeps its slots."""
         if self.state.target is not None:
             self.state.target = self.state.target.stopped()
 

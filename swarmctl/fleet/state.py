@@ -88,6 +88,9 @@ class FleetState:
         self.t0 = 0.0
         self.target: FormationTarget | None = None
         self.step_index = 0
+        self.follow_leader = False
+        """The controller is given the moving leader's velocity, so the slots are followed without the TD's
+        lag (``avoidance: planned``); False: the paper's TD arranges every change of the slots itself."""
         self.monitoring = False
         """True once every vehicle has been told to land or hold: the loop logs, but commands nothing."""
         self.in_offboard = False

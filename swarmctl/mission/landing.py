@@ -42,8 +42,8 @@ async def descend_in_formation(fleet: Fleet, mission: Mission, event: Callable[[
     # PX4 descends no faster than MPC_Z_VEL_MAX_DN (1.5 m/s by default) whatever is asked of it.
     timeout = (target.altitude_m - LANDING_ALTITUDE_M) / min(u_max_z, 1.5) * 2.0 + 5.0
     event("descend", f"descending in formation to {LANDING_ALTITUDE_M:g} m before landing")
-    # The leader stops where it is (a move still under way would drag the descent along its path).
-    target = dataclasses.replace(target.stopped(), speed_mps=0.0).at_altitude(LANDING_ALTITUDE_M)
+    # The leader stops as soon as it can (a move still under way would drag the descent along its path).
+    target = target.stopped().at_altitude(LANDING_ALTITUDE_M)
     if target.fixed_positions is not None:  # holding where the takeoff left them: descend there
         fixed = target.fixed_positions.copy()
         fixed[:, 2] = -LANDING_ALTITUDE_M

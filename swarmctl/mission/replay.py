@@ -291,6 +291,7 @@ class MissionRun:
             spacing_m=step.spacing_m,
             path=list(target.path),
             speed_mps=target.speed_mps,
+            leader_speed_mps=target.leader_speed_mps,
         )
         if step.assignment == "optimal":
             positions, _ = fleet._snapshot()

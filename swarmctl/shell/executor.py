@@ -231,8 +231,9 @@ class Executor:
         self.fleet.stop_leader()
         target = self.fleet.target
         if target is not None:
-            self.flight.log_command(f"hold at ({target.leader[0]:.2f}, {target.leader[1]:.2f})")
-            self.flight.write(f"holding: the leader stops at ({target.leader[0]:.1f}, {target.leader[1]:.1f})")
+            stop = target.rest_point()
+            self.flight.log_command(f"hold at ({stop[0]:.2f}, {stop[1]:.2f})")
+            self.flight.write(f"holding: the leader stops at ({stop[0]:.1f}, {stop[1]:.1f})")
 
     def _run(self, command: RunMission, line: int) -> Action:
         flight = self.flight

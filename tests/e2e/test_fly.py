@@ -359,3 +359,43 @@ def test_the_landing_brake_is_a_console_line_between_the_descent_and_the_end(tmp
     brake = next(i for i, line in enumerate(lines) if "zero velocity for 0.5 s before PX4 lands" in line)
     assert descend < brake < len(lines) - 1
     assert lines[brake].endswith("] uav1-uav4: zero velocity for 0.5 s before PX4 lands")
+
+
+MOVE_MISSION = """\
+name: move-{avoidance}
+vehicles: 4
+rate_hz: 20
+altitude_m: 5.0
+leader: [0.0, 0.0]
+controller: {{kind: adrc}}
+avoidance: {avoidance}
+seed: 5
+steps:
+  - takeoff
+  - formation: {{shape: row, spacing_m: 2.5, heading_deg: 0}}
+  - hold: {{until: settled, timeout_s: 30}}
+  - move: {{waypoints: [[12.0, 0.0], [12.0, 8.0]], speed_mps: 1.0}}
+  - hold: {{duration_s: 3}}
+  - land
+"""
+
+
+@pytest.mark.parametrize("avoidance", ["planned", "paper"])
+def test_a_moving_formation_keeps_its_slots_with_the_defaults_and_trails_them_with_the_papers_td(
+    tmp_path, avoidance
+):
+    """With every default the controller is given the leader's velocity: the slots are followed on the move.
+    The paper's TD knows only where the slots are, so it trails them by about v**2/(2r) + h0*v = 0.43 m."""
+    mission = tmp_path / f"move-{avoidance}.yaml"
+    mission.write_text(MOVE_MISSION.format(avoidance=avoidance))
+    code, summary = fly(tmp_path, mission, NO_PREFLIGHT)
+    assert code == 0, summary.get("error")
+    move = next(s for s in summary["steps"] if s["kind"] == "move")
+    after = summary["steps"][summary["steps"].index(move) + 1]
+    if avoidance == "planned":
+        assert move["max_error_m"] < 0.15 and move["rms_error_m"] < 0.08
+    else:
+        assert 0.35 < move["rms_error_m"] < 0.5
+    # Both come to rest on the last waypoint (the leader braked into the 90-degree corner and at the end).
+    assert after["rms_error_m"] < 0.05
+    assert summary["collisions"] == 0

@@ -13,11 +13,13 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from swarmctl.cli import main
 from swarmctl.clock import now
 from swarmctl.control.formation import formation_offsets
 from swarmctl.errors import SwarmError
+from swarmctl.fleet.target import LEADER_ACCEL_MPS2
 from swarmctl.mission.replay import MissionRun, build_fleet
 from swarmctl.shell import ListSource, Shell, run_session, shell_mission
 from swarmctl.vehicles.base import FlightMode
@@ -215,7 +217,7 @@ def test_spacing_heading_and_repulsion_reissue_with_the_rest_kept(run_sim):
     ]
 
 
-def test_hold_stops_the_leader_where_it_is_and_the_prompt_stays_free(run_sim):
+def test_hold_brakes_the_leader_to_rest_and_the_prompt_stays_free(run_sim):
     async def body(shell: Shell, out: list[str]) -> None:
         await shell.handle_line("takeoff", "error")
         await until(lambda: shell.state == "flying")
@@ -223,11 +225,20 @@ def test_hold_stops_the_leader_where_it_is_and_the_prompt_stays_free(run_sim):
         await shell.handle_line("move 40 0 speed 2", "error")
         await asyncio.sleep(0.1)
         assert shell.fleet.target.moving  # the move runs as a task: handle_line returned at once
-        await asyncio.sleep(5.0)
+        await asyncio.sleep(6.0)
+        assert shell.fleet.target.leader_speed_mps == pytest.approx(2.0)
+        at_hold = shell.fleet.target.leader.copy()
         await shell.handle_line("hold", "error")
+        # From 2 m/s the leader brakes to rest within v**2 / (2*a) = 4 m, straight on along its path.
+        rest = shell.fleet.target.rest_point()
+        assert rest[0] - at_hold[0] == pytest.approx(2.0**2 / (2 * LEADER_ACCEL_MPS2), abs=0.15)
+        assert rest[1] == at_hold[1] == 0.0
+        assert any("the leader stops at" in line for line in out)
+        await asyncio.sleep(4.5)
+        assert not shell.fleet.target.moving and shell.fleet.target.leader_speed_mps == 0.0
         stopped = shell.fleet.target.leader.copy()
-        assert 5.0 < stopped[0] < 15.0 and not shell.fleet.target.moving
-        await asyncio.sleep(5.0)
+        np.testing.assert_allclose(stopped[:2], rest, atol=1e-9)
+        await asyncio.sleep(3.0)
         np.testing.assert_array_equal(shell.fleet.target.leader, stopped)
         await shell.handle_line("quit --leave-flying", "error")
         assert shell.quit_request is not None
