@@ -195,6 +195,7 @@ class FormationLoop:
         elapsed = dt if self._last_tick_t is None else max(0.0, t - self._last_tick_t)
         self._last_tick_t = t
         target = state.target = target.advanced(elapsed)
+        state.turn_to_heading(elapsed)
         desired = target.desired()
         goal = target.goal() if target.plan is not None else desired
         measured = state.safety.obstacle_positions(t, tel.position_ned)

@@ -23,7 +23,7 @@ from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.settings import check_limits, limited, non_negative, positive
 from swarmctl.vehicles.base import SwarmBatch, TelemetryArrays, Vehicle, find_batch, telemetry_arrays
 
-__all__ = ["FleetSettings", "FleetState"]
+__all__ = ["YAW_RATE_DEG_S", "FleetSettings", "FleetState"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,12 @@ class FleetSettings:
                 f"near_miss_m must be above the collision distance ({self.collision_distance_m:g} m), "
                 f"got {self.near_miss_m!r}"
             )
+
+
+YAW_RATE_DEG_S = 45.0
+"""How fast the setpoints turn the vehicles to a new formation heading: PX4's own MPC_YAWRAUTO_MAX. A yaw step in
+offboard is flown at up to MC_YAWRATE_MAX (200 deg/s): on real PX4 SITL a 90-degree step turned in about a
+second, overshot by 15 degrees, and shook the formation's hold meanwhile."""
 
 
 class FleetState:
@@ -130,9 +136,17 @@ class FleetState:
 
     @property
     def setpoint_yaw_deg(self) -> float:
-        """Every vehicle faces the formation's heading (0 north, 90 east); a station-keeping target (after
-        takeoff, while securing) keeps the last one, so nothing turns on its way down."""
-        target = self.target
-        if target is not None and target.fixed_positions is None:
-            self._yaw_deg = float(target.heading_deg)
+        """The yaw every setpoint asks for (0 north, 90 east): turning towards the formation's heading at
+        :data:`YAW_RATE_DEG_S` (see :meth:`turn_to_heading`)."""
         return self._yaw_deg
+
+    def turn_to_heading(self, dt: float) -> None:
+        """Turn the setpoints' yaw ``dt`` further towards the formation's heading, the shorter way round, at
+        :data:`YAW_RATE_DEG_S`. A station-keeping target (after takeoff, while securing) keeps the last one, so
+        nothing turns on its way down."""
+        target = self.target
+        if target is None or target.fixed_positions is not None:
+            return
+        to_go = (float(target.heading_deg) - self._yaw_deg + 180.0) % 360.0 - 180.0
+        turn = min(abs(to_go), YAW_RATE_DEG_S * max(dt, 0.0))
+        self._yaw_deg = (self._yaw_deg + math.copysign(turn, to_go) + 180.0) % 360.0 - 180.0

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarmctl.cli import main
@@ -273,7 +274,8 @@ def test_connect_progress_names_the_port_of_each_vehicle_awaited():
     assert out == ["2/4 connected; waiting for uav3 on udp 14542, uav4 on udp 14543"]
 
 
-def test_setpoint_yaw_follows_the_formation_heading(tmp_path, monkeypatch):
+def test_setpoint_yaw_turns_to_the_formation_heading_at_px4s_auto_yaw_rate(tmp_path, monkeypatch):
+    from swarmctl.fleet.state import YAW_RATE_DEG_S
     from swarmctl.vehicles import mock
 
     yaws: list[float] = []
@@ -295,6 +297,12 @@ def test_setpoint_yaw_follows_the_formation_heading(tmp_path, monkeypatch):
     assert 90.0 in yaws and -45.0 in yaws
     assert yaws.index(-45.0) > yaws.index(90.0)
     assert yaws[-1] == -45.0  # landing keeps the last heading
+    # A ramp, never a step: at most 45 deg/s x one 20 Hz period between setpoints, and 90 -> -45 the shorter
+    # way round (through 0, never past 90 or below -45).
+    steps = np.abs(np.diff(yaws))
+    assert steps.max() <= YAW_RATE_DEG_S / 20.0 + 1e-9 and steps.max() > 0
+    after = yaws[yaws.index(90.0):]
+    assert max(after) == 90.0 and min(after) == -45.0
 
 
 def test_a_landing_descends_in_formation_before_px4_lands(tmp_path):
