@@ -232,20 +232,26 @@ class AdrcController(Controller):
         self.added_extra = np.zeros_like(y)
         self._initialised = True
 
-    def _step(self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None) -> np.ndarray:
+    def _step(
+        self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None, arranged: bool
+    ) -> np.ndarray:
         """One sample: update the ESO (with the last committed command) and the TD; the limited command, plus
         ``extra`` shaped for PX4's loop.
 
-        With ``reference_rate`` the reference is a planned transition moving at that velocity; it is then the
-        transition itself (v1 = reference, v2 = its rate), which is the TD's job otherwise: arranging the
-        transition process. None: the TD arranges it, as in the paper."""
+        With ``reference_rate`` and ``arranged`` the reference is a planned transition moving at that velocity;
+        it is then the transition itself (v1 = reference, v2 = its rate), which is the TD's job otherwise:
+        arranging the transition process. With ``reference_rate`` alone the reference moves (the leader does) and
+        the TD closes on it moving (:meth:`~swarmctl.control.han.TrackingDifferentiator.track`). None: the TD
+        arranges it, as in the paper."""
         if not self._initialised:
             self.reset(y)
         self._eso.update(y)
         if v_rate is None:
             fh = self._td.track(v)
-        else:
+        elif arranged:
             fh = self._td.follow(v, check_states(v_rate, self.n, "reference_rate"))
+        else:
+            fh = self._td.track(v, check_states(v_rate, self.n, "reference_rate"))
         command = self._nlsef(fh)
         self.added_extra = np.zeros_like(command)
         if extra is not None:

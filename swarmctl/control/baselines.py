@@ -71,7 +71,9 @@ class PController(Controller):
         if reference is not None:
             check_states(reference, self.n, "reference")
 
-    def _step(self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None) -> np.ndarray:
+    def _step(
+        self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None, arranged: bool
+    ) -> np.ndarray:
         ahead = 0.0 if v_rate is None else check_states(v_rate, self.n, "reference_rate")
         return add_extra(limit(self._kp * (v - y) + ahead, self._u_max), extra, self.n)
 
@@ -120,7 +122,9 @@ class PidController(Controller):
         self._pending = False
         self._initialised = True
 
-    def _step(self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None) -> np.ndarray:
+    def _step(
+        self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None, arranged: bool
+    ) -> np.ndarray:
         if not self._initialised:
             self.reset(y, v)
         dt = self.dt

@@ -53,18 +53,23 @@ class Controller(ABC):
         measured: np.ndarray,
         extra: np.ndarray | None = None,
         reference_rate: np.ndarray | None = None,
+        arranged: bool = True,
     ) -> np.ndarray:
         """One sample: the velocity command (n, 3), limited per axis (eq. 16).
 
         ``extra`` (n, 3), a velocity asked on top of the position control (the repulsion), is added after the
-        limit (eq. 19); the law limits the sum. ``reference_rate`` (n, 3), a planned, moving reference's
-        velocity, is fed forward; None: a fixed reference."""
+        limit (eq. 19); the law limits the sum. ``reference_rate`` (n, 3), a moving reference's velocity, is fed
+        forward; None: a fixed reference. ``arranged``: the moving reference is an arranged transition (a plan)
+        to be flown as it is; False: it only moves (a moving leader), and a controller that arranges its own
+        transitions (ADRC's TD) still arranges any step of it."""
         v = check_states(reference, self.n, "reference")
         y = check_states(measured, self.n, "measured")
-        return self._step(v, y, extra, reference_rate)
+        return self._step(v, y, extra, reference_rate, arranged)
 
     @abstractmethod
-    def _step(self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None) -> np.ndarray:
+    def _step(
+        self, v: np.ndarray, y: np.ndarray, extra: np.ndarray | None, v_rate: np.ndarray | None, arranged: bool
+    ) -> np.ndarray:
         """``step`` with ``reference`` and ``measured`` checked (``v``, ``y``); ``v_rate``: its ``reference_rate``."""
 
     @abstractmethod

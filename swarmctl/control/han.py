@@ -93,9 +93,14 @@ class TrackingDifferentiator:
         self.v1 = position.copy()
         self.v2 = np.zeros_like(position)
 
-    def track(self, reference: np.ndarray) -> np.ndarray:
-        """One step towards ``reference``; the acceleration ``fh`` it took."""
-        fh = fhan(self.v1 - reference, self.v2, self.r, self.h0)
+    def track(self, reference: np.ndarray, rate: np.ndarray | None = None) -> np.ndarray:
+        """One step towards ``reference``; the acceleration ``fh`` it took.
+
+        ``rate``: the reference's own velocity, where it is known (a moving virtual leader). The TD then closes
+        on the moving reference rather than on the point it is at, ``fhan(v1 - v, v2 - rate)``: it follows it
+        without the lag of ``v**2/(2r) + h0*v`` a point-chasing TD has, and still arranges any step. None: the
+        paper's TD."""
+        fh = fhan(self.v1 - reference, self.v2 if rate is None else self.v2 - rate, self.r, self.h0)
         self.v1 = self.v1 + self.dt * self.v2
         self.v2 = self.v2 + self.dt * fh
         return fh

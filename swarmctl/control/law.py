@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -113,10 +114,11 @@ class FormationLaw:
         """If set, eq. 17 acts within at most this distance (``avoidance: planned`` fits it to the formation, so
         that neighbours in a formation tighter than the safe distance are not pushed off their slots)."""
 
-    def step(self, desired: np.ndarray, measured: np.ndarray, **inputs: np.ndarray | None) -> LawOutput:
+    def step(self, desired: np.ndarray, measured: np.ndarray, **inputs: Any) -> LawOutput:
         """One tick: desired slot positions and measured positions (N, 3) -> :class:`LawOutput`, committed.
 
-        ``inputs``: :meth:`compute`'s other arguments (``active``, ``velocities``, ``desired_rate``), by name."""
+        ``inputs``: :meth:`compute`'s other arguments (``active``, ``velocities``, ``desired_rate``,
+        ``rate_arranged``), by name."""
         out = self.compute(desired, measured, **inputs)
         self.commit(out.command)
         return out
@@ -140,11 +142,13 @@ class FormationLaw:
         active: np.ndarray | None = None,
         velocities: np.ndarray | None = None,
         desired_rate: np.ndarray | None = None,
+        rate_arranged: bool = True,
     ) -> LawOutput:
         """One tick without committing: the caller sends a command (this one, or a safe change of it) and then
         calls :meth:`commit` with what it sent, before the next ``compute``. ``velocities`` (N, 3), the measured
         ones, feed the safety layer (the obstacles' motion, and its estimate of PX4's loop). ``desired_rate`` (N, 3):
-        the velocity of a planned, moving ``desired`` (``avoidance: planned``); None for slots that step."""
+        the velocity of a planned, moving ``desired`` (``avoidance: planned``), or, with ``rate_arranged`` False, of
+        slots that only move with the leader; None for slots that step or stand."""
         measured = np.asarray(measured, dtype=float)
         if measured.ndim != 2:
             raise ConfigError(f"measured must have shape (N, 3), got {measured.shape}")
@@ -168,7 +172,7 @@ class FormationLaw:
             repulsion = replace(repulsion, safe_distance_m=self.repulsion_cap_m)
         v_rep = repulsion_velocity(at, repulsion, mask)
         # The controller adds the repulsion after its own limit (eq. 19 on eq. 16), the law limits the sum.
-        total = self.controller.step(desired, measured, v_rep, desired_rate)
+        total = self.controller.step(desired, measured, v_rep, desired_rate, rate_arranged)
         v_pos = total - getattr(self.controller, "added_extra", v_rep)
         command = np.clip(total, -self.u_max, self.u_max)
         if self.repulsion.enabled and self.repulsion.approach_filter:

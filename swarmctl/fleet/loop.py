@@ -200,7 +200,8 @@ class FormationLoop:
         goal = target.goal() if target.plan is not None else desired
         measured = state.safety.obstacle_positions(t, tel.position_ned)
         measured = np.where(np.isfinite(measured), measured, desired)
-        out = state.law.compute(desired, measured, state.safety.active, tel.velocity_ned, target.desired_rate(state.follow_leader))
+        rate = target.desired_rate(state.follow_leader)
+        out = state.law.compute(desired, measured, state.safety.active, tel.velocity_ned, rate, target.plan is not None)
         command = self._command(t, out.command, measured, stalled)
         self._send(command, np.full(len(command), np.nan) if stalled else tel.timestamp_s)
         watched = self._judge(t, tel.position_ned, goal, measured)

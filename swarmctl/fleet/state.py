@@ -23,7 +23,7 @@ from swarmctl.safety import SafetyMonitor, SafetyPolicy
 from swarmctl.settings import check_limits, limited, non_negative, positive
 from swarmctl.vehicles.base import SwarmBatch, TelemetryArrays, Vehicle, find_batch, telemetry_arrays
 
-__all__ = ["YAW_RATE_DEG_S", "FleetSettings", "FleetState"]
+__all__ = ["YAW_RATE_DEG_S", "FleetSettings", "FleetState", "yaw_towards"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,15 @@ YAW_RATE_DEG_S = 45.0
 """How fast the setpoints turn the vehicles to a new formation heading: PX4's own MPC_YAWRAUTO_MAX. A yaw step in
 offboard is flown at up to MC_YAWRATE_MAX (200 deg/s): on real PX4 SITL a 90-degree step turned in about a
 second, overshot by 15 degrees, and shook the formation's hold meanwhile."""
+
+
+
+def yaw_towards(yaw_deg: float, heading_deg: float, max_turn_deg: float) -> float:
+    """``yaw_deg`` turned towards ``heading_deg`` by at most ``max_turn_deg``, the shorter way round; in
+    [-180, 180)."""
+    to_go = (heading_deg - yaw_deg + 180.0) % 360.0 - 180.0
+    turn = min(abs(to_go), max_turn_deg)
+    return (yaw_deg + math.copysign(turn, to_go) + 180.0) % 360.0 - 180.0
 
 
 class FleetState:
@@ -95,8 +104,8 @@ class FleetState:
         self.target: FormationTarget | None = None
         self.step_index = 0
         self.follow_leader = False
-        """The controller is given the moving leader's velocity, so the slots are followed without the TD's
-        lag (``avoidance: planned``); False: the paper's TD arranges every change of the slots itself."""
+        """The controller is given the moving leader's velocity, so its TD closes on the moving slots without
+        the lag of chasing points (``avoidance: planned``); False: the paper's TD, which knows only the slots."""
         self.monitoring = False
         """True once every vehicle has been told to land or hold: the loop logs, but commands nothing."""
         self.in_offboard = False
@@ -147,6 +156,4 @@ class FleetState:
         target = self.target
         if target is None or target.fixed_positions is not None:
             return
-        to_go = (float(target.heading_deg) - self._yaw_deg + 180.0) % 360.0 - 180.0
-        turn = min(abs(to_go), YAW_RATE_DEG_S * max(dt, 0.0))
-        self._yaw_deg = (self._yaw_deg + math.copysign(turn, to_go) + 180.0) % 360.0 - 180.0
+        self._yaw_deg = yaw_towards(self._yaw_deg, float(target.heading_deg), YAW_RATE_DEG_S * max(dt, 0.0))

@@ -443,3 +443,28 @@ def test_a_planned_reference_is_tracked_without_the_tds_lag() -> None:
     assert planned.tracked_reference[0, 0] == pytest.approx(ticks * dt)
     assert planned.reference_rate[0, 0] == pytest.approx(1.0)
     assert ticks * dt - chasing.tracked_reference[0, 0] > 0.01  # fhan chasing the same ramp from rest trails it
+
+
+def test_a_moving_reference_with_its_rate_is_followed_and_its_steps_still_arranged() -> None:
+    """Given only the rate of a reference that moves (a moving leader, not a plan), the TD closes on the moving
+    reference: on a steady 1 m/s ramp it ends one tick ahead of it (v1 is the next sample's), against the
+    v**2/(2r) + h0*v = 0.43 m a point-chasing TD trails by. A 1 m step of the moving reference is still arranged:
+    the TD's rate never changes faster than r."""
+    from swarmctl.control.adrc import AdrcController, AdrcParams
+
+    dt, n = 0.05, 1
+    moving, chasing = AdrcController(AdrcParams(), dt, n), AdrcController(AdrcParams(), dt, n)
+    for c in (moving, chasing):
+        c.reset(np.zeros((n, 3)))
+    rate = np.array([[1.0, 0.0, 0.0]])
+    rates = []
+    for k in range(1, 301):
+        ref = np.array([[k * dt * 1.0, 0.0, 1.0 if k > 200 else 0.0]])
+        moving.step(ref, ref, reference_rate=rate, arranged=False)
+        chasing.step(ref, ref)
+        rates.append(moving.reference_rate[0].copy())
+        if k == 200:
+            assert moving.tracked_reference[0, 0] - ref[0, 0] == pytest.approx(1.0 * dt, abs=1e-6)
+            assert ref[0, 0] - chasing.tracked_reference[0, 0] == pytest.approx(1.0**2 / (2 * 1.5) + 0.1 * 1.0, abs=0.01)
+    assert np.abs(np.diff(np.array(rates), axis=0)).max() <= 1.5 * dt + 1e-9
+    assert moving.tracked_reference[0, 2] == pytest.approx(1.0, abs=1e-3)  # the step arrived, smoothly
