@@ -38,6 +38,9 @@ class FleetSettings:
     retry_backoff_s: float = non_negative(0.5)
     offboard_confirm_s: float = positive(3.0)
     send_timeout_s: float = positive(0.5)
+    yaw_deg: float | None = limited(0.0, -360.0, 360.0, optional=True, rule="None or degrees from -360 to 360")
+    """The yaw every setpoint asks for (0 north, 90 east); None: face the formation's heading, turning to a new
+    one at YAW_RATE_DEG_S."""
     command_concurrency: int | None = limited(
         None, 1, integer=True, optional=True, rule="None or an integer >= 1"
     )
@@ -116,7 +119,7 @@ class FleetState:
         """The safety policy stopped the mission (waits raise it, see :meth:`check`)."""
         self.failure: BaseException | None = None
         self.failure_source = "control loop"
-        self._yaw_deg = 0.0
+        self._yaw_deg = 0.0 if settings.yaw_deg is None else yaw_towards(0.0, settings.yaw_deg, 360.0)
         """The yaw every setpoint asks for: the formation's heading (kept while landing or holding)."""
 
     def telemetry(self) -> TelemetryArrays:
@@ -145,8 +148,8 @@ class FleetState:
 
     @property
     def setpoint_yaw_deg(self) -> float:
-        """The yaw every setpoint asks for (0 north, 90 east): turning towards the formation's heading at
-        :data:`YAW_RATE_DEG_S` (see :meth:`turn_to_heading`)."""
+        """The yaw every setpoint asks for (0 north, 90 east): the fleet's fixed ``yaw_deg``, or, if that is
+        None, turning towards the formation's heading at :data:`YAW_RATE_DEG_S` (see :meth:`turn_to_heading`)."""
         return self._yaw_deg
 
     def turn_to_heading(self, dt: float) -> None:
@@ -154,6 +157,6 @@ class FleetState:
         :data:`YAW_RATE_DEG_S`. A station-keeping target (after takeoff, while securing) keeps the last one, so
         nothing turns on its way down."""
         target = self.target
-        if target is None or target.fixed_positions is not None:
+        if self.settings.yaw_deg is not None or target is None or target.fixed_positions is not None:
             return
         self._yaw_deg = yaw_towards(self._yaw_deg, float(target.heading_deg), YAW_RATE_DEG_S * max(dt, 0.0))

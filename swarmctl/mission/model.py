@@ -25,6 +25,7 @@ __all__ = [
     "AVOIDANCE_MODES", "DEFAULT_ALTITUDE_M", "DEFAULT_COLLISION_DISTANCE_M", "DEFAULT_CONNECT_TIMEOUT_S",
     "DEFAULT_HOLD_TIMEOUT_S", "DEFAULT_LAND_TIMEOUT_S", "DEFAULT_RATE_HZ", "DEFAULT_SETTLE_DWELL_S",
     "DEFAULT_SETTLE_TOLERANCE_M", "DEFAULT_SPACING_M", "DEFAULT_SPAWN_SPACING_M", "DEFAULT_TAKEOFF_TIMEOUT_S",
+    "DEFAULT_YAW_DEG",
     "FAULT_KINDS", "MAX_ALTITUDE_M", "MAX_DISTANCE_M", "MAX_DURATION_S", "MAX_FILE_BYTES", "MAX_NESTING",
     "MAX_RATE_HZ", "MAX_SPACING_M", "MAX_SPEED_MPS", "MAX_VEHICLES", "MAX_VERTICAL_SPEED_MPS", "MIN_RATE_HZ",
     "PLANNED_SPACING_MARGIN_M", "PX4_LAND_SPEED_MPS", "PX4_TAKEOFF_SPEED_MPS", "SPAWN_LAYOUTS",
@@ -45,6 +46,9 @@ MAX_DISTANCE_M = 10_000.0  # leader positions, waypoints and slot offsets
 MAX_SPACING_M = 100.0
 DEFAULT_SPACING_M = 3.0
 DEFAULT_COLLISION_DISTANCE_M = 1.0
+DEFAULT_YAW_DEG = 0.0
+"""Every setpoint asks PX4 to face north unless the mission says otherwise (``yaw``): on real PX4 SITL a turn to
+a new formation heading shook the formation's hold (tour: RMS after settling 0.081 m against 0.056 m)."""
 DEFAULT_SETTLE_TOLERANCE_M = 0.3
 DEFAULT_SETTLE_DWELL_S = 1.0
 DEFAULT_HOLD_TIMEOUT_S = 60.0
@@ -279,6 +283,9 @@ class Mission:
     faults: tuple[FaultSpec, ...] = ()
     avoidance: str = "planned"
     """``planned`` (planned transitions and the safety layer, the default) or ``paper`` (eq. 17-19 only)."""
+    yaw_deg: float | None = DEFAULT_YAW_DEG
+    """The yaw every setpoint asks for (degrees, 0 north); None (``yaw: heading``): face the formation's heading,
+    turning at :data:`~swarmctl.fleet.state.YAW_RATE_DEG_S`."""
     expect_collisions: bool = False
     """The mission is meant to collide (the paper's Fig. 11): a collision does not fail the flight or the
     pre-flight check."""

@@ -12,6 +12,7 @@ The format is documented in ``missions/README.md``. Parsing only: flying a missi
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from swarmctl.mission.model import (
     DEFAULT_ALTITUDE_M,
     DEFAULT_COLLISION_DISTANCE_M,
     DEFAULT_RATE_HZ,
+    DEFAULT_YAW_DEG,
     MAX_RATE_HZ,
     MAX_SPACING_M,
     MAX_VEHICLES,
@@ -34,7 +36,7 @@ from swarmctl.mission.model import (
     Mission,
     TakeoffStep,
 )
-from swarmctl.mission.reader import ALTITUDE, Entry, Range, Reader, read_bounded
+from swarmctl.mission.reader import ALTITUDE, Entry, Range, Reader, read_bounded, shown, type_name
 from swarmctl.mission.sections import FaultsSection, SafetySection, SettingsSections
 from swarmctl.mission.steps import StepContext, StepsParser
 
@@ -130,6 +132,7 @@ _TOP_KEYS = (
     "controller",
     "repulsion",
     "avoidance",
+    "yaw",
     "expect_collisions",
     "collision_distance_m",
     "settle",
@@ -143,6 +146,7 @@ _TOP_KEYS = (
     "steps",
 )
 _REQUIRED_TOP_KEYS = ("name", "vehicles", "steps")
+_YAW_ALLOWED = "heading, or a number of degrees from -360 to 360 (0 north, 90 east)"
 
 
 class MissionParser:
@@ -177,6 +181,7 @@ class MissionParser:
         controller_kind, controller_params = ControllerSection(r).parse(get("controller"), rate_node, rate_hz)
         repulsion = settings.repulsion(get("repulsion"))
         avoidance = "planned" if (n := get("avoidance")) is None else r.choice(n, "avoidance", AVOIDANCE_MODES, "an avoidance mode")
+        yaw_deg = self._yaw(get("yaw"))
         expect_collisions = False if (n := get("expect_collisions")) is None else r.boolean(n, "expect_collisions")
         collision_distance_m = settings.number_or(
             get("collision_distance_m"),
@@ -212,8 +217,25 @@ class MissionParser:
             wind=wind, position_noise_std_m=position_noise_std_m, estimator_drift_mps=estimator_drift_mps,
             spawn_layout=spawn_layout, spawn_spacing_m=spawn_spacing_m, seed=seed, connect_timeout_s=connect_s,
             takeoff_timeout_s=takeoff_s, land_timeout_s=land_s, steps=steps, safety=safety, faults=faults,
-            avoidance=avoidance, expect_collisions=expect_collisions, warnings=tuple(r.warnings),
+            avoidance=avoidance, yaw_deg=yaw_deg, expect_collisions=expect_collisions, warnings=tuple(r.warnings),
         )
+
+    def _yaw(self, node: yaml.Node | None) -> float | None:
+        """``yaw``: the degrees every setpoint asks for (0 north, 90 east), or ``heading`` (None): face the
+        formation's heading."""
+        if node is None:
+            return DEFAULT_YAW_DEG
+        r = self.r
+        value = r.scalar(node, "yaw")
+        if value == "heading":
+            return None
+        if isinstance(value, str):
+            r.fail(node, f"yaw: {shown(value)} is not heading or a number of degrees", _YAW_ALLOWED)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            r.fail(node, f"yaw: expected heading or a number, got {type_name(node, value)}", _YAW_ALLOWED)
+        if not (math.isfinite(float(value)) and -360.0 <= float(value) <= 360.0):
+            r.fail(node, f"yaw: {float(value):g} is out of range", _YAW_ALLOWED)
+        return float(value)
 
     def _header(self) -> tuple[str, str, int]:
         """The mission's name and description (stripped), and its number of vehicles (within the connections)."""

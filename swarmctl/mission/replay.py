@@ -93,6 +93,7 @@ def build_fleet(mission: Mission, vehicles: Sequence[Vehicle], log: FlightLog | 
         near_miss_m=mission.near_miss_m,
         settle_tolerance_m=mission.settle_tolerance_m,
         settle_dwell_s=mission.settle_dwell_s,
+        yaw_deg=mission.yaw_deg,
     )
     return Fleet(vehicles, law, settings, log, safety=mission.safety, planner=planner,
                  avoidance=mission.avoidance)

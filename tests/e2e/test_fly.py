@@ -274,8 +274,7 @@ def test_connect_progress_names_the_port_of_each_vehicle_awaited():
     assert out == ["2/4 connected; waiting for uav3 on udp 14542, uav4 on udp 14543"]
 
 
-def test_setpoint_yaw_turns_to_the_formation_heading_at_px4s_auto_yaw_rate(tmp_path, monkeypatch):
-    from swarmctl.fleet.state import YAW_RATE_DEG_S
+def _fly_recording_yaw(tmp_path, monkeypatch, yaw: str) -> list[float]:
     from swarmctl.vehicles import mock
 
     yaws: list[float] = []
@@ -288,12 +287,28 @@ def test_setpoint_yaw_turns_to_the_formation_heading_at_px4s_auto_yaw_rate(tmp_p
     monkeypatch.setattr(mock.MockVehicle, "set_velocity_ned", recording)
     mission = tmp_path / "heading.yaml"
     mission.write_text(
-        "name: heading\nvehicles: 3\nsteps:\n  - takeoff\n  - formation: {shape: row, heading_deg: 90}\n"
+        f"name: heading\nvehicles: 3\n{yaw}steps:\n  - takeoff\n  - formation: {{shape: row, heading_deg: 90}}\n"
         "  - hold: {duration_s: 3}\n  - formation: {shape: row, heading_deg: -45}\n  - hold: {duration_s: 3}\n"
         "  - land\n"
     )
     code, _ = fly(tmp_path, mission, NO_PREFLIGHT)  # the prediction's vehicles would be recorded too
     assert code == 0
+    assert len(yaws) > 100
+    return yaws
+
+
+def test_setpoints_face_north_by_default_whatever_the_formation_heading(tmp_path, monkeypatch):
+    assert set(_fly_recording_yaw(tmp_path, monkeypatch, "")) == {0.0}
+
+
+def test_a_missions_yaw_is_asked_for_by_every_setpoint(tmp_path, monkeypatch):
+    assert set(_fly_recording_yaw(tmp_path, monkeypatch, "yaw: -120\n")) == {-120.0}
+
+
+def test_yaw_heading_turns_to_the_formation_heading_at_px4s_auto_yaw_rate(tmp_path, monkeypatch):
+    from swarmctl.fleet.state import YAW_RATE_DEG_S
+
+    yaws = _fly_recording_yaw(tmp_path, monkeypatch, "yaw: heading\n")
     assert 90.0 in yaws and -45.0 in yaws
     assert yaws.index(-45.0) > yaws.index(90.0)
     assert yaws[-1] == -45.0  # landing keeps the last heading

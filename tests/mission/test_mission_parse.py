@@ -590,3 +590,9 @@ def test_a_spawn_close_to_the_collision_distance_is_flown_with_a_warning() -> No
     assert mission.warnings[0].startswith("m.yaml:3: warning: spawn.spacing_m: 1.5 m leaves less than 1 m above")
     roomy = parse(with_steps("takeoff", "land", header="name: t\nvehicles: 4\nspawn: {layout: grid, spacing_m: 2.0}\n"))
     assert roomy.warnings == ()
+
+
+@pytest.mark.parametrize(("line", "expected"), [("", 0.0), ("yaw: heading\n", None), ("yaw: -90\n", -90.0), ("yaw: 45.5\n", 45.5)])
+def test_yaw_is_north_by_default_a_number_of_degrees_or_the_formation_heading(line: str, expected: float | None) -> None:
+    mission = parse(f"name: t\nvehicles: 2\n{line}steps:\n  - takeoff\n  - formation: {{shape: row}}\n  - land\n")
+    assert mission.yaw_deg == expected
