@@ -48,7 +48,8 @@ DEFAULT_SPACING_M = 3.0
 DEFAULT_COLLISION_DISTANCE_M = 1.0
 DEFAULT_YAW_DEG = 0.0
 """Every setpoint asks PX4 to face north unless the mission says otherwise (``yaw``): on real PX4 SITL a turn to
-a new formation heading shook the formation's hold (tour: RMS after settling 0.081 m against 0.056 m)."""
+a new formation heading shook the formation's hold (the tour's triangle: RMS after settling 0.081 m turning, 0.060 m
+facing north)."""
 DEFAULT_SETTLE_TOLERANCE_M = 0.3
 DEFAULT_SETTLE_DWELL_S = 1.0
 DEFAULT_HOLD_TIMEOUT_S = 60.0
