@@ -63,7 +63,6 @@ offboard is flown at up to MC_YAWRATE_MAX (200 deg/s): on real PX4 SITL a 90-deg
 second, overshot by 15 degrees, and shook the formation's hold meanwhile."""
 
 
-
 def yaw_towards(yaw_deg: float, heading_deg: float, max_turn_deg: float) -> float:
     """``yaw_deg`` turned towards ``heading_deg`` by at most ``max_turn_deg``, the shorter way round; in
     [-180, 180)."""
@@ -120,7 +119,7 @@ class FleetState:
         self.failure: BaseException | None = None
         self.failure_source = "control loop"
         self._yaw_deg = 0.0 if settings.yaw_deg is None else yaw_towards(0.0, settings.yaw_deg, 360.0)
-        """The yaw every setpoint asks for: the formation's heading (kept while landing or holding)."""
+        """The yaw every setpoint asks for now (the fixed one, or where the turn to the heading has got to)."""
 
     def telemetry(self) -> TelemetryArrays:
         """Every vehicle's latest telemetry as arrays (from the backend's batch where it has one)."""

@@ -170,16 +170,15 @@ class FormationTarget:
         travel = to_stop if arrives else speed * dt
         leader = self.leader.copy()
         path = list(self.path)
-        while path and travel > 1e-9:
+        while path:  # waypoints within reach are passed (one where the leader already is, too)
             to_go = path[0][:2] - leader[:2]
             dist = float(np.hypot(*to_go))
-            if dist <= travel + 1e-9:
-                leader[:2] = path[0][:2]
-                path.pop(0)
-                travel -= dist
-            else:
+            if dist > travel + 1e-9:
                 leader[:2] += to_go / dist * travel
-                travel = 0.0
+                break
+            leader[:2] = path[0][:2]
+            path.pop(0)
+            travel = max(travel - dist, 0.0)
         # At a stop the leader is at rest: what remains of the path starts from there, from rest.
         return dataclasses.replace(self, leader=leader, path=path, leader_speed_mps=0.0 if arrives else speed)
 

@@ -101,3 +101,12 @@ def test_the_slots_rate_is_the_leaders_velocity_only_when_the_leader_is_followed
     np.testing.assert_allclose(rate, [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     end, _, _ = _fly(target)
     assert end.desired_rate(follow_leader=True) is None  # at rest: nothing to follow
+
+
+def test_a_move_to_where_the_leader_already_is_ends_at_once():
+    target = _target([[0.0, 0.0]]).advanced(DT)
+    assert not target.moving and target.leader_speed_mps == 0.0
+    np.testing.assert_allclose(target.leader[:2], [0.0, 0.0])
+    # A waypoint repeated on a path is no stop: the leader goes on through it.
+    end, points, _ = _fly(_target([[3.0, 0.0], [3.0, 0.0], [6.0, 0.0]]))
+    np.testing.assert_allclose(end.leader[:2], [6.0, 0.0], atol=1e-9)
