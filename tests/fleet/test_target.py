@@ -108,5 +108,6 @@ def test_a_move_to_where_the_leader_already_is_ends_at_once():
     assert not target.moving and target.leader_speed_mps == 0.0
     np.testing.assert_allclose(target.leader[:2], [0.0, 0.0])
     # A waypoint repeated on a path is no stop: the leader goes on through it.
-    end, points, _ = _fly(_target([[3.0, 0.0], [3.0, 0.0], [6.0, 0.0]]))
+    end, _, speeds = _fly(_target([[3.0, 0.0], [3.0, 0.0], [6.0, 0.0]]))
     np.testing.assert_allclose(end.leader[:2], [6.0, 0.0], atol=1e-9)
+    assert (speeds[1:-1] > 0).all()
