@@ -57,7 +57,7 @@ class MissionControl:
         return f"{self.name} step {self.step}{paused}"
 
     def take_over(self) -> asyncio.Task[None] | None:
-        """A flying command typed during a mission ends the mission; the leader stops where it is."""
+        """A flying command typed during a mission ends the mission; the leader brakes to rest."""
         if not self.running:
             return None
         task = self.task
