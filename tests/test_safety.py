@@ -317,8 +317,8 @@ def run_with_law(monkeypatch, tmp_path, corrupt):
     original_step = getattr(law_module.FormationLaw, name)
     started = {}
 
-    def step(self, desired, measured, active=None, velocities=None, desired_rate=None):
-        out = original_step(self, desired, measured, active, velocities, desired_rate)
+    def step(self, desired, measured, *inputs):
+        out = original_step(self, desired, measured, *inputs)
         loop_time = clock.now()
         started.setdefault("t0", loop_time)
         return corrupt(loop_time - started["t0"], out)

@@ -114,8 +114,8 @@ def test_a_nonfinite_command_never_reaches_a_vehicle_through_the_batch(tmp_path,
     original = law_module.FormationLaw.compute
     started: dict[str, float] = {}
 
-    def compute(self, desired, measured, active=None, velocities=None, desired_rate=None):
-        out = original(self, desired, measured, active, velocities, desired_rate)
+    def compute(self, desired, measured, *inputs):
+        out = original(self, desired, measured, *inputs)
         started.setdefault("t0", clock.now())
         if 3.0 < clock.now() - started["t0"] < 4.0:
             command = out.command.copy()
