@@ -104,14 +104,12 @@ class FormationTarget:
         plan = self.plan
         if self.fixed_positions is not None:
             return None
-        if plan is None:
-            if not (follow_leader and self.moving):
-                return None
+        if plan is not None:
+            rate = plan.rates_at(self.plan_elapsed_s) @ rotation_about_down(self.heading_deg).T + self.leader_velocity()
+        elif follow_leader and self.moving:
             rate = np.broadcast_to(self.leader_velocity(), self.offsets.shape).copy()
-            if self.stations is not None:
-                rate = np.where(np.isfinite(self.stations), 0.0, rate)
-            return rate
-        rate = plan.rates_at(self.plan_elapsed_s) @ rotation_about_down(self.heading_deg).T + self.leader_velocity()
+        else:
+            return None
         if self.stations is not None:
             rate = np.where(np.isfinite(self.stations), 0.0, rate)
         return np.asarray(rate)
@@ -154,6 +152,22 @@ class FormationTarget:
             here = point
         return total
 
+    def _along(self, distance: float) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Where the leader is ``distance`` further along its path (3,), and the waypoints still ahead of it:
+        the waypoints within reach are passed (one where the leader already is, too)."""
+        leader = self.leader.copy()
+        path = list(self.path)
+        while path:
+            to_go = path[0][:2] - leader[:2]
+            dist = float(np.hypot(*to_go))
+            if dist > distance + 1e-9:
+                leader[:2] += to_go / dist * distance
+                break
+            leader[:2] = path[0][:2]
+            path.pop(0)
+            distance = max(distance - dist, 0.0)
+        return leader, path
+
     def leader_advanced(self, dt: float) -> FormationTarget:
         """This target with the leader moved ``dt`` along its path: speeding up to ``speed_mps`` and braking
         into its stops at :data:`LEADER_ACCEL_MPS2`; on the last waypoint it is at rest and the path is done."""
@@ -168,17 +182,7 @@ class FormationTarget:
         speed = min(self.speed_mps, self.leader_speed_mps + step, braking_speed)
         arrives = speed * dt >= to_stop - 1e-9
         travel = to_stop if arrives else speed * dt
-        leader = self.leader.copy()
-        path = list(self.path)
-        while path:  # waypoints within reach are passed (one where the leader already is, too)
-            to_go = path[0][:2] - leader[:2]
-            dist = float(np.hypot(*to_go))
-            if dist > travel + 1e-9:
-                leader[:2] += to_go / dist * travel
-                break
-            leader[:2] = path[0][:2]
-            path.pop(0)
-            travel = max(travel - dist, 0.0)
+        leader, path = self._along(travel)
         # At a stop the leader is at rest: what remains of the path starts from there, from rest.
         return dataclasses.replace(self, leader=leader, path=path, leader_speed_mps=0.0 if arrives else speed)
 
@@ -193,18 +197,8 @@ class FormationTarget:
         if not self.path or self.leader_speed_mps <= 0:
             return dataclasses.replace(self, path=(), leader_speed_mps=0.0)
         braking = min(self.leader_speed_mps**2 / (2.0 * LEADER_ACCEL_MPS2), self._to_stop_m())
-        leader = self.leader[:2].copy()
-        for point in self.path:
-            leg = point[:2] - leader
-            dist = float(np.hypot(*leg))
-            if dist >= braking:
-                stop = leader + leg / dist * braking if dist > 0 else leader
-                break
-            braking -= dist
-            leader = point[:2].copy()
-        else:
-            stop = leader
-        return dataclasses.replace(self, path=(np.array(stop, dtype=float),))
+        stop, _ = self._along(braking)
+        return dataclasses.replace(self, path=(stop[:2].copy(),))
 
     def rest_point(self) -> np.ndarray:
         """(2,) where the leader will be at rest: the end of its path (north, east)."""
