@@ -25,7 +25,7 @@ Pairs are found within the distance at which two vehicles at the speeds flown no
 all-pairs distances for small N and a KD-tree from ``KDTREE_MIN_VEHICLES`` on (see ``repulsion``).
 
 The margins were chosen on the PX4 model (:mod:`swarmctl.control.dynamics`) so that a head-on pair closing at
-2 x 3 m/s stops outside the collision distance (tests/control/test_barrier.py). Pure numpy, no I/O.
+2 x 3 m/s stops outside the collision distance (tests/control/test_barrier.py). Pure numpy (and the compiled pair search of ``repulsion``), no I/O.
 """
 
 from __future__ import annotations
@@ -96,6 +96,8 @@ class SafetyLayer:
         self.n = n
         self._tick = Px4VelocityLoopModel(loop, dt)
         self._ahead = Px4VelocityLoopModel(loop, params.response_s)
+        # The model is linear: a unit setpoint from rest gives the velocity per unit setpoint, the same every tick.
+        self._gain = self._ahead.velocity(self._ahead.step(np.zeros((1, 3, 4)), np.ones((1, 3))))[0]
         self._state = np.zeros((n, 3, 4))
         self._applied = np.zeros((n, 3))
         self.changed_pairs = 0
@@ -130,11 +132,9 @@ class SafetyLayer:
     ) -> np.ndarray:
         """The commands (N, 3) changed as little as the barrier condition needs (see the module docstring)."""
         self._observe(velocities)
-        zero = np.zeros((self.n, 3))
-        free = self._ahead.velocity(self._ahead.step(self._state, zero))
-        gain = self._ahead.velocity(self._ahead.step(np.zeros_like(self._state), np.ones((self.n, 3))))
+        free = self._ahead.velocity(self._ahead.step(self._state, np.zeros((self.n, 3))))
         out, changed = safe_commands(
-            positions, commands, self.params, u_max, free=free, gain=gain[0] if self.n else None, drift=drift,
+            positions, commands, self.params, u_max, free=free, gain=self._gain, drift=drift,
             active=active, obstacle_velocities=obstacle_velocities,
         )
         self.changed_pairs = changed

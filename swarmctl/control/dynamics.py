@@ -165,15 +165,43 @@ class _LoopConstants:
     """The horizontal acceleration the tilt limit allows."""
     d_lag: float
     """Per substep, the D term's low-pass (MPC_VELD_LP, 5 Hz)."""
+    wind: WindParams
+    drift: _OrnsteinUhlenbeck
+    """The estimator's velocity error over one step ``dt``."""
+    gust: _OrnsteinUhlenbeck
+    """The wind's gusts over one step ``dt``."""
 
     @classmethod
-    def of(cls, params: DynamicsParams, dt: float) -> _LoopConstants:
+    def of(cls, params: DynamicsParams, wind: WindParams, dt: float) -> _LoopConstants:
         substeps = max(1, math.ceil(dt / _SUBSTEP_S - 1e-9))
         h = dt / substeps
         tau = np.array([params.attitude_tau_s, params.attitude_tau_s, params.thrust_tau_s])
+        drift = _OrnsteinUhlenbeck.of(params.estimator_drift_std_mps, params.estimator_drift_tau_s, 0.75, dt)
+        gust = _OrnsteinUhlenbeck.of(wind.gust_std, wind.gust_tau_s, 0.25, dt)
         return cls(params, dt, substeps, h, params.vel_p, params.vel_i, params.vel_d, params.drag,
                    -np.expm1(-h / tau), GRAVITY * math.tan(math.radians(params.tilt_max_deg)),
-                   float(-np.expm1(-h * 2.0 * np.pi * 5.0)))
+                   float(-np.expm1(-h * 2.0 * np.pi * 5.0)), wind, drift, gust)
+
+
+@dataclass(frozen=True)
+class _OrnsteinUhlenbeck:
+    """The exact step ``x = x*decay + normal*axis_std*spread`` of a process with stationary std ``axis_std`` per
+    axis (NED), or nothing when its std is 0."""
+
+    active: bool
+    decay: float
+    axis_std: np.ndarray
+    spread: float
+
+    @classmethod
+    def of(cls, std: float, tau_s: float, vertical: float, dt: float) -> _OrnsteinUhlenbeck:
+        decay = float(np.exp(-dt / tau_s))
+        return cls(std > 0.0, decay, std * np.array([1.0, 1.0, vertical]), float(np.sqrt(1.0 - decay * decay)))
+
+    def step(self, value: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        noise = rng.standard_normal(value.shape) * self.axis_std * self.spread
+        stepped: np.ndarray = value * self.decay + noise
+        return stepped
 
 
 def _velocity_loop_python(
@@ -326,9 +354,11 @@ class PointMassDynamics:
         if shape != (self.n, 3):
             raise ConfigError(f"velocity_setpoint must have shape ({self.n}, 3), got {shape}")
         self._pending.append((self._time, self.limit_setpoint(velocity_setpoint)))
-        self._step_gusts(dt)
         loop = self._loop_for(dt)
-        targets = np.stack([self._acting_setpoint(self._time + k * loop.h) for k in range(loop.substeps)])
+        self._step_gusts(loop)
+        targets = np.empty((loop.substeps, self.n, 3))
+        for k in range(loop.substeps):
+            targets[k] = self._acting_setpoint(self._time + k * loop.h)
         # New position and velocity arrays, as before: a caller may hold the old ones as a snapshot.
         self.position = self.position.copy()
         self.velocity = self.velocity.copy()
@@ -341,8 +371,8 @@ class PointMassDynamics:
 
     def _loop_for(self, dt: float) -> _LoopConstants:
         loop = self._loop
-        if loop is None or loop.params is not self.params or loop.dt != dt:
-            loop = self._loop = _LoopConstants.of(self.params, dt)
+        if loop is None or loop.params is not self.params or loop.wind is not self.wind or loop.dt != dt:
+            loop = self._loop = _LoopConstants.of(self.params, self.wind, dt)
         return loop
 
     def _acting_setpoint(self, now: float) -> np.ndarray:
@@ -352,21 +382,12 @@ class PointMassDynamics:
             self._acting = self._pending.popleft()[1]
         return self._acting
 
-    def _step_gusts(self, dt: float) -> None:
-        drift_std = self.params.estimator_drift_std_mps
-        if drift_std > 0.0:
-            a = np.exp(-dt / self.params.estimator_drift_tau_s)
-            axis_std = drift_std * np.array([1.0, 1.0, 0.75])
-            noise = self.rng.standard_normal(self.estimator_drift.shape) * axis_std * np.sqrt(1.0 - a * a)
-            self.estimator_drift = self.estimator_drift * a + noise
-        std = self.wind.gust_std
-        if std == 0.0:
-            return
-        # Exact OU update: stationary std per axis, vertical gusts a quarter of horizontal.
-        a = np.exp(-dt / self.wind.gust_tau_s)
-        axis_std = std * np.array([1.0, 1.0, 0.25])
-        noise = self.rng.standard_normal(self.gust.shape) * axis_std * np.sqrt(1.0 - a * a)
-        self.gust = self.gust * a + noise
+    def _step_gusts(self, loop: _LoopConstants) -> None:
+        """The estimator's error, then the gusts, one step on (in this order: the random stream is seeded)."""
+        if loop.drift.active:
+            self.estimator_drift = loop.drift.step(self.estimator_drift, self.rng)
+        if loop.gust.active:
+            self.gust = loop.gust.step(self.gust, self.rng)
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """A noisy (position, velocity) sample of every vehicle, each (N, 3)."""

@@ -10,14 +10,36 @@ through a first-order lag of ``velocity_lag_s``, or (the paper) the command itse
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from typing import Protocol
 
+import numba
 import numpy as np
 from scipy.linalg import expm
 
 from swarmctl.control.controller import check_states, limit
 
 __all__ = ["ExtendedStateObserver", "LoopGains", "ObserverParams", "Px4VelocityLoopModel"]
+
+
+def _loop_step_python(phi: np.ndarray, gamma: np.ndarray, state: np.ndarray, setpoint: np.ndarray) -> np.ndarray:
+    """``phi[a] @ state[k, a] + gamma[a] * setpoint[k, a]`` for every vehicle ``k`` and axis ``a``: (N, 3, 4)."""
+    out = np.empty_like(state)
+    for k in range(state.shape[0]):
+        for a in range(3):
+            for i in range(4):
+                acc = 0.0
+                for j in range(4):
+                    acc += phi[a, i, j] * state[k, a, j]
+                out[k, a, i] = acc + gamma[a, i] * setpoint[k, a]
+    return out
+
+
+# Compiled when imported (from the on-disk cache after the first time): the observer, its look ahead and the
+# safety layer step this model six times a tick, where a numpy einsum costs several times the arithmetic.
+_loop_step: Callable[..., np.ndarray] = numba.njit(
+    "f8[:, :, :](f8[:, :, :], f8[:, :], f8[:, :, :], f8[:, :])", cache=True
+)(_loop_step_python)
 
 
 class LoopGains(Protocol):
@@ -99,8 +121,7 @@ class Px4VelocityLoopModel:
 
     def step(self, state: np.ndarray, setpoint: np.ndarray) -> np.ndarray:
         """The state one step later with ``setpoint`` (N, 3) held."""
-        stepped: np.ndarray = np.einsum("aij,naj->nai", self._phi, state) + self._gamma * setpoint[..., None]
-        return stepped
+        return _loop_step(self._phi, self._gamma, state, np.asarray(setpoint, dtype=float))
 
     @property
     def plateau_gain(self) -> np.ndarray:

@@ -7,9 +7,42 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
+import numba
 import numpy as np
 
 __all__ = ["TrackingDifferentiator", "fal", "fhan"]
+
+
+def _fhan_scalar(x1: float, x2: float, r: float, h0: float) -> float:
+    """Han's discrete time-optimal synthesis function (eq. 15), the standard formula for one element (sign(0) is
+    0 in it)."""
+    d = r * h0 * h0
+    a0 = h0 * x2
+    y = x1 + a0
+    a1 = math.sqrt(d * (d + 8.0 * abs(y)))
+    a2 = a0 + np.sign(y) * (a1 - d) / 2.0
+    sy = (np.sign(y + d) - np.sign(y - d)) / 2.0
+    a = (a0 + y - a2) * sy + a2
+    sa = (np.sign(a + d) - np.sign(a - d)) / 2.0
+    return float(-r * (a / d - np.sign(a)) * sa - r * np.sign(a))
+
+
+def _fal_scalar(e: float, alpha: float, delta: float) -> float:
+    """Eq. 13 for one element: linear inside ``|e| <= delta``, the power law outside."""
+    if abs(e) <= delta:
+        return float(e / delta ** (1.0 - alpha))
+    return math.copysign(float(abs(e) ** alpha), e)
+
+
+# Compiled when imported into numpy ufuncs (elementwise, broadcasting), for float64 only and from the on-disk
+# cache after the first time: the TD and the NLSEF run them on (N, 3) arrays every tick, where some forty small
+# numpy operations per call cost more than the arithmetic.
+_vectorize: Callable[..., Callable[[Callable[..., float]], Callable[..., np.ndarray]]] = numba.vectorize
+_fhan = _vectorize(["f8(f8, f8, f8, f8)"], cache=True)(_fhan_scalar)
+_fal = _vectorize(["f8(f8, f8, f8)"], cache=True)(_fal_scalar)
 
 
 def fhan(
@@ -21,41 +54,7 @@ def fhan(
     (the "fast factor") and ``h0`` the filter step. Far from the origin it is bang-bang (``-r*sign``);
     near it, linear.
     """
-    x1 = np.asarray(x1, dtype=float)
-    x2 = np.asarray(x2, dtype=float)
-    r = np.asarray(r, dtype=float)
-    h0 = np.asarray(h0, dtype=float)
-    shape = np.broadcast_shapes(x1.shape, x2.shape, r.shape, h0.shape)
-    # The standard formula, written with in-place updates: this runs on (N, 3) arrays every tick.
-    d = r * h0 * h0
-    a0 = np.array(h0 * x2, ndmin=1)
-    y = x1 + a0
-    a2 = np.abs(y)  # becomes a1 = sqrt(d*(d + 8|y|)), then a2 = a0 + sign(y)*(a1 - d)/2
-    a2 *= 8.0
-    a2 += d
-    a2 *= d
-    np.sqrt(a2, out=a2)
-    a2 -= d
-    a2 *= 0.5
-    a2 *= np.sign(y)
-    a2 += a0
-    sy = np.sign(y + d)
-    sy -= np.sign(y - d)
-    sy *= 0.5
-    a = a0 + y  # a = (a0 + y - a2)*sy + a2
-    a -= a2
-    a *= sy
-    a += a2
-    sa = np.sign(a + d)
-    sa -= np.sign(a - d)
-    sa *= 0.5
-    sign_a = np.sign(a)
-    out: np.ndarray = a / d  # -r*(a/d - sign(a))*sa - r*sign(a)
-    out -= sign_a
-    out *= sa
-    out += sign_a
-    out *= -r
-    return out.reshape(shape)
+    return np.asarray(_fhan(x1, x2, r, h0), dtype=float)
 
 
 def fal(e: np.ndarray | float, alpha: np.ndarray | float, delta: np.ndarray | float) -> np.ndarray:
@@ -63,16 +62,7 @@ def fal(e: np.ndarray | float, alpha: np.ndarray | float, delta: np.ndarray | fl
 
     Continuous at ``|e| = delta``; elementwise (broadcasting) on arrays.
     """
-    e = np.asarray(e, dtype=float)
-    alpha_b, delta_b, abs_e = np.broadcast_arrays(
-        np.asarray(alpha, dtype=float), np.asarray(delta, dtype=float), np.abs(e)
-    )
-    outside = abs_e > delta_b
-    # Inside the linear zone (usual in formation) the power is not needed: only compute it outside.
-    out = np.array(e / np.power(delta_b, 1.0 - alpha_b), dtype=float, ndmin=0)
-    np.power(abs_e, alpha_b, out=out, where=outside)
-    np.copysign(out, e, out=out, where=outside)
-    return out
+    return np.asarray(_fal(e, alpha, delta), dtype=float)
 
 
 class TrackingDifferentiator:

@@ -17,11 +17,12 @@ to ``G*L`` at contact; ``f_ji = -f_ij``. Where the paper is silent:
 - ``max_speed_mps``: an optional cap on the norm of each vehicle's summed repulsive speed.
 - Inactive vehicles (``active`` False) are still obstacles for the others but get no repulsion themselves.
 
-Pairs are found by all-pairs distances for small N and with ``scipy.spatial.cKDTree.query_pairs`` for large
-N; both lists are sorted and summed in the same order, so the two give identical results. The threshold
-:data:`KDTREE_MIN_VEHICLES` = 40 comes from ``python -m swarmctl.study.safety_bench``: all-pairs is cheaper up to
-~30 vehicles (11 us against 12 us at N = 4), the tree from ~50 on (60 us against 150 us at N = 100,
-0.34 ms against 16 ms at N = 1000).
+Pairs are found by all-pairs distances (a compiled loop) for small N and with
+``scipy.spatial.cKDTree.query_pairs`` for large N; both lists are sorted and summed in the same order, so the two
+give identical results. The threshold :data:`KDTREE_MIN_VEHICLES` = 300 was measured on grid formations
+(``python -m swarmctl.study.safety_bench`` times both): all-pairs takes 2 us at N = 10, 9 us at N = 100 (the tree
+12 and 25 us) and 29 against 41 us at N = 200; the tree wins from about 300 on (76 against 108 us at N = 400,
+0.22 against 0.63 ms at N = 1000).
 
 Defaults (:class:`RepulsionParams`): ``safe_distance_m = 2.2`` and ``gain = 3.0 1/s`` (3.6 m/s at the
 collision distance, more than the 3 m/s command limit, so near contact repulsion dominates). They suit
@@ -34,11 +35,12 @@ quadrotors of ~0.5 m span whose centres are closer than 1 m touch, allowing for 
 
 from __future__ import annotations
 
-import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import cast
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -59,7 +61,7 @@ __all__ = [
 COLLISION_DISTANCE_M = 1.0
 """Centre distance below which two vehicles count as collided (experiments, tests, safety default)."""
 
-KDTREE_MIN_VEHICLES = 40
+KDTREE_MIN_VEHICLES = 300
 """From this many vehicles on, pairs are found with a KD-tree instead of all-pairs distances."""
 
 _COINCIDENT_M = 1e-3
@@ -95,13 +97,30 @@ def _positions(positions: np.ndarray) -> np.ndarray:
     return p
 
 
-@functools.lru_cache(maxsize=16)
-def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """All index pairs i < j of n vehicles, in lexicographic order (cached: formations keep their size)."""
-    i, j = np.triu_indices(n, k=1)
-    i.setflags(write=False)
-    j.setflags(write=False)
-    return i.astype(np.intp), j.astype(np.intp)
+def _pairs_closer_python(p: np.ndarray, distance: float) -> np.ndarray:
+    """(P, 2) index pairs ``i < j`` of ``p`` (N, 3) whose 3-D distance is strictly below ``distance``, in
+    lexicographic order, from all N (N - 1) / 2 pairs."""
+    n = p.shape[0]
+    limit = distance * distance
+    out = np.empty((n * (n - 1) // 2, 2), dtype=np.intp)
+    count = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = p[j, 0] - p[i, 0]
+            dy = p[j, 1] - p[i, 1]
+            dz = p[j, 2] - p[i, 2]
+            if dx * dx + dy * dy + dz * dz < limit:
+                out[count, 0] = i
+                out[count, 1] = j
+                count += 1
+    return out[:count]
+
+
+# Compiled when imported (from the on-disk cache after the first time): as numpy array operations the pairs of
+# ten vehicles cost some 20 us of call overhead, three times a tick (repulsion, its filter, the safety layer).
+_pairs_closer: Callable[[np.ndarray, float], np.ndarray] = numba.njit("intp[:, :](f8[:, :], f8)", cache=True)(
+    _pairs_closer_python
+)
 
 
 def _sorted_pairs(pairs: np.ndarray) -> np.ndarray:
@@ -129,10 +148,7 @@ def repulsion_pairs(positions: np.ndarray, distance: float, method: str = "auto"
             d = np.linalg.norm(p[candidates[:, 1]] - p[candidates[:, 0]], axis=1)
             candidates = candidates[d < distance]
         return _sorted_pairs(candidates)
-    i, j = _upper_pairs(n)
-    diff = p[j] - p[i]
-    close = np.einsum("ij,ij->i", diff, diff) < distance * distance
-    return np.stack([i[close], j[close]], axis=1)
+    return _pairs_closer(p, float(distance))
 
 
 def repulsion_velocity(

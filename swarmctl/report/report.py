@@ -12,10 +12,11 @@
 
 from __future__ import annotations
 
-import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -38,15 +39,43 @@ NEAR_MISS_HYSTERESIS_M = 0.1
 is one near miss, not one per tick."""
 
 
-KDTREE_MIN_VEHICLES = 64
-"""From this many vehicles on, pairs are found with a KD-tree instead of from all N (N - 1) / 2 of them."""
+KDTREE_MIN_VEHICLES = 500
+"""From this many vehicles on, pairs are found with a KD-tree instead of from all N (N - 1) / 2 of them (measured
+on grid formations: all pairs, compiled, take 13 us at N = 100 and 0.21 ms at N = 400, the tree 78 us and 0.25 ms;
+at N = 1000 the tree takes 0.66 ms, all pairs 1.1 ms)."""
 _SLACK = 1e-9
 """The KD-tree's distances may differ from ``np.linalg.norm``'s in the last bits (see :func:`_measure`)."""
 
 
-@functools.lru_cache(maxsize=8)
-def _all_pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.triu_indices(m, 1)
+def _all_pairs_python(points: np.ndarray, reach: float) -> tuple[
+    float, int, int, np.ndarray, np.ndarray, np.ndarray
+]:
+    """Over all pairs i < j of ``points`` (M >= 2, 3) in row order: the closest (distance, i, j), the first
+    among equals, and every pair closer than ``reach`` with its distance (``np.linalg.norm``'s arithmetic)."""
+    m = points.shape[0]
+    cap = m * (m - 1) // 2
+    near_i = np.empty(cap, dtype=np.intp)
+    near_j = np.empty(cap, dtype=np.intp)
+    near_d = np.empty(cap)
+    best, best_i, best_j, count = math.inf, 0, 1, 0
+    for i in range(m):
+        for j in range(i + 1, m):
+            dx = points[i, 0] - points[j, 0]
+            dy = points[i, 1] - points[j, 1]
+            dz = points[i, 2] - points[j, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if d < best:
+                best, best_i, best_j = d, i, j
+            if d < reach:
+                near_i[count], near_j[count], near_d[count] = i, j, d
+                count += 1
+    return best, best_i, best_j, near_i[:count], near_j[:count], near_d[:count]
+
+
+# Compiled when imported (from the on-disk cache after the first time): every tick measures every pair.
+_all_pairs: Callable[[np.ndarray, float], tuple[float, int, int, np.ndarray, np.ndarray, np.ndarray]] = numba.njit(
+    "Tuple((f8, intp, intp, intp[:], intp[:], f8[:]))(f8[:, :], f8)", cache=True
+)(_all_pairs_python)
 
 
 def _measure(points: np.ndarray, tree: cKDTree | None, reach: float) -> tuple[
@@ -62,11 +91,8 @@ def _measure(points: np.ndarray, tree: cKDTree | None, reach: float) -> tuple[
         empty = np.zeros(0, np.intp)
         return None, empty, empty, np.zeros(0)
     if tree is None:
-        i, j = _all_pairs(len(points))
-        d = np.linalg.norm(points[i] - points[j], axis=1)
-        k = int(np.argmin(d))
-        keep = d < reach
-        return (float(d[k]), int(i[k]), int(j[k])), i[keep], j[keep], d[keep]
+        best, best_i, best_j, i, j, d = _all_pairs(np.asarray(points, dtype=float), float(reach))
+        return (best, best_i, best_j), i, j, d
     nearest, _ = tree.query(points, k=2)
     shortest = float(np.asarray(nearest)[:, 1].min())
     i, j = _tree_pairs(tree, max(reach, shortest * (1.0 + 2 * _SLACK) + _SLACK))

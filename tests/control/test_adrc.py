@@ -61,6 +61,28 @@ def test_fhan_is_odd_finite_and_bounded_by_r(x1: float, x2: float, r: float, h0:
     assert abs(value) <= r * (1 + 1e-9)
 
 
+def test_compiled_fhan_and_fal_compute_what_their_python_source_does() -> None:
+    # fhan and fal run as compiled ufuncs; their scalar source (what NUMBA_DISABLE_JIT=1 runs) must give the same
+    # numbers, at zero (sign(0) = 0), on both sides of fhan's linear zone and of fal's delta, and broadcasting.
+    from swarmctl.control import han
+
+    rng = np.random.default_rng(5)
+    x1 = np.concatenate([[0.0, 0.02, -0.02, 1e-9], rng.normal(0.0, 2.0, 60)]).reshape(-1, 1)
+    x2 = np.concatenate([[0.0, -1.0, 0.5, 0.0], rng.normal(0.0, 1.0, 60)]).reshape(-1, 1)
+    r, h0 = np.array([2.0, 1.0, 3.5]), np.array([0.1, 0.05, 0.2])
+    compiled = fhan(x1, x2, r, h0)
+    assert compiled.shape == (64, 3)
+    python = [[han._fhan_scalar(float(a), float(b), float(c), float(d)) for c, d in zip(r, h0, strict=True)]
+              for a, b in zip(x1[:, 0], x2[:, 0], strict=True)]
+    assert_allclose(compiled, python, rtol=1e-14, atol=1e-15)
+    e = np.concatenate([[0.0, 0.1, -0.1, 0.1 + 1e-12], rng.normal(0.0, 1.0, 60)]).reshape(-1, 1)
+    alpha, delta = np.array([0.5, 0.75, 0.25]), np.array([0.1, 0.1, 0.3])
+    python = [[han._fal_scalar(float(x), float(a), float(d)) for a, d in zip(alpha, delta, strict=True)]
+              for x in e[:, 0]]
+    assert_allclose(fal(e, alpha, delta), python, rtol=1e-14, atol=1e-15)
+    assert float(fhan(0.0, 0.0, 2.0, 0.1)) == 0.0 and float(fal(0.0, 0.5, 0.1)) == 0.0
+
+
 # --- fal ----------------------------------------------------------------------------------------------------
 
 
@@ -395,6 +417,19 @@ def test_px4_loop_model_predicts_the_simulated_px4() -> None:
         state = model.step(state, sp[None])
         worst = max(worst, float(np.abs(model.velocity(state) - dyn.velocity).max()))
     assert worst < 0.02
+
+
+def test_compiled_px4_loop_step_computes_what_its_python_source_does() -> None:
+    from swarmctl.control import eso
+
+    model = eso.Px4VelocityLoopModel(AdrcParams(), dt=0.05)
+    rng = np.random.default_rng(11)
+    state, setpoint = rng.normal(0.0, 1.0, (7, 3, 4)), rng.normal(0.0, 2.0, (7, 3))
+    compiled = model.step(state, setpoint)
+    assert_allclose(compiled, eso._loop_step_python(model._phi, model._gamma, state, setpoint), rtol=0, atol=1e-14)
+    # the matrix form it replaced
+    assert_allclose(compiled, np.einsum("aij,naj->nai", model._phi, state) + model._gamma * setpoint[..., None],
+                    rtol=0, atol=1e-13)
 
 
 def test_inversion_makes_px4_fly_the_shaped_first_order_response() -> None:

@@ -144,7 +144,7 @@ def test_compiled_velocity_loop_computes_what_its_python_source_does() -> None:
     targets = rng.normal(0.0, 4.0, (3, n, 3))
     targets[:, 4, 2] = 0.5  # resting on the ground, asked down
     drift = rng.normal(0.0, 0.5, (n, 3))
-    loop = dynamics._LoopConstants.of(DynamicsParams(), 0.005)
+    loop = dynamics._LoopConstants.of(DynamicsParams(), WindParams(), 0.005)
     states = [[position.copy(), *(rng.normal(0.0, 1.0, (n, 3)) for _ in range(4))] for _ in range(2)]
     states[1] = [a.copy() for a in states[0]]
     for velocity_loop, state in zip((dynamics._velocity_loop, dynamics._velocity_loop_python), states, strict=True):

@@ -148,6 +148,22 @@ def test_kdtree_and_all_pairs_identical_for_a_large_swarm_with_duplicates() -> N
     )
 
 
+def test_compiled_all_pairs_search_finds_what_its_python_source_and_numpy_do() -> None:
+    from swarmctl.control import repulsion
+
+    rng = np.random.default_rng(2)
+    x = rng.uniform(-6.0, 6.0, size=(30, 3))
+    x[4] = x[9]  # a coincident pair
+    x[12] = x[3] + [2.0, 0.0, 0.0]  # exactly at the distance: not closer
+    compiled = repulsion._pairs_closer(x, 2.0)
+    assert_array_equal(compiled, repulsion._pairs_closer_python(x, 2.0))
+    i, j = np.triu_indices(len(x), 1)
+    close = np.linalg.norm(x[j] - x[i], axis=1) < 2.0
+    assert_array_equal(compiled, np.stack([i[close], j[close]], axis=1))
+    assert [4, 9] in compiled.tolist() and [3, 12] not in compiled.tolist()
+    assert repulsion._pairs_closer(x[:1], 2.0).shape == (0, 2)
+
+
 def test_separations_and_close_pairs_by_hand() -> None:
     x = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 0.5, 0.0], [10.0, 0.0, 0.0]])
     assert separations(x) == (pytest.approx(0.5), (1, 2))

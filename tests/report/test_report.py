@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.testing import assert_array_equal
 
 from swarmctl.report import LoopStats, SeparationTracker
 
@@ -126,6 +127,17 @@ def test_the_kdtree_and_every_pair_give_the_same_separation_figures_and_events()
         assert pairs.events and pairs.near_miss_events  # the walk brings pairs close
         for field in ("events", "near_miss_events", "min_separation_m", "min_pair"):
             assert getattr(tree, field) == getattr(pairs, field), field
+
+
+def test_the_compiled_pair_measure_is_its_python_source_and_takes_the_first_of_equal_pairs() -> None:
+    from swarmctl.report import report
+
+    p = np.array([[0.0, 0.0, -5.0], [3.0, 0.0, -5.0], [0.0, 1.0, -5.0], [3.0, 1.0, -5.0], [9.0, 9.0, -5.0]])
+    compiled, python = report._all_pairs(p, 1.5), report._all_pairs_python(p, 1.5)
+    assert compiled[:3] == python[:3] == (1.0, 0, 2)  # (0, 2) and (1, 3) are both 1 m apart: the first in row order
+    for a, b in zip(compiled[3:], python[3:], strict=True):
+        assert_array_equal(a, b)
+    assert compiled[3].tolist() == [0, 1] and compiled[4].tolist() == [2, 3]
 
 
 def test_latency_percentiles_come_from_a_fixed_histogram():
