@@ -18,20 +18,23 @@ and ``v_allow(g) = g / tau`` below it (a pair already inside must open). This is
 half-space in the pair's two commands. Each violated one is met with the smallest change, split equally between
 two vehicles in the loop; a vehicle out of the loop (lost, landed, held) is an obstacle that keeps its velocity,
 and the vehicle in the loop takes the whole change. Vehicles with several neighbours satisfy all their
-constraints by averaged projections (a few sweeps, each vectorised over every pair), interleaved with the
+constraints by averaged projections (a few sweeps over every pair, one compiled loop), interleaved with the
 command limit, so the result stays within it.
 
 Pairs are found within the distance at which two vehicles at the speeds flown now could need to brake, with
 all-pairs distances for small N and a KD-tree from ``KDTREE_MIN_VEHICLES`` on (see ``repulsion``).
 
 The margins were chosen on the PX4 model (:mod:`swarmctl.control.dynamics`) so that a head-on pair closing at
-2 x 3 m/s stops outside the collision distance (tests/control/test_barrier.py). Pure numpy (and the compiled pair search of ``repulsion``), no I/O.
+2 x 3 m/s stops outside the collision distance (tests/control/test_barrier.py). Pure: numpy, and numba for the projections; no I/O.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from swarmctl.control.adrc import AdrcParams
@@ -71,14 +74,24 @@ class BarrierParams:
         return reach
 
 
+def _allowed_closing_speed_scalar(gap: float, accel: float, response_s: float) -> float:
+    """The root of ``v*tau + v^2/(2a) = gap`` for a gap >= 0; ``gap/tau`` (negative: opening) inside."""
+    if gap >= 0.0:
+        return accel * (math.sqrt(response_s * response_s + 2.0 * gap / accel) - response_s)
+    return gap / response_s
+
+
+_allowed_scalar: Callable[[float, float, float], float] = numba.njit("f8(f8, f8, f8)", cache=True)(
+    _allowed_closing_speed_scalar
+)
+_vectorize: Callable[..., Callable[[Callable[..., float]], Callable[..., np.ndarray]]] = numba.vectorize
+_allowed = _vectorize(["f8(f8, f8, f8)"], cache=True)(_allowed_closing_speed_scalar)
+
+
 def allowed_closing_speed(gap: np.ndarray, accel: np.ndarray, response_s: float) -> np.ndarray:
     """The fastest closing speed from which a pair ``gap`` metres outside its stop distance still stops there:
-    the root of ``v*tau + v^2/(2a) = gap``; ``gap/tau`` (negative: opening) inside it."""
-    g = np.asarray(gap, dtype=float)
-    a = np.asarray(accel, dtype=float)
-    tau = response_s
-    outside = a * (np.sqrt(tau * tau + 2.0 * np.maximum(g, 0.0) / a) - tau)
-    return np.where(g >= 0.0, outside, g / tau)
+    the root of ``v*tau + v^2/(2a) = gap``; ``gap/tau`` (negative: opening) inside it. Elementwise."""
+    return np.asarray(_allowed(gap, accel, float(response_s)), dtype=float)
 
 
 class SafetyLayer:
@@ -169,131 +182,123 @@ def safe_commands(
     known = np.all(np.isfinite(p), axis=1)
     if known.sum() < 2:
         return u, 0
-    flight = _Flight.of(n, free, gain, drift, active, obstacle_velocities)
-    i, j, diff, d = _pairs_in_reach(p, known, flight, u, params)
-    if len(i) == 0:
+    g = np.ones(3) if gain is None else np.asarray(gain, dtype=float)
+    base = _finite_or_zero(free, n)
+    if drift is not None:
+        base = base + np.where(np.isfinite(drift), drift, 0.0)
+    mask = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    other = _finite_or_zero(obstacle_velocities, n)
+    # Candidates: pairs within the reach of two vehicles at the fastest speed flown now (the pair search of
+    # ``repulsion``, all-pairs or a KD-tree); each is then judged at its own two speeds.
+    speed = np.linalg.norm(np.where(mask[:, None], base + g * u, other), axis=1)
+    fastest = float(np.max(speed[known]))
+    index = np.nonzero(known)[0]
+    pairs = repulsion_pairs(p[index], params.reach_m(2.0 * fastest))
+    if len(pairs) == 0:
         return u, 0
-    pairs = _PairLimits.of(i, j, diff, d, flight, params)
-    return _project(u, pairs, flight, params, np.broadcast_to(np.asarray(u_max, dtype=float), (3,)))
+    limit = np.broadcast_to(np.asarray(u_max, dtype=float), (3,)).astype(float)
+    changed = _project(
+        p, u, index[pairs[:, 0]], index[pairs[:, 1]], speed, base, np.broadcast_to(g, (3,)).astype(float), other,
+        mask, params.stop_distance_m, params.max_accel_mps2, params.response_s, params.sweeps, limit,
+    )
+    return u, changed
 
 
 def _finite_or_zero(values: np.ndarray | None, n: int) -> np.ndarray:
     return np.zeros((n, 3)) if values is None else np.where(np.isfinite(values), values, 0.0)
 
 
-@dataclass(frozen=True)
-class _Flight:
-    """The velocity each vehicle flies: ``base + gain*u`` for setpoint ``u`` in the loop (``mask``), what it
-    was last seen flying (``other``) out of it."""
+def _project_python(
+    p: np.ndarray, u: np.ndarray, cand_i: np.ndarray, cand_j: np.ndarray, speed: np.ndarray, base: np.ndarray,
+    gain: np.ndarray, other: np.ndarray, mask: np.ndarray, stop_m: float, max_accel: float, response_s: float,
+    sweeps: int, limit: np.ndarray,
+) -> int:
+    """The barrier on ``u`` in place, over the candidate pairs ``cand_i < cand_j``; how many pairs it changed.
 
-    base: np.ndarray
-    gain: np.ndarray
-    other: np.ndarray
-    mask: np.ndarray
-
-    @classmethod
-    def of(
-        cls,
-        n: int,
-        free: np.ndarray | None,
-        gain: np.ndarray | None,
-        drift: np.ndarray | None,
-        active: np.ndarray | None,
-        obstacle_velocities: np.ndarray | None,
-    ) -> _Flight:
-        g = np.ones(3) if gain is None else np.asarray(gain, dtype=float)
-        base = _finite_or_zero(free, n)
-        if drift is not None:
-            base = base + np.where(np.isfinite(drift), drift, 0.0)
-        mask = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-        return cls(base, g, _finite_or_zero(obstacle_velocities, n), mask)
-
-    def velocity(self, u: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """(len(rows), 3) the velocities the vehicles ``rows`` (default all) fly for the setpoints ``u``."""
-        return np.where(self.mask[rows, None], self.base[rows] + self.gain * u[rows], self.other[rows])
-
-
-def _pairs_in_reach(
-    p: np.ndarray, known: np.ndarray, flight: _Flight, u: np.ndarray, params: BarrierParams
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The pairs (i, j, p[i] - p[j], distance) of known positions, one in the loop, that may need to brake."""
-    speed = np.linalg.norm(flight.velocity(u), axis=1)
-    fastest = float(np.max(speed[known], initial=0.0))
-    index = np.nonzero(known)[0]
-    pairs = repulsion_pairs(p[index], params.reach_m(2.0 * fastest)).reshape(-1, 2)
-    i, j = index[pairs[:, 0]], index[pairs[:, 1]]
-    diff = p[i] - p[j]
-    d = np.linalg.norm(diff, axis=1)
-    # A pair matters if it could need to brake at the speeds flown now: closing at most |v_i| + |v_j|. (Pairs
-    # the corrections of this tick bring into reach are found on the next tick, one period later.)
-    keep = (flight.mask[i] | flight.mask[j]) & (d < params.reach_m_array(speed[i] + speed[j]))
-    return i[keep], j[keep], diff[keep], d[keep]
-
-
-@dataclass(frozen=True)
-class _PairLimits:
-    """Per pair: the unit ``normal`` from j to i, the ``allowed`` closing speed along it, the share of a
-    correction each side takes and the smallest setpoint change (``scaled``) per unit of velocity along it."""
-
-    i: np.ndarray
-    j: np.ndarray
-    normal: np.ndarray
-    allowed: np.ndarray
-    share_i: np.ndarray
-    share_j: np.ndarray
-    scaled: np.ndarray
-
-    @classmethod
-    def of(
-        cls,
-        i: np.ndarray,
-        j: np.ndarray,
-        diff: np.ndarray,
-        d: np.ndarray,
-        flight: _Flight,
-        params: BarrierParams,
-    ) -> _PairLimits:
-        mask = flight.mask
-        coincident = d < 1e-6
-        normal = diff / np.where(coincident, 1.0, d)[:, None]
-        normal[coincident] = np.array([1.0, 0.0, 0.0])
-        both = mask[i] & mask[j]
-        # Two vehicles in the loop brake together; against an obstacle only one does.
-        accel = np.where(both, 2.0, 1.0) * params.max_accel_mps2
-        allowed = allowed_closing_speed(d - params.stop_distance_m, accel, params.response_s)
-        share_i = np.where(both, 0.5, np.where(mask[i], 1.0, 0.0))
-        share_j = np.where(both, 0.5, np.where(mask[j], 1.0, 0.0))
-        # A setpoint change du changes the velocity flown by gain*du: the smallest du for a velocity change
-        # along the normal is along gain*normal, scaled by 1/|gain*normal|^2.
-        scaled = flight.gain * normal
-        scaled /= np.maximum(np.einsum("ij,ij->i", scaled, scaled), 1e-12)[:, None]
-        return cls(i, j, normal, allowed, share_i, share_j, scaled)
-
-
-def _project(
-    u: np.ndarray, pairs: _PairLimits, flight: _Flight, params: BarrierParams, limit: np.ndarray
-) -> tuple[np.ndarray, int]:
-    """Up to ``params.sweeps`` averaged projections of ``u`` onto every pair's allowed closing speed, each
-    limited to ``limit``; the result and how many pairs were changed."""
-    i, j, n = pairs.i, pairs.j, len(u)
-    changed = np.zeros(len(i), dtype=bool)
-    for _ in range(params.sweeps):
-        closing = -np.einsum("ij,ij->i", pairs.normal, flight.velocity(u, i) - flight.velocity(u, j))
-        excess = closing - pairs.allowed
-        violated = excess > 1e-9
-        if not violated.any():
+    A vehicle in the loop (``mask``) flies ``base + gain*u``, one out of it ``other``. A candidate matters if
+    one of the two is in the loop and they are closer than the reach of their closing speed at most
+    (``speed_i + speed_j``). Per pair: the unit normal from j to i, the allowed closing speed along it (two
+    vehicles in the loop brake together, against an obstacle only one does), the share of a correction each
+    side takes, and the smallest setpoint change per unit of velocity along the normal (along ``gain*normal``,
+    scaled by ``1/|gain*normal|^2``). Then up to ``sweeps`` averaged projections, each limited to ``limit``: a
+    vehicle pushed by k pairs at once takes the mean of their pushes, which converges to a command meeting all of
+    them without overshooting any. (Pairs the corrections of this tick bring into reach are found on the next
+    tick, one period later.)"""
+    n, m = u.shape[0], cand_i.shape[0]
+    pi = np.empty(m, dtype=np.intp)
+    pj = np.empty(m, dtype=np.intp)
+    normal = np.empty((m, 3))
+    scaled = np.empty((m, 3))
+    allowed = np.empty(m)
+    share_i = np.empty(m)
+    share_j = np.empty(m)
+    count = 0
+    for c in range(m):
+        i, j = cand_i[c], cand_j[c]
+        if not (mask[i] or mask[j]):
+            continue
+        d0, d1, d2 = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1], p[i, 2] - p[j, 2]
+        d = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        v = speed[i] + speed[j]
+        if not d < stop_m + v * response_s + v * v / (2.0 * max_accel) + 1e-9:
+            continue
+        pi[count], pj[count] = i, j
+        if d < 1e-6:
+            normal[count, 0], normal[count, 1], normal[count, 2] = 1.0, 0.0, 0.0
+        else:
+            normal[count, 0], normal[count, 1], normal[count, 2] = d0 / d, d1 / d, d2 / d
+        both = mask[i] and mask[j]
+        allowed[count] = _allowed_scalar(d - stop_m, (2.0 if both else 1.0) * max_accel, response_s)
+        share_i[count] = 0.5 if both else (1.0 if mask[i] else 0.0)
+        share_j[count] = 0.5 if both else (1.0 if mask[j] else 0.0)
+        norm2 = 0.0
+        for a in range(3):
+            scaled[count, a] = gain[a] * normal[count, a]
+            norm2 += scaled[count, a] * scaled[count, a]
+        for a in range(3):
+            scaled[count, a] /= max(norm2, 1e-12)
+        count += 1
+    changed = np.zeros(count, dtype=np.bool_)
+    plus = np.empty((n, 3))
+    minus = np.empty((n, 3))
+    pushes = np.empty(n)
+    for _ in range(sweeps):
+        plus[:] = 0.0
+        minus[:] = 0.0
+        pushes[:] = 0.0
+        violated_any = False
+        for c in range(count):
+            i, j = pi[c], pj[c]
+            closing = 0.0
+            for a in range(3):
+                vi = base[i, a] + gain[a] * u[i, a] if mask[i] else other[i, a]
+                vj = base[j, a] + gain[a] * u[j, a] if mask[j] else other[j, a]
+                closing += normal[c, a] * (vi - vj)
+            excess = -closing - allowed[c]
+            if not excess > 1e-9:
+                continue
+            violated_any = True
+            changed[c] = True
+            for a in range(3):
+                push = excess * scaled[c, a]
+                plus[i, a] += share_i[c] * push
+                minus[j, a] += share_j[c] * push
+            if share_i[c] > 0.0:
+                pushes[i] += 1.0
+            if share_j[c] > 0.0:
+                pushes[j] += 1.0
+        if not violated_any:
             break
-        changed |= violated
-        push = np.where(violated, excess, 0.0)[:, None] * pairs.scaled
-        wi = pairs.share_i[:, None] * push
-        wj = pairs.share_j[:, None] * push
-        delta = np.stack(
-            [np.bincount(i, wi[:, k], n) - np.bincount(j, wj[:, k], n) for k in range(3)], axis=1
-        )
-        count = np.bincount(i, violated & (pairs.share_i > 0), n)
-        count += np.bincount(j, violated & (pairs.share_j > 0), n)
-        # Averaged projections: a vehicle pushed by k pairs at once takes the mean of their pushes, which
-        # converges to a command meeting all of them without overshooting any.
-        u += delta / np.maximum(count, 1.0)[:, None]
-        u = np.clip(u, -limit, limit)
-    return u, int(changed.sum())
+        for k in range(n):
+            for a in range(3):
+                moved = u[k, a] + (plus[k, a] - minus[k, a]) / max(pushes[k], 1.0)
+                u[k, a] = min(max(moved, -limit[a]), limit[a])
+    return int(changed.sum())
+
+
+# Compiled when imported (from the on-disk cache after the first time): as numpy array operations over the pairs
+# the layer cost some 100 us a tick at N = 10, most of it the overhead of small operations.
+_project: Callable[..., int] = numba.njit(
+    "intp(f8[:, :], f8[:, :], intp[:], intp[:], f8[:], f8[:, :], f8[:], f8[:, :], b1[:], f8, f8, f8, intp, f8[:])",
+    cache=True,
+)(_project_python)

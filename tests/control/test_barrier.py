@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.testing import assert_allclose
 
 from swarmctl.control.adrc import AdrcParams
 from swarmctl.control.barrier import BarrierParams, SafetyLayer, allowed_closing_speed, safe_commands
@@ -142,3 +143,26 @@ def test_drift_the_telemetry_does_not_show_counts_too() -> None:
     braked, changed = safe_commands(p, u, PARAMS, U_MAX, drift=drift)
     assert np.array_equal(still, u)
     assert changed == 1 and braked[0, 0] < -0.1 and braked[1, 0] > 0.1
+
+
+def test_compiled_projection_computes_what_its_python_source_does() -> None:
+    # A crowded scene (many pairs, a vehicle out of the loop, a coincident pair): the compiled projections and
+    # their Python source (what NUMBA_DISABLE_JIT=1 runs) give the same commands and the same count.
+    from swarmctl.control import barrier
+
+    rng = np.random.default_rng(4)
+    n = 12
+    p = rng.uniform(-2.5, 2.5, (n, 3)) * [1.0, 1.0, 0.2]
+    p[7] = p[3]
+    u = rng.normal(0.0, 2.0, (n, 3))
+    base, other = rng.normal(0.0, 0.5, (n, 3)), rng.normal(0.0, 1.0, (n, 3))
+    gain, mask = np.array([0.6, 0.6, 0.9]), np.ones(n, dtype=bool)
+    mask[5] = False
+    speed = np.linalg.norm(np.where(mask[:, None], base + gain * u, other), axis=1)
+    i, j = np.triu_indices(n, 1)
+    args = (i.astype(np.intp), j.astype(np.intp), speed, base, gain, other, mask, 1.2, 2.0, 0.45, 6, U_MAX)
+    compiled, python = u.copy(), u.copy()
+    changed = barrier._project(p, compiled, *args)
+    assert changed == barrier._project_python(p, python, *args) and changed > 5
+    assert_allclose(compiled, python, rtol=0, atol=1e-12)
+    assert np.abs(compiled).max() <= U_MAX.max() and not np.allclose(compiled, u)
