@@ -75,7 +75,15 @@ class FormationTarget:
         object.__setattr__(self, "path", tuple(_frozen(p) for p in self.path))
 
     def goal(self) -> np.ndarray:
-        """Where every vehicle's slot is now (eq. 2): what the formation is judged against."""
+        """Where every vehicle's slot is now (eq. 2): what the formation is judged against. Read-only, computed
+        once per target: a formation that holds is the same target tick after tick."""
+        cached: np.ndarray | None = self.__dict__.get("_goal")
+        if cached is None:
+            cached = _frozen(self._slots_now())
+            object.__setattr__(self, "_goal", cached)  # not a field: a changed copy computes its own
+        return cached
+
+    def _slots_now(self) -> np.ndarray:
         if self.fixed_positions is not None:
             return self.fixed_positions
         slots = self.offsets[self.assignment]

@@ -78,6 +78,36 @@ _all_pairs: Callable[[np.ndarray, float], tuple[float, int, int, np.ndarray, np.
 )(_all_pairs_python)
 
 
+def _slot_errors_python(delta: np.ndarray, approach: np.ndarray, tolerance: float) -> tuple[
+    np.ndarray, float, float, float, int, bool
+]:
+    """Per tick of a step, from ``delta`` (N, 3) = slot - position (NaN rows: not judged): each vehicle's error,
+    the largest, how far the farthest went past its slot along ``approach``, the sum of squared errors, how
+    many were judged, and whether all of those are within ``tolerance``."""
+    n = delta.shape[0]
+    errors = np.empty(n)
+    largest, past, sq_sum, count, inside = -math.inf, -math.inf, 0.0, 0, True
+    for k in range(n):
+        e = math.sqrt(delta[k, 0] * delta[k, 0] + delta[k, 1] * delta[k, 1] + delta[k, 2] * delta[k, 2])
+        errors[k] = e
+        if not math.isfinite(e):
+            continue
+        largest = max(largest, e)
+        sq_sum += e * e
+        count += 1
+        inside = inside and e <= tolerance
+        beyond = -(delta[k, 0] * approach[k, 0] + delta[k, 1] * approach[k, 1] + delta[k, 2] * approach[k, 2])
+        if math.isfinite(beyond):
+            past = max(past, beyond)
+    return errors, largest, past, sq_sum, count, inside and count > 0
+
+
+# Compiled when imported (from the on-disk cache after the first time): every open step measures every tick.
+_slot_errors: Callable[[np.ndarray, np.ndarray, float], tuple[np.ndarray, float, float, float, int, bool]] = (
+    numba.njit("Tuple((f8[:], f8, f8, f8, intp, b1))(f8[:, :], f8[:, :], f8)", cache=True)(_slot_errors_python)
+)
+
+
 def _measure(points: np.ndarray, tree: cKDTree | None, reach: float) -> tuple[
     tuple[float, int, int] | None, np.ndarray, np.ndarray, np.ndarray
 ]:
@@ -138,7 +168,10 @@ class SettleTracker:
 
     def update(self, t: float, errors: np.ndarray) -> None:
         known = errors[np.isfinite(errors)]
-        inside = bool(known.size) and bool(np.all(known <= self.tolerance_m))
+        self.update_inside(t, bool(known.size) and bool(np.all(known <= self.tolerance_m)))
+
+    def update_inside(self, t: float, inside: bool) -> None:
+        """:meth:`update` with whether every known vehicle is within the tolerance already found."""
         if not inside:
             self.inside_since = None
             self.settled = False
@@ -168,6 +201,7 @@ class StepMetrics:
     _count: int = 0
     _approach: np.ndarray | None = None
     _desired: np.ndarray | None = None
+    _desired_seen: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self._tracker = SettleTracker(self.tolerance_m, self.dwell_s)
@@ -175,28 +209,30 @@ class StepMetrics:
     def update(self, t: float, positions: np.ndarray, desired: np.ndarray) -> None:
         if not self.measure:
             return
-        delta = desired - positions
-        errors = np.linalg.norm(delta, axis=1)
-        finite = np.isfinite(errors)
-        if not finite.any():
-            return
-        if self._desired is None or not np.array_equal(desired, self._desired):
+        delta = np.asarray(desired, dtype=float) - positions
+        # A read-only target (the fleet's, computed once per formation) is unchanged if it is the same array.
+        same = desired is self._desired_seen and not desired.flags.writeable
+        if not same and (self._desired is None or not np.array_equal(desired, self._desired)):
             # A new target (or a moving leader): approach directions are taken from where each vehicle is now.
+            errors = np.linalg.norm(delta, axis=1)
+            if not np.isfinite(errors).any():
+                return  # nobody seen: the approach is taken once somebody is
             norms = np.where(errors > self.tolerance_m, errors, np.inf)
             self._approach = delta / norms[:, None]
             self._desired = desired.copy()
-        self.max_error_m = max(self.max_error_m, float(np.nanmax(errors)))
+        self._desired_seen = desired
         assert self._approach is not None
-        past = -np.einsum("ij,ij->i", delta, self._approach)  # > 0 once a vehicle is beyond its slot
-        past = past[np.isfinite(past)]
-        if past.size:
-            self.overshoot_m = max(self.overshoot_m, float(past.max()))
-        self._tracker.update(t, errors)
+        errors, largest, past, sq_sum, count, inside = _slot_errors(delta, self._approach, self.tolerance_m)
+        if count == 0:
+            return
+        self.max_error_m = max(self.max_error_m, largest)
+        self.overshoot_m = max(self.overshoot_m, past)  # past > 0 once a vehicle is beyond its slot
+        self._tracker.update_inside(t, inside)
         if self._tracker.settled and self.t_settled_s is None:
             self.t_settled_s = self._tracker.inside_since
         if self.t_settled_s is not None:
-            self._sq_sum += float(np.sum(errors[finite] ** 2))
-            self._count += int(finite.sum())
+            self._sq_sum += sq_sum
+            self._count += count
 
     @property
     def rms_error_m(self) -> float | None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from swarmctl.report import LoopStats, SeparationTracker
+from swarmctl.report import LoopStats, SeparationTracker, StepMetrics
 
 
 def test_a_tick_whose_compute_exceeds_the_period_is_an_overrun_even_in_simulated_time() -> None:
@@ -138,6 +138,30 @@ def test_the_compiled_pair_measure_is_its_python_source_and_takes_the_first_of_e
     for a, b in zip(compiled[3:], python[3:], strict=True):
         assert_array_equal(a, b)
     assert compiled[3].tolist() == [0, 1] and compiled[4].tolist() == [2, 3]
+
+
+def test_the_compiled_slot_errors_are_their_python_source() -> None:
+    from swarmctl.report import report
+
+    rng = np.random.default_rng(8)
+    delta, approach = rng.normal(0.0, 0.3, (9, 3)), rng.normal(0.0, 1.0, (9, 3))
+    delta[4] = np.nan  # not seen
+    approach[2] = [np.inf, 0.0, 0.0]  # a direction that is no number
+    compiled, python = report._slot_errors(delta, approach, 0.4), report._slot_errors_python(delta, approach, 0.4)
+    assert_array_equal(compiled[0], python[0])
+    assert compiled[1:] == pytest.approx(python[1:], rel=1e-15)
+    assert compiled[4] == 8 and compiled[1] == np.nanmax(np.linalg.norm(delta, axis=1))
+    assert report._slot_errors(np.full((2, 3), np.nan), approach[:2], 0.4)[4:] == (0, False)
+
+
+def test_a_step_measures_a_target_changed_in_place() -> None:
+    metrics = StepMetrics("1:formation", "formation", "row", 0.0, tolerance_m=0.3, dwell_s=1.0)
+    desired = np.zeros((2, 3))
+    metrics.update(0.0, np.array([[-2.0, 0.0, 0.0], [0.0, 2.0, 0.0]]), desired)
+    desired[0, 0] = -4.0  # the same writable array, moved: a new target, approached from where they are now
+    metrics.update(0.1, np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), desired)
+    metrics.update(0.2, np.array([[-5.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), desired)
+    assert metrics.overshoot_m == pytest.approx(1.0)  # 1 m past -4 along the new approach (north to south)
 
 
 def test_latency_percentiles_come_from_a_fixed_histogram():
