@@ -163,8 +163,7 @@ class MockVehicle:
         swarm.mode[k] = _HOLD
         try:
             async with asyncio.timeout(timeout_s):
-                while now() < swarm.ready_at[k] or not math.isfinite(swarm.link.time[k]):
-                    await asyncio.sleep(0.05)
+                await swarm.until(lambda: now() >= swarm.ready_at[k] and math.isfinite(swarm.link.time[k]))
         except TimeoutError:
             raise ConnectError(f"not ready to arm within {timeout_s:g} s", self.name) from None
 
@@ -192,8 +191,7 @@ class MockVehicle:
         timeout = swarm.settings.command_timeout_s + altitude_m / swarm.settings.takeoff_speed_mps * 3 + 10.0
         try:
             async with asyncio.timeout(timeout):
-                while swarm.mode[k] == _TAKEOFF:
-                    await asyncio.sleep(0.05)
+                await swarm.until(lambda: swarm.mode[k] != _TAKEOFF)
         except TimeoutError:
             raise CommandTimeout(f"takeoff to {altitude_m:g} m did not finish within {timeout:g} s", self.name) from None
         if swarm.mode[k] != _HOLD:
@@ -330,6 +328,7 @@ class MockSwarm:
         self.messages = MockMessages(n)
         """What each autopilot says (PX4's status texts), until taken."""
         self._task: asyncio.Task[None] | None = None
+        self._waiters: list[tuple[Callable[[], bool], asyncio.Future[None]]] = []
 
     async def __aenter__(self) -> Self:
         self._ensure_running()
@@ -347,6 +346,31 @@ class MockSwarm:
             for error in await cancel_and_wait([self._task]):
                 raise error  # the physics task failed: say so, as awaiting it did
             self._task = None
+
+    async def until(self, ready: Callable[[], bool], poll_s: float = 0.05) -> None:
+        """Return once ``ready()`` holds, as a wait that looks every ``poll_s`` would (a ground station polling
+        its telemetry): at the first of those instants after the physics step that made it hold. A vehicle
+        waiting for its own state (a takeoff's altitude, a boot) costs nothing in between, where a hundred
+        vehicles each polling did. Bound it with a timeout: a stopped swarm never steps again."""
+        start = now()
+        if ready():
+            return
+        future: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        self._waiters.append((ready, future))
+        await future
+        polls = math.ceil((now() - start) / poll_s - 1e-9)
+        await asyncio.sleep(max(0.0, start + polls * poll_s - now()))
+
+    def _wake_waiters(self) -> None:
+        waiting = []
+        for ready, future in self._waiters:
+            if future.done():  # cancelled by its timeout
+                continue
+            if ready():
+                future.set_result(None)
+            else:
+                waiting.append((ready, future))
+        self._waiters = waiting
 
     # -- the plural path (SwarmBatch) ------------------------------------------------------------------
 
@@ -455,6 +479,8 @@ class MockSwarm:
             self._sample(t, measured_pos, measured_vel, on_ground)
         elif self.link.pending:
             self.link.publish(t, np.ones(len(self.vehicles), dtype=bool))
+        if self._waiters:
+            self._wake_waiters()
 
 
 def mock_swarm_for(mission: Mission, settings: MockSettings | None = None) -> MockSwarm:

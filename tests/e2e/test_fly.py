@@ -393,6 +393,7 @@ leader: [0.0, 0.0]
 controller: {{kind: adrc}}
 avoidance: {avoidance}
 seed: 5
+spawn: {{layout: row, spacing_m: 2.5}}  # in slot order: the paper's unplanned step into the row crosses no path
 steps:
   - takeoff
   - formation: {{shape: row, spacing_m: 2.5, heading_deg: 0}}

@@ -1,7 +1,9 @@
 """A seeded mock-swarm flight that exercises every mode and fault of the mock, recorded as a trace.
 
 ``tests/vehicles/mock_reference.json`` holds this trace as flown by the per-vehicle mock (before the swarm was
-stepped as arrays); ``test_mock_vectorised.py`` flies it again and compares. Regenerate (only on purpose, when
+stepped as arrays), re-recorded once when a vehicle's waits stopped polling (the trace to the last digit and every
+change the same; only the order of two events at one instant and one change seen 10 ms sooner differ);
+``test_mock_vectorised.py`` flies it again and compares. Regenerate (only on purpose, when
 the mock's behaviour is meant to change) with ``python -m tests.vehicles.mock_scenario``.
 """
 

@@ -52,7 +52,7 @@ def test_telemetry_objects_are_built_when_read_and_kept_until_a_new_sample(run_s
             await v.connect(5.0)
             first = v.telemetry
             same = v.telemetry
-            await asyncio.sleep(0.05)  # the next sample at 20 Hz
+            await asyncio.sleep(0.06)  # past the next sample at 20 Hz (which may fall on this very instant)
             return before, first, same, v.telemetry
 
     before, first, same, later = run_sim(main())
