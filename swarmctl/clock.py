@@ -61,12 +61,19 @@ def new_event_loop() -> asyncio.AbstractEventLoop:
     return asyncio.SelectorEventLoop(PreciseSelector())
 
 
+_POLL_EVERY_S = 0.001
+"""At ``speed=inf``, real I/O (a signal, a socket of the live view) is polled at most this often in wall time: a
+flight's loop turns over tens of thousands of times a second, and a system call on each turn was a twentieth of
+its time."""
+
+
 class _VirtualTimeSelector(selectors.BaseSelector):
     """Wraps the real selector: a wait for a timer becomes a jump of the virtual clock."""
 
     def __init__(self, real: selectors.BaseSelector, loop: VirtualTimeLoop) -> None:
         self._real = real
         self._loop = loop
+        self._polled = -math.inf
 
     def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
         return self._real.register(fileobj, events, data)
@@ -78,16 +85,22 @@ class _VirtualTimeSelector(selectors.BaseSelector):
         return self._real.modify(fileobj, events, data)
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+        speed = self._loop.speed
+        if timeout is not None and math.isinf(speed):
+            wall = time.perf_counter()
+            ready: list[tuple[selectors.SelectorKey, int]] = []
+            if wall - self._polled >= _POLL_EVERY_S:
+                ready = self._real.select(0)
+                self._polled = wall
+            if not ready and timeout > 0:
+                self._loop.advance(timeout)
+            return ready
         ready = self._real.select(0)
         if ready or timeout == 0:
             return ready
         if timeout is None:
             # Nothing is scheduled: only I/O (a signal, a thread finishing) can wake us, so wait for it.
             return self._real.select(None)
-        speed = self._loop.speed
-        if math.isinf(speed):
-            self._loop.advance(timeout)
-            return []
         started = time.perf_counter()
         ready = self._real.select(timeout / speed)
         self._loop.advance(min(timeout, (time.perf_counter() - started) * speed))

@@ -211,12 +211,12 @@ class SafetyMonitor:
     ) -> tuple[list[int], list[int], list[tuple[int, str]]]:
         """Returns (vehicles lost now, vehicles that may rejoin now, [(vehicle, reason)]): the reasons also list
         vehicles already out whose link has now gone too."""
-        finite = np.all(np.isfinite(positions), axis=1)
+        finite = np.isfinite(positions).all(axis=1)
         fresh = finite & connected & (self.silence(t, timestamps) <= self.policy.stale_s)
         self.last_good[fresh] = positions[fresh]
         self.last_time[fresh] = timestamps[fresh]
         if velocities is not None:
-            ok = fresh & np.all(np.isfinite(velocities), axis=1)
+            ok = fresh & np.isfinite(velocities).all(axis=1)
             self.last_velocity[ok] = velocities[ok]
         lost_now: list[tuple[int, str]] = []
         for i in (int(k) for k in np.nonzero(self.active & ~fresh)[0]):
@@ -258,7 +258,7 @@ class SafetyMonitor:
         keep clear of where it really is, not of where it was seen last.
         """
         out = np.array(positions, dtype=float, copy=True)
-        rows = ~self.active | ~np.all(np.isfinite(out), axis=1)
+        rows = ~self.active | ~np.isfinite(out).all(axis=1)
         if rows.any():
             age = np.clip(t - self.last_time[rows], 0.0, self.policy.dead_reckoning_s)
             age = np.where(np.isfinite(age), age, 0.0)

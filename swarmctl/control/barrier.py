@@ -179,7 +179,7 @@ def safe_commands(
     n = len(p)
     if not params.enabled or n < 2:
         return u, 0
-    known = np.all(np.isfinite(p), axis=1)
+    known = np.isfinite(p).all(axis=1)
     if known.sum() < 2:
         return u, 0
     g = np.ones(3) if gain is None else np.asarray(gain, dtype=float)

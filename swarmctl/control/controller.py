@@ -4,6 +4,7 @@ output limit of eq. 16."""
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import TypeVar
 
@@ -110,7 +111,8 @@ def check_states(array: np.ndarray, n: int, name: str) -> np.ndarray:
     out = np.asarray(array, dtype=float)
     if out.shape != (n, 3):
         raise ConfigError(f"{name} must have shape ({n}, 3), got {out.shape}")
-    if not np.isfinite(out).all():
+    # A finite sum has no NaN or infinity in it (one reduction, the cheap test of every tick); else look closer.
+    if not math.isfinite(np.add.reduce(out, axis=None)) and not np.isfinite(out).all():
         bad = np.flatnonzero(~np.isfinite(out).all(axis=1)).tolist()
         raise ConfigError(f"{name} must be finite; non-finite rows (vehicles): {bad[:10]}")
     return out

@@ -166,6 +166,8 @@ class _LoopConstants:
     d_lag: float
     """Per substep, the D term's low-pass (MPC_VELD_LP, 5 Hz)."""
     wind: WindParams
+    mean_wind: np.ndarray
+    """(3,) the wind's constant part."""
     drift: _OrnsteinUhlenbeck
     """The estimator's velocity error over one step ``dt``."""
     gust: _OrnsteinUhlenbeck
@@ -180,7 +182,7 @@ class _LoopConstants:
         gust = _OrnsteinUhlenbeck.of(wind.gust_std, wind.gust_tau_s, 0.25, dt)
         return cls(params, dt, substeps, h, params.vel_p, params.vel_i, params.vel_d, params.drag,
                    -np.expm1(-h / tau), GRAVITY * math.tan(math.radians(params.tilt_max_deg)),
-                   float(-np.expm1(-h * 2.0 * np.pi * 5.0)), wind, drift, gust)
+                   float(-np.expm1(-h * 2.0 * np.pi * 5.0)), wind, np.asarray(wind.mean, dtype=float), drift, gust)
 
 
 @dataclass(frozen=True)
@@ -339,6 +341,15 @@ class PointMassDynamics:
         drift: np.ndarray = np.asarray(self.wind.mean, dtype=float) + self.gust + self.extra_disturbance
         return drift
 
+    def _drift(self, loop: _LoopConstants) -> np.ndarray:
+        """:meth:`disturbance` plus the estimator's error, in as few operations as what acts needs."""
+        drift = loop.mean_wind + self.extra_disturbance
+        if loop.gust.active:
+            drift = drift + self.gust
+        if loop.drift.active:
+            drift = drift + self.estimator_drift
+        return drift
+
     def limit_setpoint(self, velocity_setpoint: np.ndarray) -> np.ndarray:
         """Clip a velocity setpoint like PX4 does: horizontal norm, then up/down speed separately."""
         p = self.params
@@ -364,7 +375,7 @@ class PointMassDynamics:
         self.velocity = self.velocity.copy()
         _velocity_loop(
             self.position, self.velocity, self.integral, self.acceleration, self._accel_filtered, self.ground_z,
-            targets, self.disturbance() + self.estimator_drift, loop.p, loop.i, loop.d, loop.drag, loop.lag,
+            targets, self._drift(loop), loop.p, loop.i, loop.d, loop.drag, loop.lag,
             loop.a_max, loop.d_lag, loop.h,
         )
         self._time += dt

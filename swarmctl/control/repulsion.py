@@ -92,7 +92,7 @@ def _positions(positions: np.ndarray) -> np.ndarray:
     p = np.asarray(positions, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ConfigError(f"positions must have shape (N, 3), got {p.shape}")
-    if not np.isfinite(p).all():
+    if not math.isfinite(np.add.reduce(p, axis=None)) and not np.isfinite(p).all():  # a finite sum: all finite
         raise ConfigError("positions must be finite")
     return p
 

@@ -168,7 +168,7 @@ class FormationLoop:
             await ready.wait()
             ready.clear()
             commands = self._commands
-            send = state.safety.active & np.all(np.isfinite(commands), axis=1)
+            send = state.safety.active & np.isfinite(commands).all(axis=1)
             if not send.any():
                 continue
             state.stats.record_latency(self._fresh_latency(np.nonzero(send)[0]))
@@ -215,7 +215,7 @@ class FormationLoop:
         fence = state.safety.policy.geofence
         if fence is not None:
             command = self.recovery.apply_geofence(t, fence, measured, command, state.safety.active)
-        finite = np.all(np.isfinite(command), axis=1)
+        finite = np.isfinite(command).all(axis=1)
         if not finite.all():
             bad = np.nonzero(~finite)[0]
             self.nonfinite_blocked += len(bad)

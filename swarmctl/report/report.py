@@ -144,7 +144,7 @@ def _tree_pairs(tree: cKDTree, reach: float) -> tuple[np.ndarray, np.ndarray]:
 
 def min_separation(positions: np.ndarray) -> float:
     """The smallest distance between two vehicles with finite positions (N, 3); NaN with fewer than two."""
-    finite = positions[np.all(np.isfinite(positions), axis=1)]
+    finite = positions[np.isfinite(positions).all(axis=1)]
     closest, *_ = _measure(finite, _tree(finite) if len(finite) >= KDTREE_MIN_VEHICLES else None, 0.0)
     return math.nan if closest is None else closest[0]
 
@@ -312,7 +312,7 @@ class SeparationTracker:
             self._n = n
             self._close, self._near, self._closest, self._open, self._open_near = set(), set(), {}, {}, {}
         assert self.near_miss_m is not None
-        seen = np.nonzero(np.all(np.isfinite(positions), axis=1))[0]  # a pair no longer seen is apart
+        seen = np.nonzero(np.isfinite(positions).all(axis=1))[0]  # a pair no longer seen is apart
         points = positions[seen]
         tree = _tree(points) if len(points) >= max(2, self.kdtree_min_vehicles) else None
         # Only pairs within the near-miss distance (plus its hysteresis) can be near, or collide.

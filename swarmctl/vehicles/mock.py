@@ -163,6 +163,7 @@ class MockVehicle:
         swarm.mode[k] = _HOLD
         try:
             async with asyncio.timeout(timeout_s):
+                await asyncio.sleep(swarm.settings.boot_s)
                 await swarm.until(lambda: now() >= swarm.ready_at[k] and math.isfinite(swarm.link.time[k]))
         except TimeoutError:
             raise ConnectError(f"not ready to arm within {timeout_s:g} s", self.name) from None
