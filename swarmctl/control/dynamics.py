@@ -343,7 +343,7 @@ class PointMassDynamics:
 
     def _drift(self, loop: _LoopConstants) -> np.ndarray:
         """:meth:`disturbance` plus the estimator's error, in as few operations as what acts needs."""
-        drift = loop.mean_wind + self.extra_disturbance
+        drift: np.ndarray = loop.mean_wind + self.extra_disturbance
         if loop.gust.active:
             drift = drift + self.gust
         if loop.drift.active:
