@@ -9,7 +9,6 @@ through a first-order lag of ``velocity_lag_s``, or (the paper) the command itse
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
 from typing import Protocol
 
@@ -40,6 +39,64 @@ def _loop_step_python(phi: np.ndarray, gamma: np.ndarray, state: np.ndarray, set
 _loop_step: Callable[..., np.ndarray] = numba.njit(
     "f8[:, :, :](f8[:, :, :], f8[:, :], f8[:, :, :], f8[:, :])", cache=True
 )(_loop_step_python)
+
+
+def _update_python(
+    state: np.ndarray, acting: np.ndarray, applied: np.ndarray, velocity: np.ndarray, z1: np.ndarray,
+    z2: np.ndarray, measured: np.ndarray, phi: np.ndarray, gamma: np.ndarray, px4_axes: np.ndarray,
+    lag_gain: np.ndarray, beta1: np.ndarray, beta2: np.ndarray, b: np.ndarray, dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One observer sample with the PX4 model (new arrays): the loop state steps with the setpoint PX4 acts on
+    now (``acting``); the modelled velocity is the loop's on PX4 axes, elsewhere the first-order lag towards
+    ``applied``; then z1 and z2 (explicit Euler)."""
+    stepped = _loop_step(phi, gamma, state, acting)
+    n = z1.shape[0]
+    w, new_z1, new_z2 = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    for k in range(n):
+        for a in range(3):
+            w[k, a] = stepped[k, a, 0] if px4_axes[a] else velocity[k, a] + lag_gain[a] * (applied[k, a] - velocity[k, a])
+            error = z1[k, a] - measured[k, a]
+            new_z1[k, a] = z1[k, a] + dt * (z2[k, a] - beta1[a] * error + b[a] * w[k, a])
+            new_z2[k, a] = z2[k, a] - dt * beta2[a] * error
+    return stepped, w, new_z1, new_z2
+
+
+def _ahead_python(
+    z1: np.ndarray, z2: np.ndarray, b: np.ndarray, state: np.ndarray, queued: np.ndarray, phi: np.ndarray,
+    gamma: np.ndarray, dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The position and the loop state once the setpoints on their way (``queued``, oldest first) have acted:
+    each step moves on at the observer's velocity ``z2 + b*w``, then the loop flies that setpoint."""
+    position = z1.copy()
+    for q in range(queued.shape[0]):
+        for k in range(z1.shape[0]):
+            for a in range(3):
+                position[k, a] = position[k, a] + dt * (z2[k, a] + b[a] * state[k, a, 0])
+        state = _loop_step(phi, gamma, state, queued[q])
+    return position, state.copy()
+
+
+def _setpoint_for_scalar(
+    w: float, integral: float, filtered: float, wanted: float, tau: float, drag: float, d: float, p: float
+) -> float:
+    """The setpoint whose acceleration makes ``w`` approach ``wanted`` as ``w' = (wanted - w)/tau`` (see
+    :meth:`Px4VelocityLoopModel.setpoint_for`)."""
+    accel = (wanted - w) / (tau if tau > 0.0 else 1.0) + drag * w
+    return w + (accel - integral + d * filtered) / p
+
+
+# Compiled when imported, as the loop step above: the observer's sample and its look ahead every tick.
+_update: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = numba.njit(
+    "Tuple((f8[:, :, :], f8[:, :], f8[:, :], f8[:, :]))(f8[:, :, :], f8[:, :], f8[:, :], f8[:, :], f8[:, :], "
+    "f8[:, :], f8[:, :], f8[:, :, :], f8[:, :], b1[:], f8[:], f8[:], f8[:], f8[:], f8)",
+    cache=True,
+)(_update_python)
+_ahead: Callable[..., tuple[np.ndarray, np.ndarray]] = numba.njit(
+    "Tuple((f8[:, :], f8[:, :, :]))(f8[:, :], f8[:, :], f8[:], f8[:, :, :], f8[:, :, :], f8[:, :, :], f8[:, :], f8)",
+    cache=True,
+)(_ahead_python)
+_vectorize: Callable[..., Callable[[Callable[..., float]], Callable[..., np.ndarray]]] = numba.vectorize
+_setpoint_for = _vectorize(["f8(f8, f8, f8, f8, f8, f8, f8, f8)"], cache=True)(_setpoint_for_scalar)
 
 
 class LoopGains(Protocol):
@@ -108,8 +165,10 @@ class Px4VelocityLoopModel:
             exact = expm(augmented)
             phi[axis] = exact[:4, :4]
             gamma[axis] = exact[:4, 4]
-        self._phi = phi
-        self._gamma = gamma
+        self.phi = phi
+        """(3, 4, 4) per axis, the exact transition of the state over one step."""
+        self.gamma = gamma
+        """(3, 4) per axis, the state's response to the setpoint held over one step."""
 
     def steady_state(self, velocity: np.ndarray) -> np.ndarray:
         """(N, 3, 4) state of a vehicle flying ``velocity`` steadily: the integral holds it against drag."""
@@ -121,7 +180,7 @@ class Px4VelocityLoopModel:
 
     def step(self, state: np.ndarray, setpoint: np.ndarray) -> np.ndarray:
         """The state one step later with ``setpoint`` (N, 3) held."""
-        return _loop_step(self._phi, self._gamma, state, np.asarray(setpoint, dtype=float))
+        return _loop_step(self.phi, self.gamma, state, np.asarray(setpoint, dtype=float))
 
     @property
     def plateau_gain(self) -> np.ndarray:
@@ -138,10 +197,8 @@ class Px4VelocityLoopModel:
 
         PX4's own integral and drag are part of the model, so the setpoint leaves out what the integral already
         gives and adds what drag takes; the attitude lag is left to the observer."""
-        w, integral, filtered = state[..., 0], state[..., 1], state[..., 3]
-        accel = (wanted - w) / np.where(tau > 0, tau, 1.0) + self._drag * w
-        setpoint: np.ndarray = w + (accel - integral + self._d * filtered) / self._p
-        return setpoint
+        return np.asarray(_setpoint_for(state[..., 0], state[..., 1], state[..., 3], wanted, tau, self._drag,
+                                        self._d, self._p), dtype=float)
 
 
 class ExtendedStateObserver:
@@ -164,7 +221,8 @@ class ExtendedStateObserver:
         self.px4_axes = (lag > 0) & bool(params.px4_model)
         self.loop = Px4VelocityLoopModel(params, dt) if self.px4_axes.any() else None
         self.delay_ticks = round(params.delay_s / dt) if self.loop is not None else 0
-        self._pending: deque[np.ndarray] = deque()
+        self._queued = np.zeros((self.delay_ticks, n, 3))
+        """The commands sent but not yet acted on by PX4, oldest first."""
         zeros = np.zeros((n, 3))
         self.z1 = zeros.copy()
         """The estimated position."""
@@ -186,19 +244,24 @@ class ExtendedStateObserver:
         )
         if self.loop is not None:
             self._loop_state = self.loop.steady_state(self.velocity)
-        self._pending = deque(np.zeros_like(measured) for _ in range(self.delay_ticks))
+        self._queued = np.zeros((self.delay_ticks, *measured.shape))
 
     def update(self, measured: np.ndarray) -> None:
         """One sample: the modelled velocity steps with the command applied, then z1 and z2 (explicit Euler)."""
         if self.loop is not None:
             # The command PX4 acts on now was sent delay_ticks ago; the newer ones are still on their way.
-            self._pending.append(self.applied)
-            self._loop_state = self.loop.step(self._loop_state, self._pending.popleft())
-            modelled = self.loop.velocity(self._loop_state)
-            lagged = self.velocity + self._lag_gain * (self.applied - self.velocity)
-            self.velocity = np.where(self.px4_axes, modelled, lagged)
-        else:
-            self.velocity = self.velocity + self._lag_gain * (self.applied - self.velocity)
+            acting = self.applied
+            if self.delay_ticks:
+                acting = self._queued[0].copy()
+                self._queued[:-1] = self._queued[1:]
+                self._queued[-1] = self.applied
+            self._loop_state, self.velocity, self.z1, self.z2 = _update(
+                self._loop_state, acting, self.applied, self.velocity, self.z1, self.z2,
+                np.asarray(measured, dtype=float), self.loop.phi, self.loop.gamma, self.px4_axes, self._lag_gain,
+                self._beta1, self._beta2, self.b, self.dt,
+            )
+            return
+        self.velocity = self.velocity + self._lag_gain * (self.applied - self.velocity)
         error = self.z1 - measured
         self.z1 = self.z1 + self.dt * (self.z2 - self._beta1 * error + self.b * self.velocity)
         self.z2 = self.z2 - self.dt * self._beta2 * error
@@ -210,10 +273,8 @@ class ExtendedStateObserver:
         if self.loop is None:
             return self.z1, None
         # The model flies the commands on their way.
-        state, position = self._loop_state, self.z1
-        for queued in self._pending:
-            position = position + self.dt * (self.z2 + self.b * self.loop.velocity(state))
-            state = self.loop.step(state, queued)
+        position, state = _ahead(self.z1, self.z2, self.b, self._loop_state, self._queued, self.loop.phi,
+                                 self.loop.gamma, self.dt)
         ahead = np.where(self.px4_axes, position - reference_rate * (self.dt * self.delay_ticks), self.z1)
         return ahead, state
 

@@ -426,10 +426,35 @@ def test_compiled_px4_loop_step_computes_what_its_python_source_does() -> None:
     rng = np.random.default_rng(11)
     state, setpoint = rng.normal(0.0, 1.0, (7, 3, 4)), rng.normal(0.0, 2.0, (7, 3))
     compiled = model.step(state, setpoint)
-    assert_allclose(compiled, eso._loop_step_python(model._phi, model._gamma, state, setpoint), rtol=0, atol=1e-14)
+    assert_allclose(compiled, eso._loop_step_python(model.phi, model.gamma, state, setpoint), rtol=0, atol=1e-14)
     # the matrix form it replaced
-    assert_allclose(compiled, np.einsum("aij,naj->nai", model._phi, state) + model._gamma * setpoint[..., None],
+    assert_allclose(compiled, np.einsum("aij,naj->nai", model.phi, state) + model.gamma * setpoint[..., None],
                     rtol=0, atol=1e-13)
+
+
+def test_compiled_observer_sample_and_look_ahead_compute_what_their_python_source_does() -> None:
+    from swarmctl.control import eso
+
+    model = eso.Px4VelocityLoopModel(AdrcParams(), dt=0.05)
+    rng = np.random.default_rng(12)
+    n = 5
+    state, queued = rng.normal(0.0, 1.0, (n, 3, 4)), rng.normal(0.0, 1.0, (2, n, 3))
+    arrays = [rng.normal(0.0, 1.0, (n, 3)) for _ in range(5)]  # acting, applied, velocity, z1, z2
+    measured = rng.normal(0.0, 1.0, (n, 3))
+    gains = (np.array([True, True, False]), np.array([0.2, 0.2, 0.3]), np.full(3, 8.0), np.full(3, 16.0), np.ones(3))
+    args = (state, *arrays, measured, model.phi, model.gamma, *gains, 0.05)
+    for compiled, python in zip(eso._update(*args), eso._update_python(*args), strict=True):
+        assert_allclose(compiled, python, rtol=0, atol=1e-14)
+    # on the axis without the PX4 model the velocity is the first-order lag towards the command applied
+    velocity = eso._update(*args)[1]
+    assert_allclose(velocity[:, 2], arrays[2][:, 2] + 0.3 * (arrays[1][:, 2] - arrays[2][:, 2]), rtol=1e-14)
+    args = (arrays[3], arrays[4], np.ones(3), state, queued, model.phi, model.gamma, 0.05)
+    for compiled, python in zip(eso._ahead(*args), eso._ahead_python(*args), strict=True):
+        assert_allclose(compiled, python, rtol=0, atol=1e-14)
+    wanted, tau = rng.normal(0.0, 1.0, (n, 3)), np.array([0.2, 0.0, 0.2])
+    expected = [[eso._setpoint_for_scalar(*state[k, a, [0, 1, 3]], wanted[k, a], tau[a], model._drag[a], model._d[a],
+                                          model._p[a]) for a in range(3)] for k in range(n)]
+    assert_allclose(model.setpoint_for(state, wanted, tau), expected, rtol=1e-14)
 
 
 def test_inversion_makes_px4_fly_the_shaped_first_order_response() -> None:
