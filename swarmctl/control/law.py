@@ -26,7 +26,7 @@ import numpy as np
 from swarmctl.control.adrc import AdrcController, AdrcParams
 from swarmctl.control.barrier import SafetyLayer
 from swarmctl.control.baselines import PController, PidController, PidParams, PParams
-from swarmctl.control.controller import Controller, check_states
+from swarmctl.control.controller import Controller, check_states, limit
 from swarmctl.control.repulsion import RepulsionParams, remove_approach, repulsion_velocity
 from swarmctl.errors import ConfigError
 
@@ -174,7 +174,7 @@ class FormationLaw:
         # The controller adds the repulsion after its own limit (eq. 19 on eq. 16), the law limits the sum.
         total = self.controller.step(desired, measured, v_rep, desired_rate, rate_arranged)
         v_pos = total - getattr(self.controller, "added_extra", v_rep)
-        command = np.clip(total, -self.u_max, self.u_max)
+        command = limit(total, self.u_max)
         if self.repulsion.enabled and self.repulsion.approach_filter:
             command = remove_approach(measured, command, self.repulsion.safe_distance_m)
         if self.safety_layer is not None:

@@ -361,6 +361,20 @@ class SeparationTracker:
         return [(int(i[c]), int(j[c])) for c in np.nonzero(began)[0]]
 
 
+def _count_python(counts: np.ndarray, values: np.ndarray, bin_s: float) -> None:
+    """Count each finite value in its bin of ``bin_s`` (negative ones in the first, the longest in the last)."""
+    last = counts.shape[0] - 1
+    for value in values:
+        if math.isfinite(value):
+            counts[last if value >= last * bin_s else int(max(value, 0.0) / bin_s)] += 1
+
+
+# Compiled when imported (from the on-disk cache after the first time): every tick counts every vehicle's latency.
+_count: Callable[[np.ndarray, np.ndarray, float], None] = numba.njit("void(i8[:], f8[:], f8)", cache=True)(
+    _count_python
+)
+
+
 class LatencyHistogram:
     """Latencies counted in 0.1 ms bins up to 2 s (one more bin for longer ones): a flight of any length and
     size costs the same 160 KB, and a percentile is good to the bin."""
@@ -372,10 +386,7 @@ class LatencyHistogram:
         self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
 
     def add(self, latency_s: np.ndarray) -> None:
-        values = latency_s[np.isfinite(latency_s)]
-        if values.size:
-            bins = np.clip((np.maximum(values, 0.0) / self.BIN_S).astype(np.int64), 0, self.BINS)
-            np.add.at(self.counts, bins, 1)
+        _count(self.counts, np.asarray(latency_s, dtype=float), self.BIN_S)
 
     def percentile_ms(self, q: float) -> float | None:
         """The ``q``-th percentile in milliseconds (the middle of its bin; None before any value)."""

@@ -126,6 +126,22 @@ class _VehicleState:
         self._index = index
 
 
+Condition = Callable[["MockSwarm", np.ndarray], np.ndarray]
+"""What a vehicle's command waits for: a test of the swarm's state for the given rows."""
+
+
+def _booted(swarm: MockSwarm, rows: np.ndarray) -> np.ndarray:
+    """Ready to arm, and a first telemetry sample out."""
+    ready: np.ndarray = (swarm.ready_at[rows] <= now()) & np.isfinite(swarm.link.time[rows])
+    return ready
+
+
+def _took_off(swarm: MockSwarm, rows: np.ndarray) -> np.ndarray:
+    """No longer taking off (at the altitude and holding, or another mode since)."""
+    done: np.ndarray = swarm.mode[rows] != _TAKEOFF
+    return done
+
+
 class MockVehicle:
     """One simulated vehicle: a row of the swarm's arrays (``index``), which the swarm steps all together."""
 
@@ -164,7 +180,7 @@ class MockVehicle:
         try:
             async with asyncio.timeout(timeout_s):
                 await asyncio.sleep(swarm.settings.boot_s)
-                await swarm.until(lambda: now() >= swarm.ready_at[k] and math.isfinite(swarm.link.time[k]))
+                await swarm.until(k, _booted)
         except TimeoutError:
             raise ConnectError(f"not ready to arm within {timeout_s:g} s", self.name) from None
 
@@ -192,7 +208,7 @@ class MockVehicle:
         timeout = swarm.settings.command_timeout_s + altitude_m / swarm.settings.takeoff_speed_mps * 3 + 10.0
         try:
             async with asyncio.timeout(timeout):
-                await swarm.until(lambda: swarm.mode[k] != _TAKEOFF)
+                await swarm.until(k, _took_off)
         except TimeoutError:
             raise CommandTimeout(f"takeoff to {altitude_m:g} m did not finish within {timeout:g} s", self.name) from None
         if swarm.mode[k] != _HOLD:
@@ -329,7 +345,8 @@ class MockSwarm:
         self.messages = MockMessages(n)
         """What each autopilot says (PX4's status texts), until taken."""
         self._task: asyncio.Task[None] | None = None
-        self._waiters: list[tuple[Callable[[], bool], asyncio.Future[None]]] = []
+        self._waiters: dict[Condition, tuple[np.ndarray, list[asyncio.Future[None]]]] = {}
+        """Per condition, the rows waiting for it and their futures."""
 
     async def __aenter__(self) -> Self:
         self._ensure_running()
@@ -348,30 +365,33 @@ class MockSwarm:
                 raise error  # the physics task failed: say so, as awaiting it did
             self._task = None
 
-    async def until(self, ready: Callable[[], bool], poll_s: float = 0.05) -> None:
-        """Return once ``ready()`` holds, as a wait that looks every ``poll_s`` would (a ground station polling
-        its telemetry): at the first of those instants after the physics step that made it hold. A vehicle
-        waiting for its own state (a takeoff's altitude, a boot) costs nothing in between, where a hundred
-        vehicles each polling did. Bound it with a timeout: a stopped swarm never steps again."""
+    async def until(self, k: int, condition: Condition, poll_s: float = 0.05) -> None:
+        """Return once ``condition`` holds for vehicle ``k``, as a wait that looks every ``poll_s`` would (a ground
+        station polling its telemetry): at the first of those instants after the physics step that made it
+        hold. The swarm checks each condition once per step for all the vehicles waiting for it, where a
+        hundred vehicles each polling cost a tenth of a flight. Bound it with a timeout: a stopped swarm never
+        steps again."""
         start = now()
-        if ready():
+        if condition(self, np.array([k]))[0]:
             return
         future: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-        self._waiters.append((ready, future))
+        rows, futures = self._waiters.get(condition, (np.zeros(0, dtype=np.intp), []))
+        self._waiters[condition] = (np.append(rows, k), [*futures, future])
         await future
         polls = math.ceil((now() - start) / poll_s - 1e-9)
         await asyncio.sleep(max(0.0, start + polls * poll_s - now()))
 
     def _wake_waiters(self) -> None:
-        waiting = []
-        for ready, future in self._waiters:
-            if future.done():  # cancelled by its timeout
+        for condition, (rows, futures) in list(self._waiters.items()):
+            met = condition(self, rows)
+            if not met.any():
                 continue
-            if ready():
-                future.set_result(None)
+            for future in (f for f, ok in zip(futures, met, strict=True) if ok and not f.done()):
+                future.set_result(None)  # (one cancelled by its timeout is done: dropped here)
+            if met.all():
+                del self._waiters[condition]
             else:
-                waiting.append((ready, future))
-        self._waiters = waiting
+                self._waiters[condition] = (rows[~met], [f for f, ok in zip(futures, met, strict=True) if not ok])
 
     # -- the plural path (SwarmBatch) ------------------------------------------------------------------
 

@@ -164,6 +164,18 @@ def test_a_step_measures_a_target_changed_in_place() -> None:
     assert metrics.overshoot_m == pytest.approx(1.0)  # 1 m past -4 along the new approach (north to south)
 
 
+def test_the_compiled_latency_count_is_its_python_source() -> None:
+    from swarmctl.report import report
+
+    values = np.array([0.0, 0.00005, 0.01234, -0.3, np.nan, np.inf, 1.99995, 2.5, 1e300, 0.01234])
+    compiled, python = np.zeros(20_001, dtype=np.int64), np.zeros(20_001, dtype=np.int64)
+    report._count(compiled, values, 1e-4)
+    report._count_python(python, values, 1e-4)
+    assert_array_equal(compiled, python)
+    assert compiled.sum() == 8 and compiled[0] == 3 and compiled[123] == 2 and compiled[19_999] == 1
+    assert compiled[-1] == 2  # 2 s and beyond
+
+
 def test_latency_percentiles_come_from_a_fixed_histogram():
     from swarmctl.report.report import LatencyHistogram
 
