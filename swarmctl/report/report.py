@@ -167,8 +167,8 @@ class SettleTracker:
         self.settled = False
 
     def update(self, t: float, errors: np.ndarray) -> None:
-        known = errors[np.isfinite(errors)]
-        self.update_inside(t, bool(known.size) and bool(np.all(known <= self.tolerance_m)))
+        judged = np.isfinite(errors)  # NaN: a vehicle not judged; at least one must be
+        self.update_inside(t, bool(judged.any()) and not ((errors > self.tolerance_m) & judged).any())
 
     def update_inside(self, t: float, inside: bool) -> None:
         """:meth:`update` with whether every known vehicle is within the tolerance already found."""
