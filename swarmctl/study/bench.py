@@ -3,7 +3,8 @@
 - the pure control step (ADRC + repulsion) for several N (from :mod:`swarmctl.study.safety_bench`);
 - a mock mission flown at ``--speed max`` for N = 4, 10, 50, 100: simulated seconds per wall second (the
   real-time factor) and the loop's compute time per tick (p50/p99) at 20 Hz;
-- the mock swarm at scale, N = 10, 100, 1000 (takeoff, a grid formation held 20 s, land, at ``--speed max``):
+- the mock swarm at scale, N = 10, 100, 1000 (takeoff, a grid formation held 20 s, land, at ``--speed max``;
+  the median of three flights):
   the real-time factor against wall time and against the process's CPU time (which a busy machine does not
   inflate), and the control tick's compute time (wall p50/p99 and its own CPU time p50);
 - the loop's period jitter in real time for N = 4 and 10 at 20 and 50 Hz on the mock swarm, and for N = 4
@@ -42,6 +43,9 @@ __all__ = ["SCALE_SIZES", "fly_benchmark", "grid_mission", "main", "mission_for"
 
 SCALE_SIZES = (10, 100, 1000)
 """The swarm sizes of the scale rows."""
+SCALE_FLIGHTS = 3
+"""Each scale row is the median of this many flights: on a shared virtual machine one flight's wall time can
+be a third longer than the next one's."""
 
 
 def mission_for(n: int, rate_hz: float = 20.0, hold_s: float = 20.0) -> Mission:
@@ -212,12 +216,16 @@ def _speed_max_rows(quick: bool) -> list[dict[str, Any]]:
 def _scale_rows(quick: bool) -> dict[str, Any]:
     """:func:`grid_mission` on the mock at --speed max for :data:`SCALE_SIZES`, and the load average meanwhile."""
     hold = 5.0 if quick else 20.0
-    print(f"\nmock swarm at scale: takeoff, grid formation held {hold:g} s, land, at --speed max (20 Hz loop)")
+    flights = 1 if quick else SCALE_FLIGHTS
+    print(f"\nmock swarm at scale: takeoff, grid formation held {hold:g} s, land, at --speed max (20 Hz loop)"
+          + (f", the median of {flights} flights" if flights > 1 else ""))
     print(f"{'N':>5} {'sim s':>7} {'wall s':>7} {'x real time':>11} {'x per CPU s':>11} {'tick p50 us':>12} "
           f"{'p99 us':>8} {'tick CPU p50 us':>15}")
     scale_rows = []
     for n in SCALE_SIZES:
-        row = fly_benchmark(n, mission=grid_mission(n, hold_s=hold))
+        runs = sorted((fly_benchmark(n, mission=grid_mission(n, hold_s=hold)) for _ in range(flights)),
+                      key=lambda r: r["realtime_factor"])
+        row = runs[len(runs) // 2]
         scale_rows.append(row)
         print(
             f"{n:>5} {row['sim_s']:>7.1f} {row['wall_s']:>7.2f} {row['realtime_factor']:>11.1f} "
