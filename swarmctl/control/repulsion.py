@@ -19,10 +19,11 @@ to ``G*L`` at contact; ``f_ji = -f_ij``. Where the paper is silent:
 
 Pairs are found by all-pairs distances (a compiled loop) for small N and with
 ``scipy.spatial.cKDTree.query_pairs`` for large N; both lists are sorted and summed in the same order, so the two
-give identical results. The threshold :data:`KDTREE_MIN_VEHICLES` = 300 was measured on grid formations
-(``python -m swarmctl.study.safety_bench`` times both): all-pairs takes 2 us at N = 10, 9 us at N = 100 (the tree
-12 and 25 us) and 29 against 41 us at N = 200; the tree wins from about 300 on (76 against 108 us at N = 400,
-0.22 against 0.63 ms at N = 1000).
+give identical results. The threshold :data:`KDTREE_MIN_VEHICLES` = 300 was measured with
+:func:`repulsion_pairs` on grid formations of 3 m spacing (``python -m swarmctl.study.safety_bench`` times both
+inside the whole repulsion): all-pairs takes 2 us at N = 10, 9 us at N = 100 (the tree 12 and 25 us) and 29
+against 41 us at N = 200; the tree wins from about 300 on (76 against 108 us at N = 400, 0.22 against 0.63 ms at
+N = 1000).
 
 Defaults (:class:`RepulsionParams`): ``safe_distance_m = 2.2`` and ``gain = 3.0 1/s`` (3.6 m/s at the
 collision distance, more than the 3 m/s command limit, so near contact repulsion dominates). They suit
