@@ -190,8 +190,9 @@ def safe_commands(
     other = _finite_or_zero(obstacle_velocities, n)
     # Candidates: pairs within the reach of two vehicles at the fastest speed flown now (the pair search of
     # ``repulsion``, all-pairs or a KD-tree); each is then judged at its own two speeds.
-    speed = np.linalg.norm(np.where(mask[:, None], base + g * u, other), axis=1)
-    fastest = float(np.max(speed[known]))
+    flown = np.where(mask[:, None], base + g * u, other)
+    speed = np.sqrt((flown * flown).sum(axis=1))
+    fastest = float(speed[known].max())
     index = np.nonzero(known)[0]
     pairs = repulsion_pairs(p[index], params.reach_m(2.0 * fastest))
     if len(pairs) == 0:

@@ -362,14 +362,19 @@ class PointMassDynamics:
         if not dt > 0:
             raise ConfigError(f"dt must be > 0, got {dt!r}")
         shape = np.shape(velocity_setpoint)
-        if shape != (self.n, 3):
+        if shape != self.position.shape:
             raise ConfigError(f"velocity_setpoint must have shape ({self.n}, 3), got {shape}")
         self._pending.append((self._time, self.limit_setpoint(velocity_setpoint)))
         loop = self._loop_for(dt)
         self._step_gusts(loop)
-        targets = np.empty((loop.substeps, self.n, 3))
+        targets = np.empty((loop.substeps, *shape))
+        pending, delay = self._pending, self.params.setpoint_delay_s
         for k in range(loop.substeps):
-            targets[k] = self._acting_setpoint(self._time + k * loop.h)
+            # The setpoint PX4 acts on then: the newest one sent at least setpoint_delay_s before.
+            due = self._time + k * loop.h - delay + 1e-9
+            while pending and pending[0][0] <= due:
+                self._acting = pending.popleft()[1]
+            targets[k] = self._acting
         # New position and velocity arrays, as before: a caller may hold the old ones as a snapshot.
         self.position = self.position.copy()
         self.velocity = self.velocity.copy()
@@ -385,13 +390,6 @@ class PointMassDynamics:
         if loop is None or loop.params is not self.params or loop.wind is not self.wind or loop.dt != dt:
             loop = self._loop = _LoopConstants.of(self.params, self.wind, dt)
         return loop
-
-    def _acting_setpoint(self, now: float) -> np.ndarray:
-        """The setpoint PX4 acts on at ``now``: the newest one sent at least ``setpoint_delay_s`` before."""
-        due = now - self.params.setpoint_delay_s + 1e-9
-        while self._pending and self._pending[0][0] <= due:
-            self._acting = self._pending.popleft()[1]
-        return self._acting
 
     def _step_gusts(self, loop: _LoopConstants) -> None:
         """The estimator's error, then the gusts, one step on (in this order: the random stream is seeded)."""

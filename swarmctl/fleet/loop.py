@@ -257,7 +257,8 @@ class FormationLoop:
         # A vehicle out of the formation has no slot to be judged by: it counts neither for settling nor error.
         watched = np.where(state.safety.active[:, None], positions, np.nan)
         # Judged against the slots, not the plan's moving points: a formation settles once it is there.
-        self.errors = np.linalg.norm(goal - watched, axis=1)
+        off = goal - watched
+        self.errors = np.sqrt((off * off).sum(axis=1))
         state.settle.update(t, self.errors)
         for pair in state.separation.update(t - state.t0, measured):
             a, b = state.names[pair[0]], state.names[pair[1]]
