@@ -38,6 +38,7 @@ import numba
 import numpy as np
 
 from swarmctl.control.adrc import AdrcParams
+from swarmctl.control.compiled import ufunc
 from swarmctl.control.eso import Px4VelocityLoopModel
 from swarmctl.control.repulsion import repulsion_pairs
 from swarmctl.settings import check_limits, limited, positive
@@ -84,8 +85,7 @@ def _allowed_closing_speed_scalar(gap: float, accel: float, response_s: float) -
 _allowed_scalar: Callable[[float, float, float], float] = numba.njit("f8(f8, f8, f8)", cache=True)(
     _allowed_closing_speed_scalar
 )
-_vectorize: Callable[..., Callable[[Callable[..., float]], Callable[..., np.ndarray]]] = numba.vectorize
-_allowed = _vectorize(["f8(f8, f8, f8)"], cache=True)(_allowed_closing_speed_scalar)
+_allowed = ufunc("f8(f8, f8, f8)")(_allowed_closing_speed_scalar)
 
 
 def allowed_closing_speed(gap: np.ndarray, accel: np.ndarray, response_s: float) -> np.ndarray:

@@ -13,7 +13,16 @@ import numpy as np
 from swarmctl.errors import ConfigError
 from swarmctl.settings import axis_values, check_limits, ned_property
 
-__all__ = ["Controller", "ControllerSettings", "check_count", "check_dt", "check_params", "check_states", "limit"]
+__all__ = [
+    "Controller",
+    "ControllerSettings",
+    "all_finite",
+    "check_count",
+    "check_dt",
+    "check_params",
+    "check_states",
+    "limit",
+]
 
 S = TypeVar("S", bound="ControllerSettings")
 
@@ -111,11 +120,16 @@ def check_states(array: np.ndarray, n: int, name: str) -> np.ndarray:
     out = np.asarray(array, dtype=float)
     if out.shape != (n, 3):
         raise ConfigError(f"{name} must have shape ({n}, 3), got {out.shape}")
-    # A finite sum has no NaN or infinity in it (one reduction, the cheap test of every tick); else look closer.
-    if not math.isfinite(np.add.reduce(out, axis=None)) and not np.isfinite(out).all():
+    if not all_finite(out):
         bad = np.flatnonzero(~np.isfinite(out).all(axis=1)).tolist()
         raise ConfigError(f"{name} must be finite; non-finite rows (vehicles): {bad[:10]}")
     return out
+
+
+def all_finite(values: np.ndarray) -> bool:
+    """No NaN or infinity in ``values`` (a float array). A finite sum has none: one reduction, the cheap test of
+    every tick; only a sum that overflowed or is not finite is looked at element by element."""
+    return math.isfinite(np.add.reduce(values, axis=None)) or bool(np.isfinite(values).all())
 
 
 def limit(command: np.ndarray, u_max: np.ndarray) -> np.ndarray:

@@ -338,15 +338,15 @@ class PointMassDynamics:
 
     def disturbance(self) -> np.ndarray:
         """The drift velocity acting on each vehicle now (wind + gusts + injected), (N, 3)."""
-        drift: np.ndarray = np.asarray(self.wind.mean, dtype=float) + self.gust + self.extra_disturbance
-        return drift
+        return self._drift(np.asarray(self.wind.mean, dtype=float), gusts=True, estimator=False)
 
-    def _drift(self, loop: _LoopConstants) -> np.ndarray:
-        """:meth:`disturbance` plus the estimator's error, in as few operations as what acts needs."""
-        drift: np.ndarray = loop.mean_wind + self.extra_disturbance
-        if loop.gust.active:
+    def _drift(self, mean_wind: np.ndarray, gusts: bool, estimator: bool) -> np.ndarray:
+        """The wind and the injected disturbance, plus the gusts and the estimator's error where asked (a step
+        adds only those that act)."""
+        drift: np.ndarray = mean_wind + self.extra_disturbance
+        if gusts:
             drift = drift + self.gust
-        if loop.drift.active:
+        if estimator:
             drift = drift + self.estimator_drift
         return drift
 
@@ -380,7 +380,7 @@ class PointMassDynamics:
         self.velocity = self.velocity.copy()
         _velocity_loop(
             self.position, self.velocity, self.integral, self.acceleration, self._accel_filtered, self.ground_z,
-            targets, self._drift(loop), loop.p, loop.i, loop.d, loop.drag, loop.lag,
+            targets, self._drift(loop.mean_wind, loop.gust.active, loop.drift.active), loop.p, loop.i, loop.d, loop.drag, loop.lag,
             loop.a_max, loop.d_lag, loop.h,
         )
         self._time += dt

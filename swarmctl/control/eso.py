@@ -16,6 +16,7 @@ import numba
 import numpy as np
 from scipy.linalg import expm
 
+from swarmctl.control.compiled import ufunc
 from swarmctl.control.controller import check_states, limit
 
 __all__ = ["ExtendedStateObserver", "LoopGains", "ObserverParams", "Px4VelocityLoopModel"]
@@ -95,8 +96,7 @@ _ahead: Callable[..., tuple[np.ndarray, np.ndarray]] = numba.njit(
     "Tuple((f8[:, :], f8[:, :, :]))(f8[:, :], f8[:, :], f8[:], f8[:, :, :], f8[:, :, :], f8[:, :, :], f8[:, :], f8)",
     cache=True,
 )(_ahead_python)
-_vectorize: Callable[..., Callable[[Callable[..., float]], Callable[..., np.ndarray]]] = numba.vectorize
-_setpoint_for = _vectorize(["f8(f8, f8, f8, f8, f8, f8, f8, f8)"], cache=True)(_setpoint_for_scalar)
+_setpoint_for = ufunc("f8(f8, f8, f8, f8, f8, f8, f8, f8)")(_setpoint_for_scalar)
 
 
 class LoopGains(Protocol):

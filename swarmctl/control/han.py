@@ -8,10 +8,10 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
-import numba
 import numpy as np
+
+from swarmctl.control.compiled import ufunc
 
 __all__ = ["TrackingDifferentiator", "fal", "fhan"]
 
@@ -37,12 +37,10 @@ def _fal_scalar(e: float, alpha: float, delta: float) -> float:
     return math.copysign(float(abs(e) ** alpha), e)
 
 
-# Compiled when imported into numpy ufuncs (elementwise, broadcasting), for float64 only and from the on-disk
-# cache after the first time: the TD and the NLSEF run them on (N, 3) arrays every tick, where some forty small
+# Compiled into numpy ufuncs (elementwise, broadcasting): the TD and the NLSEF run them on (N, 3) arrays every tick, where some forty small
 # numpy operations per call cost more than the arithmetic.
-_vectorize: Callable[..., Callable[[Callable[..., float]], Callable[..., np.ndarray]]] = numba.vectorize
-_fhan = _vectorize(["f8(f8, f8, f8, f8)"], cache=True)(_fhan_scalar)
-_fal = _vectorize(["f8(f8, f8, f8)"], cache=True)(_fal_scalar)
+_fhan = ufunc("f8(f8, f8, f8, f8)")(_fhan_scalar)
+_fal = ufunc("f8(f8, f8, f8)")(_fal_scalar)
 
 
 def fhan(

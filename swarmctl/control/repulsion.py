@@ -45,6 +45,7 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
+from swarmctl.control.controller import all_finite
 from swarmctl.errors import ConfigError
 from swarmctl.settings import check_limits, flag, limited, positive
 
@@ -93,7 +94,7 @@ def _positions(positions: np.ndarray) -> np.ndarray:
     p = np.asarray(positions, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ConfigError(f"positions must have shape (N, 3), got {p.shape}")
-    if not math.isfinite(np.add.reduce(p, axis=None)) and not np.isfinite(p).all():  # a finite sum: all finite
+    if not all_finite(p):
         raise ConfigError("positions must be finite")
     return p
 

@@ -79,17 +79,14 @@ _all_pairs: Callable[[np.ndarray, float], tuple[float, int, int, np.ndarray, np.
 
 
 def _slot_errors_python(delta: np.ndarray, approach: np.ndarray, tolerance: float) -> tuple[
-    np.ndarray, float, float, float, int, bool
+    float, float, float, int, bool
 ]:
-    """Per tick of a step, from ``delta`` (N, 3) = slot - position (NaN rows: not judged): each vehicle's error,
-    the largest, how far the farthest went past its slot along ``approach``, the sum of squared errors, how
-    many were judged, and whether all of those are within ``tolerance``."""
-    n = delta.shape[0]
-    errors = np.empty(n)
+    """Per tick of a step, from ``delta`` (N, 3) = slot - position (NaN rows: not judged): the largest error,
+    how far the farthest vehicle went past its slot along ``approach``, the sum of squared errors, how many
+    were judged, and whether all of those are within ``tolerance``."""
     largest, past, sq_sum, count, inside = -math.inf, -math.inf, 0.0, 0, True
-    for k in range(n):
+    for k in range(delta.shape[0]):
         e = math.sqrt(delta[k, 0] * delta[k, 0] + delta[k, 1] * delta[k, 1] + delta[k, 2] * delta[k, 2])
-        errors[k] = e
         if not math.isfinite(e):
             continue
         largest = max(largest, e)
@@ -99,13 +96,13 @@ def _slot_errors_python(delta: np.ndarray, approach: np.ndarray, tolerance: floa
         beyond = -(delta[k, 0] * approach[k, 0] + delta[k, 1] * approach[k, 1] + delta[k, 2] * approach[k, 2])
         if math.isfinite(beyond):
             past = max(past, beyond)
-    return errors, largest, past, sq_sum, count, inside and count > 0
+    return largest, past, sq_sum, count, inside and count > 0
 
 
 # Compiled when imported (from the on-disk cache after the first time): every open step measures every tick.
-_slot_errors: Callable[[np.ndarray, np.ndarray, float], tuple[np.ndarray, float, float, float, int, bool]] = (
-    numba.njit("Tuple((f8[:], f8, f8, f8, intp, b1))(f8[:, :], f8[:, :], f8)", cache=True)(_slot_errors_python)
-)
+_slot_errors: Callable[[np.ndarray, np.ndarray, float], tuple[float, float, float, int, bool]] = numba.njit(
+    "Tuple((f8, f8, f8, intp, b1))(f8[:, :], f8[:, :], f8)", cache=True
+)(_slot_errors_python)
 
 
 def _measure(points: np.ndarray, tree: cKDTree | None, reach: float) -> tuple[
@@ -222,7 +219,7 @@ class StepMetrics:
             self._desired = desired.copy()
         self._desired_seen = desired
         assert self._approach is not None
-        errors, largest, past, sq_sum, count, inside = _slot_errors(delta, self._approach, self.tolerance_m)
+        largest, past, sq_sum, count, inside = _slot_errors(delta, self._approach, self.tolerance_m)
         if count == 0:
             return
         self.max_error_m = max(self.max_error_m, largest)

@@ -148,10 +148,9 @@ def test_the_compiled_slot_errors_are_their_python_source() -> None:
     delta[4] = np.nan  # not seen
     approach[2] = [np.inf, 0.0, 0.0]  # a direction that is no number
     compiled, python = report._slot_errors(delta, approach, 0.4), report._slot_errors_python(delta, approach, 0.4)
-    assert_array_equal(compiled[0], python[0])
-    assert compiled[1:] == pytest.approx(python[1:], rel=1e-15)
-    assert compiled[4] == 8 and compiled[1] == np.nanmax(np.linalg.norm(delta, axis=1))
-    assert report._slot_errors(np.full((2, 3), np.nan), approach[:2], 0.4)[4:] == (0, False)
+    assert compiled == pytest.approx(python, rel=1e-15)
+    assert compiled[3] == 8 and compiled[0] == np.nanmax(np.linalg.norm(delta, axis=1))
+    assert report._slot_errors(np.full((2, 3), np.nan), approach[:2], 0.4)[3:] == (0, False)
 
 
 def test_a_step_measures_a_target_changed_in_place() -> None:
