@@ -17,10 +17,13 @@ import math
 import select
 import selectors
 import time
+from collections import deque
 from collections.abc import Coroutine
 from typing import Any, TypeVar
 
-__all__ = ["PreciseSelector", "Ticker", "VirtualTimeLoop", "new_event_loop", "now", "parse_speed", "run"]
+__all__ = [
+    "PreciseSelector", "Ticker", "VirtualTimeLoop", "new_event_loop", "now", "parse_speed", "run", "skip_to",
+]
 
 T = TypeVar("T")
 
@@ -67,13 +70,18 @@ flight's loop turns over tens of thousands of times a second, and a system call 
 its time."""
 
 
+_MAXIMUM_SELECT_TIMEOUT_S = 24 * 3600
+"""asyncio's longest wait in one turn of its loop (asyncio.base_events.MAXIMUM_SELECT_TIMEOUT)."""
+
+
 class _VirtualTimeSelector(selectors.BaseSelector):
     """Wraps the real selector: a wait for a timer becomes a jump of the virtual clock."""
 
     def __init__(self, real: selectors.BaseSelector, loop: VirtualTimeLoop) -> None:
         self._real = real
         self._loop = loop
-        self._polled = -math.inf
+        self.polled_at = -math.inf
+        """perf_counter() at the last poll of real I/O."""
 
     def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
         return self._real.register(fileobj, events, data)
@@ -89,9 +97,9 @@ class _VirtualTimeSelector(selectors.BaseSelector):
         if timeout is not None and math.isinf(speed):
             wall = time.perf_counter()
             ready: list[tuple[selectors.SelectorKey, int]] = []
-            if wall - self._polled >= _POLL_EVERY_S:
+            if wall - self.polled_at >= _POLL_EVERY_S:
                 ready = self._real.select(0)
-                self._polled = wall
+                self.polled_at = wall
             if not ready and timeout > 0:
                 self._loop.advance(timeout)
             return ready
@@ -119,6 +127,13 @@ class _VirtualTimeSelector(selectors.BaseSelector):
 class VirtualTimeLoop(asyncio.SelectorEventLoop):
     """An event loop whose clock is simulated; it runs ``speed`` times faster than real time (inf = max)."""
 
+    # asyncio's own state, read by skip_to (the stub files leave it out).
+    _ready: deque[asyncio.Handle]
+    _scheduled: list[asyncio.TimerHandle]
+    _stopping: bool
+    _clock_resolution: float
+    _selector: selectors.BaseSelector
+
     def __init__(self, speed: float = math.inf, start_time: float = 0.0) -> None:
         if not speed > 0:
             raise ValueError(f"speed must be > 0, got {speed!r}")
@@ -132,6 +147,38 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def advance(self, seconds: float) -> None:
         if seconds > 0:
             self._virtual_now += seconds
+
+    def skip_to(self, deadline: float) -> bool:
+        """At ``speed=inf``, if nothing else would run before ``deadline``, move the clock there as a sleep until
+        it would, and return True; otherwise False (then sleep as usual).
+
+        A task that wakes many times between the other tasks' timers (the mock's physics) goes on without a
+        turn of the loop for each wake, in the same order and at the same instants as its sleeps would have
+        given. It still yields once per :data:`_POLL_EVERY_S` of wall time, as often as real I/O is polled."""
+        if not math.isinf(self.speed) or self._ready or self._stopping:
+            return False
+        if time.perf_counter() - self._polled_at() >= _POLL_EVERY_S:
+            return False
+        current = self._virtual_now
+        when = current + (deadline - current)  # as call_later would schedule it
+        woken = current + min(max(0.0, when - current), _MAXIMUM_SELECT_TIMEOUT_S)
+        if self._scheduled:
+            head = self._scheduled[0]
+            # A cancelled head is dropped by the loop's next turn; a live one due with this wake runs first.
+            if head.cancelled() or head.when() < woken + self._clock_resolution:
+                return False
+        self._virtual_now = woken
+        return True
+
+    def _polled_at(self) -> float:
+        selector = self._selector
+        return selector.polled_at if isinstance(selector, _VirtualTimeSelector) else -math.inf
+
+
+def skip_to(deadline: float) -> bool:
+    """:meth:`VirtualTimeLoop.skip_to` on the running loop; False on any other loop (sleep as usual)."""
+    loop = asyncio.get_running_loop()
+    return isinstance(loop, VirtualTimeLoop) and loop.skip_to(deadline)
 
 
 def parse_speed(text: str) -> float:

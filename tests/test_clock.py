@@ -64,6 +64,66 @@ def test_ticker_has_no_drift_and_counts_overruns():
     assert ticker.ticks == 100
 
 
+def _stepper_trace(use_skip: bool, other_delays: list[float]) -> tuple[list[tuple[str, float]], int]:
+    """A 10 ms stepper (like the mock's physics) beside sleepers; every wake and its instant, and how many
+    of the stepper's waits went on without a turn of the loop."""
+    trace: list[tuple[str, float]] = []
+    skipped = 0
+
+    async def stepper() -> None:
+        nonlocal skipped
+        t0 = clock.now()
+        for k in range(1, 31):
+            deadline = t0 + k * 0.01
+            delay = deadline - clock.now()
+            if use_skip and delay > 0 and clock.skip_to(deadline):
+                skipped += 1
+            elif delay > 0:
+                await asyncio.sleep(delay)
+            trace.append(("step", clock.now()))
+
+    async def sleeper(delay: float) -> None:
+        await asyncio.sleep(delay)
+        trace.append((f"sleeper {delay}", clock.now()))
+
+    async def main() -> None:
+        await asyncio.gather(stepper(), *(sleeper(d) for d in other_delays))
+
+    clock.run(main(), math.inf)
+    return trace, skipped
+
+
+def test_skip_to_wakes_in_the_same_order_and_at_the_same_instants_as_sleeping() -> None:
+    others = [0.05, 0.1, 0.125, 0.2, 0.2 + 1e-10]
+    slept, _ = _stepper_trace(False, others)
+    skipped_trace, skipped = _stepper_trace(True, others)
+    assert skipped_trace == slept  # the same events, in the same order, at bit-identical instants
+    assert 0 < skipped < 30  # it did skip, and not past the sleepers' timers
+
+
+def test_skip_to_refuses_when_another_task_is_due_first_or_ready_or_time_is_real() -> None:
+    async def due_first() -> tuple[bool, float]:
+        asyncio.get_running_loop().call_later(0.5, lambda: None)
+        start = clock.now()
+        return clock.skip_to(start + 1.0), clock.now() - start
+
+    assert clock.run(due_first(), math.inf) == (False, 0.0)
+
+    async def ready() -> bool:
+        asyncio.get_running_loop().call_soon(lambda: None)
+        return clock.skip_to(clock.now() + 1.0)
+
+    assert clock.run(ready(), math.inf) is False
+
+    async def alone() -> tuple[bool, float]:
+        start = clock.now()
+        return clock.skip_to(start + 1.0), clock.now() - start
+
+    assert clock.run(alone(), math.inf) == (True, 1.0)
+    assert clock.run(alone(), 10.0)[0] is False  # at a finite speed the wait is really (partly) slept
+    assert clock.run(alone(), 1.0)[0] is False  # real time
+
+
 def test_parse_speed():
     assert clock.parse_speed("max") == math.inf
     assert clock.parse_speed("10") == 10.0

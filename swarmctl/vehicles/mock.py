@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
-from swarmctl.clock import now
+from swarmctl.clock import now, skip_to
 from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics, WindParams
 from swarmctl.errors import CommandRefused, CommandTimeout, ConfigError, ConnectError
 from swarmctl.settings import check_limits, non_negative, one_of, positive
@@ -466,7 +466,7 @@ class MockSwarm:
             k += 1
             deadline = t0 + k * dt
             delay = deadline - now()
-            if delay > 0:
+            if delay > 0 and not skip_to(deadline):
                 await asyncio.sleep(delay)
             self._step(deadline, dt, sample=(k % telemetry_every == 0))
 
