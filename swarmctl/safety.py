@@ -213,11 +213,12 @@ class SafetyMonitor:
         vehicles already out whose link has now gone too."""
         finite = np.isfinite(positions).all(axis=1)
         fresh = finite & connected & (self.silence(t, timestamps) <= self.policy.stale_s)
-        self.last_good[fresh] = positions[fresh]
-        self.last_time[fresh] = timestamps[fresh]
+        np.copyto(self.last_good, positions, where=fresh[:, None])
+        np.copyto(self.last_time, timestamps, where=fresh)
         if velocities is not None:
-            ok = fresh & np.isfinite(velocities).all(axis=1)
-            self.last_velocity[ok] = velocities[ok]
+            np.copyto(self.last_velocity, velocities, where=(fresh & np.isfinite(velocities).all(axis=1))[:, None])
+        if fresh.all() and self.active.all() and not self._link_reported.any():
+            return [], [], []  # every vehicle heard, in the formation, on its link: nothing changes
         lost_now: list[tuple[int, str]] = []
         for i in (int(k) for k in np.nonzero(self.active & ~fresh)[0]):
             if not connected[i]:

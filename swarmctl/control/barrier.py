@@ -179,20 +179,18 @@ def safe_commands(
     n = len(p)
     if not params.enabled or n < 2:
         return u, 0
-    known = np.isfinite(p).all(axis=1)
-    if known.sum() < 2:
-        return u, 0
-    g = np.ones(3) if gain is None else np.asarray(gain, dtype=float)
-    base = _finite_or_zero(free, n)
-    if drift is not None:
-        base = base + np.where(np.isfinite(drift), drift, 0.0)
+    g = np.ones(3) if gain is None else np.broadcast_to(np.asarray(gain, dtype=float), (3,))
     mask = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-    other = _finite_or_zero(obstacle_velocities, n)
+    zeros = np.zeros((n, 3))
+    base, other, speed, known, fastest = _flown(
+        p, u, zeros if free is None else np.asarray(free, dtype=float),
+        zeros if drift is None else np.asarray(drift, dtype=float), g.astype(float),
+        zeros if obstacle_velocities is None else np.asarray(obstacle_velocities, dtype=float), mask,
+    )
+    if np.count_nonzero(known) < 2:
+        return u, 0
     # Candidates: pairs within the reach of two vehicles at the fastest speed flown now (the pair search of
     # ``repulsion``, all-pairs or a KD-tree); each is then judged at its own two speeds.
-    flown = np.where(mask[:, None], base + g * u, other)
-    speed = np.sqrt((flown * flown).sum(axis=1))
-    fastest = float(speed[known].max())
     index = np.nonzero(known)[0]
     pairs = repulsion_pairs(p[index], params.reach_m(2.0 * fastest))
     if len(pairs) == 0:
@@ -205,8 +203,32 @@ def safe_commands(
     return u, changed
 
 
-def _finite_or_zero(values: np.ndarray | None, n: int) -> np.ndarray:
-    return np.zeros((n, 3)) if values is None else np.where(np.isfinite(values), values, 0.0)
+def _flown_python(
+    p: np.ndarray, u: np.ndarray, free: np.ndarray, drift: np.ndarray, gain: np.ndarray, other: np.ndarray,
+    mask: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """What each vehicle flies for its setpoint: ``base = free + drift`` (non-finite parts as 0), the obstacles'
+    velocities ``other`` (non-finite as 0), the speed flown (``base + gain*u`` in the loop, ``other`` out of it),
+    which positions are known (finite), and the fastest speed of a known vehicle (NaN if one is NaN)."""
+    n = p.shape[0]
+    base = np.empty((n, 3))
+    obstacle = np.empty((n, 3))
+    speed = np.empty(n)
+    known = np.empty(n, dtype=np.bool_)
+    fastest = -math.inf
+    for k in range(n):
+        squares = 0.0
+        for a in range(3):
+            b = (free[k, a] if math.isfinite(free[k, a]) else 0.0) + (drift[k, a] if math.isfinite(drift[k, a]) else 0.0)
+            base[k, a] = b
+            obstacle[k, a] = other[k, a] if math.isfinite(other[k, a]) else 0.0
+            v = b + gain[a] * u[k, a] if mask[k] else obstacle[k, a]
+            squares += v * v
+        speed[k] = math.sqrt(squares)
+        known[k] = math.isfinite(p[k, 0]) and math.isfinite(p[k, 1]) and math.isfinite(p[k, 2])
+        if known[k] and not math.isnan(fastest) and (math.isnan(speed[k]) or speed[k] > fastest):
+            fastest = speed[k]
+    return base, obstacle, speed, known, fastest
 
 
 def _project_python(
@@ -296,6 +318,11 @@ def _project_python(
                 u[k, a] = min(max(moved, -limit[a]), limit[a])
     return int(changed.sum())
 
+
+_flown: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]] = numba.njit(
+    "Tuple((f8[:, :], f8[:, :], f8[:], b1[:], f8))(f8[:, :], f8[:, :], f8[:, :], f8[:, :], f8[:], f8[:, :], b1[:])",
+    cache=True,
+)(_flown_python)
 
 # Compiled when imported (from the on-disk cache after the first time): as numpy array operations over the pairs
 # the layer cost some 100 us a tick at N = 10, most of it the overhead of small operations.

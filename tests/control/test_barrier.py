@@ -166,3 +166,34 @@ def test_compiled_projection_computes_what_its_python_source_does() -> None:
     assert changed == barrier._project_python(p, python, *args) and changed > 5
     assert_allclose(compiled, python, rtol=0, atol=1e-12)
     assert np.abs(compiled).max() <= U_MAX.max() and not np.allclose(compiled, u)
+
+
+def test_compiled_speeds_flown_compute_what_their_python_source_and_numpy_do() -> None:
+    # Unknown positions, non-finite drift and obstacle velocities, a vehicle out of the loop: the compiled
+    # kernel, its Python source and the numpy expressions it replaced agree, and so does the fastest speed.
+    from swarmctl.control import barrier
+
+    rng = np.random.default_rng(9)
+    n = 9
+    p = rng.normal(0.0, 3.0, (n, 3))
+    p[2, 1] = np.nan
+    u, free, drift, other = (rng.normal(0.0, 1.0, (n, 3)) for _ in range(4))
+    drift[4, 0], other[6, 2], free[1, 1] = np.inf, np.nan, np.nan
+    u[2] = 9.0  # the fastest is where nobody knows: not counted
+    gain, mask = np.array([0.6, 0.6, 0.9]), np.ones(n, dtype=bool)
+    mask[6] = False
+    compiled = barrier._flown(p, u, free, drift, gain, other, mask)
+    python = barrier._flown_python(p, u, free, drift, gain, other, mask)
+    base = np.where(np.isfinite(free), free, 0.0) + np.where(np.isfinite(drift), drift, 0.0)
+    obstacle = np.where(np.isfinite(other), other, 0.0)
+    flown = np.where(mask[:, None], base + gain * u, obstacle)
+    speed = np.sqrt((flown * flown).sum(axis=1))
+    known = np.isfinite(p).all(axis=1)
+    for result in (compiled, python):
+        assert_allclose(result[0], base, rtol=0, atol=0)
+        assert_allclose(result[1], obstacle, rtol=0, atol=0)
+        assert_allclose(result[2], speed, rtol=0, atol=1e-15)
+        assert np.array_equal(result[3], known)
+        assert result[4] == speed[known].max() and result[4] != speed.max()
+    u[3, 0] = np.nan  # a NaN speed is the fastest, as numpy's max has it
+    assert np.isnan(barrier._flown(p, u, free, drift, gain, other, mask)[4])
