@@ -94,10 +94,9 @@ from swarmctl.control.controller import (
     check_dt,
     check_params,
     check_states,
-    limit,
 )
 from swarmctl.control.eso import ExtendedStateObserver
-from swarmctl.control.han import TrackingDifferentiator, fal
+from swarmctl.control.han import TrackingDifferentiator
 from swarmctl.errors import ConfigError
 from swarmctl.forwarding import forwarded
 from swarmctl.settings import Gain, flag, gain, limited, speed
@@ -262,17 +261,11 @@ class AdrcController(Controller):
         return command.copy()
 
     def _nlsef(self, fh: np.ndarray) -> np.ndarray:
-        """Eq. 12/14 and the limit from the updated states, then the PX4 inversion (with ``z1`` and ``v1``
-        taken ahead over the delay) and the limit again.
-
-        The lag feed-forward makes the modelled velocity, not just the command, follow v2: without it the
-        vehicle trails the TD by lag*acceleration and coasts past the target: the zero of
-        (s + k)/(tau s^2 + s + k)."""
-        td, eso = self._td, self._eso
-        ahead, state = eso.ahead(td.v2)
-        u0 = td.v2 + eso.lag * fh + self._m * fal(td.v1 - ahead, self._alpha, self._delta)
-        command = limit((u0 - eso.z2) / eso.b, self._u_max)
-        return eso.invert(state, command, self._u_max)
+        """Eq. 12/14 and the limit from the updated states, through the observer's model of PX4's loop (with
+        ``z1`` and ``v1`` taken ahead over the delay, then PX4's inversion and the limit again):
+        :meth:`~swarmctl.control.eso.ExtendedStateObserver.feedback`."""
+        td = self._td
+        return self._eso.feedback(td.v1, td.v2, fh, self._m, self._alpha, self._delta, self._u_max)
 
     def commit(self, applied: np.ndarray) -> None:
         """Record the command actually sent; the ESO's next update uses it instead of ``step``'s output."""

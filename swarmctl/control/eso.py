@@ -17,7 +17,8 @@ import numpy as np
 from scipy.linalg import expm
 
 from swarmctl.control.compiled import ufunc
-from swarmctl.control.controller import check_states, limit
+from swarmctl.control.controller import check_states
+from swarmctl.control.han import fal_scalar
 
 __all__ = ["ExtendedStateObserver", "LoopGains", "ObserverParams", "Px4VelocityLoopModel"]
 
@@ -97,6 +98,55 @@ _ahead: Callable[..., tuple[np.ndarray, np.ndarray]] = numba.njit(
     cache=True,
 )(_ahead_python)
 _setpoint_for = ufunc("f8(f8, f8, f8, f8, f8, f8, f8, f8)")(_setpoint_for_scalar)
+_setpoint_for_jit: Callable[..., float] = numba.njit("f8(f8, f8, f8, f8, f8, f8, f8, f8)", cache=True)(
+    _setpoint_for_scalar
+)
+
+
+def _feedback_python(
+    z1: np.ndarray, z2: np.ndarray, b: np.ndarray, state: np.ndarray, queued: np.ndarray, phi: np.ndarray,
+    gamma: np.ndarray, dt: float, delay_ticks: int, px4_axes: np.ndarray, v1: np.ndarray, v2: np.ndarray,
+    fh: np.ndarray, lag: np.ndarray, m: np.ndarray, alpha: np.ndarray, delta: np.ndarray, u_max: np.ndarray,
+    drag: np.ndarray, vel_d: np.ndarray, vel_p: np.ndarray,
+) -> np.ndarray:
+    """The NLSEF through the observer, per vehicle and axis (eq. 12/14 and 16):
+
+    - the error is taken at where the vehicle will be when a command sent now acts: on PX4 axes ``z1`` moved on
+      over the commands still on their way (:func:`_ahead_python`), less the way a reference moving at ``v2``
+      goes meanwhile; ``z1`` elsewhere;
+    - ``u0 = v2 + lag*fh + m*fal(v1 - ahead)``: the lag feed-forward makes the modelled velocity, not just the
+      command, follow v2 (without it the vehicle trails the TD by lag*acceleration and coasts past the target:
+      the zero of (s + k)/(tau s^2 + s + k));
+    - the command ``(u0 - z2)/b`` limited to ``u_max``;
+    - on PX4 axes the setpoint that makes PX4's loop, in its state then, fly that command as a first-order
+      response of ``lag`` (PX4's integral and drag are in the model: the setpoint leaves out what the integral
+      already gives and adds what drag takes), limited again."""
+    position, ahead_state = _ahead(z1, z2, b, state, queued, phi, gamma, dt)
+    horizon = dt * delay_ticks
+    n = z1.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        for a in range(3):
+            ahead = position[k, a] - v2[k, a] * horizon if px4_axes[a] else z1[k, a]
+            u0 = v2[k, a] + lag[a] * fh[k, a] + m[a] * fal_scalar(v1[k, a] - ahead, alpha[a], delta[a])
+            command = min(max((u0 - z2[k, a]) / b[a], -u_max[a]), u_max[a])
+            if px4_axes[a]:
+                setpoint = _setpoint_for_jit(
+                    ahead_state[k, a, 0], ahead_state[k, a, 1], ahead_state[k, a, 3], command, lag[a], drag[a],
+                    vel_d[a], vel_p[a],
+                )
+                command = min(max(setpoint, -u_max[a]), u_max[a])
+            out[k, a] = command
+    return out
+
+
+# Compiled when imported, as the kernels above: at N = 100 the look ahead, eq. 13's ufunc, the limits and the
+# inversion's ufunc took some 60 us a tick as numpy calls, most of it the calls themselves.
+_feedback: Callable[..., np.ndarray] = numba.njit(
+    "f8[:, :](f8[:, :], f8[:, :], f8[:], f8[:, :, :], f8[:, :, :], f8[:, :, :], f8[:, :], f8, intp, b1[:], "
+    "f8[:, :], f8[:, :], f8[:, :], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:])",
+    cache=True,
+)(_feedback_python)
 
 
 class LoopGains(Protocol):
@@ -140,15 +190,15 @@ class Px4VelocityLoopModel:
     _FILTER = 2.0 * np.pi * 5.0
 
     def __init__(self, params: LoopGains, dt: float) -> None:
-        self._p = params.axis("vel_p")
-        self._i = params.axis("vel_i")
-        self._d = params.axis("vel_d")
-        self._drag = params.axis("drag")
+        self.vel_p = params.axis("vel_p")
+        self.vel_i = params.axis("vel_i")
+        self.vel_d = params.axis("vel_d")
+        self.drag = params.axis("drag")
         tau = params.axis("attitude_tau_s")
         phi = np.empty((3, 4, 4))
         gamma = np.empty((3, 4))
         for axis in range(3):
-            p, i, d, drag, t, f = self._p[axis], self._i[axis], self._d[axis], self._drag[axis], tau[axis], self._FILTER
+            p, i, d, drag, t, f = self.vel_p[axis], self.vel_i[axis], self.vel_d[axis], self.drag[axis], tau[axis], self._FILTER
             a = np.array(
                 [
                     [-drag, 0.0, 1.0, 0.0],
@@ -174,8 +224,8 @@ class Px4VelocityLoopModel:
         """(N, 3, 4) state of a vehicle flying ``velocity`` steadily: the integral holds it against drag."""
         state = np.zeros((*velocity.shape, 4))
         state[..., 0] = velocity
-        state[..., 1] = self._drag * velocity
-        state[..., 2] = self._drag * velocity
+        state[..., 1] = self.drag * velocity
+        state[..., 2] = self.drag * velocity
         return state
 
     def step(self, state: np.ndarray, setpoint: np.ndarray) -> np.ndarray:
@@ -185,7 +235,7 @@ class Px4VelocityLoopModel:
     @property
     def plateau_gain(self) -> np.ndarray:
         """(3,) what a setpoint needs to be multiplied by for PX4's P term alone to fly it against drag."""
-        gain: np.ndarray = (self._p + self._drag) / self._p
+        gain: np.ndarray = (self.vel_p + self.drag) / self.vel_p
         return gain
 
     @staticmethod
@@ -197,8 +247,13 @@ class Px4VelocityLoopModel:
 
         PX4's own integral and drag are part of the model, so the setpoint leaves out what the integral already
         gives and adds what drag takes; the attitude lag is left to the observer."""
-        return np.asarray(_setpoint_for(state[..., 0], state[..., 1], state[..., 3], wanted, tau, self._drag,
-                                        self._d, self._p), dtype=float)
+        return np.asarray(_setpoint_for(state[..., 0], state[..., 1], state[..., 3], wanted, tau, self.drag,
+                                        self.vel_d, self.vel_p), dtype=float)
+
+
+_NO_LOOP = (np.zeros((3, 4, 4)), np.zeros((3, 4)), np.zeros(3), np.zeros(3), np.zeros(3))
+"""What :meth:`ExtendedStateObserver.feedback` passes for the loop model where there is none (phi, gamma, drag,
+vel_d, vel_p): it is read on PX4 axes only."""
 
 
 class ExtendedStateObserver:
@@ -221,6 +276,9 @@ class ExtendedStateObserver:
         self.px4_axes = (lag > 0) & bool(params.px4_model)
         self.loop = Px4VelocityLoopModel(params, dt) if self.px4_axes.any() else None
         self.delay_ticks = round(params.delay_s / dt) if self.loop is not None else 0
+        # What predict() moves the measurement on by, and what shape_extra() scales by, per axis.
+        self._horizon = np.where(self.px4_axes, dt * self.delay_ticks + lag, 0.0)
+        self._extra_gain = np.where(self.px4_axes, self.loop.plateau_gain, 1.0) if self.loop is not None else None
         self._queued = np.zeros((self.delay_ticks, n, 3))
         """The commands sent but not yet acted on by PX4, oldest first."""
         zeros = np.zeros((n, 3))
@@ -266,25 +324,21 @@ class ExtendedStateObserver:
         self.z1 = self.z1 + self.dt * (self.z2 - self._beta1 * error + self.b * self.velocity)
         self.z2 = self.z2 - self.dt * self._beta2 * error
 
-    def ahead(self, reference_rate: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """Where the vehicles will be when a command sent now acts, less the way a reference moving at
-        ``reference_rate`` goes meanwhile (so the TD's ``v1`` minus it is the error then), and the PX4 loop's
-        state then; ``z1`` and None without the PX4 model."""
-        if self.loop is None:
-            return self.z1, None
-        # The model flies the commands on their way.
-        position, state = _ahead(self.z1, self.z2, self.b, self._loop_state, self._queued, self.loop.phi,
-                                 self.loop.gamma, self.dt)
-        ahead = np.where(self.px4_axes, position - reference_rate * (self.dt * self.delay_ticks), self.z1)
-        return ahead, state
-
-    def invert(self, state: np.ndarray | None, command: np.ndarray, u_max: np.ndarray) -> np.ndarray:
-        """On PX4 axes the setpoint (limited) that makes PX4's loop, in ``state``, fly ``command`` as a
-        first-order response of ``velocity_lag_s``; ``command`` itself elsewhere."""
-        if self.loop is None or state is None:
-            return command
-        inverted = self.loop.setpoint_for(state, command, self.lag)
-        return np.where(self.px4_axes, limit(inverted, u_max), command)
+    def feedback(
+        self, v1: np.ndarray, v2: np.ndarray, fh: np.ndarray, m: np.ndarray, alpha: np.ndarray, delta: np.ndarray,
+        u_max: np.ndarray,
+    ) -> np.ndarray:
+        """The NLSEF's command through this observer (:func:`_feedback_python`): eq. 12/14 on the TD's ``v1``,
+        ``v2`` and acceleration ``fh`` with the gains ``m``, ``alpha``, ``delta`` (3,), limited to ``u_max``; on
+        PX4 axes at where the vehicles will be when it acts, and then PX4's setpoint that flies it."""
+        loop = self.loop
+        phi, gamma, drag, vel_d, vel_p = (
+            _NO_LOOP if loop is None else (loop.phi, loop.gamma, loop.drag, loop.vel_d, loop.vel_p)
+        )
+        return _feedback(
+            self.z1, self.z2, self.b, self._loop_state, self._queued, phi, gamma, self.dt, self.delay_ticks,
+            self.px4_axes, v1, v2, fh, self.lag, m, alpha, delta, u_max, drag, vel_d, vel_p,
+        )
 
     def shape_extra(self, extra: np.ndarray) -> np.ndarray:
         """A velocity added on top of the position control (the repulsion), as the setpoint must carry it.
@@ -292,14 +346,13 @@ class ExtendedStateObserver:
         Eq. 19 adds the repulsion as it is; PX4's P term alone would fly only vel_p/(vel_p + drag) of it (0.66),
         so on PX4 axes it is scaled up by the inverse. Shaped through the full inversion instead, its gain
         (about 3) made pairs under repulsion chatter between the limits on real PX4."""
-        if self.loop is None:
+        if self._extra_gain is None:
             return extra
-        return np.where(self.px4_axes, extra * self.loop.plateau_gain, extra)
+        return extra * self._extra_gain
 
     def predict(self, measured: np.ndarray) -> np.ndarray:
         """``measured`` moved on by the estimated velocity (z2 + b*w) over the setpoint delay and
         ``velocity_lag_s`` on PX4 axes; ``measured`` itself without the PX4 model."""
         if self.loop is None:
             return measured.copy()
-        horizon = np.where(self.px4_axes, self.dt * self.delay_ticks + self.lag, 0.0)
-        return measured + horizon * (self.z2 + self.b * self.velocity)
+        return measured + self._horizon * (self.z2 + self.b * self.velocity)

@@ -8,7 +8,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
+import numba
 import numpy as np
 
 from swarmctl.control.compiled import ufunc
@@ -41,6 +43,8 @@ def _fal_scalar(e: float, alpha: float, delta: float) -> float:
 # numpy operations per call cost more than the arithmetic.
 _fhan = ufunc("f8(f8, f8, f8, f8)")(_fhan_scalar)
 _fal = ufunc("f8(f8, f8, f8)")(_fal_scalar)
+fal_scalar: Callable[[float, float, float], float] = numba.njit("f8(f8, f8, f8)", cache=True)(_fal_scalar)
+"""Eq. 13 for one element, compiled, for kernels that apply it inside their own loops."""
 
 
 def fhan(

@@ -452,9 +452,36 @@ def test_compiled_observer_sample_and_look_ahead_compute_what_their_python_sourc
     for compiled, python in zip(eso._ahead(*args), eso._ahead_python(*args), strict=True):
         assert_allclose(compiled, python, rtol=0, atol=1e-14)
     wanted, tau = rng.normal(0.0, 1.0, (n, 3)), np.array([0.2, 0.0, 0.2])
-    expected = [[eso._setpoint_for_scalar(*state[k, a, [0, 1, 3]], wanted[k, a], tau[a], model._drag[a], model._d[a],
-                                          model._p[a]) for a in range(3)] for k in range(n)]
+    expected = [[eso._setpoint_for_scalar(*state[k, a, [0, 1, 3]], wanted[k, a], tau[a], model.drag[a], model.vel_d[a],
+                                          model.vel_p[a]) for a in range(3)] for k in range(n)]
     assert_allclose(model.setpoint_for(state, wanted, tau), expected, rtol=1e-14)
+
+
+def test_compiled_feedback_computes_what_its_python_source_and_the_numpy_steps_it_replaced_do() -> None:
+    # Mixed axes (PX4 model on north and east, the paper's down), a delay of two commands, errors inside and
+    # outside fal's linear zone, commands beyond the limit: compiled, Python source and the numpy composition
+    # (look ahead, eq. 12/14 with fal, the limit, PX4's inversion, the limit) agree.
+    from swarmctl.control import eso
+    from swarmctl.control.controller import limit
+
+    model = eso.Px4VelocityLoopModel(AdrcParams(), dt=0.05)
+    rng = np.random.default_rng(13)
+    n = 6
+    state, queued = rng.normal(0.0, 1.0, (n, 3, 4)), rng.normal(0.0, 1.0, (2, n, 3))
+    z1, z2, v1, v2, fh = (rng.normal(0.0, 1.0, (n, 3)) for _ in range(5))
+    v1[0] = z1[0] + 0.01  # inside fal's linear zone
+    px4_axes, b, lag = np.array([True, True, False]), np.array([1.0, 1.0, 1.0]), np.array([0.2, 0.2, 0.0])
+    m, alpha, delta, u_max = np.full(3, 2.0), np.full(3, 0.5), np.full(3, 0.1), np.array([1.5, 1.5, 0.8])
+    args = (z1, z2, b, state, queued, model.phi, model.gamma, 0.05, 2, px4_axes, v1, v2, fh, lag, m, alpha, delta,
+            u_max, model.drag, model.vel_d, model.vel_p)
+    compiled, python = eso._feedback(*args), eso._feedback_python(*args)
+    assert_allclose(compiled, python, rtol=0, atol=1e-14)
+    position, ahead_state = eso._ahead(z1, z2, b, state, queued, model.phi, model.gamma, 0.05)
+    ahead = np.where(px4_axes, position - v2 * (0.05 * 2), z1)
+    command = limit((v2 + lag * fh + m * fal(v1 - ahead, alpha, delta) - z2) / b, u_max)
+    expected = np.where(px4_axes, limit(model.setpoint_for(ahead_state, command, lag), u_max), command)
+    assert_allclose(compiled, expected, rtol=0, atol=1e-14)
+    assert (np.abs(compiled) == u_max).any() and (np.abs(compiled) < u_max).any()
 
 
 def test_inversion_makes_px4_fly_the_shaped_first_order_response() -> None:
