@@ -179,12 +179,12 @@ def safe_commands(
     n = len(p)
     if not params.enabled or n < 2:
         return u, 0
-    g = np.ones(3) if gain is None else np.broadcast_to(np.asarray(gain, dtype=float), (3,))
+    g = np.ones(3) if gain is None else np.asarray(gain, dtype=float) * np.ones(3)  # (3,), whatever was given
     mask = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
     zeros = np.zeros((n, 3))
     base, other, speed, known, fastest = _flown(
         p, u, zeros if free is None else np.asarray(free, dtype=float),
-        zeros if drift is None else np.asarray(drift, dtype=float), g.astype(float),
+        zeros if drift is None else np.asarray(drift, dtype=float), g,
         zeros if obstacle_velocities is None else np.asarray(obstacle_velocities, dtype=float), mask,
     )
     if np.count_nonzero(known) < 2:
@@ -197,7 +197,7 @@ def safe_commands(
         return u, 0
     limit = np.broadcast_to(np.asarray(u_max, dtype=float), (3,)).astype(float)
     changed = _project(
-        p, u, index[pairs[:, 0]], index[pairs[:, 1]], speed, base, np.broadcast_to(g, (3,)).astype(float), other,
+        p, u, index[pairs[:, 0]], index[pairs[:, 1]], speed, base, g, other,
         mask, params.stop_distance_m, params.max_accel_mps2, params.response_s, params.sweeps, limit,
     )
     return u, changed
