@@ -260,7 +260,8 @@ class ExtendedStateObserver:
     """The linear ESO for ``n`` vehicles x 3 axes at step ``dt``, with the modelled velocity ``w`` it feeds in.
 
     Per sample: :meth:`update` with the measurement (the velocity model steps with the command applied last),
-    then the controller reads :meth:`ahead`, and :meth:`commit` records the command actually sent."""
+    then the controller takes its command through :meth:`feedback`, and the command actually sent becomes
+    :attr:`applied` (the controller's ``commit``)."""
 
     def __init__(self, params: ObserverParams, dt: float, n: int) -> None:
         self.dt = dt
