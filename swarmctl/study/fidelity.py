@@ -323,14 +323,64 @@ def format_comparison(results: dict[str, list[FlightFigures]], markdown: bool = 
                 _ratio(settle, real_settle) if real and backend != "px4" else "",
                 _ratio(over, real_over) if real and backend != "px4" else "",
             ])
+    return _table(header, rows, markdown)
+
+
+def _table(header: list[str], rows: list[list[str]], markdown: bool) -> str:
+    """``rows`` under ``header``: a markdown table, or columns padded to their widest cell."""
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        lines += ["| " + " | ".join(r) + " |" for r in rows]
-        return "\n".join(lines)
+        return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)] if rows else [len(h) for h in header]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths))]
-    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
-    return "\n".join(lines)
+    return "\n".join(lines + ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows])
+
+
+def self_agreement(
+    values: Sequence[tuple[float | None, ...]], per_set: int = 5, tolerance: float = 0.25, draws: int = 2000,
+    seed: int = 0,
+) -> list[float | None]:
+    """How reproducible a median over ``per_set`` flights is, per formation step: the share of random draws of
+    two disjoint sets of ``per_set`` flights (of ``values``, one tuple per flight) whose medians are within
+    ``tolerance`` of each other (the ratio of the first to the second in [1 - tolerance, 1 + tolerance]). None
+    where fewer than ``2 * per_set`` flights have a value, or the medians are zero."""
+    rng = np.random.default_rng(seed)
+    steps = max((len(v) for v in values), default=0)
+    out: list[float | None] = []
+    for k in range(steps):
+        column = np.array([v[k] for v in values if k < len(v) and v[k] is not None], dtype=float)
+        if len(column) < 2 * per_set:
+            out.append(None)
+            continue
+        picks = np.argsort(rng.random((draws, len(column))), axis=1)[:, : 2 * per_set]
+        first = np.median(column[picks[:, :per_set]], axis=1)
+        second = np.median(column[picks[:, per_set:]], axis=1)
+        usable = second > 0
+        if not usable.any():
+            out.append(None)
+            continue
+        ratio = first[usable] / second[usable]
+        out.append(float(np.mean((ratio >= 1.0 - tolerance) & (ratio <= 1.0 + tolerance))))
+    return out
+
+
+def format_agreement(results: dict[str, list[FlightFigures]], markdown: bool = False) -> str:
+    """Per mission with at least ten completed real-PX4 flights: how often two sets of five of them agree
+    within 25 % on each step's overshoot and settle time (:func:`self_agreement`), the yardstick for the ratio
+    columns of :func:`format_comparison`."""
+    header = ["mission", "px4 flights", "overshoot: 5 against 5 within 25 %", "settle: 5 against 5 within 25 %"]
+    rows: list[list[str]] = []
+    for name, flights in results.items():
+        real = [f for f in flights if f.backend == "px4" and f.outcome == "completed"]
+        if len(real) < 10:
+            continue
+
+        def shares(values: list[float | None]) -> str:
+            return ", ".join("-" if v is None else f"{v * 100:.0f} %" for v in values) or "-"
+
+        rows.append([name, str(len(real)), shares(self_agreement([f.overshoot_m for f in real])),
+                     shares(self_agreement([f.settle_s for f in real]))])
+    return _table(header, rows, markdown)
 
 
 def _counts(items: Sequence[str]) -> list[tuple[str, int]]:
@@ -409,6 +459,12 @@ flies a mission's wind and gusts (`wind-gusts`): real PX4's SIH and `swarmctl si
 mission's mock row is no comparison.
 
 {format_comparison(results, markdown=True)}
+
+How far real PX4 agrees with itself, the yardstick for the ratios above: for each mission with ten or more
+completed real-PX4 flights, the share of 2000 random draws of two disjoint sets of five of them whose medians
+are within 25 % of each other.
+
+{format_agreement(results, markdown=True)}
 {RESULTS_END}"""
 
 
@@ -439,6 +495,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not results:
                 raise ConfigError(f"--from: no kept flights in {', '.join(map(str, args.saved))}")
             print(format_comparison(results))
+            print()
+            print(format_agreement(results))
             if args.results:
                 rows = phase_errors(load_recording(args.recording), DynamicsParams())
                 print(f"wrote {write_results_section(args.results, results_section(results, rows))}")

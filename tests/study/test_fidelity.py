@@ -71,6 +71,26 @@ def test_kept_flights_make_the_side_by_side_table_and_the_results_section(tmp_pa
     assert text.count(RESULTS_BEGIN) == 1 and "kept text" in text
 
 
+def test_real_px4s_agreement_with_itself_is_the_share_of_draws_of_two_sets_of_five_within_25_percent() -> None:
+    from swarmctl.study.fidelity import FlightFigures, format_agreement, self_agreement
+
+    steady = [(0.1, 2.0)] * 12  # every flight alike: every draw agrees
+    assert self_agreement(steady) == [1.0, 1.0]
+    # half the flights at 0.1, half at 0.3: two sets of five agree only when both medians land on one side
+    split = [(0.1,)] * 6 + [(0.3,)] * 6
+    share = self_agreement(split)[0]
+    assert share is not None and 0.2 < share < 0.8
+    assert self_agreement(split) == self_agreement(split)  # seeded: the same figure every time
+    assert self_agreement([(0.1,)] * 9) == [None]  # fewer than two sets of five
+    assert self_agreement([(None,)] * 12 + [(0.1,)]) == [None]  # a step that never settled has no median
+    assert self_agreement([(0.0,)] * 12) == [None]
+    flights = [FlightFigures("px4", "completed", (2.0,), (0.1,), (0.05,), 1.5, 0)] * 10
+    flights += [FlightFigures("px4", "aborted", (), (), (), None, 0), FlightFigures("sim", "completed", (2.0,), (0.1,), (0.05,), 1.5, 0)]
+    table = format_agreement({"fig09": flights, "fig10": flights[:9]}, markdown=True)
+    assert "| fig09 | 10 | 100 % | 100 % |" in table  # the aborted flight and the simulator's are not counted
+    assert "fig10" not in table  # nine flights: not enough
+
+
 def test_each_flight_of_a_series_is_a_fresh_draw_of_the_mocks_and_simulators_randomness(tmp_path: Path) -> None:
     # Real PX4's estimator drift differs from flight to flight; the mock's and the simulator's are seeded, so a
     # series that kept the seed would fly the same flight five times and its median would be one sample.
