@@ -380,6 +380,8 @@ def format_agreement(results: dict[str, list[FlightFigures]], markdown: bool = F
 
         rows.append([name, str(len(real)), shares(self_agreement([f.overshoot_m for f in real])),
                      shares(self_agreement([f.settle_s for f in real]))])
+    if not rows:
+        return "(no mission has ten completed real-PX4 flights among these)"
     return _table(header, rows, markdown)
 
 

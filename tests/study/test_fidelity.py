@@ -89,6 +89,7 @@ def test_real_px4s_agreement_with_itself_is_the_share_of_draws_of_two_sets_of_fi
     table = format_agreement({"fig09": flights, "fig10": flights[:9]}, markdown=True)
     assert "| fig09 | 10 | 100 % | 100 % |" in table  # the aborted flight and the simulator's are not counted
     assert "fig10" not in table  # nine flights: not enough
+    assert format_agreement({"fig10": flights[:9]}) == "(no mission has ten completed real-PX4 flights among these)"
 
 
 def test_each_flight_of_a_series_is_a_fresh_draw_of_the_mocks_and_simulators_randomness(tmp_path: Path) -> None:
