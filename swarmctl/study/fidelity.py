@@ -156,7 +156,11 @@ def fit(recording: Recording, start: DynamicsParams | None = None) -> DynamicsPa
 
 BACKENDS = ("mock", "sim", "px4")
 PROJECT = Path(__file__).resolve().parents[2]
-SHIPPED = ("fig09-row-keeping", "fig10-triangle-to-wedge", "fig11-wedge-to-column", "fig12-wedge-to-column-repulsion", "tour")
+SHIPPED = (
+    "fig09-row-keeping", "fig10-triangle-to-wedge", "fig11-wedge-to-column", "fig12-wedge-to-column-repulsion",
+    "tour", "planned-transitions", "wind-gusts",
+)
+"""Every shipped mission, in the table's order: ``--missions`` without names flies them all."""
 _ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(PROJECT), os.environ.get("PYTHONPATH")]))}
 """The flights run this checkout's swarmctl, whatever the current directory."""
 ORIGIN = (47.397742, 8.545594, 488.0)

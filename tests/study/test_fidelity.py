@@ -119,3 +119,10 @@ def test_a_results_folder_that_is_not_there_is_one_line_before_any_flight(
     assert main(["--missions", "tour", "--backends", "mock", "--results", str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err
     assert err == f"swarmctl fidelity: --results {tmp_path / 'missing'}: not a directory (give the folder of results.md, e.g. docs/)\n"
+
+
+def test_the_fidelity_study_flies_every_shipped_mission_by_default() -> None:
+    # `--missions` without names regenerates the whole table: every mission file the project ships.
+    from swarmctl.study.fidelity import PROJECT, SHIPPED
+
+    assert sorted(SHIPPED) == sorted(p.stem for p in (PROJECT / "missions").glob("*.yaml"))
