@@ -132,14 +132,14 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     _scheduled: list[asyncio.TimerHandle]
     _stopping: bool
     _clock_resolution: float
-    _selector: selectors.BaseSelector
 
     def __init__(self, speed: float = math.inf, start_time: float = 0.0) -> None:
         if not speed > 0:
             raise ValueError(f"speed must be > 0, got {speed!r}")
         self.speed = speed
         self._virtual_now = start_time
-        super().__init__(_VirtualTimeSelector(PreciseSelector(), self))
+        self._virtual_selector = _VirtualTimeSelector(PreciseSelector(), self)
+        super().__init__(self._virtual_selector)
 
     def time(self) -> float:
         return self._virtual_now
@@ -157,7 +157,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         given. It still yields once per :data:`_POLL_EVERY_S` of wall time, as often as real I/O is polled."""
         if not math.isinf(self.speed) or self._ready or self._stopping:
             return False
-        if time.perf_counter() - self._polled_at() >= _POLL_EVERY_S:
+        if time.perf_counter() - self._virtual_selector.polled_at >= _POLL_EVERY_S:
             return False
         current = self._virtual_now
         when = current + (deadline - current)  # as call_later would schedule it
@@ -169,10 +169,6 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
                 return False
         self._virtual_now = woken
         return True
-
-    def _polled_at(self) -> float:
-        selector = self._selector
-        return selector.polled_at if isinstance(selector, _VirtualTimeSelector) else -math.inf
 
 
 def skip_to(deadline: float) -> bool:

@@ -195,7 +195,7 @@ def safe_commands(
     pairs = repulsion_pairs(p[index], params.reach_m(2.0 * fastest))
     if len(pairs) == 0:
         return u, 0
-    limit = np.broadcast_to(np.asarray(u_max, dtype=float), (3,)).astype(float)
+    limit = np.asarray(u_max, dtype=float) * np.ones(3)  # (3,), as the gain
     changed = _project(
         p, u, index[pairs[:, 0]], index[pairs[:, 1]], speed, base, g, other,
         mask, params.stop_distance_m, params.max_accel_mps2, params.response_s, params.sweeps, limit,

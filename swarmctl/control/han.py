@@ -39,8 +39,8 @@ def _fal_scalar(e: float, alpha: float, delta: float) -> float:
     return math.copysign(float(abs(e) ** alpha), e)
 
 
-# Compiled into numpy ufuncs (elementwise, broadcasting): the TD and the NLSEF run them on (N, 3) arrays every tick, where some forty small
-# numpy operations per call cost more than the arithmetic.
+# Compiled into numpy ufuncs (elementwise, broadcasting): the TD runs fhan on (N, 3) arrays every tick, where
+# some forty small numpy operations per call cost more than the arithmetic.
 _fhan = ufunc("f8(f8, f8, f8, f8)")(_fhan_scalar)
 _fal = ufunc("f8(f8, f8, f8)")(_fal_scalar)
 fal_scalar: Callable[[float, float, float], float] = numba.njit("f8(f8, f8, f8)", cache=True)(_fal_scalar)
