@@ -27,9 +27,13 @@ class MissionError(ConfigError):
 class BackendError(SwarmError):
     """A vehicle backend failed: connection, command refused, timeout. ``vehicle`` names the vehicle."""
 
-    def __init__(self, message: str, vehicle: str | None = None) -> None:
-        super().__init__(f"{vehicle}: {message}" if vehicle else message)
+    def __init__(self, message: str, vehicle: str | None = None, detail: str | None = None) -> None:
+        said = f"{message} ({detail})" if detail else message
+        super().__init__(f"{vehicle}: {said}" if vehicle else said)
         self.vehicle = vehicle
+        self.general = message
+        """What went wrong without this vehicle's own particulars (its name, and ``detail``: its sysid and
+        address, say): the same text for every vehicle that failed alike, so a plural line groups them."""
 
 
 class ConnectError(BackendError):

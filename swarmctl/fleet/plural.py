@@ -18,7 +18,7 @@ import asyncio
 from collections.abc import Awaitable, Callable, Iterable, Sequence
 from dataclasses import dataclass
 
-from swarmctl.errors import CommandRefused, NoAnswer, describe_error
+from swarmctl.errors import BackendError, CommandRefused, NoAnswer, describe_error
 from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import Vehicle
 
@@ -79,7 +79,7 @@ class VehicleResult:
 
 
 def _short_reason(error: BaseException, name: str, command: str) -> str:
-    text = describe_error(error)
+    text = error.general if isinstance(error, BackendError) else describe_error(error)
     text = text.removeprefix(f"{name}: ")
     if command:
         text = text.removeprefix(f"{command}: ")

@@ -14,7 +14,7 @@ import pytest
 
 from swarmctl import clock
 from swarmctl.cli import main
-from swarmctl.errors import BackendError, CommandRefused, CommandTimeout, NoAnswer
+from swarmctl.errors import BackendError, CommandRefused, CommandTimeout, ConnectError, NoAnswer
 from swarmctl.fleet.plural import VehicleResult, failure_text, names_text, run_each, secure_text
 from swarmctl.mission.replay import build_fleet
 from swarmctl.shell import shell_mission
@@ -70,6 +70,18 @@ def test_a_hundred_different_reasons_stay_one_short_line() -> None:
     assert len(failure_text("arm", long, NAMES)) < 450  # one reason alone may say more (a fix), but not 5,000
     two = [*long, VehicleResult("uav2", BackendError("y" * 5000, "uav2"), 1, "arm")]
     assert len(failure_text("arm", two, NAMES)) < 300
+
+
+def test_failures_alike_but_for_each_vehicles_own_particulars_are_one_group() -> None:
+    # Each connect error names its own sysid and address: measured at N = 100 over MAVSDK, every reason differed
+    # and the line said "97 other reasons". The particulars are in the log and the summary, not the grouping.
+    results = [VehicleResult(n, ConnectError("not ready within 30 s: waited for a heartbeat", n,
+                                             f"from sysid {k + 1} on udpin://0.0.0.0:{14540 + k}"), 1, "connect")
+               for k, n in enumerate(NAMES)]
+    text = failure_text("connect", results, NAMES)
+    assert text == "connect failed for all 100 vehicles: not ready within 30 s: waited for a heartbeat"
+    record = results[6].as_record(30.0)
+    assert record["error"] == "uav7: not ready within 30 s: waited for a heartbeat (from sysid 7 on udpin://0.0.0.0:14546)"
 
 
 # -- fakes ----------------------------------------------------------------------------------------------------

@@ -234,6 +234,27 @@ async def test_the_swarm_asks_each_vehicle_for_its_stream_rates_and_a_refusal_is
         assert "uav1: set position rate to 10 Hz refused: COMMAND_DENIED; it keeps PX4's own rate" in caplog.text
 
 
+async def test_a_connect_that_times_out_on_unanswered_rate_requests_says_so() -> None:
+    # Seen at N = 100 on a slow machine: discovered, then every rate request unanswered until the connect's
+    # bound, which was reported as a wait for a heartbeat.
+    base = free_udp_port_block(1, host="0.0.0.0")
+    async with (
+        SimSwarm(1, base_port=base, home=HOME) as sim,
+        MavsdkSwarm(px4_sitl_urls(1, base), origin=MISSION_ORIGIN, telemetry_rate_hz=10.0) as swarm,
+    ):
+        px4 = sim.vehicles[0]
+        answer = px4._handlers["COMMAND_LONG"]
+        px4._handlers["COMMAND_LONG"] = lambda msg, now: (
+            None if msg.command == MAV.MAV_CMD_SET_MESSAGE_INTERVAL else answer(msg, now)
+        )
+        with pytest.raises(ConnectError) as info:
+            await swarm.vehicles[0].connect(timeout_s=3.0)
+        assert str(info.value) == (
+            f"uav1: not ready within 3 s: waited for the answers to its stream-rate requests "
+            f"(sysid 1 on udpin://0.0.0.0:{base})"
+        )
+
+
 async def test_the_fleet_sends_every_vehicles_setpoint_through_the_swarms_batch() -> None:
     base = free_udp_port_block(2, host="0.0.0.0")
     async with (

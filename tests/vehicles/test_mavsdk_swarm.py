@@ -156,7 +156,8 @@ async def test_vehicle_that_never_appears_is_named_within_the_timeout() -> None:
         elapsed = loop.time() - started
         assert info.value.vehicle == "bravo"
         assert str(info.value).startswith("bravo: not ready within 1 s")
-        assert f"heartbeat from sysid 2 on {urls[1]}" in str(info.value)
+        assert str(info.value).endswith(f"waited for a heartbeat (from sysid 2 on {urls[1]})")
+        assert info.value.general == "not ready within 1 s: waited for a heartbeat"
         assert elapsed < 3.0  # bounded (not a speed check: a hang would be the failure)
         # The connection was removed again: the port is free for someone else.
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:

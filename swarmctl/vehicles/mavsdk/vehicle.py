@@ -169,7 +169,8 @@ class MavsdkVehicle:
             return
         core = self._swarm._core_or_raise()
         loop = asyncio.get_running_loop()
-        waiting_for = f"listening on {self._url}"
+        # What it waits for, the same words for every vehicle (a plural line groups them), and where.
+        waiting_for, where = "the connection to open", self._url
         try:
             async with asyncio.timeout(timeout_s):
                 # MAVSDK binds UDP with address reuse: a second listener on a port in use is accepted silently
@@ -187,25 +188,27 @@ class MavsdkVehicle:
                 wanted = (
                     f"sysid {self._expected_sysid}" if self._expected_sysid is not None else "any autopilot"
                 )
-                waiting_for = f"a heartbeat from {wanted} on {self._url}"
+                waiting_for, where = "a heartbeat", f"from {wanted} on {self._url}"
                 system = await self._discover(core)
                 self._system = system
                 self._telemetry_plugin = TelemetryAsync(system)
                 self._action = ActionAsync(system)
                 self._offboard = OffboardAsync(system)
                 self._streams.start(self._telemetry_plugin, system)
+                where = f"sysid {self._sysid} on {self._url}"
+                waiting_for = "the answers to its stream-rate requests"
                 await self._ask_stream_rates(self._telemetry_plugin)
-                waiting_for = f"sysid {self._sysid} to be ready to arm"
+                waiting_for = "it to be ready to arm"
                 while True:
                     missing = self._streams.not_ready()
                     if not missing:
                         break
-                    waiting_for = f"sysid {self._sysid} to be ready to arm (missing: {', '.join(missing)})"
+                    waiting_for = f"it to be ready to arm (missing: {', '.join(missing)})"
                     await asyncio.sleep(self._swarm.timeouts.poll_s)
         except TimeoutError:
             await self._teardown()
             raise ConnectError(
-                f"not ready within {timeout_s:g} s: waited for {waiting_for}", self._name
+                f"not ready within {timeout_s:g} s: waited for {waiting_for}", self._name, where
             ) from None
         except BaseException:
             await self._teardown()
