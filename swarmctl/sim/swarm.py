@@ -384,12 +384,14 @@ class SimSwarm:
             tick += 1
             deadline = start + tick * period
             delay = deadline - time.monotonic()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            elif delay < -period:
+            if delay < -period:
                 # Late by more than a tick: count it and skip ahead instead of bursting to catch up.
                 self.overruns += 1
                 tick = int((time.monotonic() - start) / period)
+            # A turn of the loop on every tick, late or not: that is where the datagrams that came in (commands,
+            # setpoints) are read. A simulator running behind went deaf without it: at 100 vehicles on a slow
+            # machine not one request was answered, as a PX4 whose link thread never ran.
+            await asyncio.sleep(max(0.0, delay))
             self.step_to(self.clock.now())
 
     def step_to(self, now: float) -> None:

@@ -8,6 +8,8 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +60,39 @@ async def client(port: int) -> RawClient:
     loop = asyncio.get_running_loop()
     _, protocol = await loop.create_datagram_endpoint(RawClient, local_addr=("127.0.0.1", port))
     return protocol
+
+
+async def test_a_simulator_running_behind_still_reads_what_comes_in() -> None:
+    base = free_udp_port_block(1)
+    gcs = await client(base)
+    async with SimSwarm(1, base_port=base, boot_delay_s=0.2) as sim:
+        await gcs.wait_for("HEARTBEAT")
+        period = 1.0 / sim.config.physics_rate_hz
+        step_to, read_while_behind = sim.step_to, []
+
+        def behind(now: float) -> None:  # each tick takes two periods: the simulator never catches up
+            step_to(now)
+            if len(read_while_behind) < 40:
+                read_while_behind.append(sim.vehicles[0].received_counts.get("COMMAND_LONG", 0))
+                time.sleep(2 * period)
+
+        nan = float("nan")
+        command = gcs.gcs.raw("command_long", 1, 1, MAV.MAV_CMD_REQUEST_MESSAGE, 0, 148, nan, nan, nan, nan, nan, nan)
+        peer = gcs.peer
+        assert peer is not None
+
+        def send() -> None:  # from another thread: this loop may not run while the simulator is behind
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.sendto(command, peer)
+
+        sim.step_to = behind  # type: ignore[method-assign]
+        threading.Timer(10 * period, send).start()
+        async with asyncio.timeout(5.0):
+            while len(read_while_behind) < 40:
+                await asyncio.sleep(period)
+        # Read within a few late ticks of its arrival, not once the simulator caught up again.
+        assert read_while_behind[-1] == 1 and read_while_behind.count(0) < 25, read_while_behind
+    gcs.transport.close()
 
 
 async def test_each_vehicle_talks_on_its_own_port_with_its_own_sysid() -> None:
