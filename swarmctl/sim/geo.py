@@ -14,10 +14,12 @@ __all__ = ["EARTH_RADIUS_M", "geodetic_to_ned", "ned_to_geodetic"]
 EARTH_RADIUS_M = 6_371_000.0
 
 
-def ned_to_geodetic(origin: tuple[float, float, float], ned: np.ndarray) -> np.ndarray:
-    """(lat_deg, lon_deg, alt_m) of local NED points (..., 3) around ``origin`` = (lat_deg, lon_deg, alt_m)."""
+def ned_to_geodetic(origin: tuple[float, float, float] | np.ndarray, ned: np.ndarray) -> np.ndarray:
+    """(lat_deg, lon_deg, alt_m) of local NED points (..., 3) around ``origin`` = (lat_deg, lon_deg, alt_m), or
+    around one origin each (an array (..., 3) of them: every vehicle of a swarm in its own frame at once)."""
     ned = np.asarray(ned, dtype=float)
-    lat0, lon0 = np.radians(origin[0]), np.radians(origin[1])
+    origin = np.asarray(origin, dtype=float)
+    lat0, lon0 = np.radians(origin[..., 0]), np.radians(origin[..., 1])
     x = ned[..., 0] / EARTH_RADIUS_M
     y = ned[..., 1] / EARTH_RADIUS_M
     c = np.hypot(x, y)
@@ -34,7 +36,7 @@ def ned_to_geodetic(origin: tuple[float, float, float], ned: np.ndarray) -> np.n
         lon0 + np.arctan2(y * sin_c, safe_c * np.cos(lat0) * cos_c - x * np.sin(lat0) * sin_c),
         lon0,
     )
-    alt = origin[2] - ned[..., 2]
+    alt = origin[..., 2] - ned[..., 2]
     return np.stack([np.degrees(lat), np.degrees(lon), alt], axis=-1)
 
 

@@ -157,7 +157,7 @@ class MessageBuilder:
         return self._v.origin[2] - (float(home[2]) if home is not None else 0.0)
 
     def _global_position(self, now: float) -> Any:
-        lat, lon, alt = ned_to_geodetic(self._v.origin, self._v.position_ned)
+        lat, lon, alt = self._v.geodetic
         vel = self._v.velocity_ned
         heading = round(math.degrees(self._v.autopilot.yaw_rad) * 100) % 36000
         return self._v.mav.global_position_int_encode(
@@ -173,7 +173,7 @@ class MessageBuilder:
         )
 
     def _gps_raw(self, now: float) -> Any:
-        lat, lon, alt = ned_to_geodetic(self._v.origin, self._v.position_ned)
+        lat, lon, alt = self._v.geodetic
         vel = self._v.velocity_ned
         speed = math.hypot(vel[0], vel[1])
         cog = round(math.degrees(math.atan2(vel[1], vel[0])) * 100) % 36000 if speed > 0.1 else 0

@@ -267,6 +267,7 @@ class SimSwarm:
             )
             for k in range(cfg.n)
         ]
+        self._origins = np.array(self.origins, dtype=float)
         self.ticks = 0
         self.overruns = 0
         self.physics_time = 0.0
@@ -408,8 +409,9 @@ class SimSwarm:
             _, action = self._scheduled.pop(0)
             action()
         position, velocity = self.dynamics.measure()
+        geodetic = ned_to_geodetic(self._origins, position)  # every vehicle's, in its own frame, at once
         for k, vehicle in enumerate(self.vehicles):
-            vehicle.set_motion(position[k], velocity[k], self._acceleration[k])
+            vehicle.set_motion(position[k], velocity[k], self._acceleration[k], geodetic[k])
             vehicle.send_due(now)
         self.ticks += 1
 

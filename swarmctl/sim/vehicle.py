@@ -72,6 +72,8 @@ class SimVehicle(asyncio.DatagramProtocol):
         self.position_ned = np.zeros(3)
         self.velocity_ned = np.zeros(3)
         self.acceleration_ned = np.zeros(3)
+        self.geodetic = ned_to_geodetic(origin, self.position_ned)
+        """(lat_deg, lon_deg, alt_m) of :attr:`position_ned`, as GLOBAL_POSITION_INT and GPS_RAW_INT send it."""
         self._intervals: dict[int, float | None] = {
             mid: 1.0 / hz for mid, hz in DEFAULT_STREAM_RATES_HZ.items()
         }
@@ -101,7 +103,7 @@ class SimVehicle(asyncio.DatagramProtocol):
 
     @property
     def global_position(self) -> tuple[float, float, float]:
-        lat, lon, alt = ned_to_geodetic(self.origin, self.position_ned)
+        lat, lon, alt = self.geodetic
         return float(lat), float(lon), float(alt)
 
     @property
@@ -211,10 +213,15 @@ class SimVehicle(asyncio.DatagramProtocol):
         handler(msg, now)
 
     # ----------------------------------------------------------------- the swarm's tick
-    def set_motion(self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray) -> None:
+    def set_motion(
+        self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, geodetic: np.ndarray | None = None
+    ) -> None:
+        """This tick's sample; ``geodetic``: the position's (lat, lon, alt), when the swarm projected every
+        vehicle's at once (else it is projected here)."""
         self.position_ned = position
         self.velocity_ned = velocity
         self.acceleration_ned = acceleration
+        self.geodetic = ned_to_geodetic(self.origin, position) if geodetic is None else geodetic
 
     def send_due(self, now: float) -> None:
         """Send status texts and every stream whose time has come (at most one of each per tick)."""

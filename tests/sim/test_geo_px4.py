@@ -80,6 +80,17 @@ def test_projection_round_trip(n: float, e: float, d: float, lat0: float, lon0: 
     assert np.allclose(back, [n, e, d], atol=1e-6)
 
 
+def test_every_vehicle_projected_at_once_each_about_its_own_origin() -> None:
+    # The simulator projects all vehicles in one call per tick: the same as one vehicle at a time.
+    rng = np.random.default_rng(3)
+    origins = np.column_stack([rng.uniform(-60, 60, 20), rng.uniform(-170, 170, 20), rng.uniform(0, 900, 20)])
+    ned = rng.uniform(-500, 500, (20, 3))
+    together = ned_to_geodetic(origins, ned)
+    one_by_one = np.array([ned_to_geodetic(tuple(o), p) for o, p in zip(origins, ned, strict=True)])
+    assert together.shape == (20, 3)
+    assert np.allclose(together, one_by_one, rtol=0.0, atol=1e-12)
+
+
 def test_spawn_grid_like_the_recorded_four_instances() -> None:
     # Instance 1 north of 0, instance 2 east of 0, instance 3 north-east (px4_multi_instance_frames.txt).
     assert np.array_equal(spawn_offsets(4, 11.0), [[0, 0, 0], [11, 0, 0], [0, 11, 0], [11, 11, 0]])
