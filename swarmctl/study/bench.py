@@ -464,8 +464,11 @@ def mavsdk_flight(n: int, rate_hz: float, seconds: float, shape: str = "grid") -
     finally:
         sim.stop()
     loop = summary["loop"]
+    formations = [step for step in summary["steps"] if step["kind"] == "formation"]
     row: dict[str, Any] = {"vehicles": n, "rate_hz": rate_hz, "outcome": summary["outcome"], **used,
-                           **{k: loop[k] for k in _JITTER_KEYS}}  # fmt: skip
+                           "collisions": summary["collisions"], "min_separation_m": summary["min_separation_m"],
+                           "formations_settled": sum(step["t_settled_s"] is not None for step in formations),
+                           "formations": len(formations), **{k: loop[k] for k in _JITTER_KEYS}}  # fmt: skip
     if summary["outcome"] != "completed":
         row["error"] = f"flight {summary['outcome']}: {summary['error']}"
     return row
@@ -475,7 +478,8 @@ def mavsdk_scale_rows(sizes: Sequence[tuple[int, float]], seconds: float = 20.0)
     """``swarmctl bench --mavsdk-scale N@HZ,...``: :func:`mavsdk_flight` for each size, printed as a table."""
     print(f"grid held {seconds:g} s over MAVSDK against `swarmctl sim`, in real time")
     print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'setpoints p99 ms':>17} {'overruns':>9} "
-          f"{'latency p50 ms':>15} {'p99 ms':>7} {'station % core':>15} {'sim % core':>11}")  # fmt: skip
+          f"{'latency p50 ms':>15} {'p99 ms':>7} {'station % core':>15} {'sim % core':>11} {'settled':>8} "
+          f"{'collisions':>11}")  # fmt: skip
     rows = []
     for n, rate in sizes:
         row = mavsdk_flight(n, rate, seconds)
@@ -487,7 +491,8 @@ def mavsdk_scale_rows(sizes: Sequence[tuple[int, float]], seconds: float = 20.0)
         print(f"{n:>5} {rate:>4.0f} {ms['period_p50_ms']:>14} {ms['period_p99_ms']:>8} "
               f"{ms['handover_period_p99_ms']:>17} {row['overruns']:>9} "
               f"{ms['latency_p50_ms']:>15} {ms['latency_p99_ms']:>7} {row['ground_station_core_pct']:>15.1f} "
-              f"{row['sim_core_pct']:>11.1f}")  # fmt: skip
+              f"{row['sim_core_pct']:>11.1f} {row['formations_settled']:>4}/{row['formations']:<3} "
+              f"{row['collisions']:>11}")  # fmt: skip
         if "error" in row:
             print(f"      {row['error']}")
     return rows

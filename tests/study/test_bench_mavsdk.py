@@ -22,13 +22,16 @@ def test_a_bad_size_on_the_command_line_exits_2(capsys: pytest.CaptureFixture[st
 
 
 def test_a_short_flight_reports_its_loop_latency_and_cpu() -> None:
-    row = mavsdk_flight(2, 20.0, 2.0)
+    row = mavsdk_flight(2, 20.0, 6.0)
     assert row["outcome"] == "completed" and "error" not in row, row
     assert row["ticks"] > 20 and row["overruns"] >= 0
     # from a sample's arrival to its setpoint leaving: at least nothing, at most a loop period and a telemetry
     # period or so (well under a second even on a busy machine)
     assert 0.0 <= row["latency_p50_ms"] <= row["latency_p99_ms"] < 1000.0
     assert 0.0 < row["ground_station_core_pct"] < 200.0 and 0.0 < row["sim_core_pct"] < 200.0
+    # what the flight did, beside what it cost: a completed flight may still have collided or not settled
+    assert row["formations"] == 1 and row["formations_settled"] == 1
+    assert row["collisions"] == 0 and row["min_separation_m"] > 1.0
 
 
 def test_results_puts_what_was_printed_into_its_own_section_of_results_md(
