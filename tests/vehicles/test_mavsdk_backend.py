@@ -198,7 +198,7 @@ async def test_vehicle_that_never_appears_is_named_and_the_others_fly() -> None:
         assert results[:2] == [None, None]
         assert isinstance(results[2], ConnectError)
         assert results[2].vehicle == "uav3"
-        assert f"heartbeat from sysid 3 on udpin://0.0.0.0:{base + 2}" in str(results[2])
+        assert str(results[2]).endswith(f"waited for a heartbeat (from sysid 3 on udpin://0.0.0.0:{base + 2})")
         assert swarm.vehicles[0].telemetry.connected and not swarm.vehicles[2].telemetry.connected
         assert sim.vehicles[0].armed is False
 
