@@ -214,14 +214,14 @@ class SimVehicle(asyncio.DatagramProtocol):
 
     # ----------------------------------------------------------------- the swarm's tick
     def set_motion(
-        self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, geodetic: np.ndarray | None = None
+        self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, geodetic: np.ndarray
     ) -> None:
-        """This tick's sample; ``geodetic``: the position's (lat, lon, alt), when the swarm projected every
-        vehicle's at once (else it is projected here)."""
+        """This tick's sample; ``geodetic``: the position's (lat, lon, alt), projected by the swarm for every
+        vehicle at once."""
         self.position_ned = position
         self.velocity_ned = velocity
         self.acceleration_ned = acceleration
-        self.geodetic = ned_to_geodetic(self.origin, position) if geodetic is None else geodetic
+        self.geodetic = geodetic
 
     def send_due(self, now: float) -> None:
         """Send status texts and every stream whose time has come (at most one of each per tick)."""
