@@ -317,19 +317,9 @@ class SimSwarm:
                 def protocol(v: SimVehicle = vehicle) -> SimVehicle:
                     return v
 
-                try:
-                    if port == 0:
-                        sock = self._free_socket(k, rejected)
-                        await loop.create_datagram_endpoint(protocol, sock=sock)
-                    else:
-                        await loop.create_datagram_endpoint(protocol, local_addr=(cfg.host, port))
-                except OSError as exc:
-                    if exc.errno == errno.EADDRINUSE:
-                        raise ConfigError(
-                            f"UDP port {port} for simulated vehicle sysid {k + 1} is already in use "
-                            f"(another simulator or PX4 SITL running?)"
-                        ) from exc
-                    raise ConfigError(f"cannot bind UDP {cfg.host}:{port} for sysid {k + 1}: {exc}") from exc
+                sock = self._free_socket(k, rejected) if port == 0 else self._bound_socket(k, port)
+                vehicle.use_socket(sock)
+                await loop.create_datagram_endpoint(protocol, sock=sock)
         except BaseException:
             for vehicle in self.vehicles:
                 vehicle.close()
@@ -340,6 +330,22 @@ class SimSwarm:
         self.clock = SimClock(cfg.speed_factor)
         self._started = True
         self._task = asyncio.create_task(self._run(), name="swarmctl-sim")
+
+    def _bound_socket(self, index: int, port: int) -> socket.socket:
+        cfg = self.config
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind((cfg.host, port))
+        except OSError as exc:
+            sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise ConfigError(
+                    f"UDP port {port} for simulated vehicle sysid {index + 1} is already in use "
+                    f"(another simulator or PX4 SITL running?)"
+                ) from exc
+            raise ConfigError(f"cannot bind UDP {cfg.host}:{port} for sysid {index + 1}: {exc}") from exc
+        sock.setblocking(False)
+        return sock
 
     def _free_socket(self, index: int, rejected: list[socket.socket]) -> socket.socket:
         """A UDP socket bound to a free port that is no vehicle's API port (the kernel may offer one: it is held

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import socket
 from collections.abc import Callable
 from typing import Any
 
@@ -19,6 +20,7 @@ import numpy as np
 from swarmctl.forwarding import forwarded
 from swarmctl.sim.autopilot import SimAutopilot
 from swarmctl.sim.faults import Faults
+from swarmctl.sim.framing import pack
 from swarmctl.sim.geo import ned_to_geodetic
 from swarmctl.sim.handlers import MessageHandler
 from swarmctl.sim.messages import MessageBuilder
@@ -65,6 +67,7 @@ class SimVehicle(asyncio.DatagramProtocol):
         self._clock = clock
         self._on_gust = on_gust
         self._transport: asyncio.DatagramTransport | None = None
+        self._socket: socket.socket | None = None
         self.mav = MAV.MAVLink(_Writer(self), srcSystem=self.sysid, srcComponent=self.compid)
         self.mav.robust_parsing = True
         self._parser = MAV.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
@@ -157,6 +160,11 @@ class SimVehicle(asyncio.DatagramProtocol):
             self._on_gust(self.index, np.zeros(3))
 
     # ----------------------------------------------------------------- transport
+    def use_socket(self, sock: socket.socket) -> None:
+        """The bound, non-blocking socket this vehicle's transport is about to be made on: datagrams are sent on
+        it directly (see :meth:`_write`)."""
+        self._socket = sock
+
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self._transport = transport  # type: ignore[assignment]
 
@@ -166,12 +174,21 @@ class SimVehicle(asyncio.DatagramProtocol):
 
     def close(self) -> None:
         if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+            self._transport.close()  # and its socket
+        elif self._socket is not None:
+            self._socket.close()  # its transport was never made
+        self._transport = None
+        self._socket = None
 
     def _write(self, buf: bytes) -> None:
-        if self._transport is not None:
-            self._transport.sendto(buf, self.target)
+        # Straight to the socket: the transport's sendto costs a fifth again as much as the system call, on the
+        # simulator's hottest path. A datagram the kernel will not take now is lost, as PX4's would be (the
+        # transport would queue it); ICMP errors of a port nobody listens on yet are ignored, as PX4 does.
+        if self._transport is not None and self._socket is not None:
+            try:
+                self._socket.sendto(buf, self.target)
+            except OSError:
+                pass
 
     def add_listener(self, callback: Callable[[Any], None]) -> None:
         """Call ``callback(message)`` with every MAVLink message this vehicle sends (tests, logging)."""
@@ -179,7 +196,9 @@ class SimVehicle(asyncio.DatagramProtocol):
 
     def send(self, msg: Any) -> None:
         """Send one message to the ground station (and show it to the listeners)."""
-        self.mav.send(msg)
+        mav = self.mav
+        self._write(pack(msg, mav.seq, mav.srcSystem, mav.srcComponent))
+        mav.seq = (mav.seq + 1) % 256
         kind = msg.get_type()
         self.sent_counts[kind] = self.sent_counts.get(kind, 0) + 1
         for listener in self._listeners:
