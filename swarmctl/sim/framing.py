@@ -35,7 +35,7 @@ def _crc16(data: bytes) -> int:
 
 
 @functools.cache
-def _payload_packer(cls: type) -> Callable[[Any], bytes]:
+def _payload_packer(cls: Any) -> Callable[[Any], bytes]:
     """The payload of a ``cls`` message: its ordered fields, array fields spread out, as the class's pack() does."""
     tokens = _TOKEN.findall(cls.unpacker.format.lstrip("<"))
     names = list(cls.ordered_fieldnames)
@@ -45,7 +45,7 @@ def _payload_packer(cls: type) -> Callable[[Any], bytes]:
     # A char array is packed from the bytes the message was made with (its attribute is the decoded str).
     names = [f"_{name}_raw" if kind == "s" else name for name, (_, kind) in zip(names, tokens, strict=True)]
     fields = operator.attrgetter(*names) if len(names) > 1 else (lambda msg: (getattr(msg, names[0]),))
-    struct_pack = cls.unpacker.pack
+    struct_pack: Callable[..., bytes] = cls.unpacker.pack
     if not any(spread):
         return lambda msg: struct_pack(*fields(msg))
 
@@ -63,7 +63,7 @@ def _payload_packer(cls: type) -> Callable[[Any], bytes]:
 
 def pack(msg: Any, seq: int, sysid: int, compid: int) -> bytes:
     """``msg`` framed as unsigned MAVLink 2 with sequence number ``seq`` (0..255)."""
-    cls = type(msg)
+    cls: Any = type(msg)
     payload = _payload_packer(cls)(msg).rstrip(b"\0") or b"\0"  # MAVLink 2 drops trailing zeros, keeps one byte
     msgid = cls.id
     frame = _HEADER.pack(_STX_V2, len(payload), 0, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16) + payload
