@@ -16,10 +16,18 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
+import multiprocessing
+import multiprocessing.connection
+import os
+import queue
 import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 from swarmctl import clock
 from swarmctl.control.dynamics import WindParams
@@ -27,7 +35,7 @@ from swarmctl.errors import ConfigError
 from swarmctl.sim.swarm import DEFAULT_HOME, SimConfig, SimSwarm
 from swarmctl.sim.vehicle import SimVehicle
 
-__all__ = ["FaultSpec", "build_parser", "main", "parse_fault"]
+__all__ = ["FaultSpec", "banner", "build_parser", "main", "parse_fault", "parts"]
 
 
 class _ArgumentError(Exception):
@@ -140,10 +148,52 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="PX4 parameter")
     parser.add_argument("--fault", action="append", default=[], metavar="AT,SYSID,KIND[,ARG...]")
+    parser.add_argument(
+        "--sysids",
+        default=None,
+        metavar="FIRST-LAST",
+        help="simulate only these sysids of the N, where the whole swarm would put them (another process or "
+        "machine runs the others); default all",
+    )
+    parser.add_argument(
+        "--processes",
+        default="auto",
+        metavar="P",
+        help=f"spread the vehicles over P processes (auto: one per {VEHICLES_PER_PROCESS} vehicles, at most one "
+        "per core)",
+    )
     return parser
 
 
-def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec]]:
+VEHICLES_PER_PROCESS = 50
+"""``--processes auto`` gives each process about this many vehicles: at PX4's stream rates one simulator process
+on a slow core keeps up with about this many (at 100 it used 92 % of a core and ran behind)."""
+
+
+def _sysids(text: str | None, n: int) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    first, sep, last = text.partition("-")
+    try:
+        span = (int(first), int(last) if sep else int(first))
+    except ValueError:
+        raise ConfigError(f"--sysids must be FIRST-LAST (or one sysid) with 1 <= FIRST <= LAST <= {n}, got {text!r}")
+    return span
+
+
+def _processes(text: str, vehicles: int) -> int:
+    if text == "auto":
+        return max(1, min(os.cpu_count() or 1, math.ceil(vehicles / VEHICLES_PER_PROCESS)))
+    try:
+        processes = int(text)
+    except ValueError:
+        processes = 0
+    if not 1 <= processes <= vehicles:
+        raise ConfigError(f"--processes must be auto or an integer from 1 to {vehicles} (the vehicles), got {text!r}")
+    return processes
+
+
+def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec], int]:
     home = _three_floats(args.home, "--home")
     wind_mean = _three_floats(args.wind, "--wind")
     params: dict[str, float] = {}
@@ -172,9 +222,28 @@ def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec]]:
         boot_delay_s=args.boot_delay,
         local_base_port=args.local_base_port,
         estimator_drift_mps=args.estimator_drift,
+        sysids=_sysids(args.sysids, args.vehicles),
     )
     faults = [parse_fault(text, config.n) for text in args.fault]
-    return config, faults
+    for fault, text in zip(faults, args.fault, strict=True):
+        if fault.sysid - 1 not in config.hosted:
+            raise ConfigError(f"--fault {text!r}: sysid {fault.sysid} is not simulated here ({config.hosted_text()})")
+    return config, faults, _processes(args.processes, len(config.hosted))
+
+
+def banner(config: SimConfig, processes: int = 1) -> str:
+    """The line that says the simulator serves (tools wait for ``swarmctl sim: N vehicle``)."""
+    hosted = config.hosted
+    first_port, count = config.base_port + hosted.start, len(hosted)
+    spread = f", {processes} processes" if processes > 1 else ""
+    return (
+        f"swarmctl sim: {count} vehicles, {config.hosted_text()} -> udp {config.host}:{_ports(first_port, count)} "
+        f"(connect with udpin://0.0.0.0:PORT; {config.ports_text()}{spread}); Ctrl-C stops"
+    )
+
+
+def _ports(first: int, count: int) -> str:
+    return str(first) if count == 1 else f"{first}..{first + count - 1}"
 
 
 async def run(
@@ -184,41 +253,137 @@ async def run(
         for fault in faults:
 
             def apply(f: FaultSpec = fault) -> None:
-                f.apply(swarm.vehicles[f.sysid - 1])
+                f.apply(swarm.vehicle(f.sysid))
 
             swarm.schedule(fault.at_s, apply)
-        last = config.base_port + config.n - 1
-        announce(
-            f"swarmctl sim: {config.n} vehicles, sysid 1..{config.n} -> udp {config.host}:"
-            f"{config.base_port}..{last} (connect with udpin://0.0.0.0:PORT; {config.ports_text()}); Ctrl-C stops"
-        )
+        announce(banner(config))
         await stop.wait()
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``swarmctl sim``; returns the exit code (0 after SIGINT/SIGTERM, 2 on bad input)."""
-    try:
-        args = build_parser().parse_args(argv)
-        config, faults = _config(args)
-    except _ArgumentError as exc:
-        print(f"swarmctl sim: {exc}", file=sys.stderr)
-        return 2
-    except ConfigError as exc:
-        print(f"swarmctl sim: {exc}", file=sys.stderr)
-        return exc.exit_code
+def _serve(config: SimConfig, faults: Sequence[FaultSpec], announce: Callable[[str], None]) -> int:
+    """Run one simulator process until SIGINT/SIGTERM; the exit code."""
 
     async def _main() -> None:
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, stop.set)
-        await run(config, faults, stop, lambda line: print(line, file=sys.stderr, flush=True))
+        await run(config, faults, stop, announce)
 
     try:
         clock.run(_main(), 1.0)
     except ConfigError as exc:
-        print(f"swarmctl sim: {exc}", file=sys.stderr)
+        print(f"swarmctl sim: {exc}", file=sys.stderr, flush=True)
         return exc.exit_code
     except KeyboardInterrupt:
         return 0
     return 0
+
+
+def _serve_part(config: SimConfig, faults: Sequence[FaultSpec], served: Any, parent: int) -> None:
+    """A part of the swarm in a process of its own (``--processes``): says it serves on ``served`` (a queue), and
+    stops when its parent ``parent`` is gone (killed, it could not stop its parts): no orphan keeps the ports."""
+
+    def watch_parent() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch_parent, name="parent-watch", daemon=True).start()
+    sys.exit(_serve(config, faults, served.put))
+
+
+PART_START_TIMEOUT_S = 60.0
+"""How long a part may take to start serving: Python, numpy and pymavlink load slowly on a busy machine."""
+
+
+def parts(hosted: range, processes: int) -> list[tuple[int, int]]:
+    """``hosted`` (indices) cut into ``processes`` runs of sysids (first, last), sizes differing by at most one."""
+    size, extra = divmod(len(hosted), processes)
+    spans, first = [], hosted.start + 1
+    for k in range(processes):
+        last = first + size + (k < extra) - 1
+        spans.append((first, last))
+        first = last + 1
+    return spans
+
+
+def _run_parts(config: SimConfig, faults: Sequence[FaultSpec], processes: int) -> int:
+    """The swarm spread over ``processes`` child processes, each one part of its sysids (``--sysids``), until
+    SIGINT/SIGTERM or until one of them ends: then the others are stopped too. The exit code."""
+    context = multiprocessing.get_context("spawn")  # a fresh interpreter: no event loop or sockets inherited
+    served = context.Queue()
+    stopping = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.set())
+    children = []
+    for first, last in parts(config.hosted, processes):
+        part = replace(config, sysids=(first, last))
+        mine = [fault for fault in faults if first <= fault.sysid <= last]
+        child = context.Process(target=_serve_part, args=(part, mine, served, os.getpid()), name=f"swarmctl-sim-{first}-{last}")
+        child.start()
+        children.append((part, child))
+    try:
+        deadline, serving = time.monotonic() + PART_START_TIMEOUT_S, 0
+        while serving < len(children) and not stopping.is_set():
+            try:
+                served.get(timeout=0.2)
+                serving += 1
+            except queue.Empty:
+                if (ended := _ended(children)) is not None:
+                    return ended
+                if time.monotonic() > deadline:
+                    print(
+                        f"swarmctl sim: {len(children) - serving} of {len(children)} processes did not start serving "
+                        f"within {PART_START_TIMEOUT_S:g} s; stopping",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    return 1
+        if serving == len(children):
+            print(banner(config, processes), file=sys.stderr, flush=True)
+        while not stopping.is_set():
+            multiprocessing.connection.wait([child.sentinel for _, child in children], timeout=0.5)
+            if (ended := _ended(children)) is not None:
+                return 0 if stopping.is_set() else ended
+        return 0
+    finally:
+        for _, child in children:
+            if child.is_alive():
+                child.terminate()  # SIGTERM: the part stops its loop and closes its sockets
+        for _, child in children:
+            child.join(10.0)
+            if child.is_alive():
+                child.kill()
+                child.join()
+
+
+def _ended(children: Sequence[tuple[SimConfig, Any]]) -> int | None:
+    """None while every part runs; else the exit code for the first that ended (said on stderr unless 0)."""
+    for part, child in children:
+        if child.exitcode is not None:
+            if child.exitcode != 0:
+                print(
+                    f"swarmctl sim: the process simulating {part.hosted_text()} ended with code {child.exitcode}; "
+                    f"stopping the others",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            return child.exitcode if child.exitcode > 0 else 1 if child.exitcode < 0 else 0
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``swarmctl sim``; returns the exit code (0 after SIGINT/SIGTERM, 2 on bad input)."""
+    try:
+        args = build_parser().parse_args(argv)
+        config, faults, processes = _config(args)
+    except _ArgumentError as exc:
+        print(f"swarmctl sim: {exc}", file=sys.stderr)
+        return 2
+    except ConfigError as exc:
+        print(f"swarmctl sim: {exc}", file=sys.stderr)
+        return exc.exit_code
+    if processes > 1:
+        return _run_parts(config, faults, processes)
+    return _serve(config, faults, lambda line: print(line, file=sys.stderr, flush=True))

@@ -71,9 +71,18 @@ class SimConfig:
         0.0, 0.0, 2.0, message="--estimator-drift must be from 0 to 2 m/s, got {value!r}"
     )
     """Std of each vehicle's velocity-estimate drift, m/s (real PX4 SITL: about 0.2)."""
+    sysids: tuple[int, int] | None = None
+    """The sysids this process simulates, (first, last) inclusive; None = all, 1..n. Processes (or machines)
+    that each simulate a part of the swarm share its spawn grid, ports and sysids this way."""
 
     def __post_init__(self) -> None:
         check_limits(self, "")
+        if self.sysids is not None:
+            first, last = self.sysids
+            if not 1 <= first <= last <= self.n:
+                raise ConfigError(
+                    f"--sysids must be FIRST-LAST with 1 <= FIRST <= LAST <= {self.n} (--vehicles), got {first}-{last}"
+                )
         # The port ranges depend on n, and home's bounds differ per coordinate: checked here.
         if not 1 <= self.base_port <= 65535 - self.n + 1:
             raise ConfigError(
@@ -101,6 +110,18 @@ class SimConfig:
             f"(both use {_span(first, last - first + 1)}); allowed: --local-base-port 0 (any free port) or a base "
             f"{' or '.join(fits)}"
         )
+
+    @property
+    def hosted(self) -> range:
+        """The indices (sysid - 1) of the vehicles this process simulates."""
+        first, last = self.sysids or (1, self.n)
+        return range(first - 1, last)
+
+    def hosted_text(self) -> str:
+        """``"sysid 1..4"``; a part of a larger swarm says so: ``"sysid 51..100 of 100"``."""
+        hosted = self.hosted
+        of = f" of {self.n}" if len(hosted) < self.n else ""
+        return f"sysid {_span(hosted.start + 1, len(hosted))}{of}"
 
     @property
     def local_base(self) -> int:
@@ -195,7 +216,8 @@ def free_udp_port_block(n: int, host: str = "127.0.0.1", attempts: int = 200) ->
 class SimSwarm:
     """N PX4-like vehicles; use as ``async with SimSwarm(4, base_port=...) as swarm:``.
 
-    ``vehicles[k]`` is a :class:`~swarmctl.sim.vehicle.SimVehicle` (sysid k+1) with state and fault hooks.
+    ``vehicles[k]`` is a :class:`~swarmctl.sim.vehicle.SimVehicle` (sysid k+1, or of a part of the swarm
+    (``config.sysids``) its k-th; :meth:`vehicle` finds one by sysid) with state and fault hooks.
     Statistics for measurements: :attr:`ticks`, :attr:`overruns`, each vehicle's ``sent_counts``.
     """
 
@@ -237,14 +259,16 @@ class SimSwarm:
             estimator_drift_mps=estimator_drift_mps,
         )
         cfg = self.config
+        hosted = cfg.hosted
         self.clock = SimClock(cfg.speed_factor)
-        self.origins = [
-            tuple(map(float, lla)) for lla in ned_to_geodetic(cfg.home, spawn_offsets(cfg.n, cfg.spacing_m, cfg.layout))
-        ]
+        spawn = spawn_offsets(cfg.n, cfg.spacing_m, cfg.layout)[hosted.start : hosted.stop]  # the whole swarm's grid
+        self.origins = [tuple(map(float, lla)) for lla in ned_to_geodetic(cfg.home, spawn)]
+        # The whole swarm keeps the seed's own stream; a part draws its own, so that two parts differ.
+        entropy: int | tuple[int, int] = cfg.seed if cfg.sysids is None else (cfg.seed, hosted.start)
         # Speed limits above PX4's defaults come only from --param; per-vehicle limits are applied in guidance.
         p = {"MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5, **cfg.params}
         self.dynamics = PointMassDynamics(
-            position=np.zeros((cfg.n, 3)),
+            position=np.zeros((len(hosted), 3)),
             params=replace(
                 DynamicsParams(estimator_drift_std_mps=cfg.estimator_drift_mps).with_px4_params(cfg.params),
                 max_speed_xy=max(p["MPC_XY_VEL_MAX"], 12.0),
@@ -254,24 +278,24 @@ class SimSwarm:
                 velocity_noise_std_mps=cfg.velocity_noise_mps,
             ),
             wind=cfg.wind,
-            rng=np.random.default_rng(cfg.seed),
+            rng=np.random.default_rng(entropy),
         )
         self.vehicles: list[SimVehicle] = [
             SimVehicle(
                 index=k,
-                origin=self.origins[k],  # type: ignore[arg-type]
+                origin=origin,  # type: ignore[arg-type]
                 target=(cfg.host, cfg.base_port + k),
-                autopilot=SimAutopilot(k + 1, cfg.params, cfg.boot_delay_s, self.origins[k][2]),
+                autopilot=SimAutopilot(k + 1, cfg.params, cfg.boot_delay_s, origin[2]),
                 clock=self.now,
                 on_gust=self._set_gust,
             )
-            for k in range(cfg.n)
+            for k, origin in zip(hosted, self.origins, strict=True)
         ]
         self._origins = np.array(self.origins, dtype=float)
         self.ticks = 0
         self.overruns = 0
         self.physics_time = 0.0
-        self._acceleration = np.zeros((cfg.n, 3))
+        self._acceleration = np.zeros((len(hosted), 3))
         self._scheduled: list[tuple[float, Callable[[], None]]] = []
         self._task: asyncio.Task[None] | None = None
         self._started = False
@@ -311,7 +335,8 @@ class SimSwarm:
         cfg = self.config
         rejected: list[socket.socket] = []
         try:
-            for k, vehicle in enumerate(self.vehicles):
+            for vehicle in self.vehicles:
+                k = vehicle.index
                 port = cfg.local_port(k)
 
                 def protocol(v: SimVehicle = vehicle) -> SimVehicle:
@@ -378,8 +403,15 @@ class SimSwarm:
         self._scheduled.append((at_s, action))
         self._scheduled.sort(key=lambda item: item[0])
 
+    def vehicle(self, sysid: int) -> SimVehicle:
+        """The vehicle with ``sysid`` (KeyError if this process does not simulate it)."""
+        hosted = self.config.hosted
+        if sysid - 1 not in hosted:
+            raise KeyError(f"sysid {sysid} is not simulated here ({self.config.hosted_text()})")
+        return self.vehicles[sysid - 1 - hosted.start]
+
     def _set_gust(self, index: int, velocity: np.ndarray) -> None:
-        self.dynamics.extra_disturbance[index] = velocity
+        self.dynamics.extra_disturbance[index - self.config.hosted.start] = velocity
 
     # ----------------------------------------------------------------- the loop
     async def _run(self) -> None:

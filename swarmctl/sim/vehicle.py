@@ -81,6 +81,9 @@ class SimVehicle(asyncio.DatagramProtocol):
             mid: 1.0 / hz for mid, hz in DEFAULT_STREAM_RATES_HZ.items()
         }
         self._next_due: dict[int, float] = {mid: 0.0 for mid in self._intervals}
+        self._next_send = 0.0
+        """The earliest time a stream is due: before it, and with no status text or origin to send, a tick has
+        nothing to send (most ticks, at lean rates), and :meth:`send_due` returns at once."""
         self._last_sent: dict[int, Any] = {}
         self._origin_sent = False
         self._gcs: tuple[int, int] = (0, 0)
@@ -245,6 +248,9 @@ class SimVehicle(asyncio.DatagramProtocol):
     def send_due(self, now: float) -> None:
         """Send status texts and every stream whose time has come (at most one of each per tick)."""
         self._expire_faults(now)
+        ap = self.autopilot
+        if now < self._next_send and not ap.statustexts and (self._origin_sent or not ap.ready):
+            return
         if not self.link_up:
             self.autopilot.statustexts.clear()
             return
@@ -260,6 +266,10 @@ class SimVehicle(asyncio.DatagramProtocol):
             due = self._next_due[mid] + interval
             self._next_due[mid] = due if due > now else now + interval
             self._send_stream(mid, now)
+        self._next_send = min(
+            (self._next_due[mid] for mid, interval in self._intervals.items() if interval is not None),
+            default=math.inf,
+        )
 
     def _send_stream(self, mid: int, now: float) -> None:
         if mid in MOTION_MESSAGES:
@@ -288,6 +298,6 @@ class SimVehicle(asyncio.DatagramProtocol):
         else:
             interval = interval_us / 1e6
         self._intervals[message_id] = interval
-        self._next_due.setdefault(message_id, now)
+        self._next_send = min(self._next_send, self._next_due.setdefault(message_id, now))
         return int(MAV.MAV_RESULT_ACCEPTED)
 
