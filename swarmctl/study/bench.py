@@ -171,8 +171,9 @@ def _section(mavsdk_scale: str | None, quick: bool, text: str) -> tuple[str, str
     if mavsdk_scale:
         body = (f"### Many vehicles over MAVSDK\n\n`swarmctl bench --mavsdk-scale {mavsdk_scale} --results docs/` on "
                 f"{machine_text()}, {when}: take off, grid, hold 20 s, land, over MAVSDK against `swarmctl sim`; the "
-                "ground station and the simulator each in its own process, with the share of a core each used over "
-                f"the flight.\n\n{block}")
+                "ground station in its own process, the simulator in its own (one per 50 vehicles, `--processes "
+                "auto`), with the share of a core each used over the flight (the simulator's summed over its "
+                f"processes).\n\n{block}")
         return SCALE_BEGIN, SCALE_END, f"{SCALE_BEGIN}\n{body}\n{SCALE_END}"
     command = "swarmctl bench --quick --results docs/" if quick else "swarmctl bench --results docs/"
     body = f"## Benchmark\n\n`{command}` on {machine_text()}, {when}:\n\n{block}"
