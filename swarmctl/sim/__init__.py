@@ -1,4 +1,5 @@
-"""A PX4-like MAVLink vehicle simulator: N quadrotors in one asyncio process, for flying swarmctl without PX4.
+"""A PX4-like MAVLink vehicle simulator: N quadrotors in one asyncio process (or spread over several, one part of
+the sysids each: ``--processes``, ``--sysids``), for flying swarmctl without PX4.
 
 Run ``swarmctl sim --vehicles N`` (or ``python -m swarmctl.sim``), then connect a ground station to
 ``udpin://0.0.0.0:14540+K`` for vehicle K; in tests use :class:`SimSwarm` directly::
@@ -9,7 +10,8 @@ Run ``swarmctl sim --vehicles N`` (or ``python -m swarmctl.sim``), then connect 
 
 What is simulated, from recordings of real PX4 SITL (v1.18-dev, SIH) flown by MAVSDK
 ------------------------------------------------------------------------------------
-- Wire: vehicle K is sysid K+1, compid 1, MAVLink 2 (pymavlink, ``development`` dialect), sending from its own
+- Wire: vehicle K is sysid K+1, compid 1, MAVLink 2 (pymavlink's ``development`` dialect, framed as pymavlink
+  frames it by :mod:`swarmctl.sim.framing`), sending from its own
   UDP socket (PX4-like local port 14580+K by default on the CLI; any free port in :class:`SimSwarm`) to
   127.0.0.1:base+K. Messages with a target_system other than 0 or its own are ignored.
 - Frames: each vehicle's local NED origin is its own spawn point (GPS_GLOBAL_ORIGIN), spawn points lie on a grid

@@ -177,7 +177,9 @@ def _sysids(text: str | None, n: int) -> tuple[int, int] | None:
     try:
         span = (int(first), int(last) if sep else int(first))
     except ValueError:
-        raise ConfigError(f"--sysids must be FIRST-LAST (or one sysid) with 1 <= FIRST <= LAST <= {n}, got {text!r}")
+        raise ConfigError(
+            f"--sysids must be FIRST-LAST (or one sysid) with 1 <= FIRST <= LAST <= {n}, got {text!r}"
+        ) from None
     return span
 
 
@@ -320,7 +322,9 @@ def _run_parts(config: SimConfig, faults: Sequence[FaultSpec], processes: int) -
     for first, last in parts(config.hosted, processes):
         part = replace(config, sysids=(first, last))
         mine = [fault for fault in faults if first <= fault.sysid <= last]
-        child = context.Process(target=_serve_part, args=(part, mine, served, os.getpid()), name=f"swarmctl-sim-{first}-{last}")
+        child = context.Process(
+            target=_serve_part, args=(part, mine, served, os.getpid()), name=f"swarmctl-sim-{first}-{last}"
+        )
         child.start()
         children.append((part, child))
     try:

@@ -49,8 +49,8 @@ def test_sysids_outside_the_swarm_are_refused(sysids: tuple[int, int]) -> None:
 
 
 def test_parts_cover_the_sysids_once_in_runs_of_nearly_equal_size() -> None:
-    assert parts(range(0, 100), 2) == [(1, 50), (51, 100)]
-    assert parts(range(0, 7), 3) == [(1, 3), (4, 5), (6, 7)]
+    assert parts(range(100), 2) == [(1, 50), (51, 100)]
+    assert parts(range(7), 3) == [(1, 3), (4, 5), (6, 7)]
     assert parts(range(50, 100), 2) == [(51, 75), (76, 100)]
 
 
@@ -75,8 +75,8 @@ def test_the_number_of_processes_follows_the_vehicles_and_the_cores(monkeypatch:
         (["--processes", "5"], "--processes must be auto or an integer from 1 to 4 (the vehicles), got '5'"),
         (["--processes", "two"], "--processes must be auto or an integer from 1 to 4 (the vehicles), got 'two'"),
         (["--sysids", "2-x"], "--sysids must be FIRST-LAST (or one sysid) with 1 <= FIRST <= LAST <= 4, got '2-x'"),
-        (["--sysids", "3-4", "--fault", "5,1,kill"], "--fault '5,1,kill': sysid 1 is not simulated here "
-                                                     "(sysid 3..4 of 4)"),
+        (["--sysids", "3-4", "--fault", "5,1,kill"],
+         "--fault '5,1,kill': sysid 1 is not simulated here (sysid 3..4 of 4)"),
     ],
 )
 def test_bad_parts_are_one_clear_error(argv: list[str], message: str) -> None:
