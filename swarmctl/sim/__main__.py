@@ -2,4 +2,5 @@
 
 from swarmctl.sim import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # not again in a part's process (``--processes``)
+    raise SystemExit(main())
