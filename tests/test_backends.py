@@ -43,7 +43,9 @@ def test_a_large_mavsdk_swarm_asks_for_its_motion_streams_at_least_at_the_loop_r
     small = open_backend("mavsdk", px4_sitl_urls(10), parse_mission(mission(10, 50), source="<10>"))
     assert small.stream_rates == {}  # PX4's own rates
     lean = open_backend("mavsdk", px4_sitl_urls(20), parse_mission(mission(20, 20), source="<20>"))
-    assert lean.stream_rates["position"] == lean.stream_rates["position_velocity_ned"] == 20.0
+    assert lean.stream_rates["position"] == 20.0  # GLOBAL_POSITION_INT: position and velocity
+    assert lean.stream_rates["position_velocity_ned"] == 1.0  # LOCAL_POSITION_NED, not read
     fast = open_backend("mavsdk", px4_sitl_urls(20), parse_mission(mission(20, 50), source="<20>"))
-    assert fast.stream_rates["position"] == fast.stream_rates["position_velocity_ned"] == 50.0
+    assert fast.stream_rates["position"] == 50.0
+    assert fast.stream_rates["position_velocity_ned"] == 1.0
     assert fast.stream_rates["attitude_euler"] == 1.0

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 
@@ -207,9 +208,9 @@ async def test_the_swarm_asks_each_vehicle_for_its_stream_rates_and_a_refusal_is
     caplog: pytest.LogCaptureFixture,
 ) -> None:
     streams = {
-        MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
+        MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1, MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
         MAV.MAVLINK_MSG_ID_ATTITUDE: 1.0, MAV.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 1.0,
-        MAV.MAVLINK_MSG_ID_ALTITUDE: 1.0, MAV.MAVLINK_MSG_ID_VFR_HUD: 1.0,
+        MAV.MAVLINK_MSG_ID_ALTITUDE: 1.0, MAV.MAVLINK_MSG_ID_VFR_HUD: 1.0, MAV.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
     }
     async with one_connected_vehicle(telemetry_rate_hz=10.0) as (px4, vehicle):
         assert {mid: px4._intervals[mid] for mid in streams} == pytest.approx(streams)
@@ -229,7 +230,7 @@ async def test_the_swarm_asks_each_vehicle_for_its_stream_rates_and_a_refusal_is
         with caplog.at_level(logging.WARNING, logger="swarmctl.vehicles.mavsdk.vehicle"):
             await swarm.vehicles[0].connect(timeout_s=15.0)  # connects all the same
         refused = ["position", "position_velocity_ned", "attitude_euler", "attitude_quaternion", "altitude",
-                   "fixedwing_metrics"]
+                   "fixedwing_metrics", "gps_info"]
         assert swarm.vehicles[0].stream_rates_refused == refused
         assert "uav1: set position rate to 10 Hz refused: COMMAND_DENIED; it keeps PX4's own rate" in caplog.text
 
@@ -395,17 +396,21 @@ async def test_duplicate_url_and_port_in_use_are_config_errors() -> None:
         assert first.vehicles[0].telemetry.connected
 
 
-async def test_a_stalled_velocity_stream_makes_the_telemetry_stale_though_positions_flow() -> None:
+async def test_position_and_velocity_come_in_one_message_and_stall_together() -> None:
+    # Both from GLOBAL_POSITION_INT: a stalled LOCAL_POSITION_NED changes nothing, a stalled GLOBAL_POSITION_INT
+    # leaves the whole state stale (no position with a velocity from elsewhere, or the other way round).
     async with one_connected_vehicle() as (px4, vehicle):
         loop = asyncio.get_running_loop()
         await wait_until(lambda: loop.time() - vehicle.telemetry.timestamp_s < 0.5, 5.0, "fresh telemetry")
-        stalled_at = loop.time()
         px4.freeze_telemetry(messages=frozenset({MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED}))
-        await wait_until(
-            lambda: vehicle._sample("position").time_s > stalled_at + 2.0, 10.0, "positions after the stall"
-        )
-        # Positions still arrive, but a state with a 2 s old velocity is not fresh.
-        assert vehicle.telemetry.timestamp_s < vehicle._sample("position").time_s - 1.0
+        await asyncio.sleep(1.5)
+        assert loop.time() - vehicle.telemetry.timestamp_s < 0.5
+        assert all(map(math.isfinite, vehicle.telemetry.velocity_ned))
+        stalled_at = loop.time()
+        px4.freeze_telemetry(messages=frozenset({MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}))
+        await asyncio.sleep(2.0)
+        assert vehicle.telemetry.timestamp_s < stalled_at + 0.1
+        assert vehicle._sample("velocity_ned").time_s < stalled_at + 0.1
         assert vehicle.telemetry.connected
 
 

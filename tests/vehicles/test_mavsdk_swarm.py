@@ -97,13 +97,12 @@ def test_swarm_arguments_validated() -> None:
 
 
 def test_stream_rates_are_px4s_own_for_a_small_swarm_and_lean_beyond_ten_vehicles() -> None:
-    lean = {"position": 20.0, "position_velocity_ned": 20.0, "attitude_euler": 1.0, "attitude_quaternion": 1.0,
-            "altitude": 1.0, "fixedwing_metrics": 1.0}
+    lean = {"position": 20.0, "position_velocity_ned": 1.0, "attitude_euler": 1.0, "attitude_quaternion": 1.0,
+            "altitude": 1.0, "fixedwing_metrics": 1.0, "gps_info": 1.0}
     assert MavsdkSwarm(px4_sitl_urls(10)).stream_rates == {}
     assert MavsdkSwarm(px4_sitl_urls(11)).stream_rates == lean
     assert MavsdkSwarm(px4_sitl_urls(11), telemetry_rate_hz=0).stream_rates == {}
-    assert MavsdkSwarm(px4_sitl_urls(2), telemetry_rate_hz=50).stream_rates == {**lean, "position": 50.0,
-                                                                                "position_velocity_ned": 50.0}
+    assert MavsdkSwarm(px4_sitl_urls(2), telemetry_rate_hz=50).stream_rates == {**lean, "position": 50.0}
 
 
 def test_default_names_sysids_and_executor_size() -> None:

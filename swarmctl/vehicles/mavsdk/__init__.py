@@ -33,8 +33,8 @@ with the number of vehicles on the core.
 Frames: each PX4 instance's local NED origin is its own spawn point and HOME_POSITION moves (reset at arming,
 moved after landing), so positions come only from the GLOBAL position stream, projected into the swarm's common
 NED frame about one origin (:mod:`swarmctl.frames`): the mission origin when given, else the global position of
-the first vehicle of the list, whichever connects first (``MavsdkSwarm.origin``). Velocities come from LOCAL_POSITION_NED
-(``position_velocity_ned``): every PX4 local frame is aligned with true north, so velocities need no transform.
+the first vehicle of the list, whichever connects first (``MavsdkSwarm.origin``). Velocities come from the same
+GLOBAL_POSITION_INT (MAVSDK's ``velocity_ned``, north-east-down), so they need no transform.
 
 PX4 rules the backend respects:
 

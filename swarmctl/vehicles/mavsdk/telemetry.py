@@ -7,7 +7,9 @@ asyncio generators cost a loop wake-up, a queue and a generator step per sample 
 for the two motion streams alone). The status texts, each of which is kept, still come through a pump task.
 
 Positions come only from the GLOBAL position stream, projected into the swarm's common NED frame about its origin;
-velocities from LOCAL_POSITION_NED (every PX4 local frame is aligned with true north).
+velocities from the same message, GLOBAL_POSITION_INT (MAVSDK's ``velocity_ned``: PX4 fills it from the local
+position estimate's velocity, north-east-down, in cm/s), so LOCAL_POSITION_NED need not come at all: at 100
+vehicles it was 2,000 messages and callbacks a second, 9 % of a core for MAVSDK's threads (measured idle).
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ _KEPT_MESSAGES = 50
 REASON_WINDOW_S = 10.0
 """An error quotes PX4's most recent warning from this long before it (PX4's reason for what it did)."""
 LATEST_STREAMS = (
-    "position", "position_velocity_ned", "flight_mode", "armed", "in_air", "landed_state", "battery", "health",
+    "position", "velocity_ned", "flight_mode", "armed", "in_air", "landed_state", "battery", "health",
 )
 """The streams of which only the latest value matters (each kept by a callback on MAVSDK's thread)."""
 
@@ -81,17 +83,17 @@ def keep_thread_state() -> bool:
 LEAN_ABOVE_VEHICLES = 10
 """A swarm of more vehicles than this on one core asks each vehicle for lean stream rates by default."""
 LEAN_MOTION_HZ = 20.0
-"""The lean rate of the two motion streams (GLOBAL_POSITION_INT, LOCAL_POSITION_NED; PX4: 50 and 30 Hz)."""
+"""The lean rate of the motion stream, GLOBAL_POSITION_INT (PX4: 50 Hz): position and velocity, in one message."""
 UNREAD_STREAM_HZ = 1.0
-"""The lean rate of the streams swarmctl does not read: attitude (PX4: ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50),
-ALTITUDE and VFR_HUD (10 Hz each)."""
+"""The lean rate of the streams swarmctl does not read: LOCAL_POSITION_NED (PX4: 30 Hz), attitude (ATTITUDE 100 Hz,
+ATTITUDE_QUATERNION 50), ALTITUDE and VFR_HUD (10 Hz each), GPS_RAW_INT (8 Hz)."""
 
 
 def stream_rates(vehicles: int, motion_hz: float | None) -> dict[str, float]:
     """The rates (Hz, by MAVSDK's ``set_rate_...`` name) to ask each vehicle for; empty: PX4's own.
 
     ``motion_hz`` None sizes them for the swarm: PX4's own up to :data:`LEAN_ABOVE_VEHICLES` vehicles, lean
-    beyond: about 65 messages a second from each vehicle instead of 270, which MAVSDK's one I/O thread parses and
+    beyond: about 39 messages a second from each vehicle instead of 270, which MAVSDK's one I/O thread parses and
     a simulator on the same machine must make (at 100 vehicles neither kept up). 0 keeps PX4's own at any size."""
     if motion_hz is None:
         if vehicles <= LEAN_ABOVE_VEHICLES:
@@ -100,12 +102,13 @@ def stream_rates(vehicles: int, motion_hz: float | None) -> dict[str, float]:
     if motion_hz == 0:
         return {}
     return {
-        "position": motion_hz,
-        "position_velocity_ned": motion_hz,
+        "position": motion_hz,  # GLOBAL_POSITION_INT: MAVSDK's position and velocity_ned streams both
+        "position_velocity_ned": UNREAD_STREAM_HZ,  # LOCAL_POSITION_NED
         "attitude_euler": UNREAD_STREAM_HZ,
         "attitude_quaternion": UNREAD_STREAM_HZ,
         "altitude": UNREAD_STREAM_HZ,
         "fixedwing_metrics": UNREAD_STREAM_HZ,
+        "gps_info": UNREAD_STREAM_HZ,  # GPS_RAW_INT
     }
 
 
@@ -216,19 +219,19 @@ class TelemetryStreams:
     def snapshot(self, project: bool = True) -> Telemetry:
         """The latest telemetry; without ``project`` its position is left NaN (the caller projects it)."""
         position = self.sample("position")
-        velocity_sample = self.sample("position_velocity_ned")
+        velocity_sample = self.sample("velocity_ned")
         velocity = velocity_sample.value
         mode = self.sample("flight_mode").value
         landed = self.sample("landed_state").value
         battery = self.sample("battery").value
         return Telemetry(
-            # The older of the two motion streams: if either stalls, the vehicle's state is stale.
+            # The older of the two samples (MAVSDK calls back for each): if either stalls, the state is stale.
             timestamp_s=position.time_s if velocity is None else min(position.time_s, velocity_sample.time_s),
             position_ned=self._position_ned() if project else _NAN3,
             velocity_ned=(
                 _NAN3
                 if velocity is None
-                else (velocity.velocity.north_m_s, velocity.velocity.east_m_s, velocity.velocity.down_m_s)
+                else (velocity.north_m_s, velocity.east_m_s, velocity.down_m_s)
             ),
             armed=bool(self.sample("armed").value),
             in_air=bool(self.sample("in_air").value),
