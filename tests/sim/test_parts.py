@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import os
-import selectors
 import signal
 import socket
 import subprocess
@@ -18,8 +17,8 @@ import pytest
 from swarmctl.errors import ConfigError
 from swarmctl.sim import SimSwarm, free_udp_port_block
 from swarmctl.sim.cli import _config, build_parser, parts
-from swarmctl.sim.px4 import MAV
 from swarmctl.sim.swarm import SimConfig
+from tests.sim.udp import ground_station_sockets, hear_each_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -85,16 +84,6 @@ def test_bad_parts_are_one_clear_error(argv: list[str], message: str) -> None:
     assert str(info.value) == message
 
 
-def _listeners(base: int, n: int) -> list[socket.socket]:
-    socks = []
-    for k in range(n):
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(("127.0.0.1", base + k))
-        sock.setblocking(False)
-        socks.append(sock)
-    return socks
-
-
 def _children(pid: int) -> list[int]:
     return [int(child) for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
@@ -110,36 +99,25 @@ def _alive(pid: int) -> bool:
 def test_one_swarm_over_two_processes_serves_every_sysid_and_stops_as_one() -> None:
     n = 6
     base = free_udp_port_block(n)
-    socks = _listeners(base, n)
+    socks = ground_station_sockets(base, n)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     process = subprocess.Popen(
         [sys.executable, "-m", "swarmctl.sim", "--vehicles", str(n), "--base-port", str(base), "--processes", "2",
          "--local-base-port", "0", "--boot-delay", "0"],
         stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
     )  # fmt: skip
-    heard: set[int] = set()
-    selector = selectors.DefaultSelector()
     children: list[int] = []
     try:
-        for k, sock in enumerate(socks):
-            selector.register(sock, selectors.EVENT_READ, k)
-        deadline = time.monotonic() + 60.0
-        while len(heard) < n and time.monotonic() < deadline and process.poll() is None:
-            for key, _ in selector.select(timeout=0.5):
-                data = key.fileobj.recv(4096)  # type: ignore[union-attr]
-                msg = MAV.MAVLink(None).parse_char(data)
-                if msg is not None:
-                    assert msg.get_srcSystem() == key.data + 1  # vehicle K on API port base+K, whichever part
-                    heard.add(key.data)
+        heard = hear_each_vehicle(socks, process, 60.0)
         children = [pid for pid in _children(process.pid) if _alive(pid)]
     finally:
         if process.poll() is None:
             process.send_signal(signal.SIGTERM)
         _, stderr = process.communicate(timeout=30)
-        selector.close()
         for sock in socks:
             sock.close()
-    assert heard == set(range(n)), f"heard {sorted(heard)}; simulator said: {stderr.strip()}"
+    assert sorted(heard) == list(range(n)), f"heard {sorted(heard)}; simulator said: {stderr.strip()}"
+    assert all(sysid == k + 1 for k, (sysid, _) in heard.items())  # vehicle K on API port base+K, whichever part
     assert process.returncode == 0, stderr
     assert f"swarmctl sim: {n} vehicles, sysid 1..{n} -> udp 127.0.0.1:{base}..{base + n - 1}" in stderr
     assert "2 processes" in stderr

@@ -4,20 +4,18 @@ any free port beyond 40 vehicles, and one clear line for a given base that colli
 from __future__ import annotations
 
 import os
-import selectors
 import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from swarmctl.errors import ConfigError
 from swarmctl.sim import SimSwarm, free_udp_port_block
-from swarmctl.sim.px4 import MAV
 from swarmctl.sim.swarm import SimConfig
+from tests.sim.udp import ground_station_sockets, hear_each_vehicle
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -68,52 +66,30 @@ async def test_any_free_port_is_never_an_api_port(monkeypatch: pytest.MonkeyPatc
     assert len(set(ports)) == 3 and not any(base <= p < base + 3 for p in ports), ports
 
 
-def _listeners(base: int, n: int) -> list[socket.socket]:
-    """Where a ground station listens (MAVSDK's udpin://0.0.0.0:base+K), bound BEFORE the simulator starts."""
-    socks = []
-    for k in range(n):
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(("127.0.0.1", base + k))
-        sock.setblocking(False)
-        socks.append(sock)
-    return socks
-
-
 def test_swarmctl_sim_with_50_vehicles_starts_beside_a_ground_station_on_the_api_ports() -> None:
     # With PX4's 14580+K, vehicle 0's local port is vehicle 40's API port: the ground station below holds it,
     # and before the automatic choice the simulator refused to start ("UDP port B+40 ... already in use").
     n = 50
     base = free_udp_port_block(n)
-    socks = _listeners(base, n)
+    socks = ground_station_sockets(base, n)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     process = subprocess.Popen(
         [sys.executable, "-m", "swarmctl.sim", "--vehicles", str(n), "--base-port", str(base), "--boot-delay", "0"],
         stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
     )
-    heard: dict[int, int] = {}
-    selector = selectors.DefaultSelector()
     try:
-        for k, sock in enumerate(socks):
-            selector.register(sock, selectors.EVENT_READ, k)
-        deadline = time.monotonic() + 30.0
-        while len(heard) < n and time.monotonic() < deadline and process.poll() is None:
-            for key, _ in selector.select(timeout=0.5):
-                sock, k = key.fileobj, key.data
-                data, (_, port) = sock.recvfrom(4096)  # type: ignore[union-attr]
-                msg = MAV.MAVLink(None).parse_char(data)
-                if msg is not None:
-                    assert msg.get_srcSystem() == k + 1  # vehicle K on API port base+K
-                    assert not base <= port < base + n  # sent from a port that is no API port
-                    heard[k] = port
+        heard = hear_each_vehicle(socks, process, 30.0)
     finally:
         if process.poll() is None:
             process.send_signal(signal.SIGTERM)
         _, stderr = process.communicate(timeout=20)
-        selector.close()
         for sock in socks:
             sock.close()
     assert len(heard) == n, f"heard {len(heard)} of {n} vehicles; simulator said: {stderr.strip()}"
-    assert len(set(heard.values())) == n  # every vehicle its own local port
+    assert all(sysid == k + 1 for k, (sysid, _) in heard.items())  # vehicle K on API port base+K
+    ports = [port for _, port in heard.values()]
+    assert not any(base <= port < base + n for port in ports)  # sent from a port that is no API port
+    assert len(set(ports)) == n  # every vehicle its own local port
     assert process.returncode == 0
     assert "local ports: any free" in stderr and "would collide with the API ports above 40 vehicles" in stderr
 
