@@ -29,16 +29,6 @@ from swarmctl.sim.px4 import DEFAULT_STREAM_RATES_HZ, MAV, MOTION_MESSAGES, Px4M
 __all__ = ["Faults", "SimVehicle"]
 
 
-class _Writer:
-    """The file pymavlink's MAVLink.send() writes to: one datagram per message to the ground station's port."""
-
-    def __init__(self, vehicle: SimVehicle) -> None:
-        self._vehicle = vehicle
-
-    def write(self, buf: bytes) -> None:
-        self._vehicle._write(buf)
-
-
 class SimVehicle(asyncio.DatagramProtocol):
     """Vehicle K of the swarm: sysid K+1, compid 1, sending to ``target`` from its own socket.
 
@@ -68,7 +58,8 @@ class SimVehicle(asyncio.DatagramProtocol):
         self._on_gust = on_gust
         self._transport: asyncio.DatagramTransport | None = None
         self._socket: socket.socket | None = None
-        self.mav = MAV.MAVLink(_Writer(self), srcSystem=self.sysid, srcComponent=self.compid)
+        # Builds the messages (``*_encode``) and keeps the sequence number; :meth:`send` frames and sends them.
+        self.mav = MAV.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
         self.mav.robust_parsing = True
         self._parser = MAV.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
         self._parser.robust_parsing = True
@@ -187,7 +178,7 @@ class SimVehicle(asyncio.DatagramProtocol):
         # Straight to the socket: the transport's sendto costs a fifth again as much as the system call, on the
         # simulator's hottest path. A datagram the kernel will not take now is lost, as PX4's would be (the
         # transport would queue it); ICMP errors of a port nobody listens on yet are ignored, as PX4 does.
-        if self._transport is not None and self._socket is not None:
+        if self._socket is not None:
             try:
                 self._socket.sendto(buf, self.target)
             except OSError:
