@@ -218,6 +218,9 @@ def _fly(mission: Path, out: Path, args: Sequence[str]) -> dict[str, object]:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False, env=_ENV)
     except subprocess.TimeoutExpired:
         raise ConfigError(f"{mission.name}: the flight did not end within 900 s ({' '.join(cmd)})") from None
+    if done.stderr:  # what the flight logged (warnings, MAVSDK's lines): why a flight that failed did
+        log.mkdir(parents=True, exist_ok=True)
+        (log / "stderr.txt").write_text(done.stderr)
     if not out.exists():
         said = " | ".join(done.stderr.strip().splitlines()[-3:]) or "no output"
         raise ConfigError(f"{mission.name}: the flight wrote no summary (exit {done.returncode}: {said}; {' '.join(cmd)})")

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
 from pathlib import Path
 
 import pytest
 
 from swarmctl.control.dynamics import DynamicsParams
 from swarmctl.errors import ConfigError
+from swarmctl.study import fidelity
 from swarmctl.study.fidelity import DEFAULT_RECORDING, load_recording, main, phase_errors
 
 needs_recording = pytest.mark.skipif(
@@ -126,3 +129,16 @@ def test_the_fidelity_study_flies_every_shipped_mission_by_default() -> None:
     from swarmctl.study.fidelity import PROJECT, SHIPPED
 
     assert sorted(SHIPPED) == sorted(p.stem for p in (PROJECT / "missions").glob("*.yaml"))
+
+
+def test_what_a_flight_logged_is_kept_beside_its_log(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A flight that fails says why on stderr (a warning, MAVSDK's lines): the study keeps it, not only the summary.
+    out = tmp_path / "tour-sim.json"
+
+    def run(cmd: list[str], **_: object) -> subprocess.CompletedProcess[str]:
+        out.write_text(json.dumps({"outcome": "aborted"}))
+        return subprocess.CompletedProcess(cmd, 3, "", "uav3: link watcher failed\n")
+
+    monkeypatch.setattr(fidelity.subprocess, "run", run)
+    assert fidelity._fly(tmp_path / "tour.yaml", out, []) == {"outcome": "aborted"}
+    assert (tmp_path / "tour-sim" / "stderr.txt").read_text() == "uav3: link watcher failed\n"

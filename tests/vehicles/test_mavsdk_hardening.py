@@ -17,7 +17,8 @@ from swarmctl.mission.replay import build_fleet
 from swarmctl.shell import shell_mission
 from swarmctl.vehicles.mavsdk import MavsdkSwarm, MavsdkTimeouts
 from swarmctl.vehicles.mavsdk import swarm as backend
-from swarmctl.vehicles.mavsdk.telemetry import _Sample
+from swarmctl.vehicles.mavsdk import telemetry as streams_module
+from swarmctl.vehicles.mavsdk.telemetry import TelemetryStreams, _Sample
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -59,6 +60,48 @@ def test_a_telemetry_stream_that_fails_is_subscribed_again():
     value, age = clock.run(go(), math.inf)
     assert len(subscriptions) == 2 and value == "mode-2" and age < 0.5
     assert vehicle.stream_restarts == {"flight_mode": 1}
+
+
+class _SilentLink:
+    """A MAVSDK system whose connection changes send no event (MAVSDK adds a subscription on its I/O thread
+    later, and a change it handles before that reaches nobody): only reading the state shows them."""
+
+    def __init__(self) -> None:
+        self.state = False
+
+    async def is_connected(self) -> bool:
+        return self.state
+
+    async def is_connected_state(self):  # an async generator that never yields
+        await asyncio.Event().wait()
+        yield True
+
+
+@pytest.mark.parametrize("first", [False, True])
+def test_a_link_change_without_an_event_is_still_seen(monkeypatch, first):
+    monkeypatch.setattr(streams_module, "LINK_RECHECK_S", 0.05)
+    lost = []
+
+    async def on_link_lost() -> None:
+        lost.append(asyncio.get_running_loop().time())
+
+    async def go():
+        link = _SilentLink()
+        link.state = first
+        streams = TelemetryStreams("uav1", lambda: None, lambda: 0.05, on_link_lost)
+        watcher = asyncio.create_task(streams._watch_link(link))
+        await asyncio.sleep(0.2)
+        seen = [streams.connected]
+        link.state = not first  # the change whose event is lost
+        await asyncio.sleep(0.2)
+        seen.append(streams.connected)
+        watcher.cancel()
+        await asyncio.wait([watcher])
+        return seen
+
+    seen = clock.run(go(), math.inf)
+    assert seen == [first, not first]
+    assert len(lost) == (1 if first else 0)  # a link lost unannounced still zeroes the resent setpoint
 
 
 def test_a_vehicle_connecting_before_the_first_one_is_checked_against_the_origin():

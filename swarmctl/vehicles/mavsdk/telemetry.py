@@ -42,7 +42,7 @@ from swarmctl.vehicles.base import (
     latest_warning,
 )
 
-__all__ = ["REASON_WINDOW_S", "TelemetryStreams", "flight_mode", "keep_thread_state", "native_plugin", "stream_rates"]
+__all__ = ["LINK_RECHECK_S", "REASON_WINDOW_S", "TelemetryStreams", "flight_mode", "keep_thread_state", "native_plugin", "stream_rates"]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +58,9 @@ LATEST_STREAMS = (
     "position", "velocity_ned", "flight_mode", "armed", "in_air", "landed_state", "battery", "health",
 )
 """The streams of which only the latest value matters (each kept by a callback on MAVSDK's thread)."""
+
+LINK_RECHECK_S = 1.0
+"""The link watcher reads MAVSDK's connection state at least this often, whether a change event came or not."""
 
 _FOREIGN_THREAD = threading.local()
 """Per thread: whether :func:`keep_thread_state` made this thread's Python thread state permanent."""
@@ -351,22 +354,31 @@ class TelemetryStreams:
             pause_s = min(2.0 * pause_s, 2.0)
 
     async def _watch_link(self, system: System) -> None:
-        # is_connected_state() yields only changes: subscribe first, then read the current value.
+        # MAVSDK's change events wake the watcher; what it believes is always MAVSDK's state read then. The events
+        # alone lose changes: MAVSDK adds a subscription on its I/O thread some time after subscribe returns, and
+        # a change it handles first reaches nobody (a vehicle heard from, yet "missing: heartbeat" for good, in
+        # about 1 of 35 connects on a busy machine). So the state is also read every LINK_RECHECK_S.
         changes = system.is_connected_state()
         next_change = asyncio.ensure_future(anext(changes))
         try:
             await asyncio.sleep(0)  # lets the generator make its subscription before we read
             self.connected = await system.is_connected()
             while True:
-                connected = await next_change
+                done, _ = await asyncio.wait({next_change}, timeout=LINK_RECHECK_S)
+                lost_event = False
+                if done:
+                    lost_event = not next_change.result()
+                    next_change = asyncio.ensure_future(anext(changes))
+                connected = await system.is_connected()
                 if connected != self.connected:
                     log.info(
-                        "%s: link %s", self._name, "restored" if connected else "lost (heartbeat timeout)"
+                        "%s: link %s%s", self._name, "restored" if connected else "lost (heartbeat timeout)",
+                        "" if done else " (read; MAVSDK sent no event)",
                     )
-                self.connected = connected
-                if not connected:
+                    self.connected = connected
+                    lost_event = lost_event or not connected
+                if lost_event:
                     await self._on_link_lost()
-                next_change = asyncio.ensure_future(anext(changes))
         except Exception as exc:  # noqa: BLE001 - without a watcher nobody can tell the link is alive
             log.warning("%s: link watcher failed (%r): treating the link as lost", self._name, exc)
             self.connected = False
