@@ -356,8 +356,8 @@ class TelemetryStreams:
     async def _watch_link(self, system: System) -> None:
         # MAVSDK's change events wake the watcher; what it believes is always MAVSDK's state read then. The events
         # alone lose changes: MAVSDK adds a subscription on its I/O thread some time after subscribe returns, and
-        # a change it handles first reaches nobody (a vehicle heard from, yet "missing: heartbeat" for good, in
-        # about 1 of 35 connects on a busy machine). So the state is also read every LINK_RECHECK_S.
+        # a change it handles first reaches nobody (vehicles heard from, yet "missing: heartbeat" for good, in
+        # 2 of some 40 study flights on swarmctl sim). So the state is also read every LINK_RECHECK_S.
         changes = system.is_connected_state()
         next_change = asyncio.ensure_future(anext(changes))
         try:
