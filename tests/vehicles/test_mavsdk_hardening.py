@@ -5,6 +5,7 @@ offboard start is retried in one layer only (the fleet's)."""
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 from types import SimpleNamespace
 
@@ -78,7 +79,7 @@ class _SilentLink:
 
 
 @pytest.mark.parametrize("first", [False, True])
-def test_a_link_change_without_an_event_is_still_seen(monkeypatch, first):
+def test_a_link_change_without_an_event_is_still_seen(monkeypatch, caplog, first):
     monkeypatch.setattr(streams_module, "LINK_RECHECK_S", 0.05)
     lost = []
 
@@ -99,9 +100,12 @@ def test_a_link_change_without_an_event_is_still_seen(monkeypatch, first):
         await asyncio.wait([watcher])
         return seen
 
-    seen = clock.run(go(), math.inf)
+    with caplog.at_level(logging.WARNING, logger="swarmctl.vehicles.mavsdk.telemetry"):
+        seen = clock.run(go(), math.inf)
     assert seen == [first, not first]
     assert len(lost) == (1 if first else 0)  # a link lost unannounced still zeroes the resent setpoint
+    said = "lost (heartbeat timeout)" if first else "restored"
+    assert f"uav1: link {said} (MAVSDK's state read; its change event never came)" in caplog.text
 
 
 def test_a_vehicle_connecting_before_the_first_one_is_checked_against_the_origin():

@@ -371,9 +371,11 @@ class TelemetryStreams:
                     next_change = asyncio.ensure_future(anext(changes))
                 connected = await system.is_connected()
                 if connected != self.connected:
-                    log.info(
-                        "%s: link %s%s", self._name, "restored" if connected else "lost (heartbeat timeout)",
-                        "" if done else " (read; MAVSDK sent no event)",
+                    # A change seen only by reading is MAVSDK losing an event: said louder, so it is not silent.
+                    log.log(
+                        logging.INFO if done else logging.WARNING, "%s: link %s%s", self._name,
+                        "restored" if connected else "lost (heartbeat timeout)",
+                        "" if done else " (MAVSDK's state read; its change event never came)",
                     )
                     self.connected = connected
                     lost_event = lost_event or not connected
