@@ -39,6 +39,7 @@ from swarmctl.errors import ConfigError
 from swarmctl.frames import GeoPoint, ned_to_geodetic
 from swarmctl.study.machine import machine_text
 from swarmctl.study.results_doc import check_results_folder, write_section
+from swarmctl.study.signals import Drift, estimator_drift, frequency_response
 
 __all__ = [
     "DEFAULT_RECORDING",
@@ -134,6 +135,29 @@ def phase_errors(recording: Recording, params: DynamicsParams) -> list[tuple[str
     p_all = float(np.sqrt(np.mean([r[2] ** 2 for r in rows])))
     rows.append(("all", v_all, p_all))
     return rows
+
+
+def chirp_response(recording: Recording, params: DynamicsParams, phase: str = _LAST_PHASE) -> list[tuple[float, float, float, float, float]]:
+    """Per 2 s of the recording's ``phase`` (a swept sine on one axis): (frequency Hz, PX4's gain, the model's
+    gain, PX4's phase lag, the model's phase lag in degrees) of the velocity against the setpoint. Where the RMS
+    of :func:`phase_errors` is one figure, this shows at which frequencies the model answers otherwise."""
+    index = np.flatnonzero(recording.phase == phase)
+    if len(index) < 2:
+        raise ConfigError(f"the recording has no {phase!r} phase to measure a frequency response on")
+    axis = int(np.argmax(recording.setpoint[index].std(axis=0)))
+    model = replay(recording, params)[1]
+    try:
+        rows = frequency_response(
+            recording.t[index], recording.setpoint[index, axis], [recording.velocity[index, axis], model[index, axis]]
+        )
+    except ValueError as exc:
+        raise ConfigError(f"the recording's {phase!r} phase: {exc}") from exc
+    return [(f, real[0], ours[0], real[1], ours[1]) for f, (real, ours) in rows]
+
+
+def format_chirp(rows: list[tuple[float, float, float, float, float]], markdown: bool = False) -> str:
+    header = ["Hz", "PX4 gain", "model gain", "PX4 lag deg", "model lag deg"]
+    return _table(header, [[f"{f:.2f}", f"{g:.2f}", f"{m:.2f}", f"{lg:.0f}", f"{lm:.0f}"] for f, g, m, lg, lm in rows], markdown)
 
 
 def fit(recording: Recording, start: DynamicsParams | None = None) -> DynamicsParams:
@@ -442,8 +466,73 @@ def load_saved(folders: Sequence[Path]) -> dict[str, list[FlightFigures]]:
     }
 
 
-def results_section(results: dict[str, list[FlightFigures]], replay_rows: list[tuple[str, float, float]]) -> str:
-    """The markdown section of docs/results.md: the replay of PX4's step response and the backends side by side."""
+def _airborne_tracks(ticks: Path, above_m: float = 2.0, trim_s: float = 2.0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per vehicle of a flight log's ticks.csv: (t, position, reported velocity) from ``trim_s`` after it first
+    was ``above_m`` up to ``trim_s`` before it last was: the flying part, without takeoff and touchdown."""
+    with ticks.open(newline="") as handle:
+        rows = [r for r in csv.DictReader(handle) if r.get("x") and r.get("vx")]
+    tracks = []
+    for vehicle in dict.fromkeys(r["vehicle"] for r in rows):
+        mine = [r for r in rows if r["vehicle"] == vehicle]
+        t = np.array([float(r["t_s"]) for r in mine])
+        position = np.array([[float(r[k]) for k in ("x", "y", "z")] for r in mine])
+        velocity = np.array([[float(r[k]) for k in ("vx", "vy", "vz")] for r in mine])
+        up = np.flatnonzero(-position[:, 2] > above_m)
+        if len(up) < 2:
+            continue
+        keep = (t >= t[up[0]] + trim_s) & (t <= t[up[-1]] - trim_s)
+        if keep.sum() >= 2:
+            tracks.append((t[keep], position[keep], velocity[keep]))
+    return tracks
+
+
+def saved_drift(folders: Sequence[Path]) -> dict[str, Drift]:
+    """Per backend, the estimator drift (:func:`~swarmctl.study.signals.estimator_drift`) of every flight kept
+    by ``--out`` in ``folders`` that logged its ticks (``BACKEND-K/NAME-BACKEND/ticks.csv``)."""
+    tracks: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for folder in folders:
+        for ticks in sorted(folder.glob("*-*/*-*/ticks.csv")):
+            backend = ticks.parent.parent.name.rsplit("-", 1)[0]
+            if backend in BACKENDS and ticks.parent.name.endswith(f"-{backend}"):
+                tracks.setdefault(backend, []).extend(_airborne_tracks(ticks))
+    drifts = {}
+    for backend in BACKENDS:
+        try:
+            drifts[backend] = estimator_drift(tracks[backend])
+        except (KeyError, ValueError):
+            continue  # no flight of this backend long enough to measure
+    return drifts
+
+
+def format_drift(drifts: dict[str, Drift], markdown: bool = False) -> str:
+    header = ["backend", "vehicle-flights", "drift std N / E / D m/s", "correlation time N / E / D s"]
+    rows = [[b, str(d.samples), " / ".join(f"{v:.2f}" for v in d.std_mps), " / ".join(f"{v:.1f}" for v in d.tau_s)]
+            for b, d in drifts.items()]
+    return _table(header, rows, markdown) if rows else "(no kept flight logged its ticks)"
+
+
+def results_section(
+    results: dict[str, list[FlightFigures]],
+    replay_rows: list[tuple[str, float, float]],
+    chirp_rows: list[tuple[float, float, float, float, float]] | None = None,
+    drifts: dict[str, Drift] | None = None,
+) -> str:
+    """The markdown section of docs/results.md: the replay of PX4's step response (and its chirp's frequency
+    response), the backends side by side, and each backend's estimator drift where the flights logged ticks."""
+    chirp = "" if not chirp_rows else f"""
+
+The chirp of the recording (1 m/s, 0.1 to 1.5 Hz on north) window by window: gain and phase lag of the
+velocity against the setpoint, PX4's and the model's.
+
+{format_chirp(chirp_rows, markdown=True)}"""
+    drift = "" if not drifts else f"""
+
+The estimator drift each backend flew in these flights: the reported position's wander from the integral of the
+reported velocity (what PX4 flies without seeing it), fitted per axis as a velocity of this std and correlation
+time (`signals.estimator_drift`). The mock's and `swarmctl sim`'s are the model's, the figure above; real PX4's
+is measured.
+
+{format_drift(drifts, markdown=True)}"""
     replay = "\n".join(
         [f"| {'phase'} | velocity RMS (m/s) |", "|---|---|"]
         + [f"| {name} | {v:.3f} |" for name, v, _ in replay_rows]
@@ -459,7 +548,7 @@ from kept flights with `--from DIR ... --results docs/`.
 PX4's recorded answer to offboard velocity steps and a chirp, replayed through the model
 (`python -m swarmctl.study.fidelity`): the model's velocity against PX4's, per phase of the recording.
 
-{replay}
+{replay}{chirp}
 
 The shipped missions on every backend from the same spawn (the mission's `spawn` about its `origin`; the mock
 and `swarmctl sim` with PX4 SITL's estimator drift, 0.2 m/s). Per formation step: the median over the flights,
@@ -473,7 +562,7 @@ How far real PX4 agrees with itself, the yardstick for the ratios above: for eac
 completed real-PX4 flights, the share of 2000 random draws of two disjoint sets of five of them whose medians
 are within 25 % of each other.
 
-{format_agreement(results, markdown=True)}
+{format_agreement(results, markdown=True)}{drift}
 {RESULTS_END}"""
 
 
@@ -503,12 +592,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             results = load_saved(args.saved)
             if not results:
                 raise ConfigError(f"--from: no kept flights in {', '.join(map(str, args.saved))}")
+            drifts = saved_drift(args.saved)
             print(format_comparison(results))
             print()
             print(format_agreement(results))
+            print()
+            print(format_drift(drifts))
             if args.results:
-                rows = phase_errors(load_recording(args.recording), DynamicsParams())
-                print(f"wrote {write_results_section(args.results, results_section(results, rows))}")
+                recording = load_recording(args.recording)
+                section = results_section(results, phase_errors(recording, DynamicsParams()),
+                                          chirp_response(recording, DynamicsParams()), drifts)
+                print(f"wrote {write_results_section(args.results, section)}")
             return 0
         if args.missions is not None:
             backends = [b.strip() for b in args.backends.split(",") if b.strip()]
@@ -526,9 +620,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError(f"--missions: no mission {', '.join(missing)} in {PROJECT / 'missions'}")
             results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, args.out)
             print(format_comparison(results))
+            drifts = saved_drift([args.out]) if args.out is not None else {}
+            if drifts:
+                print()
+                print(format_drift(drifts))
             if args.results:
-                rows = phase_errors(load_recording(args.recording), DynamicsParams())
-                print(f"wrote {write_results_section(args.results, results_section(results, rows))}")
+                recording = load_recording(args.recording)
+                section = results_section(results, phase_errors(recording, DynamicsParams()),
+                                          chirp_response(recording, DynamicsParams()), drifts)
+                print(f"wrote {write_results_section(args.results, section)}")
             return 0
         recording = load_recording(args.recording)
         params = DynamicsParams()
@@ -542,6 +642,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"{'phase':<14} {'velocity RMS':>13} {'displacement RMS':>17}")
     for name, v_rms, p_rms in phase_errors(recording, params):
         print(f"{name:<14} {v_rms:>9.3f} m/s {p_rms:>15.3f} m")
+    if _LAST_PHASE in recording.phase:
+        print()
+        print(f"frequency response in the {_LAST_PHASE} (velocity against setpoint, per 2 s)")
+        try:
+            print(format_chirp(chirp_response(recording, params)))
+        except ConfigError as exc:
+            print(f"swarmctl fidelity: {exc}", file=sys.stderr)
+            return 2
     return 0
 
 

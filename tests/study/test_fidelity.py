@@ -142,3 +142,45 @@ def test_what_a_flight_logged_is_kept_beside_its_log(tmp_path: Path, monkeypatch
     monkeypatch.setattr(fidelity.subprocess, "run", run)
     assert fidelity._fly(tmp_path / "tour.yaml", out, []) == {"outcome": "aborted"}
     assert (tmp_path / "tour-sim" / "stderr.txt").read_text() == "uav3: link watcher failed\n"
+
+
+@needs_recording
+def test_the_chirp_shows_where_the_model_answers_px4_otherwise() -> None:
+    from swarmctl.study.fidelity import chirp_response
+
+    recording = load_recording(DEFAULT_RECORDING)
+    rows = chirp_response(recording, DynamicsParams())
+    assert rows[0][0] < 0.3 and rows[-1][0] > 1.2  # the sweep, 0.1 -> 1.5 Hz, less its first and last 2 s
+    for _f, px4_gain, model_gain, px4_lag, model_lag in rows:
+        assert abs(model_gain - px4_gain) < 0.08 and abs(model_lag - px4_lag) < 25.0
+    # A model with twice the attitude lag falls short of PX4's gain in the upper half of the sweep.
+    slow = chirp_response(recording, DynamicsParams(attitude_tau_s=0.34))
+    assert max(px4_gain - gain for f, px4_gain, gain, _l, _m in slow if f > 0.5) > 0.1
+
+
+def test_kept_flights_with_their_ticks_give_each_backends_estimator_drift(tmp_path: Path) -> None:
+    import numpy as np
+
+    from swarmctl.study.fidelity import format_drift, results_section, saved_drift
+
+    rng = np.random.default_rng(3)
+    for k in range(3):
+        folder = tmp_path / "kept" / f"px4-{k}"
+        log = folder / "tour-px4"
+        log.mkdir(parents=True)
+        (folder / "tour-px4.json").write_text(json.dumps({"outcome": "completed", "steps": [], "collisions": 0}))
+        t = np.arange(0, 40, 0.05)
+        east_drift = np.cumsum(rng.standard_normal(len(t))) * 0.3 * np.sqrt(0.05)  # a wandering east velocity
+        east_drift *= 0.3 / max(east_drift.std(), 1e-9)
+        z = -np.clip(t, 0, 5)  # climbs to 5 m in 5 s
+        y = np.cumsum(east_drift) * 0.05
+        lines = ["t_s,vehicle,step,x,y,z,vx,vy,vz"]
+        lines += [f"{t[i]:.2f},uav1,1,0.0,{y[i]:.4f},{z[i]:.3f},0.0,0.0,{-1.0 if t[i] < 5 else 0.0}" for i in range(len(t))]
+        (log / "ticks.csv").write_text("\n".join(lines) + "\n")
+    drifts = saved_drift([tmp_path / "kept"])
+    assert list(drifts) == ["px4"] and drifts["px4"].samples == 3
+    north, east, down = drifts["px4"].std_mps
+    assert east > 0.15 and north < 0.01 and down < 0.01
+    assert "px4" in format_drift(drifts)
+    section = results_section(fidelity.load_saved([tmp_path / "kept"]), [("all", 0.066, 0.5)], None, drifts)
+    assert "| px4 | 3 |" in section and "estimator drift" in section

@@ -1,0 +1,70 @@
+"""Frequency response and estimator drift measured from samples, against signals whose answer is known."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarmctl.study.signals import estimator_drift, frequency_response
+
+
+def _chirp(t: np.ndarray, f0: float = 0.1, f1: float = 1.5, duration: float = 30.0) -> np.ndarray:
+    return np.sin(2 * math.pi * (f0 * t + 0.5 * (f1 - f0) / duration * t * t))
+
+
+def test_a_delayed_scaled_sweep_has_that_gain_and_a_lag_growing_with_frequency() -> None:
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.015, 0.022, 1600))  # irregular, like telemetry
+    t = t[t < 30.0]
+    delay, gain = 0.1, 0.5
+    rows = frequency_response(t, _chirp(t), [gain * _chirp(t - delay), _chirp(t)])
+    assert len(rows) >= 10
+    for f, ((g, lag), (g_same, lag_same)) in rows:
+        assert g == pytest.approx(gain, abs=0.02)
+        assert lag == pytest.approx(360.0 * f * delay, abs=3.0)
+        assert g_same == pytest.approx(1.0, abs=0.02) and min(lag_same, 360 - lag_same) < 1.0
+
+
+def test_a_sweep_too_short_for_two_windows_is_refused() -> None:
+    t = np.linspace(0, 3, 150)
+    with pytest.raises(ValueError, match="shorter than two windows"):
+        frequency_response(t, _chirp(t), [_chirp(t)])
+
+
+def _flights(std: tuple[float, float, float], tau: float, count: int, seconds: float, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    dt = 0.05
+    flights = []
+    for _ in range(count):
+        n = int(seconds / dt)
+        t = np.arange(n) * dt
+        drift = np.zeros((n, 3))
+        decay = math.exp(-dt / tau)
+        drift[0] = rng.standard_normal(3) * std
+        for k in range(1, n):
+            drift[k] = drift[k - 1] * decay + rng.standard_normal(3) * np.array(std) * math.sqrt(1 - decay * decay)
+        reported = np.column_stack([np.sin(0.7 * t), 0.5 * np.cos(0.3 * t), 0.1 * np.sin(t)])  # what PX4 says it flies
+        flown = reported + drift
+        position = np.vstack([np.zeros(3), np.cumsum(0.5 * (flown[1:] + flown[:-1]) * dt, axis=0)])
+        flights.append((t, position, reported))
+    return flights
+
+
+def test_the_drift_a_vehicle_flies_unseen_is_recovered_per_axis() -> None:
+    drift = estimator_drift(_flights((0.1, 0.25, 0.15), 3.0, count=24, seconds=40.0))
+    assert drift.samples == 24
+    assert drift.std_mps == pytest.approx((0.1, 0.25, 0.15), rel=0.15)
+    for tau in drift.tau_s:
+        assert 1.8 < tau < 4.5
+
+
+def test_a_reported_velocity_that_is_the_whole_truth_shows_no_drift() -> None:
+    flights = _flights((1e-6, 1e-6, 1e-6), 3.0, count=4, seconds=20.0)
+    assert max(estimator_drift(flights).std_mps) < 0.005
+
+
+def test_flights_too_short_for_the_lags_are_one_clear_error() -> None:
+    with pytest.raises(ValueError, match="too short"):
+        estimator_drift(_flights((0.1, 0.1, 0.1), 3.0, count=3, seconds=1.0))
