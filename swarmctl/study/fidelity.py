@@ -30,6 +30,7 @@ import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,7 @@ from swarmctl.errors import ConfigError
 from swarmctl.frames import GeoPoint, ned_to_geodetic
 from swarmctl.study.machine import machine_text
 from swarmctl.study.results_doc import check_results_folder, write_section
-from swarmctl.study.signals import Drift, estimator_drift, frequency_response
+from swarmctl.study.signals import Drift, band_power, estimator_drift, frequency_response
 
 __all__ = [
     "DEFAULT_RECORDING",
@@ -504,9 +505,62 @@ def saved_drift(folders: Sequence[Path]) -> dict[str, Drift]:
     return drifts
 
 
-def format_drift(drifts: dict[str, Drift], markdown: bool = False) -> str:
-    header = ["backend", "vehicle-flights", "drift std N / E / D m/s", "correlation time N / E / D s"]
-    rows = [[b, str(d.samples), " / ".join(f"{v:.2f}" for v in d.std_mps), " / ".join(f"{v:.1f}" for v in d.tau_s)]
+RINGING_BAND_HZ = (0.7, 1.5)
+"""Where real PX4's formation loop rings while holding (its command's power peaks at 0.83-1.0 Hz)."""
+
+
+def _holding_windows(summary: dict[str, object], settle_s: float = 1.0) -> list[tuple[float, float]]:
+    """(start, end) of each fixed-time hold that began settled: from a second in to the next step's start."""
+    listed = summary.get("steps")
+    steps = [s for s in (listed if isinstance(listed, list) else []) if isinstance(s, dict)]
+    windows = []
+    for step, after in pairwise(steps):
+        settled = step.get("settle_time_s")
+        if step.get("kind") == "hold" and settled is not None and settled < 0.1 and "until" not in str(step.get("name")):
+            windows.append((float(step["t_start_s"]) + settle_s, float(after["t_start_s"])))
+    return windows
+
+
+def saved_ringing(folders: Sequence[Path], rate_hz: float = 20.0) -> dict[str, tuple[float, int]]:
+    """Per backend: the share of the horizontal command's power within :data:`RINGING_BAND_HZ` while holding a
+    settled formation (every fixed-time hold of every kept flight that logged its ticks, every vehicle, north and
+    east pooled), and how many hold-vehicle windows it is over."""
+    sums: dict[str, list[float]] = {}
+    for folder in folders:
+        for summary_path in sorted(folder.glob("*-*/*-*.json")):
+            backend = summary_path.parent.name.rsplit("-", 1)[0]
+            ticks = summary_path.with_suffix("") / "ticks.csv"
+            if backend not in BACKENDS or not ticks.exists():
+                continue
+            windows = _holding_windows(json.loads(summary_path.read_text()))
+            if not windows:
+                continue
+            with ticks.open(newline="") as handle:
+                rows = [r for r in csv.DictReader(handle) if r.get("cmd_x")]
+            for vehicle in dict.fromkeys(r["vehicle"] for r in rows):
+                mine = [r for r in rows if r["vehicle"] == vehicle]
+                t = np.array([float(r["t_s"]) for r in mine])
+                command = np.array([[float(r["cmd_x"]), float(r["cmd_y"])] for r in mine])
+                for start, end in windows:
+                    inside = (t >= start) & (t < end)
+                    if inside.sum() < 4 * rate_hz:
+                        continue
+                    total = sums.setdefault(backend, [0.0, 0.0, 0.0])
+                    for axis in range(2):
+                        band, power = band_power(command[inside, axis], rate_hz, *RINGING_BAND_HZ)
+                        total[0] += band
+                        total[1] += power
+                    total[2] += 1
+    return {b: (v[0] / v[1], int(v[2])) for b in BACKENDS if (v := sums.get(b)) and v[1] > 0}
+
+
+def format_drift(drifts: dict[str, Drift], ringing: dict[str, tuple[float, int]] | None = None, markdown: bool = False) -> str:
+    low, high = RINGING_BAND_HZ
+    header = ["backend", "vehicle-flights", "drift std N / E / D m/s", "correlation time N / E / D s",
+              f"holding: command power at {low:g}-{high:g} Hz"]
+    ringing = ringing or {}
+    rows = [[b, str(d.samples), " / ".join(f"{v:.2f}" for v in d.std_mps), " / ".join(f"{v:.1f}" for v in d.tau_s),
+             f"{ringing[b][0] * 100:.0f} % ({ringing[b][1]} windows)" if b in ringing else "-"]
             for b, d in drifts.items()]
     return _table(header, rows, markdown) if rows else "(no kept flight logged its ticks)"
 
@@ -516,6 +570,7 @@ def results_section(
     replay_rows: list[tuple[str, float, float]],
     chirp_rows: list[tuple[float, float, float, float, float]] | None = None,
     drifts: dict[str, Drift] | None = None,
+    ringing: dict[str, tuple[float, int]] | None = None,
 ) -> str:
     """The markdown section of docs/results.md: the replay of PX4's step response (and its chirp's frequency
     response), the backends side by side, and each backend's estimator drift where the flights logged ticks."""
@@ -530,9 +585,10 @@ velocity against the setpoint, PX4's and the model's.
 The estimator drift each backend flew in these flights: the reported position's wander from the integral of the
 reported velocity (what PX4 flies without seeing it), fitted per axis as a velocity of this std and correlation
 time (`signals.estimator_drift`). The mock's and `swarmctl sim`'s are the model's, the figure above; real PX4's
-is measured.
+is measured. The last column: while each fixed-time hold of a settled formation lasted, the share of the
+horizontal command's power at 0.7-1.5 Hz, where real PX4's formation loop rings.
 
-{format_drift(drifts, markdown=True)}"""
+{format_drift(drifts, ringing, markdown=True)}"""
     replay = "\n".join(
         [f"| {'phase'} | velocity RMS (m/s) |", "|---|---|"]
         + [f"| {name} | {v:.3f} |" for name, v, _ in replay_rows]
@@ -592,16 +648,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             results = load_saved(args.saved)
             if not results:
                 raise ConfigError(f"--from: no kept flights in {', '.join(map(str, args.saved))}")
-            drifts = saved_drift(args.saved)
+            drifts, ringing = saved_drift(args.saved), saved_ringing(args.saved)
             print(format_comparison(results))
             print()
             print(format_agreement(results))
             print()
-            print(format_drift(drifts))
+            print(format_drift(drifts, ringing))
             if args.results:
                 recording = load_recording(args.recording)
                 section = results_section(results, phase_errors(recording, DynamicsParams()),
-                                          chirp_response(recording, DynamicsParams()), drifts)
+                                          chirp_response(recording, DynamicsParams()), drifts, ringing)
                 print(f"wrote {write_results_section(args.results, section)}")
             return 0
         if args.missions is not None:
@@ -620,14 +676,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError(f"--missions: no mission {', '.join(missing)} in {PROJECT / 'missions'}")
             results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, args.out)
             print(format_comparison(results))
-            drifts = saved_drift([args.out]) if args.out is not None else {}
+            kept = [args.out] if args.out is not None else []
+            drifts, ringing = saved_drift(kept), saved_ringing(kept)
             if drifts:
                 print()
-                print(format_drift(drifts))
+                print(format_drift(drifts, ringing))
             if args.results:
                 recording = load_recording(args.recording)
                 section = results_section(results, phase_errors(recording, DynamicsParams()),
-                                          chirp_response(recording, DynamicsParams()), drifts)
+                                          chirp_response(recording, DynamicsParams()), drifts, ringing)
                 print(f"wrote {write_results_section(args.results, section)}")
             return 0
         recording = load_recording(args.recording)

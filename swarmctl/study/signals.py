@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import hilbert
 
-__all__ = ["DRIFT_WINDOWS_S", "Drift", "drift_residual", "estimator_drift", "frequency_response"]
+__all__ = ["DRIFT_WINDOWS_S", "Drift", "band_power", "drift_residual", "estimator_drift", "frequency_response"]
 
 _GRID_S = 0.02
 """Samples are put on a uniform grid of this step first: the quadrature of the sweep needs one."""
@@ -50,6 +50,16 @@ def frequency_response(
             figures.append((math.hypot(c[0], c[1]), math.degrees(math.atan2(c[1], c[0])) % 360.0))
         rows.append((float(np.mean(frequency[window])), figures))
     return rows
+
+
+def band_power(signal: np.ndarray, rate_hz: float, low_hz: float, high_hz: float) -> tuple[float, float]:
+    """(power between ``low_hz`` and ``high_hz``, all power) of ``signal`` (evenly sampled at ``rate_hz``, its
+    mean taken away, Hann-windowed): summed over windows, their ratio is the share of the band."""
+    centred = signal - signal.mean()
+    spectrum = np.abs(np.fft.rfft(centred * np.hanning(len(centred)))) ** 2
+    frequency = np.fft.rfftfreq(len(centred), 1.0 / rate_hz)
+    band = (frequency >= low_hz) & (frequency < high_hz)
+    return float(spectrum[band].sum()), float(spectrum.sum())
 
 
 DRIFT_WINDOWS_S = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)

@@ -184,3 +184,31 @@ def test_kept_flights_with_their_ticks_give_each_backends_estimator_drift(tmp_pa
     assert "px4" in format_drift(drifts)
     section = results_section(fidelity.load_saved([tmp_path / "kept"]), [("all", 0.066, 0.5)], None, drifts)
     assert "| px4 | 3 |" in section and "estimator drift" in section
+
+
+def test_the_command_power_where_real_px4_rings_is_measured_over_settled_holds_only(tmp_path: Path) -> None:
+    import numpy as np
+
+    from swarmctl.study.fidelity import format_drift, saved_ringing
+
+    for backend, hz in (("px4", 0.85), ("sim", 0.2)):
+        folder = tmp_path / "kept" / f"{backend}-0"
+        log = folder / f"tour-{backend}"
+        log.mkdir(parents=True)
+        steps = [
+            {"name": "2:row formation", "kind": "formation", "t_start_s": 0.0, "settle_time_s": 3.0},
+            {"name": "3:hold until settled (timeout 30 s)", "kind": "hold", "t_start_s": 0.0, "settle_time_s": 0.0},
+            {"name": "4:hold 20 s", "kind": "hold", "t_start_s": 5.0, "settle_time_s": 0.01},
+            {"name": "5:land", "kind": "land", "t_start_s": 25.0, "settle_time_s": None},
+        ]
+        (folder / f"tour-{backend}.json").write_text(json.dumps({"outcome": "completed", "steps": steps}))
+        t = np.arange(0, 30, 0.05)
+        # Before the hold the command is a large slow swing, which the measure must leave out.
+        command = np.where(t < 5.0, 3.0 * np.sin(2 * np.pi * 0.1 * t), np.sin(2 * np.pi * hz * t))
+        lines = ["t_s,vehicle,step,x,y,z,vx,vy,vz,cmd_x,cmd_y,cmd_z"]
+        lines += [f"{t[i]:.2f},uav1,1,0,0,-5,0,0,0,{command[i]:.4f},{command[i]:.4f},0" for i in range(len(t))]
+        (log / "ticks.csv").write_text("\n".join(lines) + "\n")
+    ringing = saved_ringing([tmp_path / "kept"])
+    assert ringing["px4"][0] > 0.9 and ringing["sim"][0] < 0.1
+    assert ringing["px4"][1] == 1  # one hold, one vehicle: the hold until settled began unsettled
+    assert "%" not in format_drift({}, ringing)  # no drift measured: nothing to show
