@@ -487,15 +487,29 @@ def _airborne_tracks(ticks: Path, above_m: float = 2.0, trim_s: float = 2.0) -> 
     return tracks
 
 
+def _windy(summary: Path) -> bool:
+    """Whether the flight's summary says its mission flies wind or gusts (an unreadable one: no)."""
+    try:
+        wind = json.loads(summary.read_text()).get("wind") or {}
+        return any(float(v) != 0.0 for v in wind.get("mean") or []) or float(wind.get("gust_std") or 0.0) > 0.0
+    except (OSError, ValueError, TypeError, AttributeError):
+        return False
+
+
 def saved_drift(folders: Sequence[Path]) -> dict[str, Drift]:
     """Per backend, the estimator drift (:func:`~swarmctl.study.signals.estimator_drift`) of every flight kept
-    by ``--out`` in ``folders`` that logged its ticks (``BACKEND-K/NAME-BACKEND/ticks.csv``)."""
+    by ``--out`` in ``folders`` that logged its ticks (``BACKEND-K/NAME-BACKEND/ticks.csv``). The mock flies a
+    mission's wind as a drift its telemetry does not show either, so its flights in wind are left out: only
+    the mock flies wind here."""
     tracks: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
     for folder in folders:
         for ticks in sorted(folder.glob("*-*/*-*/ticks.csv")):
             backend = ticks.parent.parent.name.rsplit("-", 1)[0]
-            if backend in BACKENDS and ticks.parent.name.endswith(f"-{backend}"):
-                tracks.setdefault(backend, []).extend(_airborne_tracks(ticks))
+            if backend not in BACKENDS or not ticks.parent.name.endswith(f"-{backend}"):
+                continue
+            if backend == "mock" and _windy(ticks.parent.with_suffix(".json")):
+                continue
+            tracks.setdefault(backend, []).extend(_airborne_tracks(ticks))
     drifts = {}
     for backend in BACKENDS:
         try:
@@ -524,13 +538,14 @@ def _holding_windows(summary: dict[str, object], settle_s: float = 1.0) -> list[
 def saved_ringing(folders: Sequence[Path], rate_hz: float = 20.0) -> dict[str, tuple[float, int]]:
     """Per backend: the share of the horizontal command's power within :data:`RINGING_BAND_HZ` while holding a
     settled formation (every fixed-time hold of every kept flight that logged its ticks, every vehicle, north and
-    east pooled), and how many hold-vehicle windows it is over."""
+    east pooled; the mock's flights in wind left out, as in :func:`saved_drift`), and how many hold-vehicle
+    windows it is over."""
     sums: dict[str, list[float]] = {}
     for folder in folders:
         for summary_path in sorted(folder.glob("*-*/*-*.json")):
             backend = summary_path.parent.name.rsplit("-", 1)[0]
             ticks = summary_path.with_suffix("") / "ticks.csv"
-            if backend not in BACKENDS or not ticks.exists():
+            if backend not in BACKENDS or not ticks.exists() or (backend == "mock" and _windy(summary_path)):
                 continue
             windows = _holding_windows(json.loads(summary_path.read_text()))
             if not windows:

@@ -212,3 +212,22 @@ def test_the_command_power_where_real_px4_rings_is_measured_over_settled_holds_o
     assert ringing["px4"][0] > 0.9 and ringing["sim"][0] < 0.1
     assert ringing["px4"][1] == 1  # one hold, one vehicle: the hold until settled began unsettled
     assert "%" not in format_drift({}, ringing)  # no drift measured: nothing to show
+
+
+def test_the_mocks_flights_in_wind_are_left_out_of_its_drift(tmp_path: Path) -> None:
+    import numpy as np
+
+    from swarmctl.study.fidelity import saved_drift
+
+    for k, wind in enumerate(([0.0, 1.0, 0.0], [0.0, 0.0, 0.0])):
+        folder = tmp_path / "kept" / f"mock-{k}"
+        log = folder / "tour-mock"
+        log.mkdir(parents=True)
+        (folder / "tour-mock.json").write_text(json.dumps({"outcome": "completed", "steps": [],
+                                                           "wind": {"mean": wind, "gust_std": 0.0}}))
+        t = np.arange(0, 40, 0.05)
+        y = t * wind[1]  # blown east at the wind's speed, telemetry's velocity showing none of it
+        lines = ["t_s,vehicle,step,x,y,z,vx,vy,vz"] + [f"{t[i]:.2f},uav1,1,0,{y[i]:.3f},-5,0,0,0" for i in range(len(t))]
+        (log / "ticks.csv").write_text("\n".join(lines) + "\n")
+    drift = saved_drift([tmp_path / "kept"])["mock"]
+    assert drift.samples == 1 and max(drift.std_mps) < 0.01
