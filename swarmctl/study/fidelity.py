@@ -689,10 +689,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             missing = [n for n in names if not (PROJECT / "missions" / f"{n}.yaml").exists()]
             if missing:
                 raise ConfigError(f"--missions: no mission {', '.join(missing)} in {PROJECT / 'missions'}")
-            results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, args.out)
+            with tempfile.TemporaryDirectory(prefix="swarmctl-fidelity-") as scratch:
+                # The logs are read after the flights, so they are kept until then even without --out.
+                kept = args.out if args.out is not None else Path(scratch)
+                results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept)
+                drifts, ringing = saved_drift([kept]), saved_ringing([kept])
             print(format_comparison(results))
-            kept = [args.out] if args.out is not None else []
-            drifts, ringing = saved_drift(kept), saved_ringing(kept)
             if drifts:
                 print()
                 print(format_drift(drifts, ringing))

@@ -231,3 +231,28 @@ def test_the_mocks_flights_in_wind_are_left_out_of_its_drift(tmp_path: Path) -> 
         (log / "ticks.csv").write_text("\n".join(lines) + "\n")
     drift = saved_drift([tmp_path / "kept"])["mock"]
     assert drift.samples == 1 and max(drift.std_mps) < 0.01
+
+
+@needs_recording
+def test_a_series_flown_without_out_still_writes_its_drift_into_the_results(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import numpy as np
+
+    def fake_flight(backend: str, name: str, directory: Path, *_args: object) -> fidelity.FlightFigures:
+        summary = {"outcome": "completed", "steps": [], "collisions": 0}
+        (directory / f"{name}-{backend}.json").write_text(json.dumps(summary))
+        log = directory / f"{name}-{backend}"
+        log.mkdir()
+        t = np.arange(0, 30, 0.05)
+        rows = [f"{t[i]:.2f},uav1,1,0,{0.1 * np.sin(t[i]):.4f},-5,0,0,0" for i in range(len(t))]
+        (log / "ticks.csv").write_text("t_s,vehicle,step,x,y,z,vx,vy,vz\n" + "\n".join(rows) + "\n")
+        return fidelity.FlightFigures.from_summary(backend, summary)
+
+    monkeypatch.setattr(fidelity, "fly_backend", fake_flight)
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    assert main(["--missions", "tour", "--backends", "mock", "--flights", "3", "--results", str(docs)]) == 0
+    text = (docs / "results.md").read_text()
+    assert "| backend | vehicle-flights |" in text and "\n| mock | 3 | " in text  # the three flights' drift
+    assert "PX4 gain" in text  # and the chirp
