@@ -32,8 +32,8 @@ def frequency_response(
     In a window the sweep is ``A cos(phi)`` with ``A sin(phi)`` its quadrature (its analytic signal), and a
     linear response is ``G A cos(phi - lag)``: a least-squares fit on the two plus a constant gives G and lag."""
     grid = np.arange(t[0], t[-1], _GRID_S)
-    if len(grid) < 2 * round(window_s / _GRID_S):
-        raise ValueError(f"a sweep of {t[-1] - t[0]:.1f} s is shorter than two windows of {window_s} s")
+    if len(grid) < 3 * round(window_s / _GRID_S):  # the first and last windows are left out (below)
+        raise ValueError(f"a sweep of {t[-1] - t[0]:.1f} s is shorter than three windows of {window_s} s")
     swept = np.interp(grid, t, sweep)
     analytic = hilbert(swept - swept.mean())
     frequency = np.gradient(np.unwrap(np.angle(analytic)), grid) / (2.0 * math.pi)

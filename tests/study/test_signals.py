@@ -27,10 +27,11 @@ def test_a_delayed_scaled_sweep_has_that_gain_and_a_lag_growing_with_frequency()
         assert g_same == pytest.approx(1.0, abs=0.02) and min(lag_same, 360 - lag_same) < 1.0
 
 
-def test_a_sweep_too_short_for_two_windows_is_refused() -> None:
-    t = np.linspace(0, 3, 150)
-    with pytest.raises(ValueError, match="shorter than two windows"):
+def test_a_sweep_too_short_for_a_window_between_its_ends_is_refused() -> None:
+    t = np.linspace(0, 5, 250)  # two and a half windows: none left once the first and the last are out
+    with pytest.raises(ValueError, match="shorter than three windows"):
         frequency_response(t, _chirp(t), [_chirp(t)])
+    assert len(frequency_response(np.linspace(0, 6.1, 305), _chirp(np.linspace(0, 6.1, 305)), [_chirp(np.linspace(0, 6.1, 305))])) == 1
 
 
 def _flights(std: tuple[float, float, float], tau: float, count: int, seconds: float, seed: int = 0):
