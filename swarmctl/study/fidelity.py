@@ -38,6 +38,7 @@ import numpy as np
 from swarmctl.control.dynamics import PX4_SITL_ESTIMATOR, DynamicsParams, PointMassDynamics
 from swarmctl.errors import ConfigError
 from swarmctl.frames import GeoPoint, ned_to_geodetic
+from swarmctl.report.flight_data import FlightData, read_log
 from swarmctl.study.machine import machine_text
 from swarmctl.study.results_doc import check_results_folder, write_section
 from swarmctl.study.signals import Drift, band_power, estimator_drift, frequency_response
@@ -467,17 +468,48 @@ def load_saved(folders: Sequence[Path]) -> dict[str, list[FlightFigures]]:
     }
 
 
-def _airborne_tracks(ticks: Path, above_m: float = 2.0, trim_s: float = 2.0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per vehicle of a flight log's ticks.csv: (t, position, reported velocity) from ``trim_s`` after it first
-    was ``above_m`` up to ``trim_s`` before it last was: the flying part, without takeoff and touchdown."""
-    with ticks.open(newline="") as handle:
-        rows = [r for r in csv.DictReader(handle) if r.get("x") and r.get("vx")]
+@dataclass(frozen=True, eq=False)
+class KeptLog:
+    """A flight kept by ``--out`` that logged its ticks: its backend, summary and log."""
+
+    backend: str
+    summary: dict[str, object]
+    log: FlightData
+
+
+def kept_logs(folders: Sequence[Path]) -> list[KeptLog]:
+    """Every flight in ``folders`` (``BACKEND-K/NAME-BACKEND.json`` beside its log ``NAME-BACKEND/``) whose log
+    has ticks, read once. The mock flies a mission's wind as a drift its telemetry does not show either, so its
+    flights in wind are left out: only the mock flies wind here."""
+    kept = []
+    for folder in folders:
+        for summary_path in sorted(folder.glob("*-*/*-*.json")):
+            backend = summary_path.parent.name.rsplit("-", 1)[0]
+            log = summary_path.with_suffix("")
+            if backend not in BACKENDS or not summary_path.stem.endswith(f"-{backend}") or not (log / "ticks.csv").is_file():
+                continue
+            summary = json.loads(summary_path.read_text())
+            if backend == "mock" and _windy(summary):
+                continue
+            kept.append(KeptLog(backend, summary, read_log(log)))
+    return kept
+
+
+def _windy(summary: dict[str, object]) -> bool:
+    """Whether a flight's summary says its mission flies wind or gusts."""
+    wind = summary.get("wind")
+    if not isinstance(wind, dict):
+        return False
+    return any(float(v) != 0.0 for v in wind.get("mean") or []) or float(wind.get("gust_std") or 0.0) > 0.0
+
+
+def _airborne_tracks(log: FlightData, above_m: float = 2.0, trim_s: float = 2.0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per vehicle: (t, position, reported velocity) from ``trim_s`` after it first was ``above_m`` up to
+    ``trim_s`` before it last was: the flying part, without takeoff and touchdown."""
     tracks = []
-    for vehicle in dict.fromkeys(r["vehicle"] for r in rows):
-        mine = [r for r in rows if r["vehicle"] == vehicle]
-        t = np.array([float(r["t_s"]) for r in mine])
-        position = np.array([[float(r[k]) for k in ("x", "y", "z")] for r in mine])
-        velocity = np.array([[float(r[k]) for k in ("vx", "vy", "vz")] for r in mine])
+    for k in range(len(log.names)):
+        seen = np.isfinite(log.position[:, k]).all(axis=1) & np.isfinite(log.velocity[:, k]).all(axis=1)
+        t, position, velocity = log.t[seen], log.position[seen, k], log.velocity[seen, k]
         up = np.flatnonzero(-position[:, 2] > above_m)
         if len(up) < 2:
             continue
@@ -487,35 +519,18 @@ def _airborne_tracks(ticks: Path, above_m: float = 2.0, trim_s: float = 2.0) -> 
     return tracks
 
 
-def _windy(summary: Path) -> bool:
-    """Whether the flight's summary says its mission flies wind or gusts (an unreadable one: no)."""
-    try:
-        wind = json.loads(summary.read_text()).get("wind") or {}
-        return any(float(v) != 0.0 for v in wind.get("mean") or []) or float(wind.get("gust_std") or 0.0) > 0.0
-    except (OSError, ValueError, TypeError, AttributeError):
-        return False
-
-
-def saved_drift(folders: Sequence[Path]) -> dict[str, Drift]:
-    """Per backend, the estimator drift (:func:`~swarmctl.study.signals.estimator_drift`) of every flight kept
-    by ``--out`` in ``folders`` that logged its ticks (``BACKEND-K/NAME-BACKEND/ticks.csv``). The mock flies a
-    mission's wind as a drift its telemetry does not show either, so its flights in wind are left out: only
-    the mock flies wind here."""
+def saved_drift(logs: Sequence[KeptLog]) -> dict[str, Drift]:
+    """Per backend, the estimator drift (:func:`~swarmctl.study.signals.estimator_drift`) of ``logs``."""
     tracks: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-    for folder in folders:
-        for ticks in sorted(folder.glob("*-*/*-*/ticks.csv")):
-            backend = ticks.parent.parent.name.rsplit("-", 1)[0]
-            if backend not in BACKENDS or not ticks.parent.name.endswith(f"-{backend}"):
-                continue
-            if backend == "mock" and _windy(ticks.parent.with_suffix(".json")):
-                continue
-            tracks.setdefault(backend, []).extend(_airborne_tracks(ticks))
+    for kept in logs:
+        tracks.setdefault(kept.backend, []).extend(_airborne_tracks(kept.log))
     drifts = {}
     for backend in BACKENDS:
-        try:
-            drifts[backend] = estimator_drift(tracks[backend])
-        except (KeyError, ValueError):
-            continue  # no flight of this backend long enough to measure
+        if backend in tracks:
+            try:
+                drifts[backend] = estimator_drift(tracks[backend])
+            except ValueError:
+                continue  # no flight of this backend long enough to measure
     return drifts
 
 
@@ -535,37 +550,24 @@ def _holding_windows(summary: dict[str, object], settle_s: float = 1.0) -> list[
     return windows
 
 
-def saved_ringing(folders: Sequence[Path], rate_hz: float = 20.0) -> dict[str, tuple[float, int]]:
+def saved_ringing(logs: Sequence[KeptLog], rate_hz: float = 20.0) -> dict[str, tuple[float, int]]:
     """Per backend: the share of the horizontal command's power within :data:`RINGING_BAND_HZ` while holding a
-    settled formation (every fixed-time hold of every kept flight that logged its ticks, every vehicle, north and
-    east pooled; the mock's flights in wind left out, as in :func:`saved_drift`), and how many hold-vehicle
-    windows it is over."""
+    settled formation (every fixed-time hold of ``logs``, every vehicle, north and east pooled), and how many
+    hold-vehicle windows it is over."""
     sums: dict[str, list[float]] = {}
-    for folder in folders:
-        for summary_path in sorted(folder.glob("*-*/*-*.json")):
-            backend = summary_path.parent.name.rsplit("-", 1)[0]
-            ticks = summary_path.with_suffix("") / "ticks.csv"
-            if backend not in BACKENDS or not ticks.exists() or (backend == "mock" and _windy(summary_path)):
-                continue
-            windows = _holding_windows(json.loads(summary_path.read_text()))
-            if not windows:
-                continue
-            with ticks.open(newline="") as handle:
-                rows = [r for r in csv.DictReader(handle) if r.get("cmd_x")]
-            for vehicle in dict.fromkeys(r["vehicle"] for r in rows):
-                mine = [r for r in rows if r["vehicle"] == vehicle]
-                t = np.array([float(r["t_s"]) for r in mine])
-                command = np.array([[float(r["cmd_x"]), float(r["cmd_y"])] for r in mine])
-                for start, end in windows:
-                    inside = (t >= start) & (t < end)
-                    if inside.sum() < 4 * rate_hz:
-                        continue
-                    total = sums.setdefault(backend, [0.0, 0.0, 0.0])
-                    for axis in range(2):
-                        band, power = band_power(command[inside, axis], rate_hz, *RINGING_BAND_HZ)
-                        total[0] += band
-                        total[1] += power
-                    total[2] += 1
+    for kept in logs:
+        log = kept.log
+        for start, end in _holding_windows(kept.summary):
+            for k in range(len(log.names)):
+                inside = (log.t >= start) & (log.t < end) & np.isfinite(log.command[:, k, :2]).all(axis=1)
+                if inside.sum() < 4 * rate_hz:
+                    continue
+                total = sums.setdefault(kept.backend, [0.0, 0.0, 0.0])
+                for axis in range(2):
+                    band, power = band_power(log.command[inside, k, axis], rate_hz, *RINGING_BAND_HZ)
+                    total[0] += band
+                    total[1] += power
+                total[2] += 1
     return {b: (v[0] / v[1], int(v[2])) for b in BACKENDS if (v := sums.get(b)) and v[1] > 0}
 
 
@@ -663,7 +665,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             results = load_saved(args.saved)
             if not results:
                 raise ConfigError(f"--from: no kept flights in {', '.join(map(str, args.saved))}")
-            drifts, ringing = saved_drift(args.saved), saved_ringing(args.saved)
+            logs = kept_logs(args.saved)
+            drifts, ringing = saved_drift(logs), saved_ringing(logs)
             print(format_comparison(results))
             print()
             print(format_agreement(results))
@@ -693,7 +696,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 # The logs are read after the flights, so they are kept until then even without --out.
                 kept = args.out if args.out is not None else Path(scratch)
                 results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept)
-                drifts, ringing = saved_drift([kept]), saved_ringing([kept])
+                logs = kept_logs([kept])
+                drifts, ringing = saved_drift(logs), saved_ringing(logs)
             print(format_comparison(results))
             if drifts:
                 print()

@@ -32,7 +32,8 @@ def frequency_response(
     In a window the sweep is ``A cos(phi)`` with ``A sin(phi)`` its quadrature (its analytic signal), and a
     linear response is ``G A cos(phi - lag)``: a least-squares fit on the two plus a constant gives G and lag."""
     grid = np.arange(t[0], t[-1], _GRID_S)
-    if len(grid) < 3 * round(window_s / _GRID_S):  # the first and last windows are left out (below)
+    per_window = round(window_s / _GRID_S)
+    if len(grid) < 3 * per_window:  # the first and last windows are left out (below)
         raise ValueError(f"a sweep of {t[-1] - t[0]:.1f} s is shorter than three windows of {window_s} s")
     swept = np.interp(grid, t, sweep)
     analytic = hilbert(swept - swept.mean())
@@ -40,7 +41,6 @@ def frequency_response(
     basis = np.column_stack([analytic.real, analytic.imag, np.ones_like(grid)])
     on_grid = [np.interp(grid, t, r) for r in responses]
     rows: list[tuple[float, list[tuple[float, float]]]] = []
-    per_window = round(window_s / _GRID_S)
     # The first and last windows are left out: there the quadrature of a finite sweep is not a sine's.
     for start in range(per_window, len(grid) - 2 * per_window + 1, per_window):
         window = slice(start, start + per_window)
@@ -84,7 +84,7 @@ def drift_residual(t: np.ndarray, position: np.ndarray, velocity: np.ndarray) ->
     return residual
 
 
-def _increment_variance(tau: float, std: float, lag: np.ndarray) -> np.ndarray:
+def _increment_variance(std: float, tau: float, lag: np.ndarray) -> np.ndarray:
     """Var[x(t + lag) - x(t)] of the integral x of an OU velocity with this std and correlation time."""
     variance: np.ndarray = 2.0 * std * std * tau * tau * (lag / tau - 1.0 + np.exp(-lag / tau))
     return variance
@@ -123,7 +123,7 @@ def estimator_drift(flights: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]]
         measured = np.log(variance[:, k] + 1e-12)
 
         def misfit(x: np.ndarray, measured: np.ndarray = measured) -> np.ndarray:
-            predicted: np.ndarray = np.log(_increment_variance(x[1], x[0], lags[fitted]) + 1e-12) - measured
+            predicted: np.ndarray = np.log(_increment_variance(x[0], x[1], lags[fitted]) + 1e-12) - measured
             return predicted
 
         fit = least_squares(misfit, [0.2, 3.0], bounds=([1e-4, 0.05], [5.0, 120.0]))

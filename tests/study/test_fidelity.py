@@ -158,10 +158,26 @@ def test_the_chirp_shows_where_the_model_answers_px4_otherwise() -> None:
     assert max(px4_gain - gain for f, px4_gain, gain, _l, _m in slow if f > 0.5) > 0.1
 
 
+def _write_ticks(log: Path, t, y, z=None, vz=None, command=None) -> None:
+    """A flight log's ticks.csv (every column the logger writes) of one vehicle, uav1, at times ``t``: east
+    position ``y``, down ``z`` (-5 m), down velocity ``vz`` and north and east command ``command`` (0)."""
+    import numpy as np
+
+    from swarmctl.report.log import TICK_COLUMNS
+
+    zero = np.zeros(len(t))
+    z = zero - 5.0 if z is None else z
+    vz = zero if vz is None else vz
+    command = zero if command is None else command
+    rows = [f"{t[i]:.2f},uav1,1,0,{y[i]:.4f},{z[i]:.3f},0,0,{vz[i]:.2f},0,0,-5,{command[i]:.4f},{command[i]:.4f},0,0,0,0,0,0,0"
+            for i in range(len(t))]
+    (log / "ticks.csv").write_text(",".join(TICK_COLUMNS) + "\n" + "\n".join(rows) + "\n")
+
+
 def test_kept_flights_with_their_ticks_give_each_backends_estimator_drift(tmp_path: Path) -> None:
     import numpy as np
 
-    from swarmctl.study.fidelity import format_drift, results_section, saved_drift
+    from swarmctl.study.fidelity import format_drift, kept_logs, results_section, saved_drift
 
     rng = np.random.default_rng(3)
     for k in range(3):
@@ -174,10 +190,8 @@ def test_kept_flights_with_their_ticks_give_each_backends_estimator_drift(tmp_pa
         east_drift *= 0.3 / max(east_drift.std(), 1e-9)
         z = -np.clip(t, 0, 5)  # climbs to 5 m in 5 s
         y = np.cumsum(east_drift) * 0.05
-        lines = ["t_s,vehicle,step,x,y,z,vx,vy,vz"]
-        lines += [f"{t[i]:.2f},uav1,1,0.0,{y[i]:.4f},{z[i]:.3f},0.0,0.0,{-1.0 if t[i] < 5 else 0.0}" for i in range(len(t))]
-        (log / "ticks.csv").write_text("\n".join(lines) + "\n")
-    drifts = saved_drift([tmp_path / "kept"])
+        _write_ticks(log, t, y, z, vz=np.where(t < 5, -1.0, 0.0))
+    drifts = saved_drift(kept_logs([tmp_path / "kept"]))
     assert list(drifts) == ["px4"] and drifts["px4"].samples == 3
     north, east, down = drifts["px4"].std_mps
     assert east > 0.15 and north < 0.01 and down < 0.01
@@ -189,7 +203,7 @@ def test_kept_flights_with_their_ticks_give_each_backends_estimator_drift(tmp_pa
 def test_the_command_power_where_real_px4_rings_is_measured_over_settled_holds_only(tmp_path: Path) -> None:
     import numpy as np
 
-    from swarmctl.study.fidelity import format_drift, saved_ringing
+    from swarmctl.study.fidelity import format_drift, kept_logs, saved_ringing
 
     for backend, hz in (("px4", 0.85), ("sim", 0.2)):
         folder = tmp_path / "kept" / f"{backend}-0"
@@ -205,10 +219,8 @@ def test_the_command_power_where_real_px4_rings_is_measured_over_settled_holds_o
         t = np.arange(0, 30, 0.05)
         # Before the hold the command is a large slow swing, which the measure must leave out.
         command = np.where(t < 5.0, 3.0 * np.sin(2 * np.pi * 0.1 * t), np.sin(2 * np.pi * hz * t))
-        lines = ["t_s,vehicle,step,x,y,z,vx,vy,vz,cmd_x,cmd_y,cmd_z"]
-        lines += [f"{t[i]:.2f},uav1,1,0,0,-5,0,0,0,{command[i]:.4f},{command[i]:.4f},0" for i in range(len(t))]
-        (log / "ticks.csv").write_text("\n".join(lines) + "\n")
-    ringing = saved_ringing([tmp_path / "kept"])
+        _write_ticks(log, t, np.zeros(len(t)), command=command)
+    ringing = saved_ringing(kept_logs([tmp_path / "kept"]))
     assert ringing["px4"][0] > 0.9 and ringing["sim"][0] < 0.1
     assert ringing["px4"][1] == 1  # one hold, one vehicle: the hold until settled began unsettled
     assert "%" not in format_drift({}, ringing)  # no drift measured: nothing to show
@@ -217,7 +229,7 @@ def test_the_command_power_where_real_px4_rings_is_measured_over_settled_holds_o
 def test_the_mocks_flights_in_wind_are_left_out_of_its_drift(tmp_path: Path) -> None:
     import numpy as np
 
-    from swarmctl.study.fidelity import saved_drift
+    from swarmctl.study.fidelity import kept_logs, saved_drift
 
     for k, wind in enumerate(([0.0, 1.0, 0.0], [0.0, 0.0, 0.0])):
         folder = tmp_path / "kept" / f"mock-{k}"
@@ -227,9 +239,8 @@ def test_the_mocks_flights_in_wind_are_left_out_of_its_drift(tmp_path: Path) -> 
                                                            "wind": {"mean": wind, "gust_std": 0.0}}))
         t = np.arange(0, 40, 0.05)
         y = t * wind[1]  # blown east at the wind's speed, telemetry's velocity showing none of it
-        lines = ["t_s,vehicle,step,x,y,z,vx,vy,vz"] + [f"{t[i]:.2f},uav1,1,0,{y[i]:.3f},-5,0,0,0" for i in range(len(t))]
-        (log / "ticks.csv").write_text("\n".join(lines) + "\n")
-    drift = saved_drift([tmp_path / "kept"])["mock"]
+        _write_ticks(log, t, y)
+    drift = saved_drift(kept_logs([tmp_path / "kept"]))["mock"]
     assert drift.samples == 1 and max(drift.std_mps) < 0.01
 
 
@@ -245,8 +256,7 @@ def test_a_series_flown_without_out_still_writes_its_drift_into_the_results(
         log = directory / f"{name}-{backend}"
         log.mkdir()
         t = np.arange(0, 30, 0.05)
-        rows = [f"{t[i]:.2f},uav1,1,0,{0.1 * np.sin(t[i]):.4f},-5,0,0,0" for i in range(len(t))]
-        (log / "ticks.csv").write_text("t_s,vehicle,step,x,y,z,vx,vy,vz\n" + "\n".join(rows) + "\n")
+        _write_ticks(log, t, 0.1 * np.sin(t))
         return fidelity.FlightFigures.from_summary(backend, summary)
 
     monkeypatch.setattr(fidelity, "fly_backend", fake_flight)
