@@ -471,6 +471,7 @@ class LoopStats:
             "stalls": self.stalls,
             "period_p50_ms": ms(50),
             "period_p99_ms": ms(99),
+            "period_max_ms": ms(100),
             "handover_period_p50_ms": ms(50, self.handover_periods_s),
             "handover_period_p99_ms": ms(99, self.handover_periods_s),
             "compute_p50_us": us(50),

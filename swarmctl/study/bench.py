@@ -323,8 +323,8 @@ def _control_step(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
-_JITTER_KEYS = ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "handover_period_p99_ms", "compute_p50_us",
-                "compute_p99_us", "latency_p50_ms", "latency_p99_ms")
+_JITTER_KEYS = ("ticks", "overruns", "period_p50_ms", "period_p99_ms", "period_max_ms", "handover_period_p99_ms",
+                "compute_p50_us", "compute_p99_us", "latency_p50_ms", "latency_p99_ms")
 """The loop figures of a real-time row: the period between tick starts, and between setpoint hand-overs (tick
 ends, so the compute time's own jitter is in it)."""
 
@@ -484,7 +484,7 @@ def mavsdk_flight(n: int, rate_hz: float, seconds: float, shape: str = "grid") -
 def mavsdk_scale_rows(sizes: Sequence[tuple[int, float]], seconds: float = 20.0) -> list[dict[str, Any]]:
     """``swarmctl bench --mavsdk-scale N@HZ,...``: :func:`mavsdk_flight` for each size, printed as a table."""
     print(f"grid held {seconds:g} s over MAVSDK against `swarmctl sim`, in real time")
-    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'setpoints p99 ms':>17} {'overruns':>9} "
+    print(f"{'N':>5} {'Hz':>4} {'period p50 ms':>14} {'p99 ms':>8} {'max ms':>7} {'setpoints p99 ms':>17} {'overruns':>9} "
           f"{'latency p50 ms':>15} {'p99 ms':>7} {'station % core':>15} {'sim % core':>11} {'settled':>8} "
           f"{'collisions':>11}")  # fmt: skip
     rows = []
@@ -495,7 +495,7 @@ def mavsdk_scale_rows(sizes: Sequence[tuple[int, float]], seconds: float = 20.0)
             print(f"{n:>5} {rate:>4.0f} {row['error']}")
             continue
         ms = {k: "-" if row[k] is None else f"{row[k]:.1f}" for k in _JITTER_KEYS if k.endswith("_ms")}
-        print(f"{n:>5} {rate:>4.0f} {ms['period_p50_ms']:>14} {ms['period_p99_ms']:>8} "
+        print(f"{n:>5} {rate:>4.0f} {ms['period_p50_ms']:>14} {ms['period_p99_ms']:>8} {ms['period_max_ms']:>7} "
               f"{ms['handover_period_p99_ms']:>17} {row['overruns']:>9} "
               f"{ms['latency_p50_ms']:>15} {ms['latency_p99_ms']:>7} {row['ground_station_core_pct']:>15.1f} "
               f"{row['sim_core_pct']:>11.1f} {row['formations_settled']:>4}/{row['formations']:<3} "

@@ -199,6 +199,8 @@ def test_the_period_runs_from_tick_start_to_tick_start_and_the_handover_period_f
     assert stats.handover_periods_s == pytest.approx([0.023, 0.017, 0.02])
     assert figures["period_p99_ms"] == pytest.approx(20.0)
     assert figures["handover_period_p99_ms"] > 22.9
+    stats.record(0.1, 0.001, ended=0.101)  # one tick 20 ms late (a pause): the worst period says so
+    assert stats.as_dict()["period_max_ms"] == pytest.approx(40.0)
     stats.restart()  # a new flight: the gap to its first tick is no period of either kind
     stats.record(5.0, 0.001)
-    assert len(stats.periods_s) == len(stats.handover_periods_s) == 3
+    assert len(stats.periods_s) == len(stats.handover_periods_s) == 4
