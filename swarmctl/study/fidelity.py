@@ -28,7 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from itertools import pairwise
 from pathlib import Path
@@ -41,7 +41,14 @@ from swarmctl.frames import GeoPoint, ned_to_geodetic
 from swarmctl.report.flight_data import FlightData, read_log
 from swarmctl.study.machine import machine_text
 from swarmctl.study.results_doc import check_results_folder, write_section
-from swarmctl.study.signals import Drift, band_power, estimator_drift, frequency_response
+from swarmctl.study.signals import (
+    Drift,
+    LoopResponse,
+    band_power,
+    estimator_drift,
+    frequency_response,
+    loop_response,
+)
 
 __all__ = [
     "DEFAULT_RECORDING",
@@ -550,25 +557,79 @@ def _holding_windows(summary: dict[str, object], settle_s: float = 1.0) -> list[
     return windows
 
 
-def saved_ringing(logs: Sequence[KeptLog], rate_hz: float = 20.0) -> dict[str, tuple[float, int]]:
-    """Per backend: the share of the horizontal command's power within :data:`RINGING_BAND_HZ` while holding a
-    settled formation (every fixed-time hold of ``logs``, every vehicle, north and east pooled), and how many
-    hold-vehicle windows it is over."""
-    sums: dict[str, list[float]] = {}
+def _holds(logs: Sequence[KeptLog], rate_hz: float) -> Iterator[tuple[str, np.ndarray, np.ndarray]]:
+    """(backend, north and east command (K, 2), north and east reported velocity (K, 2)) of every vehicle in
+    every fixed-time hold of a settled formation in ``logs`` that lasted at least 4 s with a finite command."""
     for kept in logs:
         log = kept.log
         for start, end in _holding_windows(kept.summary):
             for k in range(len(log.names)):
                 inside = (log.t >= start) & (log.t < end) & np.isfinite(log.command[:, k, :2]).all(axis=1)
-                if inside.sum() < 4 * rate_hz:
-                    continue
-                total = sums.setdefault(kept.backend, [0.0, 0.0, 0.0])
-                for axis in range(2):
-                    band, power = band_power(log.command[inside, k, axis], rate_hz, *RINGING_BAND_HZ)
-                    total[0] += band
-                    total[1] += power
-                total[2] += 1
+                if inside.sum() >= 4 * rate_hz:
+                    yield kept.backend, log.command[inside, k, :2], log.velocity[inside, k, :2]
+
+
+def saved_ringing(logs: Sequence[KeptLog], rate_hz: float = 20.0) -> dict[str, tuple[float, int]]:
+    """Per backend: the share of the horizontal command's power within :data:`RINGING_BAND_HZ` while holding a
+    settled formation (every fixed-time hold of ``logs``, every vehicle, north and east pooled), and how many
+    hold-vehicle windows it is over."""
+    sums: dict[str, list[float]] = {}
+    for backend, command, _ in _holds(logs, rate_hz):
+        total = sums.setdefault(backend, [0.0, 0.0, 0.0])
+        for axis in range(2):
+            band, power = band_power(command[:, axis], rate_hz, *RINGING_BAND_HZ)
+            total[0] += band
+            total[1] += power
+        total[2] += 1
     return {b: (v[0] / v[1], int(v[2])) for b in BACKENDS if (v := sums.get(b)) and v[1] > 0}
+
+
+LOOP_RESPONSE_HZ = (0.3, 1.6)
+"""The band the loop's own response is shown over: below it the holds are too short to tell, above it the
+command has little power and real PX4's velocity answers it mostly with noise (coherence under a half)."""
+
+
+def saved_loop_response(logs: Sequence[KeptLog], rate_hz: float = 20.0) -> dict[str, LoopResponse]:
+    """Per backend: the reported horizontal velocity against the formation loop's own command while holding
+    (:func:`~swarmctl.study.signals.loop_response` over every hold-vehicle window and both axes). On the mock
+    and `swarmctl sim` it is the model's own response (checked against the model driven open loop); on real
+    PX4 it is PX4's velocity loop and estimator as the controller sees them, at a hold's small amplitudes."""
+    records: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for backend, command, velocity in _holds(logs, rate_hz):
+        records.setdefault(backend, []).extend((command[:, axis], velocity[:, axis]) for axis in range(2))
+    responses = {}
+    for backend in sorted(BACKENDS, key=lambda b: b != "px4"):  # real PX4 first: the others against it
+        try:
+            responses[backend] = loop_response(records.get(backend, []), rate_hz)
+        except ValueError:  # no hold long enough for a segment
+            continue
+    return responses
+
+
+def format_loop_response(responses: dict[str, LoopResponse], markdown: bool = False) -> str:
+    """Per frequency of :data:`LOOP_RESPONSE_HZ`: each backend's gain and lag, and its gain against real PX4's."""
+    if not responses:
+        return "(no hold long enough to measure the loop's response)"
+    low, high = LOOP_RESPONSE_HZ
+    first = next(iter(responses.values()))
+    reference = responses.get("px4")
+    header = ["Hz"] + [f"{b}: gain / lag deg" + (" (gain / px4's)" if reference is not None and b != "px4" else "")
+                       for b in responses] + (["px4's coherence"] if reference is not None else [])
+    rows = []
+    for i, f in enumerate(first.frequency_hz):
+        if not low <= f <= high:
+            continue
+        cells = [f"{f:.2f}"]
+        for backend, r in responses.items():
+            cell = f"{r.gain[i]:.2f} / {r.lag_deg[i]:.0f}"
+            if reference is not None and backend != "px4":
+                cell += f" ({r.gain[i] / reference.gain[i]:.2f})"
+            cells.append(cell)
+        if reference is not None:
+            cells.append(f"{reference.coherence[i]:.2f}")
+        rows.append(cells)
+    segments = ", ".join(f"{b} {r.segments}" for b, r in responses.items())
+    return _table(header, rows, markdown) + ("\n\n" if markdown else "\n") + f"(segments of 6.4 s: {segments})"
 
 
 def format_drift(drifts: dict[str, Drift], ringing: dict[str, tuple[float, int]] | None = None, markdown: bool = False) -> str:
@@ -582,15 +643,28 @@ def format_drift(drifts: dict[str, Drift], ringing: dict[str, tuple[float, int]]
     return _table(header, rows, markdown) if rows else "(no kept flight logged its ticks)"
 
 
+def _print_log_figures(
+    drifts: dict[str, Drift], ringing: dict[str, tuple[float, int]], loop: dict[str, LoopResponse]
+) -> None:
+    print()
+    print(format_drift(drifts, ringing))
+    if loop:
+        print()
+        print(f"holding: reported velocity against the command sent, {LOOP_RESPONSE_HZ[0]:g}-{LOOP_RESPONSE_HZ[1]:g} Hz")
+        print(format_loop_response(loop))
+
+
 def results_section(
     results: dict[str, list[FlightFigures]],
     replay_rows: list[tuple[str, float, float]],
     chirp_rows: list[tuple[float, float, float, float, float]] | None = None,
     drifts: dict[str, Drift] | None = None,
     ringing: dict[str, tuple[float, int]] | None = None,
+    loop: dict[str, LoopResponse] | None = None,
 ) -> str:
     """The markdown section of docs/results.md: the replay of PX4's step response (and its chirp's frequency
-    response), the backends side by side, and each backend's estimator drift where the flights logged ticks."""
+    response), the backends side by side, and each backend's estimator drift and loop response where the flights
+    logged ticks."""
     chirp = "" if not chirp_rows else f"""
 
 The chirp of the recording (1 m/s, 0.1 to 1.5 Hz on north) window by window: gain and phase lag of the
@@ -606,6 +680,16 @@ is measured. The last column: while each fixed-time hold of a settled formation 
 horizontal command's power at 0.7-1.5 Hz, where real PX4's formation loop rings.
 
 {format_drift(drifts, ringing, markdown=True)}"""
+    if loop:
+        low, high = LOOP_RESPONSE_HZ
+        drift += f"""
+
+The formation loop's plant as the controller sees it, in closed loop at a hold's small amplitudes: the reported
+horizontal velocity against the command sent, while each fixed-time hold of a settled formation lasted (every
+vehicle, north and east; `signals.loop_response`), {low:g} to {high:g} Hz. On the mock and `swarmctl sim` this
+is the model's own response.
+
+{format_loop_response(loop, markdown=True)}"""
     replay = "\n".join(
         [f"| {'phase'} | velocity RMS (m/s) |", "|---|---|"]
         + [f"| {name} | {v:.3f} |" for name, v, _ in replay_rows]
@@ -666,16 +750,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not results:
                 raise ConfigError(f"--from: no kept flights in {', '.join(map(str, args.saved))}")
             logs = kept_logs(args.saved)
-            drifts, ringing = saved_drift(logs), saved_ringing(logs)
+            drifts, ringing, loop = saved_drift(logs), saved_ringing(logs), saved_loop_response(logs)
             print(format_comparison(results))
             print()
             print(format_agreement(results))
-            print()
-            print(format_drift(drifts, ringing))
+            _print_log_figures(drifts, ringing, loop)
             if args.results:
                 recording = load_recording(args.recording)
                 section = results_section(results, phase_errors(recording, DynamicsParams()),
-                                          chirp_response(recording, DynamicsParams()), drifts, ringing)
+                                          chirp_response(recording, DynamicsParams()), drifts, ringing, loop)
                 print(f"wrote {write_results_section(args.results, section)}")
             return 0
         if args.missions is not None:
@@ -697,15 +780,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 kept = args.out if args.out is not None else Path(scratch)
                 results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept)
                 logs = kept_logs([kept])
-                drifts, ringing = saved_drift(logs), saved_ringing(logs)
+                drifts, ringing, loop = saved_drift(logs), saved_ringing(logs), saved_loop_response(logs)
             print(format_comparison(results))
             if drifts:
-                print()
-                print(format_drift(drifts, ringing))
+                _print_log_figures(drifts, ringing, loop)
             if args.results:
                 recording = load_recording(args.recording)
                 section = results_section(results, phase_errors(recording, DynamicsParams()),
-                                          chirp_response(recording, DynamicsParams()), drifts, ringing)
+                                          chirp_response(recording, DynamicsParams()), drifts, ringing, loop)
                 print(f"wrote {write_results_section(args.results, section)}")
             return 0
         recording = load_recording(args.recording)

@@ -2,6 +2,9 @@
 
 - :func:`frequency_response`: gain and phase lag of a response against a swept sine (a chirp) it answers,
   window by window, so a model's answer can be set beside real PX4's at each frequency.
+- :func:`loop_response`: gain and phase lag of a response against the input that drives it, from records of
+  any input (a formation loop's own commands while it holds), pooled over many records: what the controller
+  sees of the plant at each frequency, in closed loop.
 - :func:`estimator_drift`: how fast a position estimate wanders away from the integral of its own velocity
   (PX4 flies its velocity estimate, so this is the drift the vehicle flies unseen), as a per-axis
   Ornstein-Uhlenbeck velocity: its std and its correlation time.
@@ -15,9 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import hilbert
+from scipy.signal import csd, hilbert, welch
 
-__all__ = ["DRIFT_WINDOWS_S", "Drift", "band_power", "drift_residual", "estimator_drift", "frequency_response"]
+__all__ = [
+    "DRIFT_WINDOWS_S", "Drift", "LoopResponse", "band_power", "drift_residual", "estimator_drift", "frequency_response",
+    "loop_response",
+]
 
 _GRID_S = 0.02
 """Samples are put on a uniform grid of this step first: the quadrature of the sweep needs one."""
@@ -60,6 +66,56 @@ def band_power(signal: np.ndarray, rate_hz: float, low_hz: float, high_hz: float
     frequency = np.fft.rfftfreq(len(centred), 1.0 / rate_hz)
     band = (frequency >= low_hz) & (frequency < high_hz)
     return float(spectrum[band].sum()), float(spectrum.sum())
+
+
+@dataclass(frozen=True)
+class LoopResponse:
+    """A response against its input per frequency (the bins of one segment's spectrum)."""
+
+    frequency_hz: np.ndarray
+    gain: np.ndarray
+    lag_deg: np.ndarray
+    """Phase lag in degrees in [0, 360)."""
+    coherence: np.ndarray
+    """How much of the response's power the input explains linearly at that frequency, 0 to 1."""
+    segments: int
+    """How many segments the spectra were averaged over."""
+
+
+def loop_response(
+    records: Sequence[tuple[np.ndarray, np.ndarray]], rate_hz: float, segment_s: float = 6.4
+) -> LoopResponse:
+    """The response ``y`` against the input ``u`` of every (u, y) record (each evenly sampled at ``rate_hz``):
+    Welch's cross spectrum over the input's spectrum (Hann segments of ``segment_s``, half overlapping, each
+    record's mean removed), summed over the records by their number of segments. Records shorter than a segment
+    are left out; none long enough is a ValueError.
+
+    The input need not be a test signal: a loop's own command works, as long as the noise in ``y`` is not
+    what the loop feeds back to ``u`` (on a model whose reported velocity is the plant's, the loop's commands
+    give the plant's own response)."""
+    per = round(segment_s * rate_hz)
+    cross: np.ndarray | float = 0.0
+    input_power: np.ndarray | float = 0.0
+    output_power: np.ndarray | float = 0.0
+    segments = 0
+    frequency = np.zeros(0)
+    for u, y in records:
+        if len(u) < per:
+            continue
+        count = (len(u) - per) // (per // 2) + 1
+        frequency, p_uy = csd(u, y, fs=rate_hz, nperseg=per)
+        _, p_uu = welch(u, fs=rate_hz, nperseg=per)
+        _, p_yy = welch(y, fs=rate_hz, nperseg=per)
+        cross = cross + count * p_uy
+        input_power = input_power + count * p_uu
+        output_power = output_power + count * p_yy
+        segments += count
+    if segments == 0:
+        raise ValueError(f"no record is as long as a segment of {segment_s} s")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        response = np.asarray(cross) / np.asarray(input_power)
+        coherence = np.abs(np.asarray(cross)) ** 2 / (np.asarray(input_power) * np.asarray(output_power))
+    return LoopResponse(frequency, np.abs(response), -np.degrees(np.angle(response)) % 360.0, coherence, segments)
 
 
 DRIFT_WINDOWS_S = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)

@@ -158,9 +158,10 @@ def test_the_chirp_shows_where_the_model_answers_px4_otherwise() -> None:
     assert max(px4_gain - gain for f, px4_gain, gain, _l, _m in slow if f > 0.5) > 0.1
 
 
-def _write_ticks(log: Path, t, y, z=None, vz=None, command=None) -> None:
+def _write_ticks(log: Path, t, y, z=None, vz=None, command=None, velocity=None) -> None:
     """A flight log's ticks.csv (every column the logger writes) of one vehicle, uav1, at times ``t``: east
-    position ``y``, down ``z`` (-5 m), down velocity ``vz`` and north and east command ``command`` (0)."""
+    position ``y``, down ``z`` (-5 m), down velocity ``vz``, north and east command ``command`` (0) and north and
+    east velocity ``velocity`` (0)."""
     import numpy as np
 
     from swarmctl.report.log import TICK_COLUMNS
@@ -169,8 +170,9 @@ def _write_ticks(log: Path, t, y, z=None, vz=None, command=None) -> None:
     z = zero - 5.0 if z is None else z
     vz = zero if vz is None else vz
     command = zero if command is None else command
-    rows = [f"{t[i]:.2f},uav1,1,0,{y[i]:.4f},{z[i]:.3f},0,0,{vz[i]:.2f},0,0,-5,{command[i]:.4f},{command[i]:.4f},0,0,0,0,0,0,0"
-            for i in range(len(t))]
+    v = zero if velocity is None else velocity
+    rows = [f"{t[i]:.2f},uav1,1,0,{y[i]:.4f},{z[i]:.3f},{v[i]:.4f},{v[i]:.4f},{vz[i]:.2f},0,0,-5,"
+            f"{command[i]:.4f},{command[i]:.4f},0,0,0,0,0,0,0" for i in range(len(t))]
     (log / "ticks.csv").write_text(",".join(TICK_COLUMNS) + "\n" + "\n".join(rows) + "\n")
 
 
@@ -226,6 +228,40 @@ def test_the_command_power_where_real_px4_rings_is_measured_over_settled_holds_o
     assert "%" not in format_drift({}, ringing)  # no drift measured: nothing to show
 
 
+def test_the_loops_plant_is_measured_against_its_own_commands_in_settled_holds_only(tmp_path: Path) -> None:
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from swarmctl.study.fidelity import format_loop_response, kept_logs, results_section, saved_loop_response
+
+    rng = np.random.default_rng(5)
+    for backend, gain in (("px4", 0.5), ("sim", 0.25)):
+        folder = tmp_path / "kept" / f"{backend}-0"
+        log = folder / f"fig09-{backend}"
+        log.mkdir(parents=True)
+        steps = [
+            {"name": "2:row formation", "kind": "formation", "t_start_s": 0.0, "settle_time_s": 3.0},
+            {"name": "3:hold 40 s", "kind": "hold", "t_start_s": 10.0, "settle_time_s": 0.0},
+            {"name": "4:land", "kind": "land", "t_start_s": 50.0, "settle_time_s": None},
+        ]
+        (folder / f"fig09-{backend}.json").write_text(json.dumps({"outcome": "completed", "steps": steps}))
+        t = np.arange(0, 55, 0.05)
+        command = lfilter([1.0], [1.0, -0.7], 0.1 * rng.standard_normal(len(t)))
+        # one sample late while holding; outside the hold the velocity answers something else altogether
+        velocity = np.where((t >= 10) & (t < 50), gain * np.roll(command, 1), rng.standard_normal(len(t)))
+        _write_ticks(log, t, np.zeros(len(t)), command=command, velocity=velocity)
+    loop = saved_loop_response(kept_logs([tmp_path / "kept"]))
+    assert list(loop) == ["px4", "sim"]  # real PX4 first: the others are set against it
+    band = (loop["px4"].frequency_hz >= 0.3) & (loop["px4"].frequency_hz <= 1.6)
+    for backend, gain in (("px4", 0.5), ("sim", 0.25)):
+        assert loop[backend].gain[band] == pytest.approx(gain, rel=0.03)
+        assert loop[backend].lag_deg[band] == pytest.approx(360 * 0.05 * loop[backend].frequency_hz[band], abs=2.0)
+    table = format_loop_response(loop)
+    assert "(0.50)" in table and "px4's coherence" in table  # the simulator's gain is half of PX4's
+    section = results_section(fidelity.load_saved([tmp_path / "kept"]), [("all", 0.066, 0.5)], None, {}, None, loop)
+    assert "as the controller sees it" in section and "| 0.31 | 0.50 / " in section and "(0.50) |" in section
+
+
 def test_the_mocks_flights_in_wind_are_left_out_of_its_drift(tmp_path: Path) -> None:
     import numpy as np
 
@@ -266,3 +302,39 @@ def test_a_series_flown_without_out_still_writes_its_drift_into_the_results(
     text = (docs / "results.md").read_text()
     assert "| backend | vehicle-flights |" in text and "\n| mock | 3 | " in text  # the three flights' drift
     assert "PX4 gain" in text  # and the chirp
+
+
+def test_on_the_mock_the_loops_own_commands_give_the_models_open_loop_response(tmp_path: Path) -> None:
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from swarmctl.cli import main
+    from swarmctl.control.dynamics import DynamicsParams, PointMassDynamics
+    from swarmctl.study.fidelity import kept_logs, saved_loop_response
+    from swarmctl.study.signals import loop_response
+
+    folder = tmp_path / "kept" / "mock-0"
+    folder.mkdir(parents=True)
+    mission = tmp_path / "hold.yaml"
+    mission.write_text(
+        "name: hold\nvehicles: 4\nspawn: {layout: row, spacing_m: 3}\nnoise: {estimator_drift_mps: 0.2}\nseed: 2\n"
+        "steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {until: settled, timeout_s: 30}},"
+        " {hold: {duration_s: 60}}, land]\n"
+    )
+    code = main(["fly", str(mission), "--speed", "max", "--quiet", "--no-preflight", "--log", str(folder / "hold-mock"),
+                 "--summary", str(folder / "hold-mock.json")])
+    assert code == 0
+    closed = saved_loop_response(kept_logs([tmp_path / "kept"]))["mock"]
+    # The model driven open loop by a wandering command of a hold's size, sampled at the loop's rate.
+    dynamics = PointMassDynamics(np.array([[0.0, 0.0, -5.0]]), params=DynamicsParams())
+    dynamics.ground_z = np.array([1e9])
+    command = lfilter([1.0], [1.0, -0.8], 0.1 * np.random.default_rng(0).standard_normal(20 * 300))
+    velocity = np.empty_like(command)
+    for k, c in enumerate(command):
+        for _ in range(5):
+            dynamics.step(np.array([[c, 0.0, 0.0]]), 0.01)
+        velocity[k] = dynamics.velocity[0, 0]
+    open_loop = loop_response([(command, velocity)], 20.0)
+    band = (closed.frequency_hz >= 0.3) & (closed.frequency_hz <= 1.6)
+    assert closed.gain[band] == pytest.approx(open_loop.gain[band], abs=0.03)
+    assert (closed.coherence[band] > 0.8).all()

@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 
-from swarmctl.study.signals import estimator_drift, frequency_response
+from swarmctl.study.signals import estimator_drift, frequency_response, loop_response
 
 
 def _chirp(t: np.ndarray, f0: float = 0.1, f1: float = 1.5, duration: float = 30.0) -> np.ndarray:
@@ -69,3 +70,26 @@ def test_a_reported_velocity_that_is_the_whole_truth_shows_no_drift() -> None:
 def test_flights_too_short_for_the_lags_are_one_clear_error() -> None:
     with pytest.raises(ValueError, match="too short"):
         estimator_drift(_flights((0.1, 0.1, 0.1), 3.0, count=3, seconds=1.0))
+
+
+def test_a_known_lag_and_delay_is_recovered_from_a_loops_own_commands_pooled_over_records() -> None:
+    rate, a, delay = 20.0, 0.8, 2  # y[k] = a y[k-1] + (1 - a) u[k-2]: a first-order lag, two samples late
+    rng = np.random.default_rng(4)
+    records = []
+    for length in (400, 300, 90, 500):  # the 90-sample record is shorter than a segment: left out
+        u = lfilter([1.0], [1.0, -0.7], rng.standard_normal(length))  # a slow, wandering command
+        y = lfilter(np.r_[np.zeros(delay), 1 - a], [1.0, -a], u) + 0.01 * rng.standard_normal(length)
+        records.append((u, y))
+    response = loop_response(records, rate)
+    assert response.segments == 5 + 3 + 6  # half-overlapping 128-sample segments of each long record
+    band = (response.frequency_hz >= 0.3) & (response.frequency_hz <= 1.6)
+    z = np.exp(1j * 2 * np.pi * response.frequency_hz[band] / rate)
+    exact = (1 - a) * z ** -delay / (1 - a / z)
+    assert response.gain[band] == pytest.approx(np.abs(exact), rel=0.05)
+    assert response.lag_deg[band] == pytest.approx(-np.degrees(np.angle(exact)) % 360, abs=3.0)
+    assert (response.coherence[band] > 0.95).all()
+
+
+def test_records_too_short_for_a_segment_are_one_clear_error() -> None:
+    with pytest.raises(ValueError, match="no record is as long as a segment of 6.4 s"):
+        loop_response([(np.zeros(100), np.zeros(100))], 20.0)
