@@ -202,22 +202,28 @@ def test_kept_flights_with_their_ticks_give_each_backends_estimator_drift(tmp_pa
     assert "| px4 | 3 |" in section and "estimator drift" in section
 
 
+def _kept_flight(kept: Path, backend: str, name: str, steps: list[dict[str, object]]) -> Path:
+    """The summary of one kept flight (``steps`` as the summary has them) and the empty folder for its log."""
+    folder = kept / f"{backend}-0"
+    log = folder / f"{name}-{backend}"
+    log.mkdir(parents=True)
+    (folder / f"{name}-{backend}.json").write_text(json.dumps({"outcome": "completed", "steps": steps}))
+    return log
+
+
 def test_the_command_power_where_real_px4_rings_is_measured_over_settled_holds_only(tmp_path: Path) -> None:
     import numpy as np
 
     from swarmctl.study.fidelity import format_drift, kept_logs, saved_ringing
 
+    steps: list[dict[str, object]] = [
+        {"name": "2:row formation", "kind": "formation", "t_start_s": 0.0, "settle_time_s": 3.0},
+        {"name": "3:hold until settled (timeout 30 s)", "kind": "hold", "t_start_s": 0.0, "settle_time_s": 0.0},
+        {"name": "4:hold 20 s", "kind": "hold", "t_start_s": 5.0, "settle_time_s": 0.01},
+        {"name": "5:land", "kind": "land", "t_start_s": 25.0, "settle_time_s": None},
+    ]
     for backend, hz in (("px4", 0.85), ("sim", 0.2)):
-        folder = tmp_path / "kept" / f"{backend}-0"
-        log = folder / f"tour-{backend}"
-        log.mkdir(parents=True)
-        steps = [
-            {"name": "2:row formation", "kind": "formation", "t_start_s": 0.0, "settle_time_s": 3.0},
-            {"name": "3:hold until settled (timeout 30 s)", "kind": "hold", "t_start_s": 0.0, "settle_time_s": 0.0},
-            {"name": "4:hold 20 s", "kind": "hold", "t_start_s": 5.0, "settle_time_s": 0.01},
-            {"name": "5:land", "kind": "land", "t_start_s": 25.0, "settle_time_s": None},
-        ]
-        (folder / f"tour-{backend}.json").write_text(json.dumps({"outcome": "completed", "steps": steps}))
+        log = _kept_flight(tmp_path / "kept", backend, "tour", steps)
         t = np.arange(0, 30, 0.05)
         # Before the hold the command is a large slow swing, which the measure must leave out.
         command = np.where(t < 5.0, 3.0 * np.sin(2 * np.pi * 0.1 * t), np.sin(2 * np.pi * hz * t))
@@ -235,16 +241,13 @@ def test_the_loops_plant_is_measured_against_its_own_commands_in_settled_holds_o
     from swarmctl.study.fidelity import format_loop_response, kept_logs, results_section, saved_loop_response
 
     rng = np.random.default_rng(5)
+    steps: list[dict[str, object]] = [
+        {"name": "2:row formation", "kind": "formation", "t_start_s": 0.0, "settle_time_s": 3.0},
+        {"name": "3:hold 40 s", "kind": "hold", "t_start_s": 10.0, "settle_time_s": 0.0},
+        {"name": "4:land", "kind": "land", "t_start_s": 50.0, "settle_time_s": None},
+    ]
     for backend, gain in (("px4", 0.5), ("sim", 0.25)):
-        folder = tmp_path / "kept" / f"{backend}-0"
-        log = folder / f"fig09-{backend}"
-        log.mkdir(parents=True)
-        steps = [
-            {"name": "2:row formation", "kind": "formation", "t_start_s": 0.0, "settle_time_s": 3.0},
-            {"name": "3:hold 40 s", "kind": "hold", "t_start_s": 10.0, "settle_time_s": 0.0},
-            {"name": "4:land", "kind": "land", "t_start_s": 50.0, "settle_time_s": None},
-        ]
-        (folder / f"fig09-{backend}.json").write_text(json.dumps({"outcome": "completed", "steps": steps}))
+        log = _kept_flight(tmp_path / "kept", backend, "fig09", steps)
         t = np.arange(0, 55, 0.05)
         command = lfilter([1.0], [1.0, -0.7], 0.1 * rng.standard_normal(len(t)))
         # one sample late while holding; outside the hold the velocity answers something else altogether
