@@ -629,7 +629,7 @@ def format_loop_response(responses: dict[str, LoopResponse], markdown: bool = Fa
             cells.append(f"{reference.coherence[i]:.2f}")
         rows.append(cells)
     segments = ", ".join(f"{b} {r.segments}" for b, r in responses.items())
-    return _table(header, rows, markdown) + ("\n\n" if markdown else "\n") + f"(segments of 6.4 s: {segments})"
+    return _table(header, rows, markdown) + ("\n\n" if markdown else "\n") + f"(segments of {first.segment_s:g} s: {segments})"
 
 
 def format_drift(drifts: dict[str, Drift], ringing: dict[str, tuple[float, int]] | None = None, markdown: bool = False) -> str:

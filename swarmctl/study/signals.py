@@ -80,6 +80,8 @@ class LoopResponse:
     """How much of the response's power the input explains linearly at that frequency, 0 to 1."""
     segments: int
     """How many segments the spectra were averaged over."""
+    segment_s: float
+    """How long each segment was (s)."""
 
 
 def loop_response(
@@ -115,7 +117,7 @@ def loop_response(
     with np.errstate(divide="ignore", invalid="ignore"):
         response = np.asarray(cross) / np.asarray(input_power)
         coherence = np.abs(np.asarray(cross)) ** 2 / (np.asarray(input_power) * np.asarray(output_power))
-    return LoopResponse(frequency, np.abs(response), -np.degrees(np.angle(response)) % 360.0, coherence, segments)
+    return LoopResponse(frequency, np.abs(response), -np.degrees(np.angle(response)) % 360.0, coherence, segments, segment_s)
 
 
 DRIFT_WINDOWS_S = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
