@@ -376,25 +376,41 @@ def _table(header: list[str], rows: list[list[str]], markdown: bool) -> str:
     return "\n".join(lines + ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows])
 
 
-def self_agreement(
-    values: Sequence[tuple[float | None, ...]], per_set: int = 5, tolerance: float = 0.25, draws: int = 2000,
-    seed: int = 0,
+def median_agreement(
+    values: Sequence[tuple[float | None, ...]], reference: Sequence[tuple[float | None, ...]] | None = None,
+    per_set: int = 5, tolerance: float = 0.25, draws: int = 2000, seed: int = 0,
 ) -> list[float | None]:
-    """How reproducible a median over ``per_set`` flights is, per formation step: the share of random draws of
-    two disjoint sets of ``per_set`` flights (of ``values``, one tuple per flight) whose medians are within
-    ``tolerance`` of each other (the ratio of the first to the second in [1 - tolerance, 1 + tolerance]). None
-    where fewer than ``2 * per_set`` flights have a value, or the medians are zero."""
+    """How well a median over ``per_set`` flights predicts another, per formation step: the share of random
+    draws of ``per_set`` flights of ``values`` (one tuple per flight) and ``per_set`` flights of ``reference``
+    whose medians are within ``tolerance`` of each other (the ratio of the first to the second in
+    [1 - tolerance, 1 + tolerance]). Without ``reference``, the two sets are disjoint sets of ``values``: how
+    reproducible the median is. None where too few flights have a value, or the reference's medians are zero."""
     rng = np.random.default_rng(seed)
     steps = max((len(v) for v in values), default=0)
     out: list[float | None] = []
+
+    def column(flights: Sequence[tuple[float | None, ...]], k: int) -> np.ndarray:
+        return np.array([v[k] for v in flights if k < len(v) and v[k] is not None], dtype=float)
+
+    def medians(of: np.ndarray, take: slice) -> np.ndarray:
+        picks = np.argsort(rng.random((draws, len(of))), axis=1)[:, take]
+        return np.asarray(np.median(of[picks], axis=1))
+
     for k in range(steps):
-        column = np.array([v[k] for v in values if k < len(v) and v[k] is not None], dtype=float)
-        if len(column) < 2 * per_set:
-            out.append(None)
-            continue
-        picks = np.argsort(rng.random((draws, len(column))), axis=1)[:, : 2 * per_set]
-        first = np.median(column[picks[:, :per_set]], axis=1)
-        second = np.median(column[picks[:, per_set:]], axis=1)
+        own = column(values, k)
+        if reference is None:
+            if len(own) < 2 * per_set:
+                out.append(None)
+                continue
+            picks = np.argsort(rng.random((draws, len(own))), axis=1)[:, : 2 * per_set]
+            first = np.median(own[picks[:, :per_set]], axis=1)
+            second = np.median(own[picks[:, per_set:]], axis=1)
+        else:
+            other = column(reference, k)
+            if len(own) < per_set or len(other) < per_set:
+                out.append(None)
+                continue
+            first, second = medians(own, slice(per_set)), medians(other, slice(per_set))
         usable = second > 0
         if not usable.any():
             out.append(None)
@@ -406,20 +422,30 @@ def self_agreement(
 
 def format_agreement(results: dict[str, list[FlightFigures]], markdown: bool = False) -> str:
     """Per mission with at least ten completed real-PX4 flights: how often two sets of five of them agree
-    within 25 % on each step's overshoot and settle time (:func:`self_agreement`), the yardstick for the ratio
-    columns of :func:`format_comparison`."""
-    header = ["mission", "px4 flights", "overshoot: 5 against 5 within 25 %", "settle: 5 against 5 within 25 %"]
+    within 25 % on each step's overshoot and settle time, and how often a set of five of each other backend's
+    agrees with a set of five of real PX4's (:func:`median_agreement`): the yardstick for the ratio columns of
+    :func:`format_comparison`, and the ratios' own chance of landing within 25 %."""
+    header = ["mission", "sets of five", "flights", "overshoot within 25 %", "settle within 25 %"]
     rows: list[list[str]] = []
+
+    def shares(values: list[float | None]) -> str:
+        return ", ".join("-" if v is None else f"{v * 100:.0f} %" for v in values) or "-"
+
     for name, flights in results.items():
-        real = [f for f in flights if f.backend == "px4" and f.outcome == "completed"]
+        completed = [f for f in flights if f.outcome == "completed"]
+        real = [f for f in completed if f.backend == "px4"]
         if len(real) < 10:
             continue
-
-        def shares(values: list[float | None]) -> str:
-            return ", ".join("-" if v is None else f"{v * 100:.0f} %" for v in values) or "-"
-
-        rows.append([name, str(len(real)), shares(self_agreement([f.overshoot_m for f in real])),
-                     shares(self_agreement([f.settle_s for f in real]))])
+        rows.append([name, "px4 against px4", str(len(real)),
+                     shares(median_agreement([f.overshoot_m for f in real])),
+                     shares(median_agreement([f.settle_s for f in real]))])
+        for backend in dict.fromkeys(f.backend for f in completed if f.backend != "px4"):
+            model = [f for f in completed if f.backend == backend]
+            if len(model) < 5:
+                continue
+            rows.append([name, f"{backend} against px4", f"{len(model)} / {len(real)}",
+                         shares(median_agreement([f.overshoot_m for f in model], [f.overshoot_m for f in real])),
+                         shares(median_agreement([f.settle_s for f in model], [f.settle_s for f in real]))])
     if not rows:
         return "(no mission has ten completed real-PX4 flights among these)"
     return _table(header, rows, markdown)
@@ -717,7 +743,8 @@ mission's mock row is no comparison.
 
 How far real PX4 agrees with itself, the yardstick for the ratios above: for each mission with ten or more
 completed real-PX4 flights, the share of 2000 random draws of two disjoint sets of five of them whose medians
-are within 25 % of each other.
+are within 25 % of each other; and for each other backend with five or more, the share of draws of five of its
+flights and five of real PX4's that are (a model that flies like PX4 scores as PX4 does against itself).
 
 {format_agreement(results, markdown=True)}{drift}
 {RESULTS_END}"""

@@ -6,6 +6,7 @@ import json
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarmctl.control.dynamics import DynamicsParams
@@ -75,24 +76,48 @@ def test_kept_flights_make_the_side_by_side_table_and_the_results_section(tmp_pa
 
 
 def test_real_px4s_agreement_with_itself_is_the_share_of_draws_of_two_sets_of_five_within_25_percent() -> None:
-    from swarmctl.study.fidelity import FlightFigures, format_agreement, self_agreement
+    from swarmctl.study.fidelity import FlightFigures, format_agreement, median_agreement
 
     steady = [(0.1, 2.0)] * 12  # every flight alike: every draw agrees
-    assert self_agreement(steady) == [1.0, 1.0]
+    assert median_agreement(steady) == [1.0, 1.0]
     # half the flights at 0.1, half at 0.3: two sets of five agree only when both medians land on one side
     split = [(0.1,)] * 6 + [(0.3,)] * 6
-    share = self_agreement(split)[0]
+    share = median_agreement(split)[0]
     assert share is not None and 0.2 < share < 0.8
-    assert self_agreement(split) == self_agreement(split)  # seeded: the same figure every time
-    assert self_agreement([(0.1,)] * 9) == [None]  # fewer than two sets of five
-    assert self_agreement([(None,)] * 12 + [(0.1,)]) == [None]  # a step that never settled has no median
-    assert self_agreement([(0.0,)] * 12) == [None]
+    assert median_agreement(split) == median_agreement(split)  # seeded: the same figure every time
+    assert median_agreement([(0.1,)] * 9) == [None]  # fewer than two sets of five
+    assert median_agreement([(None,)] * 12 + [(0.1,)]) == [None]  # a step that never settled has no median
+    assert median_agreement([(0.0,)] * 12) == [None]
     flights = [FlightFigures("px4", "completed", (2.0,), (0.1,), (0.05,), 1.5, 0)] * 10
-    flights += [FlightFigures("px4", "aborted", (), (), (), None, 0), FlightFigures("sim", "completed", (2.0,), (0.1,), (0.05,), 1.5, 0)]
+    flights += [FlightFigures("px4", "aborted", (), (), (), None, 0)]
+    flights += [FlightFigures("sim", "completed", (2.0,), (0.1,), (0.05,), 1.5, 0)] * 4
     table = format_agreement({"fig09": flights, "fig10": flights[:9]}, markdown=True)
-    assert "| fig09 | 10 | 100 % | 100 % |" in table  # the aborted flight and the simulator's are not counted
+    assert "| fig09 | px4 against px4 | 10 | 100 % | 100 % |" in table  # the aborted flight is not counted
+    assert "sim against" not in table  # four simulator flights: not a set of five
     assert "fig10" not in table  # nine flights: not enough
     assert format_agreement({"fig10": flights[:9]}) == "(no mission has ten completed real-PX4 flights among these)"
+
+
+def test_a_models_agreement_with_real_px4_is_the_share_of_draws_of_five_of_each_within_25_percent() -> None:
+    from swarmctl.study.fidelity import FlightFigures, format_agreement, median_agreement
+
+    real = [(0.1,)] * 5 + [(0.12,)] * 5
+    assert median_agreement([(0.11,)] * 5, real) == [1.0]  # five flights of a model are enough against PX4
+    assert median_agreement([(0.2,)] * 5, real) == [0.0]  # twice PX4's overshoot: no draw agrees
+    assert median_agreement([(0.11,)] * 4, real) == [None]
+    assert median_agreement([(0.1,)] * 5, [(0.0,)] * 10) == [None]  # no ratio to a zero median
+    # a model that scatters like PX4 but about another median agrees less often than PX4 with itself
+    rng = np.random.default_rng(1)
+    px4 = [(float(v),) for v in rng.normal(1.0, 0.15, 10)]
+    shifted = [(float(v),) for v in rng.normal(1.3, 0.15, 10)]
+    own, cross = median_agreement(px4)[0], median_agreement(shifted, px4)[0]
+    assert own is not None and cross is not None and cross < own
+    flights = [FlightFigures("px4", "completed", (2.0,), (0.1,), (0.05,), 1.5, 0)] * 10
+    flights += [FlightFigures("sim", "completed", (2.0,), (0.2,), (0.05,), 1.5, 0)] * 5
+    flights += [FlightFigures("mock", "aborted", (), (), (), None, 0)] * 5
+    table = format_agreement({"fig09": flights}, markdown=True)
+    assert "| fig09 | sim against px4 | 5 / 10 | 0 % | 100 % |" in table
+    assert "mock" not in table  # no completed mock flight
 
 
 def test_each_flight_of_a_series_is_a_fresh_draw_of_the_mocks_and_simulators_randomness(tmp_path: Path) -> None:
