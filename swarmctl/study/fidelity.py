@@ -7,7 +7,7 @@ recording, the RMS error of the model's velocity and of its displacement over th
 ``--fit`` first fits the airframe and delay fields of :class:`DynamicsParams` (drag, attitude and thrust lags,
 setpoint delay; PX4's own gains stay PX4's) by least squares and prints them.
 
-``python -m swarmctl.study.fidelity --missions [NAME ...] [--backends mock,sim,px4] [--flights K]`` flies the shipped
+``python -m swarmctl.study.fidelity --missions [NAME ...] [--backends mock,sim,px4] [--flights K] [--first F]`` flies the shipped
 missions on every backend from the same spawn (the mission's ``spawn``, about its ``origin``) and prints, per
 formation step, settle time, overshoot and RMS error after settling, with the ratio of each backend to real PX4
 SITL: the mock at ``--speed max`` and ``swarmctl sim`` over MAVSDK, both with real PX4 SITL's estimator drift
@@ -465,19 +465,22 @@ def compare_missions(
     drift: float,
     px4_dir: Path | None,
     keep: Path | None = None,
+    first: int = 0,
 ) -> dict[str, list[FlightFigures]]:
-    """Fly every mission ``flights`` times on every backend; ``keep``: a folder that keeps the summaries."""
+    """Fly every mission ``flights`` times on every backend, numbered from ``first`` (the number seeds the
+    mock's and the simulator's randomness, so a second series from ``first = flights`` draws afresh); ``keep``:
+    a folder that keeps the summaries."""
     results: dict[str, list[FlightFigures]] = {}
     with tempfile.TemporaryDirectory(prefix="swarmctl-fidelity-") as scratch:
         tmp = str(keep) if keep is not None else scratch
         for name in names:
             for backend in backends:
-                for k in range(flights):
+                for k in range(first, first + flights):
                     directory = Path(tmp) / f"{backend}-{k}"
                     directory.mkdir(parents=True, exist_ok=True)
                     figures = fly_backend(backend, name, directory, drift, px4_dir, k)
                     results.setdefault(name, []).append(figures)
-                    print(f"  {name} on {backend} ({k + 1}/{flights}): {figures.outcome}", file=sys.stderr, flush=True)
+                    print(f"  {name} on {backend} ({k + 1 - first}/{flights}): {figures.outcome}", file=sys.stderr, flush=True)
     return results
 
 
@@ -762,6 +765,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--missions", nargs="*", metavar="NAME", help="fly missions on every backend instead")
     parser.add_argument("--backends", default="mock,sim,px4", help="comma-separated: mock, sim, px4")
     parser.add_argument("--flights", type=int, default=1, help="flights per mission and backend")
+    parser.add_argument("--first", type=int, default=0, metavar="K",
+                        help="number the flights from K: a second series draws fresh randomness")
     parser.add_argument("--drift", type=float, default=PX4_SITL_ESTIMATOR["estimator_drift_std_mps"],
                         help="estimator drift of the mock and the simulator, m/s")
     parser.add_argument("--px4-dir", type=Path, default=os.environ.get("PX4_DIR") or None)
@@ -798,6 +803,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print("px4: skipped (set PX4_DIR or --px4-dir to fly real PX4 SITL)", file=sys.stderr)
             if not 1 <= args.flights <= 20:
                 raise ConfigError(f"--flights must be 1 to 20, got {args.flights}")
+            if not 0 <= args.first <= 1000:
+                raise ConfigError(f"--first must be 0 to 1000, got {args.first}")
             names = args.missions or list(SHIPPED)
             missing = [n for n in names if not (PROJECT / "missions" / f"{n}.yaml").exists()]
             if missing:
@@ -805,7 +812,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             with tempfile.TemporaryDirectory(prefix="swarmctl-fidelity-") as scratch:
                 # The logs are read after the flights, so they are kept until then even without --out.
                 kept = args.out if args.out is not None else Path(scratch)
-                results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept)
+                results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept, args.first)
                 logs = kept_logs([kept])
                 drifts, ringing, loop = saved_drift(logs), saved_ringing(logs), saved_loop_response(logs)
             print(format_comparison(results))

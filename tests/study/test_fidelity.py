@@ -141,6 +141,25 @@ def test_each_flight_of_a_series_is_a_fresh_draw_of_the_mocks_and_simulators_ran
     assert seeds == [doc["seed"], doc["seed"] + 1, doc["seed"] + 2]
 
 
+def test_a_second_series_numbers_its_flights_on_so_it_draws_fresh_randomness(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    flown: list[tuple[str, int]] = []
+
+    def fake_flight(backend: str, name: str, directory: Path, drift: float, px4_dir: object,
+                    flight: int) -> fidelity.FlightFigures:
+        flown.append((directory.name, flight))
+        return fidelity.FlightFigures(backend, "completed", (1.0,), (0.1,), (0.05,), 2.0, 0)
+
+    monkeypatch.setattr(fidelity, "fly_backend", fake_flight)
+    assert main(["--missions", "tour", "--backends", "mock", "--flights", "2", "--first", "5",
+                 "--out", str(tmp_path)]) == 0
+    assert flown == [("mock-5", 5), ("mock-6", 6)]  # kept beside a first series' mock-0 ... mock-4
+    assert "tour on mock (2/2): completed" in capsys.readouterr().err
+    assert main(["--missions", "tour", "--backends", "mock", "--first", "-1"]) == 2
+    assert capsys.readouterr().err == "swarmctl fidelity: --first must be 0 to 1000, got -1\n"
+
+
 def test_a_results_folder_that_is_not_there_is_one_line_before_any_flight(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
