@@ -816,6 +816,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 logs = kept_logs([kept])
                 drifts, ringing, loop = saved_drift(logs), saved_ringing(logs), saved_loop_response(logs)
             print(format_comparison(results))
+            print()
+            print(format_agreement(results))
             if drifts:
                 _print_log_figures(drifts, ringing, loop)
             if args.results:
