@@ -211,11 +211,15 @@ class FlightFigures:
     rms_m: tuple[float | None, ...]
     min_separation_m: float | None
     collisions: int
+    period_s: float = 0.0
+    """The loop's period: a settle time below it says only where the step began between two ticks."""
 
     @classmethod
     def from_summary(cls, backend: str, summary: dict[str, object]) -> FlightFigures:
         listed = summary.get("steps")
         steps = [s for s in (listed if isinstance(listed, list) else []) if isinstance(s, dict) and s.get("kind") == "formation"]
+        loop = summary.get("loop")
+        rate = loop.get("rate_hz") if isinstance(loop, dict) else None
         return cls(
             backend,
             str(summary.get("outcome")),
@@ -224,6 +228,7 @@ class FlightFigures:
             tuple(s.get("rms_error_m") for s in steps),
             summary.get("min_separation_m"),  # type: ignore[arg-type]
             int(summary.get("collisions", 0)),  # type: ignore[call-overload]
+            1.0 / rate if isinstance(rate, (int, float)) and rate > 0 else 0.0,
         )
 
 
@@ -332,14 +337,24 @@ def _cell(values: list[tuple[float | None, float | None]], digits: int, flights:
     return ", ".join(f"{one(m)} ({one(w)})" for m, w in values) or "-"
 
 
-def _ratio(ours: list[tuple[float | None, float | None]], real: list[tuple[float | None, float | None]]) -> str:
-    pairs = [(a, b) for (a, _), (b, _) in zip(ours, real) if a is not None and b is not None and b > 0]
-    return ", ".join(f"{a / b:.2f}" for a, b in pairs) or "-"
+def _ratio(
+    ours: list[tuple[float | None, float | None]], real: list[tuple[float | None, float | None]], floor: float = 0.0
+) -> str:
+    """Per step, our median over real PX4's; "-" where either has none or PX4's is at most ``floor``."""
+    cells = ["-" if a is None or b is None or b <= floor else f"{a / b:.2f}" for (a, _), (b, _) in zip(ours, real)]
+    return ", ".join(cells) or "-"
+
+
+def _resolution_s(flights: Sequence[FlightFigures]) -> float:
+    """The settle time below which a step settled within a tick: the longest loop period among ``flights``."""
+    return max((f.period_s for f in flights), default=0.0)
 
 
 def format_comparison(results: dict[str, list[FlightFigures]], markdown: bool = False) -> str:
     """One row per mission and backend: settle time, overshoot, RMS per formation step (median over the
-    flights, the worst in brackets), minimum separation, collisions, and the ratio of the medians to PX4's."""
+    flights, the worst in brackets), minimum separation, collisions, and the ratio of the medians to PX4's
+    per step ("-" where PX4's median settle time is below one loop period: that step settled within a tick,
+    and its figure says only where the step began between two ticks)."""
     header = ["mission", "backend", "flights", "outcomes", "settle s", "overshoot m", "RMS after settling m",
               "min sep m", "collisions", "settle / px4", "overshoot / px4"]
     rows: list[list[str]] = []
@@ -360,7 +375,7 @@ def format_comparison(results: dict[str, list[FlightFigures]], markdown: bool = 
                 name, backend, str(len(runs)), outcomes,
                 _cell(settle, 1, len(runs)), _cell(over, 2, len(runs)), _cell(rms, 3, len(runs)),
                 f"{min(seps):.2f}" if seps else "-", str(sum(f.collisions for f in runs)),
-                _ratio(settle, real_settle) if real and backend != "px4" else "",
+                _ratio(settle, real_settle, _resolution_s(real)) if real and backend != "px4" else "",
                 _ratio(over, real_over) if real and backend != "px4" else "",
             ])
     return _table(header, rows, markdown)
@@ -378,13 +393,14 @@ def _table(header: list[str], rows: list[list[str]], markdown: bool) -> str:
 
 def median_agreement(
     values: Sequence[tuple[float | None, ...]], reference: Sequence[tuple[float | None, ...]] | None = None,
-    per_set: int = 5, tolerance: float = 0.25, draws: int = 2000, seed: int = 0,
+    per_set: int = 5, tolerance: float = 0.25, draws: int = 2000, seed: int = 0, floor: float = 0.0,
 ) -> list[float | None]:
     """How well a median over ``per_set`` flights predicts another, per formation step: the share of random
     draws of ``per_set`` flights of ``values`` (one tuple per flight) and ``per_set`` flights of ``reference``
     whose medians are within ``tolerance`` of each other (the ratio of the first to the second in
     [1 - tolerance, 1 + tolerance]). Without ``reference``, the two sets are disjoint sets of ``values``: how
-    reproducible the median is. None where too few flights have a value, or the reference's medians are zero."""
+    reproducible the median is. None where too few flights have a value, or the reference's medians are at most
+    ``floor`` (zero, or below what the figure resolves)."""
     rng = np.random.default_rng(seed)
     steps = max((len(v) for v in values), default=0)
     out: list[float | None] = []
@@ -411,7 +427,7 @@ def median_agreement(
                 out.append(None)
                 continue
             first, second = medians(own, slice(per_set)), medians(other, slice(per_set))
-        usable = second > 0
+        usable = second > floor
         if not usable.any():
             out.append(None)
             continue
@@ -436,16 +452,17 @@ def format_agreement(results: dict[str, list[FlightFigures]], markdown: bool = F
         real = [f for f in completed if f.backend == "px4"]
         if len(real) < 10:
             continue
+        tick = _resolution_s(real)
         rows.append([name, "px4 against px4", str(len(real)),
                      shares(median_agreement([f.overshoot_m for f in real])),
-                     shares(median_agreement([f.settle_s for f in real]))])
+                     shares(median_agreement([f.settle_s for f in real], floor=tick))])
         for backend in dict.fromkeys(f.backend for f in completed if f.backend != "px4"):
             model = [f for f in completed if f.backend == backend]
             if len(model) < 5:
                 continue
             rows.append([name, f"{backend} against px4", f"{len(model)} / {len(real)}",
                          shares(median_agreement([f.overshoot_m for f in model], [f.overshoot_m for f in real])),
-                         shares(median_agreement([f.settle_s for f in model], [f.settle_s for f in real]))])
+                         shares(median_agreement([f.settle_s for f in model], [f.settle_s for f in real], floor=tick))])
     if not rows:
         return "(no mission has ten completed real-PX4 flights among these)"
     return _table(header, rows, markdown)

@@ -64,7 +64,7 @@ def test_kept_flights_make_the_side_by_side_table_and_the_results_section(tmp_pa
     section = results_section(results, [("all", 0.066, 0.5)])
     row = next(line for line in section.splitlines() if line.startswith("| tour | sim"))
     # settle ratio of the medians: 1.5 / 2.5; the second step never settled in one PX4 flight: no ratio
-    assert "| 0.60 |" in row
+    assert "| 0.60, - |" in row
     assert "never" in next(line for line in section.splitlines() if line.startswith("| tour | px4"))
     docs = tmp_path / "docs"
     docs.mkdir()
@@ -96,6 +96,25 @@ def test_real_px4s_agreement_with_itself_is_the_share_of_draws_of_two_sets_of_fi
     assert "sim against" not in table  # four simulator flights: not a set of five
     assert "fig10" not in table  # nine flights: not enough
     assert format_agreement({"fig10": flights[:9]}) == "(no mission has ten completed real-PX4 flights among these)"
+
+
+def test_a_step_settled_within_a_tick_has_no_settle_ratio() -> None:
+    # A formation already in place "settles" 0.00-0.05 s after its step begins at 20 Hz: where between two ticks
+    # the step began, not how the vehicles fly. Its ratio would be noise, so it is not shown.
+    from swarmctl.study.fidelity import FlightFigures, format_agreement, format_comparison
+
+    summary = {"outcome": "completed", "loop": {"rate_hz": 20.0}, "min_separation_m": 2.0, "collisions": 0,
+               "steps": [{"kind": "formation", "settle_time_s": 2.0, "overshoot_m": 0.1, "rms_error_m": 0.05},
+                         {"kind": "formation", "settle_time_s": 0.04, "overshoot_m": 0.0, "rms_error_m": 0.05}]}
+    real = FlightFigures.from_summary("px4", summary)
+    assert real.period_s == 0.05
+    model = FlightFigures("sim", "completed", (2.2, 0.01), (0.1, 0.0), (0.05, 0.05), 2.0, 0, 0.05)
+    results = {"tour": [model] * 5 + [real] * 10}
+    row = next(line for line in format_comparison(results, markdown=True).splitlines() if line.startswith("| tour | sim"))
+    assert row.endswith("| 1.10, - | 1.00, - |")
+    table = format_agreement(results, markdown=True)
+    assert "| tour | px4 against px4 | 10 | 100 %, - | 100 %, - |" in table
+    assert "| tour | sim against px4 | 5 / 10 | 100 %, - | 100 %, - |" in table
 
 
 def test_a_models_agreement_with_real_px4_is_the_share_of_draws_of_five_of_each_within_25_percent() -> None:
