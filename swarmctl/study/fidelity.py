@@ -438,9 +438,10 @@ def median_agreement(
 
 def format_agreement(results: dict[str, list[FlightFigures]], markdown: bool = False) -> str:
     """Per mission with at least ten completed real-PX4 flights: how often two sets of five of them agree
-    within 25 % on each step's overshoot and settle time, and how often a set of five of each other backend's
-    agrees with a set of five of real PX4's (:func:`median_agreement`): the yardstick for the ratio columns of
-    :func:`format_comparison`, and the ratios' own chance of landing within 25 %."""
+    within 25 % on each step's overshoot and settle time, how often a set of five of each other backend's
+    agrees with a set of five of real PX4's, and, for a backend with ten or more, two sets of five of its own
+    (:func:`median_agreement`): the yardstick for the ratio columns of :func:`format_comparison`, and the
+    ratios' own chance of landing within 25 %."""
     header = ["mission", "sets of five", "flights", "overshoot within 25 %", "settle within 25 %"]
     rows: list[list[str]] = []
 
@@ -463,6 +464,10 @@ def format_agreement(results: dict[str, list[FlightFigures]], markdown: bool = F
             rows.append([name, f"{backend} against px4", f"{len(model)} / {len(real)}",
                          shares(median_agreement([f.overshoot_m for f in model], [f.overshoot_m for f in real])),
                          shares(median_agreement([f.settle_s for f in model], [f.settle_s for f in real], floor=tick))])
+            if len(model) >= 10:  # how much of a model's score is its own five flights' spread
+                rows.append([name, f"{backend} against {backend}", str(len(model)),
+                             shares(median_agreement([f.overshoot_m for f in model])),
+                             shares(median_agreement([f.settle_s for f in model], floor=tick))])
     if not rows:
         return "(no mission has ten completed real-PX4 flights among these)"
     return _table(header, rows, markdown)
@@ -763,8 +768,9 @@ mission's mock row is no comparison.
 
 How far real PX4 agrees with itself, the yardstick for the ratios above: for each mission with ten or more
 completed real-PX4 flights, the share of 2000 random draws of two disjoint sets of five of them whose medians
-are within 25 % of each other; and for each other backend with five or more, the share of draws of five of its
-flights and five of real PX4's that are (a model that flies like PX4 scores as PX4 does against itself).
+are within 25 % of each other; for each other backend with five or more, the share of draws of five of its
+flights and five of real PX4's that are (a model that flies like PX4 scores as PX4 does against itself); and
+for a backend with ten or more, two sets of five of its own flights, as for real PX4.
 
 {format_agreement(results, markdown=True)}{drift}
 {RESULTS_END}"""

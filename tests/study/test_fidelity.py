@@ -137,6 +137,12 @@ def test_a_models_agreement_with_real_px4_is_the_share_of_draws_of_five_of_each_
     table = format_agreement({"fig09": flights}, markdown=True)
     assert "| fig09 | sim against px4 | 5 / 10 | 0 % | 100 % |" in table
     assert "mock" not in table  # no completed mock flight
+    assert "sim against sim" not in table  # five simulator flights: not two sets of five
+    scattered = [FlightFigures("sim", "completed", (2.0,), (v,), (0.05,), 1.5, 0) for v in [0.1] * 6 + [0.3] * 6]
+    row = next(line for line in format_agreement({"fig09": flights[:10] + scattered}, markdown=True).splitlines()
+               if "sim against sim" in line)
+    share = float(row.split(" | ")[3].rstrip(" %"))
+    assert row.startswith("| fig09 | sim against sim | 12 |") and 0 < share < 100 and row.endswith("| 100 % |")
 
 
 def test_each_flight_of_a_series_is_a_fresh_draw_of_the_mocks_and_simulators_randomness(tmp_path: Path) -> None:
