@@ -28,7 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass, replace
 from itertools import pairwise
 from pathlib import Path
@@ -535,13 +535,16 @@ class KeptLog:
     log: FlightData
 
 
-def kept_logs(folders: Sequence[Path]) -> list[KeptLog]:
+def kept_logs(folders: Sequence[Path], flown: Collection[tuple[str, str]] | None = None) -> list[KeptLog]:
     """Every flight in ``folders`` (``BACKEND-K/NAME-BACKEND.json`` beside its log ``NAME-BACKEND/``) whose log
-    has ticks, read once. The mock flies a mission's wind as a drift its telemetry does not show either, so its
-    flights in wind are left out: only the mock flies wind here."""
+    has ticks, read once; ``flown``: only these (``BACKEND-K``, ``NAME``) flights. The mock flies a mission's
+    wind as a drift its telemetry does not show either, so its flights in wind are left out: only the mock flies
+    wind here."""
     kept = []
     for folder in folders:
         for summary_path in sorted(folder.glob("*-*/*-*.json")):
+            if flown is not None and (summary_path.parent.name, summary_path.stem.rsplit("-", 1)[0]) not in flown:
+                continue
             backend = summary_path.parent.name.rsplit("-", 1)[0]
             log = summary_path.with_suffix("")
             if backend not in BACKENDS or not summary_path.stem.endswith(f"-{backend}") or not (log / "ticks.csv").is_file():
@@ -836,7 +839,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 # The logs are read after the flights, so they are kept until then even without --out.
                 kept = args.out if args.out is not None else Path(scratch)
                 results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept, args.first)
-                logs = kept_logs([kept])
+                # This run's flights only, as in the table: what the folder kept before (a first series) is --from's.
+                flights = range(args.first, args.first + args.flights)
+                logs = kept_logs([kept], {(f"{b}-{k}", n) for b in backends for k in flights for n in names})
                 drifts, ringing, loop = saved_drift(logs), saved_ringing(logs), saved_loop_response(logs)
             print(format_comparison(results))
             print()

@@ -374,6 +374,14 @@ def test_a_series_flown_without_out_still_writes_its_drift_into_the_results(
     text = (docs / "results.md").read_text()
     assert "| backend | vehicle-flights |" in text and "\n| mock | 3 | " in text  # the three flights' drift
     assert "PX4 gain" in text  # and the chirp
+    # A second series into a kept folder: its own figures are this run's, as its table is; --from pools both.
+    kept = tmp_path / "kept"
+    assert main(["--missions", "tour", "--backends", "mock", "--flights", "2", "--out", str(kept)]) == 0
+    assert main(["--missions", "tour", "--backends", "mock", "--flights", "1", "--first", "2", "--out", str(kept),
+                 "--results", str(docs)]) == 0
+    assert "\n| mock | 1 | " in (docs / "results.md").read_text()
+    assert main(["--from", str(kept), "--results", str(docs)]) == 0
+    assert "\n| mock | 3 | " in (docs / "results.md").read_text()
 
 
 def test_on_the_mock_the_loops_own_commands_give_the_models_open_loop_response(tmp_path: Path) -> None:
