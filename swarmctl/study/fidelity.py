@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import subprocess
 import sys
@@ -353,8 +354,8 @@ def _resolution_s(flights: Sequence[FlightFigures]) -> float:
 def format_comparison(results: dict[str, list[FlightFigures]], markdown: bool = False) -> str:
     """One row per mission and backend: settle time, overshoot, RMS per formation step (median over the
     flights, the worst in brackets), minimum separation, collisions, and the ratio of the medians to PX4's
-    per step ("-" where PX4's median settle time is below one loop period: that step settled within a tick,
-    and its figure says only where the step began between two ticks)."""
+    per step ("-" where PX4's median settle time is at most one loop period: that step settled within a
+    tick, and its figure says only where the step began between two ticks)."""
     header = ["mission", "backend", "flights", "outcomes", "settle s", "overshoot m", "RMS after settling m",
               "min sep m", "collisions", "settle / px4", "overshoot / px4"]
     rows: list[list[str]] = []
@@ -399,40 +400,37 @@ def median_agreement(
     draws of ``per_set`` flights of ``values`` (one tuple per flight) and ``per_set`` flights of ``reference``
     whose medians are within ``tolerance`` of each other (the ratio of the first to the second in
     [1 - tolerance, 1 + tolerance]). Without ``reference``, the two sets are disjoint sets of ``values``: how
-    reproducible the median is. None where too few flights have a value, or the reference's medians are at most
-    ``floor`` (zero, or below what the figure resolves)."""
+    reproducible the median is. A step a flight never settled (None) counts as the longest: two medians that
+    both never settled agree, one that did and one that did not do not. None where too few flights flew the
+    step, or the median of all the reference's flights is at most ``floor`` (zero, or below what the figure
+    resolves: the same rule as the ratio of the medians)."""
     rng = np.random.default_rng(seed)
     steps = max((len(v) for v in values), default=0)
     out: list[float | None] = []
 
     def column(flights: Sequence[tuple[float | None, ...]], k: int) -> np.ndarray:
-        return np.array([v[k] for v in flights if k < len(v) and v[k] is not None], dtype=float)
+        return np.array([math.inf if v[k] is None else v[k] for v in flights if k < len(v)], dtype=float)
 
-    def medians(of: np.ndarray, take: slice) -> np.ndarray:
-        picks = np.argsort(rng.random((draws, len(of))), axis=1)[:, take]
+    def medians(of: np.ndarray, picks: np.ndarray) -> np.ndarray:
         return np.asarray(np.median(of[picks], axis=1))
 
     for k in range(steps):
         own = column(values, k)
-        if reference is None:
-            if len(own) < 2 * per_set:
-                out.append(None)
-                continue
-            picks = np.argsort(rng.random((draws, len(own))), axis=1)[:, : 2 * per_set]
-            first = np.median(own[picks[:, :per_set]], axis=1)
-            second = np.median(own[picks[:, per_set:]], axis=1)
-        else:
-            other = column(reference, k)
-            if len(own) < per_set or len(other) < per_set:
-                out.append(None)
-                continue
-            first, second = medians(own, slice(per_set)), medians(other, slice(per_set))
-        usable = second > floor
-        if not usable.any():
+        other = own if reference is None else column(reference, k)
+        enough = len(own) >= 2 * per_set if reference is None else min(len(own), len(other)) >= per_set
+        if not enough or not np.median(other) > floor:
             out.append(None)
             continue
-        ratio = first[usable] / second[usable]
-        out.append(float(np.mean((ratio >= 1.0 - tolerance) & (ratio <= 1.0 + tolerance))))
+        if reference is None:
+            picks = np.argsort(rng.random((draws, len(own))), axis=1)[:, : 2 * per_set]
+            first, second = medians(own, picks[:, :per_set]), medians(own, picks[:, per_set:])
+        else:
+            first = medians(own, np.argsort(rng.random((draws, len(own))), axis=1)[:, :per_set])
+            second = medians(other, np.argsort(rng.random((draws, len(other))), axis=1)[:, :per_set])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = first / second
+        agree = ((ratio >= 1.0 - tolerance) & (ratio <= 1.0 + tolerance)) | (first == second)
+        out.append(float(np.mean(agree)))
     return out
 
 
@@ -772,8 +770,8 @@ mission's mock row is no comparison.
 How far real PX4 agrees with itself, the yardstick for the ratios above: for each mission with ten or more
 completed real-PX4 flights, the share of 2000 random draws of two disjoint sets of five of them whose medians
 are within 25 % of each other; for each other backend with five or more, the share of draws of five of its
-flights and five of real PX4's that are (a model that flies like PX4 scores as PX4 does against itself); and
-for a backend with ten or more, two sets of five of its own flights, as for real PX4.
+flights and five of real PX4's whose medians are within 25 % (a model that flies like PX4 scores as PX4 does
+against itself); and for a backend with ten or more, two sets of five of its own flights, as for real PX4.
 
 {format_agreement(results, markdown=True)}{drift}
 {RESULTS_END}"""

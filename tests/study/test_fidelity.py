@@ -86,7 +86,11 @@ def test_real_px4s_agreement_with_itself_is_the_share_of_draws_of_two_sets_of_fi
     assert share is not None and 0.2 < share < 0.8
     assert median_agreement(split) == median_agreement(split)  # seeded: the same figure every time
     assert median_agreement([(0.1,)] * 9) == [None]  # fewer than two sets of five
-    assert median_agreement([(None,)] * 12 + [(0.1,)]) == [None]  # a step that never settled has no median
+    # a step that never settled counts as the longest: two sets that both never settled agree, and a set
+    # whose median settled does not agree with one whose median never did
+    assert median_agreement([(None,)] * 12) == [1.0]
+    half = median_agreement([(None,)] * 6 + [(2.0,)] * 6)[0]
+    assert half is not None and 0.2 < half < 0.8
     assert median_agreement([(0.0,)] * 12) == [None]
     flights = [FlightFigures("px4", "completed", (2.0,), (0.1,), (0.05,), 1.5, 0)] * 10
     flights += [FlightFigures("px4", "aborted", (), (), (), None, 0)]
@@ -125,6 +129,11 @@ def test_a_models_agreement_with_real_px4_is_the_share_of_draws_of_five_of_each_
     assert median_agreement([(0.2,)] * 5, real) == [0.0]  # twice PX4's overshoot: no draw agrees
     assert median_agreement([(0.11,)] * 4, real) == [None]
     assert median_agreement([(0.1,)] * 5, [(0.0,)] * 10) == [None]  # no ratio to a zero median
+    assert median_agreement([(None,)] * 5, [(2.0,)] * 10) == [0.0]  # a model that never settles where PX4 does
+    assert median_agreement([(2.0,)] * 5, [(None,)] * 10) == [0.0]  # and the other way round
+    # the floor is the ratio column's: judged on the median of all the reference's flights, not draw by draw
+    straddling = [(0.04,)] * 6 + [(0.06,)] * 4  # median 0.04: within one 0.05 s tick
+    assert median_agreement([(0.05,)] * 5, straddling, floor=0.05) == [None]
     # a model that scatters like PX4 but about another median agrees less often than PX4 with itself
     rng = np.random.default_rng(1)
     px4 = [(float(v),) for v in rng.normal(1.0, 0.15, 10)]
