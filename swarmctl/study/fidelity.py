@@ -411,8 +411,9 @@ def median_agreement(
     def column(flights: Sequence[tuple[float | None, ...]], k: int) -> np.ndarray:
         return np.array([math.inf if v[k] is None else v[k] for v in flights if k < len(v)], dtype=float)
 
-    def medians(of: np.ndarray, picks: np.ndarray) -> np.ndarray:
-        return np.asarray(np.median(of[picks], axis=1))
+    def draw(flights: int, count: int) -> np.ndarray:
+        """``draws`` random choices of ``count`` distinct flights of ``flights``, one row each."""
+        return np.argsort(rng.random((draws, flights)), axis=1)[:, :count]
 
     for k in range(steps):
         own = column(values, k)
@@ -422,11 +423,11 @@ def median_agreement(
             out.append(None)
             continue
         if reference is None:
-            picks = np.argsort(rng.random((draws, len(own))), axis=1)[:, : 2 * per_set]
-            first, second = medians(own, picks[:, :per_set]), medians(own, picks[:, per_set:])
+            picks = draw(len(own), 2 * per_set)
+            first, second = np.median(own[picks[:, :per_set]], axis=1), np.median(own[picks[:, per_set:]], axis=1)
         else:
-            first = medians(own, np.argsort(rng.random((draws, len(own))), axis=1)[:, :per_set])
-            second = medians(other, np.argsort(rng.random((draws, len(other))), axis=1)[:, :per_set])
+            first = np.median(own[draw(len(own), per_set)], axis=1)
+            second = np.median(other[draw(len(other), per_set)], axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = first / second
         agree = ((ratio >= 1.0 - tolerance) & (ratio <= 1.0 + tolerance)) | (first == second)
@@ -478,6 +479,11 @@ def _counts(items: Sequence[str]) -> list[tuple[str, int]]:
     return list(seen.items())
 
 
+def flight_folder(backend: str, flight: int) -> str:
+    """The folder a series keeps flight ``flight`` of ``backend`` in: ``BACKEND-K``."""
+    return f"{backend}-{flight}"
+
+
 def compare_missions(
     names: Sequence[str],
     backends: Sequence[str],
@@ -496,7 +502,7 @@ def compare_missions(
         for name in names:
             for backend in backends:
                 for k in range(first, first + flights):
-                    directory = Path(tmp) / f"{backend}-{k}"
+                    directory = Path(tmp) / flight_folder(backend, k)
                     directory.mkdir(parents=True, exist_ok=True)
                     figures = fly_backend(backend, name, directory, drift, px4_dir, k)
                     results.setdefault(name, []).append(figures)
@@ -541,11 +547,11 @@ def kept_logs(folders: Sequence[Path], flown: Collection[tuple[str, str]] | None
     kept = []
     for folder in folders:
         for summary_path in sorted(folder.glob("*-*/*-*.json")):
-            if flown is not None and (summary_path.parent.name, summary_path.stem.rsplit("-", 1)[0]) not in flown:
-                continue
             backend = summary_path.parent.name.rsplit("-", 1)[0]
             log = summary_path.with_suffix("")
             if backend not in BACKENDS or not summary_path.stem.endswith(f"-{backend}") or not (log / "ticks.csv").is_file():
+                continue
+            if flown is not None and (summary_path.parent.name, summary_path.stem.removesuffix(f"-{backend}")) not in flown:
                 continue
             summary = json.loads(summary_path.read_text())
             if backend == "mock" and _windy(summary):
@@ -839,7 +845,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept, args.first)
                 # This run's flights only, as in the table: what the folder kept before (a first series) is --from's.
                 flights = range(args.first, args.first + args.flights)
-                logs = kept_logs([kept], {(f"{b}-{k}", n) for b in backends for k in flights for n in names})
+                logs = kept_logs([kept], {(flight_folder(b, k), n) for b in backends for k in flights for n in names})
                 drifts, ringing, loop = saved_drift(logs), saved_ringing(logs), saved_loop_response(logs)
             print(format_comparison(results))
             print()
