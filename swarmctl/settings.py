@@ -271,3 +271,18 @@ def check_limits(settings: Any, prefix: str, *, plain: bool = False) -> None:
 _LIMITS: dict[type, tuple[tuple[str, Limit], ...]] = {}
 """Per dataclass, its limited fields in declaration order with their limits (read once)."""
 
+
+def parse_assignments(items: Sequence[str], option: str) -> dict[str, float]:
+    """``NAME=VALUE`` command-line items (a repeated ``option``) as a mapping; a ConfigError names the item
+    that is not one."""
+    values: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip() or not math.isfinite(number):
+            raise ConfigError(f"{option} {item!r}: expected NAME=VALUE with a finite number")
+        values[name.strip()] = number
+    return values

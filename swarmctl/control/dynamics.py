@@ -45,7 +45,7 @@ import numpy as np
 from swarmctl.errors import ConfigError
 from swarmctl.settings import check_limits, limited, ned_property, non_negative, positive
 
-__all__ = ["GRAVITY", "PX4_PARAM_FIELDS", "PX4_SITL_ESTIMATOR", "DynamicsParams", "PointMassDynamics", "WindParams"]
+__all__ = ["GRAVITY", "MODEL_FIELDS", "PX4_PARAM_FIELDS", "PX4_SITL_ESTIMATOR", "DynamicsParams", "PointMassDynamics", "WindParams"]
 
 
 GRAVITY = 9.80665
@@ -74,6 +74,11 @@ PX4_PARAM_FIELDS = {
     "MPC_ACC_DOWN_MAX": "max_accel_down",
 }
 """PX4 parameters that are fields of :class:`DynamicsParams` (``DynamicsParams.with_px4_params``)."""
+
+MODEL_FIELDS = ("drag_xy", "drag_z", "attitude_tau_s", "thrust_tau_s", "setpoint_delay_s")
+"""The fields of :class:`DynamicsParams` that are the airframe's and the link's, not PX4 parameters: what
+``python -m swarmctl.study.fidelity --fit`` fits to a recording, and ``swarmctl sim --model`` flies
+(``DynamicsParams.with_model``)."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +128,14 @@ class DynamicsParams:
         """A copy with the fields named by PX4 parameters (``PX4_PARAM_FIELDS``) set; others are ignored."""
         changes = {PX4_PARAM_FIELDS[name]: float(value) for name, value in params.items() if name in PX4_PARAM_FIELDS}
         return replace(self, **changes)
+
+    def with_model(self, values: Mapping[str, float]) -> DynamicsParams:
+        """A copy with the :data:`MODEL_FIELDS` named in ``values`` set; a ConfigError names an unknown field
+        or a value its limit does not allow."""
+        unknown = [name for name in values if name not in MODEL_FIELDS]
+        if unknown:
+            raise ConfigError(f"unknown model field {unknown[0]!r} (allowed: {', '.join(MODEL_FIELDS)})")
+        return replace(self, **{name: float(value) for name, value in values.items()})
 
     vel_p = ned_property("(3,) velocity P gains (north, east, down).")
     vel_i = ned_property("(3,) velocity I gains (north, east, down).")

@@ -30,8 +30,9 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from swarmctl import clock
-from swarmctl.control.dynamics import WindParams
+from swarmctl.control.dynamics import MODEL_FIELDS, DynamicsParams, WindParams
 from swarmctl.errors import ConfigError
+from swarmctl.settings import parse_assignments
 from swarmctl.sim.swarm import DEFAULT_HOME, SimConfig, SimSwarm
 from swarmctl.sim.vehicle import SimVehicle
 
@@ -147,6 +148,10 @@ def build_parser() -> argparse.ArgumentParser:
         "port; 0 = any free port)",
     )
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="PX4 parameter")
+    parser.add_argument(
+        "--model", action="append", default=[], metavar="NAME=VALUE",
+        help=f"the PX4 model's airframe and link: {', '.join(MODEL_FIELDS)} (what the fidelity study's --fit fits)",
+    )
     parser.add_argument("--fault", action="append", default=[], metavar="AT,SYSID,KIND[,ARG...]")
     parser.add_argument(
         "--sysids",
@@ -198,15 +203,12 @@ def _processes(text: str, vehicles: int) -> int:
 def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec], int]:
     home = _three_floats(args.home, "--home")
     wind_mean = _three_floats(args.wind, "--wind")
-    params: dict[str, float] = {}
-    for item in args.param:
-        name, sep, value = item.partition("=")
-        try:
-            params[name.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep:
-            raise ConfigError(f"--param {item!r}: expected NAME=VALUE with a number")
+    params = parse_assignments(args.param, "--param")
+    model = parse_assignments(args.model, "--model")
+    try:
+        DynamicsParams().with_model(model)  # refused here, before a vehicle starts
+    except ConfigError as exc:
+        raise ConfigError(f"--model: {exc}") from None
     try:
         wind = WindParams(mean=wind_mean, gust_std=args.gust_std)
     except ValueError as exc:
@@ -221,6 +223,7 @@ def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec], int]:
         wind=wind,
         seed=args.seed,
         params=params,
+        model=model,
         boot_delay_s=args.boot_delay,
         local_base_port=args.local_base_port,
         estimator_drift_mps=args.estimator_drift,

@@ -58,6 +58,9 @@ class SimConfig:
     wind: WindParams = field(default_factory=WindParams)
     seed: int = 0
     params: Mapping[str, float] = field(default_factory=dict)
+    model: Mapping[str, float] = field(default_factory=dict)
+    """The airframe's and the link's fields of the PX4 model by name (``MODEL_FIELDS``: drag, attitude and
+    thrust response, setpoint delay), e.g. as ``python -m swarmctl.study.fidelity --fit`` fitted them."""
     boot_delay_s: float = non_negative(1.5)
     physics_rate_hz: float = positive(100.0)
     local_base_port: int | None = None
@@ -270,7 +273,8 @@ class SimSwarm:
         self.dynamics = PointMassDynamics(
             position=np.zeros((len(hosted), 3)),
             params=replace(
-                DynamicsParams(estimator_drift_std_mps=cfg.estimator_drift_mps).with_px4_params(cfg.params),
+                DynamicsParams(estimator_drift_std_mps=cfg.estimator_drift_mps).with_px4_params(cfg.params)
+                .with_model(cfg.model),
                 max_speed_xy=max(p["MPC_XY_VEL_MAX"], 12.0),
                 max_speed_up=max(p["MPC_Z_VEL_MAX_UP"], 3.0),
                 max_speed_down=max(p["MPC_Z_VEL_MAX_DN"], 10.0),  # room for a vehicle falling after a kill

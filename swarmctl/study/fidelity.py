@@ -29,17 +29,18 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
 
-from swarmctl.control.dynamics import PX4_SITL_ESTIMATOR, DynamicsParams, PointMassDynamics
+from swarmctl.control.dynamics import MODEL_FIELDS, PX4_SITL_ESTIMATOR, DynamicsParams, PointMassDynamics
 from swarmctl.errors import ConfigError
 from swarmctl.frames import GeoPoint, ned_to_geodetic
 from swarmctl.report.flight_data import FlightData, read_log
+from swarmctl.settings import parse_assignments
 from swarmctl.study.machine import machine_text
 from swarmctl.study.results_doc import check_results_folder, write_section
 from swarmctl.study.signals import (
@@ -67,7 +68,7 @@ __all__ = [
 ]
 
 DEFAULT_RECORDING = Path(__file__).resolve().parents[2].parent / "shared/px4/flights/velocity-step-response.csv"
-FIT_FIELDS = ("drag_xy", "drag_z", "attitude_tau_s", "thrust_tau_s", "setpoint_delay_s")
+FIT_FIELDS = MODEL_FIELDS
 """The model fields a fit may change: the airframe's and the link's, never PX4's own parameters."""
 _FIRST_PHASE = "hover"
 _LAST_PHASE = "chirp"
@@ -274,10 +275,12 @@ def _spawn(doc: dict[str, object]) -> tuple[str, float, int]:
 
 
 def fly_backend(
-    backend: str, name: str, directory: Path, drift: float, px4_dir: Path | None, flight: int = 0
+    backend: str, name: str, directory: Path, drift: float, px4_dir: Path | None, flight: int = 0,
+    model: Mapping[str, float] | None = None,
 ) -> FlightFigures:
     """Fly mission ``name`` once on ``backend`` from the mission's spawn about :data:`ORIGIN`; ``flight`` (the
-    k-th of a series) seeds the mock's and the simulator's randomness (real PX4's differs by itself)."""
+    k-th of a series) seeds the mock's and the simulator's randomness (real PX4's differs by itself); ``model``:
+    the simulator's :data:`MODEL_FIELDS` (``swarmctl sim --model``)."""
     from swarmctl.study.sim_process import SimProcess
     from swarmctl.vehicles.mock import spawn_positions
 
@@ -292,6 +295,7 @@ def fly_backend(
         with SimProcess(n, [
             "--layout", sim_layout, "--spacing", f"{spacing:g}", "--home=" + ",".join(f"{v:.9f}" for v in first),
             "--estimator-drift", f"{drift:g}", "--seed", str(flight), "--param", "COM_OBL_RC_ACT=5",
+            *(a for field, value in (model or {}).items() for a in ("--model", f"{field}={value!r}")),
         ], env=_ENV) as sim:  # fmt: skip
             connect = [a for k in range(n) for a in ("--connect", f"udpin://0.0.0.0:{sim.base_port + k}")]
             return FlightFigures.from_summary(backend, _fly(mission, out, connect))
@@ -492,10 +496,11 @@ def compare_missions(
     px4_dir: Path | None,
     keep: Path | None = None,
     first: int = 0,
+    model: Mapping[str, float] | None = None,
 ) -> dict[str, list[FlightFigures]]:
     """Fly every mission ``flights`` times on every backend, numbered from ``first`` (the number seeds the
     mock's and the simulator's randomness, so a second series from ``first = flights`` draws afresh); ``keep``:
-    a folder that keeps the summaries."""
+    a folder that keeps the summaries; ``model``: the simulator's :data:`MODEL_FIELDS`."""
     results: dict[str, list[FlightFigures]] = {}
     with tempfile.TemporaryDirectory(prefix="swarmctl-fidelity-") as scratch:
         tmp = str(keep) if keep is not None else scratch
@@ -504,7 +509,7 @@ def compare_missions(
                 for k in range(first, first + flights):
                     directory = Path(tmp) / flight_folder(backend, k)
                     directory.mkdir(parents=True, exist_ok=True)
-                    figures = fly_backend(backend, name, directory, drift, px4_dir, k)
+                    figures = fly_backend(backend, name, directory, drift, px4_dir, k, model)
                     results.setdefault(name, []).append(figures)
                     print(f"  {name} on {backend} ({k + 1 - first}/{flights}): {figures.outcome}", file=sys.stderr, flush=True)
     return results
@@ -803,8 +808,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, help="keep every flight's mission copy and summary here")
     parser.add_argument("--from", dest="saved", type=Path, nargs="+", help="show flights kept by --out instead")
     parser.add_argument("--results", type=Path, metavar="DOCS", help="write the section of DOCS/results.md")
+    parser.add_argument("--model", action="append", default=[], metavar="NAME=VALUE",
+                        help=f"replay and fly swarmctl sim with this model field ({', '.join(MODEL_FIELDS)})")
     args = parser.parse_args(argv)
     try:
+        model = parse_assignments(args.model, "--model")
+        try:
+            params = DynamicsParams().with_model(model)
+        except ConfigError as exc:
+            raise ConfigError(f"--model: {exc}") from None
         if args.results is not None:
             check_results_folder(args.results)
         if args.saved:
@@ -819,8 +831,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _print_log_figures(drifts, ringing, loop)
             if args.results:
                 recording = load_recording(args.recording)
-                section = results_section(results, phase_errors(recording, DynamicsParams()),
-                                          chirp_response(recording, DynamicsParams()), drifts, ringing, loop)
+                section = results_section(results, phase_errors(recording, params),
+                                          chirp_response(recording, params), drifts, ringing, loop)
                 print(f"wrote {write_results_section(args.results, section)}")
             return 0
         if args.missions is not None:
@@ -828,6 +840,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             unknown = sorted(set(backends) - set(BACKENDS))
             if unknown or not backends:
                 raise ConfigError(f"--backends: {', '.join(unknown) or 'none'} not allowed; use {', '.join(BACKENDS)}")
+            if model and "mock" in backends:
+                raise ConfigError("--model: only the replay and swarmctl sim fly it; leave mock out of --backends")
             if "px4" in backends and args.px4_dir is None:
                 backends.remove("px4")
                 print("px4: skipped (set PX4_DIR or --px4-dir to fly real PX4 SITL)", file=sys.stderr)
@@ -842,7 +856,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             with tempfile.TemporaryDirectory(prefix="swarmctl-fidelity-") as scratch:
                 # The logs are read after the flights, so they are kept until then even without --out.
                 kept = args.out if args.out is not None else Path(scratch)
-                results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept, args.first)
+                results = compare_missions(names, backends, args.flights, args.drift, args.px4_dir, kept, args.first, model)
                 # This run's flights only, as in the table: what the folder kept before (a first series) is --from's.
                 flights = range(args.first, args.first + args.flights)
                 logs = kept_logs([kept], {(flight_folder(b, k), n) for b in backends for k in flights for n in names})
@@ -854,15 +868,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 _print_log_figures(drifts, ringing, loop)
             if args.results:
                 recording = load_recording(args.recording)
-                section = results_section(results, phase_errors(recording, DynamicsParams()),
-                                          chirp_response(recording, DynamicsParams()), drifts, ringing, loop)
+                section = results_section(results, phase_errors(recording, params),
+                                          chirp_response(recording, params), drifts, ringing, loop)
                 print(f"wrote {write_results_section(args.results, section)}")
             return 0
         recording = load_recording(args.recording)
-        params = DynamicsParams()
         if args.fit:
-            params = fit(recording)
-            print("fitted: " + ", ".join(f"{name} = {getattr(params, name):.3f}" for name in FIT_FIELDS))
+            params = fit(recording, params)
+            print("fitted: " + " ".join(f"--model {name}={getattr(params, name):.3f}" for name in FIT_FIELDS))
     except ConfigError as exc:
         print(f"swarmctl fidelity: {exc}", file=sys.stderr)
         return 2

@@ -153,3 +153,19 @@ def test_compiled_velocity_loop_computes_what_its_python_source_does() -> None:
     for compiled, python in zip(*states, strict=True):
         assert_allclose(compiled, python, rtol=0, atol=1e-12)
     assert not np.allclose(states[0][0], position)
+
+
+def test_the_model_fields_are_set_by_name_and_nothing_else_is() -> None:
+    # The airframe's and the link's fields, as the fidelity study fits them: PX4's own parameters are not among
+    # them (those go by PX4's names, with_px4_params).
+    from swarmctl.control.dynamics import MODEL_FIELDS
+
+    changed = DynamicsParams().with_model({"drag_xy": 1.2, "attitude_tau_s": 0.25})
+    assert (changed.drag_xy, changed.attitude_tau_s) == (1.2, 0.25)
+    assert changed.with_model({}) == changed
+    assert set(MODEL_FIELDS) <= {f for f in DynamicsParams.__dataclass_fields__}
+    with pytest.raises(ConfigError, match=r"unknown model field 'vel_p_xy' \(allowed: drag_xy, drag_z,"):
+        DynamicsParams().with_model({"vel_p_xy": 2.0})
+    with pytest.raises(ConfigError, match=r"DynamicsParams.thrust_tau_s must be a finite number > 0, got 0.0"):
+        DynamicsParams().with_model({"thrust_tau_s": 0.0})
+

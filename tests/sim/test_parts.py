@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarmctl.control.dynamics import DynamicsParams
 from swarmctl.errors import ConfigError
 from swarmctl.sim import SimSwarm, free_udp_port_block
 from swarmctl.sim.cli import _config, build_parser, parts
@@ -76,12 +77,27 @@ def test_the_number_of_processes_follows_the_vehicles_and_the_cores(monkeypatch:
         (["--sysids", "2-x"], "--sysids must be FIRST-LAST (or one sysid) with 1 <= FIRST <= LAST <= 4, got '2-x'"),
         (["--sysids", "3-4", "--fault", "5,1,kill"],
          "--fault '5,1,kill': sysid 1 is not simulated here (sysid 3..4 of 4)"),
+        (["--model", "attitude_tau_s=slow"], "--model 'attitude_tau_s=slow': expected NAME=VALUE with a finite number"),
+        (["--model", "MPC_XY_VEL_P_ACC=2"], ("--model: unknown model field 'MPC_XY_VEL_P_ACC' (allowed: drag_xy, "
+                                            "drag_z, attitude_tau_s, thrust_tau_s, setpoint_delay_s)")),
+        (["--model", "setpoint_delay_s=-0.1"],
+         "--model: DynamicsParams.setpoint_delay_s must be a finite number >= 0, got -0.1"),
     ],
 )
 def test_bad_parts_are_one_clear_error(argv: list[str], message: str) -> None:
     with pytest.raises(ConfigError) as info:
         _configure("--vehicles", "4", *argv)
     assert str(info.value) == message
+
+
+def test_the_simulator_flies_the_model_fields_it_is_given() -> None:
+    # The airframe and the link as fitted to a recording (`python -m swarmctl.study.fidelity --fit`), beside PX4's
+    # own parameters: each reaches the vehicles' model, and the rest stays at the model's defaults.
+    config = _configure("--vehicles", "2", "--model", "drag_xy=1.4", "--model", "setpoint_delay_s=0.1",
+                        "--param", "MPC_XY_VEL_P_ACC=2.5")[0]
+    params = SimSwarm(2, config=config).dynamics.params
+    assert (params.drag_xy, params.setpoint_delay_s, params.vel_p_xy) == (1.4, 0.1, 2.5)
+    assert params.attitude_tau_s == DynamicsParams().attitude_tau_s
 
 
 def _children(pid: int) -> list[int]:

@@ -181,7 +181,7 @@ def test_a_second_series_numbers_its_flights_on_so_it_draws_fresh_randomness(
     flown: list[tuple[str, int]] = []
 
     def fake_flight(backend: str, name: str, directory: Path, drift: float, px4_dir: object,
-                    flight: int) -> fidelity.FlightFigures:
+                    flight: int, model: object) -> fidelity.FlightFigures:
         flown.append((directory.name, flight))
         return fidelity.FlightFigures(backend, "completed", (1.0,), (0.1,), (0.05,), 2.0, 0)
 
@@ -192,6 +192,56 @@ def test_a_second_series_numbers_its_flights_on_so_it_draws_fresh_randomness(
     assert "tour on mock (2/2): completed" in capsys.readouterr().err
     assert main(["--missions", "tour", "--backends", "mock", "--first", "-1"]) == 2
     assert capsys.readouterr().err == "swarmctl fidelity: --first must be 0 to 1000, got -1\n"
+
+
+def test_the_simulator_flies_the_model_fields_it_is_given(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # What --fit fits, --model flies: the fields reach `swarmctl sim` as its own --model arguments.
+    from swarmctl.study import sim_process
+
+    started: list[list[str]] = []
+
+    class Started(Exception):
+        pass
+
+    def fake_sim(n: int, args: list[str], env: object) -> None:
+        started.append(args)
+        raise Started
+
+    monkeypatch.setattr(sim_process, "SimProcess", fake_sim)
+    with pytest.raises(Started):
+        fidelity.fly_backend("sim", "fig09-row-keeping", tmp_path, 0.2, None, 0, {"drag_xy": 1.25, "setpoint_delay_s": 0.08})
+    args = started[0]
+    assert [args[i + 1] for i, a in enumerate(args) if a == "--model"] == ["drag_xy=1.25", "setpoint_delay_s=0.08"]
+
+
+@needs_recording
+def test_the_replay_flies_the_model_fields_it_is_given(capsys: pytest.CaptureFixture[str]) -> None:
+    def overall() -> float:
+        line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("all "))
+        return float(line.split()[1])
+
+    assert main([]) == 0
+    fitted = overall()
+    assert main(["--model", "attitude_tau_s=0.5", "--model", "setpoint_delay_s=0.2"]) == 0
+    assert overall() > fitted + 0.02  # a slower, later airframe answers PX4's recording worse
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--model", "drag_xy"], "--model 'drag_xy': expected NAME=VALUE with a finite number"),
+        (["--model", "vel_p_xy=2"], ("--model: unknown model field 'vel_p_xy' (allowed: drag_xy, drag_z, "
+                                    "attitude_tau_s, thrust_tau_s, setpoint_delay_s)")),
+        (["--model", "drag_z=-1"], "--model: DynamicsParams.drag_z must be a finite number >= 0, got -1.0"),
+        (["--missions", "tour", "--model", "drag_xy=1"],
+         "--model: only the replay and swarmctl sim fly it; leave mock out of --backends"),
+    ],
+)
+def test_a_bad_model_field_is_one_line_before_any_flight(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(argv) == 2
+    assert capsys.readouterr().err == f"swarmctl fidelity: {message}\n"
 
 
 def test_a_results_folder_that_is_not_there_is_one_line_before_any_flight(
