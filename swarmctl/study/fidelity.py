@@ -284,6 +284,8 @@ def fly_backend(
     from swarmctl.study.sim_process import SimProcess
     from swarmctl.vehicles.mock import spawn_positions
 
+    if model and backend == "mock":
+        raise ConfigError("--model: only the replay and swarmctl sim fly it; leave mock out of --backends")
     mission, doc = _mission_copy(name, directory, drift, flight)
     layout, spacing, n = _spawn(doc)
     out = directory / f"{name}-{backend}.json"
@@ -840,7 +842,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             unknown = sorted(set(backends) - set(BACKENDS))
             if unknown or not backends:
                 raise ConfigError(f"--backends: {', '.join(unknown) or 'none'} not allowed; use {', '.join(BACKENDS)}")
-            if model and "mock" in backends:
+            if model and "mock" in backends:  # before any flight (fly_backend refuses it too)
                 raise ConfigError("--model: only the replay and swarmctl sim fly it; leave mock out of --backends")
             if "px4" in backends and args.px4_dir is None:
                 backends.remove("px4")

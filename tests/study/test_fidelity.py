@@ -212,6 +212,8 @@ def test_the_simulator_flies_the_model_fields_it_is_given(tmp_path: Path, monkey
         fidelity.fly_backend("sim", "fig09-row-keeping", tmp_path, 0.2, None, 0, {"drag_xy": 1.25, "setpoint_delay_s": 0.08})
     args = started[0]
     assert [args[i + 1] for i, a in enumerate(args) if a == "--model"] == ["drag_xy=1.25", "setpoint_delay_s=0.08"]
+    with pytest.raises(ConfigError, match="leave mock out of --backends"):  # the mock flies the shipped model
+        fidelity.fly_backend("mock", "fig09-row-keeping", tmp_path, 0.2, None, 0, {"drag_xy": 1.25})
 
 
 @needs_recording
