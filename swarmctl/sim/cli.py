@@ -241,9 +241,11 @@ def banner(config: SimConfig, processes: int = 1) -> str:
     hosted = config.hosted
     first_port, count = config.base_port + hosted.start, len(hosted)
     spread = f", {processes} processes" if processes > 1 else ""
+    # A model other than the shipped one is said where the simulator starts, so no flight of it passes unnoticed.
+    model = "; model " + ", ".join(f"{name}={value:g}" for name, value in config.model.items()) if config.model else ""
     return (
         f"swarmctl sim: {count} vehicles, {config.hosted_text()} -> udp {config.host}:{_ports(first_port, count)} "
-        f"(connect with udpin://0.0.0.0:PORT; {config.ports_text()}{spread}); Ctrl-C stops"
+        f"(connect with udpin://0.0.0.0:PORT; {config.ports_text()}{spread}{model}); Ctrl-C stops"
     )
 
 

@@ -17,7 +17,7 @@ import pytest
 from swarmctl.control.dynamics import DynamicsParams
 from swarmctl.errors import ConfigError
 from swarmctl.sim import SimSwarm, free_udp_port_block
-from swarmctl.sim.cli import _config, build_parser, parts
+from swarmctl.sim.cli import _config, banner, build_parser, parts
 from swarmctl.sim.swarm import SimConfig
 from tests.sim.udp import ground_station_sockets, hear_each_vehicle
 
@@ -98,6 +98,8 @@ def test_the_simulator_flies_the_model_fields_it_is_given() -> None:
     params = SimSwarm(2, config=config).dynamics.params
     assert (params.drag_xy, params.setpoint_delay_s, params.vel_p_xy) == (1.4, 0.1, 2.5)
     assert params.attitude_tau_s == DynamicsParams().attitude_tau_s
+    assert "; model drag_xy=1.4, setpoint_delay_s=0.1)" in banner(config)
+    assert "model" not in banner(_configure("--vehicles", "2")[0])
 
 
 def _children(pid: int) -> list[int]:
