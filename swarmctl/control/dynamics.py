@@ -36,14 +36,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numba
 import numpy as np
 
 from swarmctl.errors import ConfigError
-from swarmctl.settings import check_limits, limited, ned_property, non_negative, positive
+from swarmctl.settings import check_limits, limited, ned_property, non_negative, parse_assignments, positive
 
 __all__ = ["GRAVITY", "MODEL_FIELDS", "PX4_PARAM_FIELDS", "PX4_SITL_ESTIMATOR", "DynamicsParams", "PointMassDynamics", "WindParams"]
 
@@ -79,6 +79,17 @@ MODEL_FIELDS = ("drag_xy", "drag_z", "attitude_tau_s", "thrust_tau_s", "setpoint
 """The fields of :class:`DynamicsParams` that are the airframe's and the link's, not PX4 parameters: what
 ``python -m swarmctl.study.fidelity --fit`` fits to a recording, and ``swarmctl sim --model`` flies
 (``DynamicsParams.with_model``)."""
+
+
+def model_option(items: Sequence[str]) -> dict[str, float]:
+    """The ``--model NAME=VALUE`` items of a command line as :data:`MODEL_FIELDS`, checked against their
+    limits: a ConfigError naming the item, the unknown field or the limit, before anything flies."""
+    values = parse_assignments(items, "--model")
+    try:
+        DynamicsParams().with_model(values)
+    except ConfigError as exc:
+        raise ConfigError(f"--model: {exc}") from None
+    return values
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from swarmctl import clock
-from swarmctl.control.dynamics import MODEL_FIELDS, DynamicsParams, WindParams
+from swarmctl.control.dynamics import MODEL_FIELDS, WindParams, model_option
 from swarmctl.errors import ConfigError
 from swarmctl.settings import parse_assignments
 from swarmctl.sim.swarm import DEFAULT_HOME, SimConfig, SimSwarm
@@ -204,11 +204,7 @@ def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec], int]:
     home = _three_floats(args.home, "--home")
     wind_mean = _three_floats(args.wind, "--wind")
     params = parse_assignments(args.param, "--param")
-    model = parse_assignments(args.model, "--model")
-    try:
-        DynamicsParams().with_model(model)  # refused here, before a vehicle starts
-    except ConfigError as exc:
-        raise ConfigError(f"--model: {exc}") from None
+    model = model_option(args.model)  # refused here, before a vehicle starts
     try:
         wind = WindParams(mean=wind_mean, gust_std=args.gust_std)
     except ValueError as exc:

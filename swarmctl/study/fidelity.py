@@ -30,17 +30,22 @@ import sys
 import tempfile
 import time
 from collections.abc import Collection, Iterator, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
 
-from swarmctl.control.dynamics import MODEL_FIELDS, PX4_SITL_ESTIMATOR, DynamicsParams, PointMassDynamics
+from swarmctl.control.dynamics import (
+    MODEL_FIELDS,
+    PX4_SITL_ESTIMATOR,
+    DynamicsParams,
+    PointMassDynamics,
+    model_option,
+)
 from swarmctl.errors import ConfigError
 from swarmctl.frames import GeoPoint, ned_to_geodetic
 from swarmctl.report.flight_data import FlightData, read_log
-from swarmctl.settings import parse_assignments
 from swarmctl.study.machine import machine_text
 from swarmctl.study.results_doc import check_results_folder, write_section
 from swarmctl.study.signals import (
@@ -54,7 +59,6 @@ from swarmctl.study.signals import (
 
 __all__ = [
     "DEFAULT_RECORDING",
-    "FIT_FIELDS",
     "FlightFigures",
     "Recording",
     "compare_missions",
@@ -68,8 +72,6 @@ __all__ = [
 ]
 
 DEFAULT_RECORDING = Path(__file__).resolve().parents[2].parent / "shared/px4/flights/velocity-step-response.csv"
-FIT_FIELDS = MODEL_FIELDS
-"""The model fields a fit may change: the airframe's and the link's, never PX4's own parameters."""
 _FIRST_PHASE = "hover"
 _LAST_PHASE = "chirp"
 
@@ -172,21 +174,22 @@ def format_chirp(rows: list[tuple[float, float, float, float, float]], markdown:
 
 
 def fit(recording: Recording, start: DynamicsParams | None = None) -> DynamicsParams:
-    """Least-squares fit of :data:`FIT_FIELDS` to the recording's velocities (PX4's gains kept)."""
+    """Least-squares fit of the :data:`~swarmctl.control.dynamics.MODEL_FIELDS` to the recording's velocities
+    (PX4's gains kept)."""
     from scipy.optimize import least_squares
 
     base = start or DynamicsParams()
-    x0 = np.array([getattr(base, name) for name in FIT_FIELDS])
+    x0 = np.array([getattr(base, name) for name in MODEL_FIELDS])
     lower = np.array([0.0, 0.0, 0.005, 0.001, 0.0])
     upper = np.array([5.0, 5.0, 1.0, 0.5, 0.3])
 
     def residual(x: np.ndarray) -> np.ndarray:
-        params = replace(base, **dict(zip(FIT_FIELDS, map(float, x))))
+        params = base.with_model(dict(zip(MODEL_FIELDS, x)))
         errors: np.ndarray = (replay(recording, params)[1] - recording.velocity).ravel()
         return errors
 
-    result = least_squares(residual, np.clip(x0, lower, upper), bounds=(lower, upper), diff_step=np.full(len(FIT_FIELDS), 1e-2), max_nfev=60)
-    return replace(base, **dict(zip(FIT_FIELDS, map(float, result.x))))
+    result = least_squares(residual, np.clip(x0, lower, upper), bounds=(lower, upper), diff_step=np.full(len(MODEL_FIELDS), 1e-2), max_nfev=60)
+    return base.with_model(dict(zip(MODEL_FIELDS, result.x)))
 
 
 BACKENDS = ("mock", "sim", "px4")
@@ -274,6 +277,12 @@ def _spawn(doc: dict[str, object]) -> tuple[str, float, int]:
     return str(spawn.get("layout", "grid")), float(spawn.get("spacing_m", 3.0)), int(doc.get("vehicles", 4))  # type: ignore[call-overload]
 
 
+def _refuse_model_on_mock(backends: Sequence[str], model: Mapping[str, float] | None) -> None:
+    """The mock flies the shipped model: model fields are for the replay and the simulator only."""
+    if model and "mock" in backends:
+        raise ConfigError("--model: only the replay and swarmctl sim fly it; leave mock out of --backends")
+
+
 def fly_backend(
     backend: str, name: str, directory: Path, drift: float, px4_dir: Path | None, flight: int = 0,
     model: Mapping[str, float] | None = None,
@@ -284,8 +293,7 @@ def fly_backend(
     from swarmctl.study.sim_process import SimProcess
     from swarmctl.vehicles.mock import spawn_positions
 
-    if model and backend == "mock":
-        raise ConfigError("--model: only the replay and swarmctl sim fly it; leave mock out of --backends")
+    _refuse_model_on_mock([backend], model)
     mission, doc = _mission_copy(name, directory, drift, flight)
     layout, spacing, n = _spawn(doc)
     out = directory / f"{name}-{backend}.json"
@@ -814,11 +822,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help=f"replay and fly swarmctl sim with this model field ({', '.join(MODEL_FIELDS)})")
     args = parser.parse_args(argv)
     try:
-        model = parse_assignments(args.model, "--model")
-        try:
-            params = DynamicsParams().with_model(model)
-        except ConfigError as exc:
-            raise ConfigError(f"--model: {exc}") from None
+        model = model_option(args.model)
+        params = DynamicsParams().with_model(model)
         if args.results is not None:
             check_results_folder(args.results)
         if args.saved:
@@ -842,8 +847,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             unknown = sorted(set(backends) - set(BACKENDS))
             if unknown or not backends:
                 raise ConfigError(f"--backends: {', '.join(unknown) or 'none'} not allowed; use {', '.join(BACKENDS)}")
-            if model and "mock" in backends:  # before any flight (fly_backend refuses it too)
-                raise ConfigError("--model: only the replay and swarmctl sim fly it; leave mock out of --backends")
+            _refuse_model_on_mock(backends, model)  # before any flight (fly_backend refuses it too)
             if "px4" in backends and args.px4_dir is None:
                 backends.remove("px4")
                 print("px4: skipped (set PX4_DIR or --px4-dir to fly real PX4 SITL)", file=sys.stderr)
@@ -877,7 +881,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         recording = load_recording(args.recording)
         if args.fit:
             params = fit(recording, params)
-            print("fitted: " + " ".join(f"--model {name}={getattr(params, name):.3f}" for name in FIT_FIELDS))
+            print("fitted: " + " ".join(f"--model {name}={getattr(params, name):.3f}" for name in MODEL_FIELDS))
     except ConfigError as exc:
         print(f"swarmctl fidelity: {exc}", file=sys.stderr)
         return 2
