@@ -31,10 +31,12 @@ import tempfile
 import time
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import resample_poly
 
 from swarmctl.control.dynamics import (
     MODEL_FIELDS,
@@ -553,6 +555,15 @@ class KeptLog:
     summary: dict[str, object]
     log: FlightData
 
+    @property
+    def rate_hz(self) -> float:
+        """The loop rate the flight was flown at (its summary's), else its ticks' median rate."""
+        loop = self.summary.get("loop")
+        rate = loop.get("rate_hz") if isinstance(loop, dict) else None
+        if isinstance(rate, (int, float)) and rate > 0:
+            return float(rate)
+        return 1.0 / float(np.median(np.diff(self.log.t))) if len(self.log.t) > 1 else math.nan
+
 
 def kept_logs(folders: Sequence[Path], flown: Collection[tuple[str, str]] | None = None) -> list[KeptLog]:
     """Every flight in ``folders`` (``BACKEND-K/NAME-BACKEND.json`` beside its log ``NAME-BACKEND/``) whose log
@@ -630,19 +641,43 @@ def _holding_windows(summary: dict[str, object], settle_s: float = 1.0) -> list[
     return windows
 
 
+LOOP_RESPONSE_HZ = (0.3, 1.6)
+"""The band the loop's own response is shown over: below it the holds are too short to tell, above it the
+command has little power and real PX4's velocity answers it mostly with noise (coherence under a half)."""
+
+
+ANALYSIS_RATE_HZ = 20.0
+"""The rate the holds are measured at: each flight's ticks are resampled to it from the loop rate it was flown at
+(every shipped mission's is 20 Hz), so that flights at different rates pool."""
+
+
+def _resampled(samples: np.ndarray, rate_hz: float, to_hz: float) -> np.ndarray:
+    """``samples`` (evenly spaced at ``rate_hz``, along the first axis) at ``to_hz``, through a polyphase
+    anti-aliasing filter (unchanged if the rates are equal)."""
+    if rate_hz == to_hz:
+        return samples
+    ratio = Fraction(to_hz / rate_hz).limit_denominator(1000)
+    return np.asarray(resample_poly(samples, ratio.numerator, ratio.denominator, axis=0, padtype="line"))
+
+
 def _holds(logs: Sequence[KeptLog], rate_hz: float) -> Iterator[tuple[str, np.ndarray, np.ndarray]]:
-    """(backend, north and east command (K, 2), north and east reported velocity (K, 2)) of every vehicle in
-    every fixed-time hold of a settled formation in ``logs`` that lasted at least 4 s with a finite command."""
+    """(backend, north and east command (K, 2), north and east reported velocity (K, 2)) at ``rate_hz`` of every
+    vehicle in every fixed-time hold of a settled formation in ``logs`` that lasted at least 4 s with a finite
+    command. A flight whose loop rate could not show the band the holds are measured over (under twice
+    :data:`LOOP_RESPONSE_HZ`'s top) is left out."""
     for kept in logs:
-        log = kept.log
+        log, flown_hz = kept.log, kept.rate_hz
+        if not flown_hz >= 2 * LOOP_RESPONSE_HZ[1]:
+            continue
         for start, end in _holding_windows(kept.summary):
             for k in range(len(log.names)):
                 inside = (log.t >= start) & (log.t < end) & np.isfinite(log.command[:, k, :2]).all(axis=1)
-                if inside.sum() >= 4 * rate_hz:
-                    yield kept.backend, log.command[inside, k, :2], log.velocity[inside, k, :2]
+                if inside.sum() >= 4 * flown_hz:
+                    yield (kept.backend, _resampled(log.command[inside, k, :2], flown_hz, rate_hz),
+                           _resampled(log.velocity[inside, k, :2], flown_hz, rate_hz))  # fmt: skip
 
 
-def saved_ringing(logs: Sequence[KeptLog], rate_hz: float = 20.0) -> dict[str, tuple[float, int]]:
+def saved_ringing(logs: Sequence[KeptLog], rate_hz: float = ANALYSIS_RATE_HZ) -> dict[str, tuple[float, int]]:
     """Per backend: the share of the horizontal command's power within :data:`RINGING_BAND_HZ` while holding a
     settled formation (every fixed-time hold of ``logs``, every vehicle, north and east pooled), and how many
     hold-vehicle windows it is over."""
@@ -657,12 +692,7 @@ def saved_ringing(logs: Sequence[KeptLog], rate_hz: float = 20.0) -> dict[str, t
     return {b: (v[0] / v[1], int(v[2])) for b in BACKENDS if (v := sums.get(b)) and v[1] > 0}
 
 
-LOOP_RESPONSE_HZ = (0.3, 1.6)
-"""The band the loop's own response is shown over: below it the holds are too short to tell, above it the
-command has little power and real PX4's velocity answers it mostly with noise (coherence under a half)."""
-
-
-def saved_loop_response(logs: Sequence[KeptLog], rate_hz: float = 20.0) -> dict[str, LoopResponse]:
+def saved_loop_response(logs: Sequence[KeptLog], rate_hz: float = ANALYSIS_RATE_HZ) -> dict[str, LoopResponse]:
     """Per backend: the reported horizontal velocity against the formation loop's own command while holding
     (:func:`~swarmctl.study.signals.loop_response` over every hold-vehicle window and both axes). On the mock
     and `swarmctl sim` it is the model's own response (checked against the model driven open loop); on real

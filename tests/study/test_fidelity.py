@@ -332,12 +332,18 @@ def test_kept_flights_with_their_ticks_give_each_backends_estimator_drift(tmp_pa
     assert "| px4 | 3 |" in section and "estimator drift" in section
 
 
-def _kept_flight(kept: Path, backend: str, name: str, steps: list[dict[str, object]]) -> Path:
-    """The summary of one kept flight (``steps`` as the summary has them) and the empty folder for its log."""
-    folder = kept / f"{backend}-0"
+def _kept_flight(
+    kept: Path, backend: str, name: str, steps: list[dict[str, object]], flight: int = 0, rate_hz: float | None = None
+) -> Path:
+    """The summary of one kept flight (``steps`` as the summary has them; flown at ``rate_hz`` if given) and the
+    empty folder for its log."""
+    folder = kept / f"{backend}-{flight}"
     log = folder / f"{name}-{backend}"
     log.mkdir(parents=True)
-    (folder / f"{name}-{backend}.json").write_text(json.dumps({"outcome": "completed", "steps": steps}))
+    summary: dict[str, object] = {"outcome": "completed", "steps": steps}
+    if rate_hz is not None:
+        summary["loop"] = {"rate_hz": rate_hz}
+    (folder / f"{name}-{backend}.json").write_text(json.dumps(summary))
     return log
 
 
@@ -393,6 +399,38 @@ def test_the_loops_plant_is_measured_against_its_own_commands_in_settled_holds_o
     assert "(0.50)" in table and "px4's coherence" in table  # the simulator's gain is half of PX4's
     section = results_section(fidelity.load_saved([tmp_path / "kept"]), [("all", 0.066, 0.5)], None, {}, None, loop)
     assert "as the controller sees it" in section and "| 0.31 | 0.50 / " in section and "(0.50) |" in section
+
+
+def test_the_hold_measures_read_each_flights_own_loop_rate(tmp_path: Path) -> None:
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from swarmctl.study.fidelity import kept_logs, saved_loop_response, saved_ringing
+
+    rng = np.random.default_rng(7)
+    steps: list[dict[str, object]] = [
+        {"name": "2:row formation", "kind": "formation", "t_start_s": 0.0, "settle_time_s": 3.0},
+        {"name": "3:hold 40 s", "kind": "hold", "t_start_s": 5.0, "settle_time_s": 0.0},
+        {"name": "4:land", "kind": "land", "t_start_s": 45.0, "settle_time_s": None},
+    ]
+    # Real PX4 flown once at 20 Hz and once at 50 Hz: the same plant (half the gain, 0.1 s late) both times.
+    for flight, hz in enumerate((20.0, 50.0)):
+        log = _kept_flight(tmp_path / "kept", "px4", "fig09", steps, flight, rate_hz=hz)
+        t = np.arange(0, 48, 1 / hz)
+        command = lfilter([1.0], [1.0, -(0.7 ** (20 / hz))], 0.1 * rng.standard_normal(len(t)))
+        _write_ticks(log, t, np.zeros(len(t)), command=command, velocity=0.5 * np.roll(command, round(0.1 * hz)))
+    # The simulator at 50 Hz, its command ringing at 0.85 Hz: inside the band only at its own rate.
+    log = _kept_flight(tmp_path / "kept", "sim", "fig09", steps, rate_hz=50.0)
+    t = np.arange(0, 48, 0.02)
+    _write_ticks(log, t, np.zeros(len(t)), command=np.sin(2 * np.pi * 0.85 * t))
+    kept = kept_logs([tmp_path / "kept"])
+    assert sorted(k.rate_hz for k in kept) == [20.0, 50.0, 50.0]
+    ringing = saved_ringing(kept)
+    assert ringing["sim"][0] > 0.9  # read as 20 Hz samples it would lie at 0.34 Hz, outside the band
+    px4 = saved_loop_response(kept)["px4"]
+    band = (px4.frequency_hz >= 0.3) & (px4.frequency_hz <= 1.6)
+    assert px4.gain[band] == pytest.approx(0.5, rel=0.05)
+    assert px4.lag_deg[band] == pytest.approx(360 * 0.1 * px4.frequency_hz[band], abs=3.0)
 
 
 def test_the_mocks_flights_in_wind_are_left_out_of_its_drift(tmp_path: Path) -> None:
