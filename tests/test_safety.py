@@ -622,3 +622,127 @@ def test_a_new_formation_keeps_clear_of_a_lost_vehicle(tmp_path, monkeypatch):
     assert wedge["t_settled_s"] is not None, "the wedge never settled"
     assert code == 0, summary["error"]  # the mission ends holding (the dead uav3 could not land)
     assert any(e["kind"] == "clearance" and "uav3" in e["text"] for e in summary["events"])
+
+
+def test_a_vehicle_lost_while_the_swarm_lands_does_not_turn_the_landing_into_a_hold(tmp_path, monkeypatch):
+    # uav3's telemetry freezes as the land step begins (its link up), and uav1 refuses the first land: while the
+    # land is retried the loop takes uav3 for lost and the policy asks to hold every vehicle. Every vehicle has
+    # accepted LAND by then: PX4 lands them, and the stop asked for is reported, not acted on.
+    from swarmctl.fleet.fleet import Fleet
+
+    original = Fleet.land
+
+    async def land(self, timeout_s):
+        self.vehicles[0].inject("refuse", command="land", times=1)
+        self.vehicles[2].inject("freeze_telemetry")
+        return await original(self, timeout_s)
+
+    monkeypatch.setattr(Fleet, "land", land)
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: lost-while-landing
+        vehicles: 3
+        spawn: {layout: row, spacing_m: 3}
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 5}}, land]
+        """)
+    assert any(i["kind"] == "telemetry_stale" for i in summary["incidents"])
+    assert not any(e["kind"] == "secure" for e in summary["events"]), summary["events"]
+    assert any("not acted on, every vehicle is landing already" in e["text"] for e in summary["events"])
+    assert code == 0, summary["error"]
+    assert all(not v.state.armed for v in swarm.vehicles[:2])  # the two that were watched touched down
+
+
+def test_a_vehicle_taken_out_of_the_formation_is_stopped_before_it_is_released(tmp_path, monkeypatch):
+    # uav2's telemetry freezes while the formation moves at 2 m/s. The senders skip it from then on, so the last
+    # setpoint it got would be the formation's command, which PX4 flies (and MAVSDK resends) until it leaves
+    # offboard: it gets zero velocity first.
+    released: dict[str, np.ndarray] = {}
+    original = mock.MockVehicle.stop_offboard
+
+    async def stop_offboard(self):
+        released.setdefault(self.name, self._swarm.setpoint[self.index].copy())
+        await original(self)
+
+    monkeypatch.setattr(mock.MockVehicle, "stop_offboard", stop_offboard)
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: lost-mid-move
+        vehicles: 3
+        spawn: {layout: row, spacing_m: 3}
+        safety: {on_vehicle_lost: continue}
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 4}},
+                {move: {to: [30, 0], speed_mps: 2}}, land]
+        faults: [{at_s: 16, vehicle: 2, kind: freeze_telemetry}]
+        """)
+    assert [i["vehicles"] for i in summary["incidents"] if i["kind"] == "telemetry_stale"][0] == ["uav2"]
+    assert list(released) == ["uav2"] and np.all(released["uav2"] == 0.0), released
+
+
+def test_a_vehicle_outside_the_geofence_is_stopped_and_asked_to_land_until_it_does(tmp_path, monkeypatch):
+    landed_from: dict[str, np.ndarray] = {}
+    asked: list[float] = []
+    original = mock.MockVehicle.land
+
+    async def land(self):
+        landed_from.setdefault(self.name, self._swarm.setpoint[self.index].copy())
+        if self.name == "uav4":
+            asked.append(clock.now())
+        await original(self)
+        if self.name == "uav4":
+            asked.append(-clock.now())  # accepted
+
+    monkeypatch.setattr(mock.MockVehicle, "land", land)
+    _code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: fence-land-refused
+        vehicles: 4
+        spawn: {layout: row, spacing_m: 3}
+        safety: {on_vehicle_lost: continue, geofence: {radius_m: 7, ceiling_m: 10, action: land}}
+        faults:
+          - {at_s: 9, vehicle: 4, kind: refuse, command: land, times: 2}
+          - {at_s: 10, vehicle: 4, kind: gust, velocity: [0, 4, 0], duration_s: 3}
+        steps:
+          - takeoff
+          - formation: {shape: row, spacing_m: 3}
+          - hold: {until: settled, timeout_s: 30}
+          - hold: {duration_s: 15}
+          - land
+        """)
+    fenced = [i for i in summary["incidents"] if i["kind"] == "geofence"]
+    assert fenced and fenced[0]["vehicles"] == ["uav4"]
+    assert np.all(landed_from["uav4"] == 0.0)
+    events = [e for e in summary["events"] if e["vehicles"] == ["uav4"]]
+    assert any("land failed" in e["text"] and "asking again" in e["text"] for e in events)
+    # refused twice, asked again each second, accepted the third time: long before the mission's own land step
+    land_step = next(e["t_s"] for e in summary["events"] if e["kind"] == "land")
+    by_fence = [t for t in asked if abs(t) < land_step - 2]
+    assert len(by_fence) == 4 and -by_fence[3] == pytest.approx(by_fence[0] + 2.0, abs=0.1), asked
+    assert summary["final"]["uav4"]["landed"]
+
+
+def test_securing_lands_a_vehicle_that_will_not_hold(tmp_path, monkeypatch):
+    # The mission ends holding; uav2 refuses HOLD every time. Left in offboard it would lose its setpoint stream
+    # when the loop stops: it is landed instead.
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: will-not-hold
+        vehicles: 3
+        spawn: {layout: row, spacing_m: 3}
+        faults: [{at_s: 1, vehicle: 2, kind: refuse, command: hold}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 3}}]
+        """)
+    assert code == 0
+    modes = [v.state.mode for v in swarm.vehicles]
+    assert modes[0] is FlightMode.HOLD and modes[2] is FlightMode.HOLD
+    assert modes[1] is FlightMode.LAND or not swarm.vehicles[1].state.armed, modes
+    assert any(e["text"] == "uav2: would not hold, landing instead" for e in summary["events"])
+    assert not any("last seen in OFFBOARD" in e["text"] for e in summary["events"])
+
+
+def test_securing_ends_the_stream_of_a_vehicle_that_obeys_nothing_with_zero_velocity(tmp_path, monkeypatch):
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: obeys-nothing
+        vehicles: 3
+        spawn: {layout: row, spacing_m: 3}
+        faults: [{at_s: 1, vehicle: 2, kind: refuse, command: hold}, {at_s: 1, vehicle: 2, kind: refuse, command: land}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 3}}]
+        """)
+    stuck = [e for e in summary["events"] if "last seen in OFFBOARD" in e["text"]]
+    assert stuck and stuck[0]["vehicles"] == ["uav2"] and stuck[0]["kind"] == "error"
+    assert np.all(swarm.setpoint[1] == 0.0)  # what MAVSDK would go on resending: a hover in place

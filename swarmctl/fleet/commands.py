@@ -125,13 +125,19 @@ class FleetCommands:
             self.state.log.event(t, "command", text, [r.name])
 
     async def until_done(
-        self, operation: Callable[[Vehicle], Awaitable[object]], what: str, deadline: float
+        self,
+        operation: Callable[[Vehicle], Awaitable[object]],
+        what: str,
+        deadline: float,
+        vehicles: Sequence[Vehicle] | None = None,
     ) -> list[VehicleResult]:
-        """Ask every vehicle, and again every 2 s those that refused while their link is up, until all obeyed or
-        ``deadline``; never raising. Each round's failures are one ``error`` event; the detail is recorded."""
+        """Ask every vehicle (or ``vehicles``), and again every 2 s those that refused while their link is up,
+        until all obeyed or ``deadline``; never raising. Each round's failures are one ``error`` event; the detail
+        is recorded. The results are in the order of the vehicles asked."""
         state = self.state
+        asked = list(state.vehicles if vehicles is None else vehicles)
         outcome: dict[str, VehicleResult] = {}
-        pending = list(state.vehicles)
+        pending = list(asked)
         while pending:
             failed = []
             for r in await self.each(operation, pending, what=what):
@@ -147,7 +153,7 @@ class FleetCommands:
             if not again:
                 break
             await asyncio.sleep(2.0)
-        results = [outcome[v.name] for v in state.vehicles]
+        results = [outcome[v.name] for v in asked]
         self.record(results)
         return results
 

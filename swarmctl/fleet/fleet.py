@@ -36,7 +36,7 @@ from swarmctl.safety import SafetyPolicy
 from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import FlightMode, Vehicle
 
-__all__ = ["CONNECT_PROGRESS_S", "LAND_BRAKE_S", "Fleet"]
+__all__ = ["CONNECT_PROGRESS_S", "HOLD_BEFORE_LAND_S", "LAND_BRAKE_S", "Fleet"]
 
 logger = logging.getLogger(__name__)
 
@@ -44,6 +44,12 @@ CONNECT_PROGRESS_S = 3.0
 """How often a connect still waiting says which vehicles it waits for."""
 LAND_BRAKE_S = 0.5
 """Zero velocity this long before PX4 lands the swarm (see :meth:`Fleet.land`)."""
+LANDING_SILENCE_S = 5.0
+"""A vehicle not heard this long is not waited for to touch down (it cannot be seen to)."""
+MODE_SEEN_S = 1.0
+"""How long securing waits for telemetry to show that a vehicle that obeyed has left offboard."""
+HOLD_BEFORE_LAND_S = 10.0
+"""How long securing asks a vehicle to hold before it lands one that keeps refusing (see :meth:`Fleet.secure`)."""
 
 
 class Fleet(FleetStatus):
@@ -169,6 +175,7 @@ class Fleet(FleetStatus):
     async def _take_off(self, altitude_m: float, timeout_s: float) -> None:
         retries = self.settings.command_retries
         self._airborne = True  # from the first arm command on: if one fails, the others may be armed already
+        self.state.landing[:] = False
         await self.each_or_raise("arm", lambda v: v.arm(), retries)
         self.log.event(now(), "armed", "all vehicles armed", self.names)
 
@@ -256,6 +263,7 @@ class Fleet(FleetStatus):
         Offboard vehicles first get zero velocity for :data:`LAND_BRAKE_S`: PX4 starts its Land trajectory from
         the last offboard setpoint (its velocity and acceleration), and from a formation command of 1 m/s it
         flew on real PX4 SITL up to 6 m sideways at 3 m/s before turning back, through a neighbour's place."""
+        self.check()  # a fault or a stop by the safety policy that came first is handled as such
         self.state.in_offboard = False  # no vehicle is taken out of, or put back into, offboard from here on
         async with self.state.messages.watching():  # to the last "Disarmed", after the loop has stopped
             try:
@@ -265,25 +273,44 @@ class Fleet(FleetStatus):
                                    self.names)
                     await asyncio.sleep(LAND_BRAKE_S)
                 await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
+                self.state.landing[:] = True
                 self.state.monitoring = True  # PX4 flies the landing: no more setpoints, but the log goes on
             finally:
                 self.state.braking = False  # a later takeoff flies formations again
             self.log.event(now(), "land", "all vehicles landing", self.names)
-            await self._wait_landed(timeout_s)
+            self._supersede_abort("every vehicle is landing already")
+            unseen = await self._wait_landed(timeout_s)
             await self.stop_loop()
         self._airborne = False
-        self.log.event(now(), "landed", "all vehicles landed", self.names)
+        but = f" but {names_text(unseen, self.names)} (not seen)" if unseen else ""
+        self.log.event(now(), "landed", f"all vehicles landed{but}", self.names)
 
-    async def _wait_landed(self, timeout_s: float, check: bool = True) -> None:
+    def _supersede_abort(self, why: str) -> None:
+        """A stop the safety policy asked for while every vehicle was being landed or secured (a vehicle lost
+        during the brake or a retried command) is not acted on: PX4 already flies each one down, or holds it, and
+        holding a landing vehicle in the air is no safer. Said in the log, so that nothing is silent."""
+        abort, self.state.abort = self.state.abort, None
+        if abort is not None:
+            self.log.event(now(), "error", f"{abort}: not acted on, {why}", self.names)
+
+    async def _wait_landed(self, timeout_s: float, check: bool = True) -> list[str]:
         """Wait for every reachable vehicle to be down and disarmed; ``check``: fail early if the loop died or
-        the safety policy stopped the mission (not while securing the swarm after exactly that)."""
+        the safety policy stopped the mission (not while securing the swarm after exactly that). Returns the
+        vehicles whose link is up but whose telemetry went silent before they were seen down."""
         deadline = now() + timeout_s
         while True:
-            # A vehicle whose link is gone cannot be watched (nor landed): its last state stays in the summary.
+            # A vehicle whose link is gone, or that has been silent for LANDING_SILENCE_S, cannot be watched (nor
+            # landed): its last state stays in the summary.
             tel = self.state.telemetry()
-            flying = [self.names[i] for i in np.nonzero(tel.connected & (tel.armed | ~tel.landed))[0]]
+            t = now()
+            heard = tel.connected & (self.state.safety.silence(t, tel.timestamp_s) <= LANDING_SILENCE_S)
+            flying = [self.names[i] for i in np.nonzero(heard & (tel.armed | ~tel.landed))[0]]
             if not flying:
-                return
+                unseen = [self.names[i] for i in np.nonzero(tel.connected & ~heard & (tel.armed | ~tel.landed))[0]]
+                if unseen:
+                    self.log.event(t, "error", f"{names_text(unseen, self.names)}: telemetry silent, its landing "
+                                   "not seen (its last state is in the summary)", unseen)
+                return unseen
             if now() >= deadline:
                 raise BackendError(f"{names_text(flying, self.names)} not landed after {timeout_s:g} s")
             if check:
@@ -291,7 +318,8 @@ class Fleet(FleetStatus):
             await asyncio.sleep(0.1)
 
     async def secure(self, action: str = "land", timeout_s: float = 90.0) -> list[VehicleResult]:
-        """Bring every vehicle to a safe state after a fault or interruption: land (or hold), never raising."""
+        """Bring every vehicle to a safe state after a fault or interruption: land (or hold), never raising. A
+        vehicle that refuses to hold for :data:`HOLD_BEFORE_LAND_S` is landed instead."""
         async with self.state.messages.watching():  # PX4's reasons for the fault, and its landing, are logged
             return await self._secure(action, timeout_s)
 
@@ -308,10 +336,19 @@ class Fleet(FleetStatus):
             n = len(self.vehicles)
             state.target = FormationTarget(leader=np.zeros(3), offsets=np.zeros((n, 3)), assignment=np.arange(n),
                                            fixed_positions=self._hold_positions())
-        operation = (lambda v: v.land()) if action == "land" else (lambda v: v.hold())
         deadline = now() + timeout_s
-        results = await self.commands.until_done(operation, action, deadline)
-        self.log.event(now(), "secured", secure_text(action, results, self.names), self.names)
+        if action == "land":
+            results = await self.commands.until_done(lambda v: v.land(), "land", deadline)
+            self._landing(results)
+            self.log.event(now(), "secured", secure_text(action, results, self.names), self.names)
+        else:
+            # A vehicle that accepted a land already is left to land: holding it in the air is no safer.
+            asked = [v for v, landing in zip(self.vehicles, state.landing, strict=True) if not landing]
+            results = await self.commands.until_done(lambda v: v.hold(), "hold", min(deadline, now() + HOLD_BEFORE_LAND_S),
+                                                     asked)  # fmt: skip
+            self.log.event(now(), "secured", secure_text(action, results, self.names), self.names)
+            await self._land_refusers(results, deadline)
+        await self._end_stream_at_rest()
         state.monitoring = True
         if action == "land":
             try:
@@ -321,8 +358,49 @@ class Fleet(FleetStatus):
                 self.log.event(now(), "error", str(exc))
         else:
             await asyncio.sleep(3.0 / self.settings.rate_hz)
+        self._supersede_abort("the swarm is secured already")
         await self.stop_loop()
         return results
+
+    async def _land_refusers(self, held: Sequence[VehicleResult], deadline: float) -> None:
+        """Land the vehicles that would not hold while their link is up: left in offboard, each would lose its
+        setpoint stream when the loop stops."""
+        by_name = {v.name: v for v in self.vehicles}
+        refused = [by_name[r.name] for r in held if not r.ok and by_name[r.name].telemetry.connected]
+        if not refused:
+            return
+        names = [v.name for v in refused]
+        self.log.event(now(), "error", f"{names_text(names, self.names)}: would not hold, landing instead", names)
+        results = await self.commands.until_done(lambda v: v.land(), "land", deadline, refused)
+        self._landing(results)
+        self.log.event(now(), "secured", secure_text("land", results, names), names)
+
+    def _landing(self, results: Sequence[VehicleResult]) -> None:
+        """Mark the vehicles that accepted a land command (see :attr:`FleetState.landing`)."""
+        ok = {r.name for r in results if r.ok}
+        self.state.landing |= np.array([name in ok for name in self.names])
+
+    async def _end_stream_at_rest(self) -> None:
+        """Before the setpoints stop, a vehicle still in offboard (it obeyed neither hold nor land) is sent zero
+        velocity for a few ticks, so that what MAVSDK goes on resending is a hover in place, until PX4's own
+        offboard-loss failsafe takes it; and the operator is told."""
+        if not self.loop.tasks or self.state.monitoring:
+            return
+        deadline = now() + MODE_SEEN_S  # a command's answer comes before the telemetry that shows the new mode
+        while stuck := [v.name for v in self.vehicles
+                        if v.telemetry.connected and v.telemetry.flight_mode is FlightMode.OFFBOARD]:
+            if now() >= deadline:
+                break
+            await asyncio.sleep(0.05)
+        if not stuck:
+            return
+        self.log.event(now(), "error", f"{names_text(stuck, self.names)}: last seen in OFFBOARD; its setpoints end "
+                       "with zero velocity, and PX4's offboard-loss failsafe takes it", stuck)
+        self.state.braking = True
+        try:
+            await asyncio.sleep(3.0 / self.settings.rate_hz)
+        finally:
+            self.state.braking = False
 
     def _hold_positions(self) -> np.ndarray:
         positions, _ = self.state.snapshot()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import itertools
 import logging
 from collections.abc import Coroutine
 from typing import Any
@@ -105,10 +106,22 @@ class Recovery:
                 state.incident(t, "rejoin", [i], "vehicle re-admitted to the formation")
                 self.spawn(self._readmit(i))
 
+    async def _stop_where_it_is(self, i: int) -> None:
+        """Zero velocity to vehicle ``i``, just taken out of the formation: the senders skip it from now on, and
+        until it leaves offboard PX4 would fly (and MAVSDK resend) the formation's last command to it."""
+        state = self.state
+        vehicle = state.vehicles[i]
+        try:
+            async with asyncio.timeout(state.one_command_s):
+                await vehicle.set_velocity_ned((0.0, 0.0, 0.0), state.setpoint_yaw_deg)
+        except (TimeoutError, BackendError) as exc:
+            state.log.event(now(), "error", f"zero velocity not sent: {describe_error(exc)}", [vehicle.name])
+
     async def _release(self, i: int) -> None:
         """Take a lost vehicle out of offboard (MAVSDK would resend its last setpoint forever), until it obeys."""
         state = self.state
         vehicle = state.vehicles[i]
+        await self._stop_where_it_is(i)
         while not state.safety.active[i] and state.in_offboard:
             try:
                 async with asyncio.timeout(state.one_command_s):
@@ -223,9 +236,25 @@ class Recovery:
         return clamped
 
     async def _land_one(self, i: int) -> None:
+        """Land vehicle ``i`` (outside the geofence), asking again each second while the others fly on: once the
+        flight ends, the fleet's own landing or securing covers it."""
         state = self.state
-        try:
-            async with asyncio.timeout(state.one_command_s):
-                await state.vehicles[i].land()
-        except (TimeoutError, BackendError) as exc:
-            state.log.event(now(), "error", f"land failed: {describe_error(exc)}", [state.names[i]])
+        await self._stop_where_it_is(i)
+        for attempt in itertools.count(1):
+            try:
+                async with asyncio.timeout(state.one_command_s):
+                    await state.vehicles[i].land()
+                state.landing[i] = True
+                if attempt > 1:
+                    state.log.event(now(), "command", f"land: ok after {attempt} attempts", [state.names[i]])
+                return
+            except TimeoutError:
+                reason = "no answer (TIMEOUT)"
+            except BackendError as exc:
+                reason = describe_error(exc)
+            if attempt == 1:
+                state.log.event(now(), "error", f"land failed: {reason}; asking again each second",
+                                [state.names[i]])
+            if not state.in_offboard:
+                return
+            await asyncio.sleep(1.0)

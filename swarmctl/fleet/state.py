@@ -114,6 +114,8 @@ class FleetState:
         """The vehicles fly offboard: lost ones are taken out of it and rejoined ones put back."""
         self.braking = False
         """Every setpoint is zero velocity: the swarm comes to rest before PX4 takes over (see Fleet.land)."""
+        self.landing = np.zeros(len(self.vehicles), dtype=bool)
+        """Vehicles that accepted a land command in this flight: PX4 flies each down, and nothing holds it again."""
         self.abort: SafetyAbort | None = None
         """The safety policy stopped the mission (waits raise it, see :meth:`check`)."""
         self.failure: BaseException | None = None

@@ -60,7 +60,7 @@ class FleetStatus:
     @property
     def airborne(self) -> bool:
         """Some vehicle may be armed or flying: the fleet owes it a safe end (hold or land)."""
-        return self._airborne or bool(self.state.telemetry().armed.any())
+        return self._airborne or bool((self.state.telemetry().armed & ~self.state.landing).any())
 
     positions = forwarded[np.ndarray]("loop.positions")
     errors = forwarded[np.ndarray]("loop.errors")
