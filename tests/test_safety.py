@@ -663,7 +663,7 @@ def test_a_vehicle_taken_out_of_the_formation_is_stopped_before_it_is_released(t
         await original(self)
 
     monkeypatch.setattr(mock.MockVehicle, "stop_offboard", stop_offboard)
-    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+    _code, summary, _swarm = fly_text(tmp_path, monkeypatch, """\
         name: lost-mid-move
         vehicles: 3
         spawn: {layout: row, spacing_m: 3}
@@ -672,7 +672,7 @@ def test_a_vehicle_taken_out_of_the_formation_is_stopped_before_it_is_released(t
                 {move: {to: [30, 0], speed_mps: 2}}, land]
         faults: [{at_s: 16, vehicle: 2, kind: freeze_telemetry}]
         """)
-    assert [i["vehicles"] for i in summary["incidents"] if i["kind"] == "telemetry_stale"][0] == ["uav2"]
+    assert next(i["vehicles"] for i in summary["incidents"] if i["kind"] == "telemetry_stale") == ["uav2"]
     assert list(released) == ["uav2"] and np.all(released["uav2"] == 0.0), released
 
 
@@ -690,7 +690,7 @@ def test_a_vehicle_outside_the_geofence_is_stopped_and_asked_to_land_until_it_do
             asked.append(-clock.now())  # accepted
 
     monkeypatch.setattr(mock.MockVehicle, "land", land)
-    _code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+    _code, summary, _swarm = fly_text(tmp_path, monkeypatch, """\
         name: fence-land-refused
         vehicles: 4
         spawn: {layout: row, spacing_m: 3}
@@ -736,7 +736,7 @@ def test_securing_lands_a_vehicle_that_will_not_hold(tmp_path, monkeypatch):
 
 
 def test_securing_ends_the_stream_of_a_vehicle_that_obeys_nothing_with_zero_velocity(tmp_path, monkeypatch):
-    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+    _code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
         name: obeys-nothing
         vehicles: 3
         spawn: {layout: row, spacing_m: 3}
@@ -746,3 +746,56 @@ def test_securing_ends_the_stream_of_a_vehicle_that_obeys_nothing_with_zero_velo
     stuck = [e for e in summary["events"] if "last seen in OFFBOARD" in e["text"]]
     assert stuck and stuck[0]["vehicles"] == ["uav2"] and stuck[0]["kind"] == "error"
     assert np.all(swarm.setpoint[1] == 0.0)  # what MAVSDK would go on resending: a hover in place
+
+
+def test_a_vehicle_without_a_position_when_formation_control_starts_is_left_to_the_safety_policy(tmp_path, monkeypatch):
+    # uav2's estimate is lost in the climb: the controller cannot start from a NaN position, and the safety
+    # policy (the others fly on) decides, not an internal error that lands everyone.
+    code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: nan-at-takeoff
+        vehicles: 3
+        spawn: {layout: row, spacing_m: 3}
+        safety: {on_vehicle_lost: continue}
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 5}}, land]
+        faults: [{at_s: 4.5, vehicle: 2, kind: nan_telemetry}]
+        """)
+    assert code == 0, summary["error"]
+    assert [i["vehicles"] for i in summary["incidents"] if i["kind"] == "bad_telemetry"] == [["uav2"]]
+    # It entered offboard with the others: it is released from there, not left to PX4's offboard-loss failsafe.
+    assert not [e for e in summary["events"] if e["kind"] == "autopilot" and "Failsafe" in e["text"]]
+    assert all(not v.state.armed for v in swarm.vehicles)
+
+
+def test_a_second_cancellation_while_securing_does_not_leave_the_landing_half_commanded(run_sim):
+    # How the study tools fly (no signal handlers of their own): the runner's first Ctrl-C cancels the flight,
+    # and the second cancels it again while the land commands are on their way.
+    import asyncio
+
+    from swarmctl.mission import parse_mission
+    from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
+
+    mission = parse_mission(textwrap.dedent("""\
+        name: cancelled-twice
+        vehicles: 3
+        spawn: {layout: row, spacing_m: 3}
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 20}}, land]
+        """), source="<test>")
+
+    async def go():
+        async with mock.mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            flying = asyncio.create_task(fly_mission(run, handle_signals=False))
+            while not run.fleet.state.in_offboard:
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(1.0)
+            flying.cancel()
+            while not any(e["kind"] == "secure" for e in run.fleet.log.events):
+                await asyncio.sleep(0.001)
+            flying.cancel()
+            await asyncio.wait([flying])
+            return flying.cancelled(), [v.state for v in swarm.vehicles], run.fleet.log.events
+
+    cancelled, states, events = run_sim(go())
+    assert cancelled  # the caller's cancellation is still raised, after the swarm is secured
+    assert all(st.mode is FlightMode.LAND or not st.armed for st in states), [st.mode for st in states]
+    assert any("cancelled again while securing" in e["text"] for e in events)

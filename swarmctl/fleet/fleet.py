@@ -201,7 +201,11 @@ class Fleet(FleetStatus):
         state.monitoring = False
         if not self.loop.tasks:
             self._reset_for_flight()
-            self.law.reset(*state.snapshot())
+            positions, velocities = state.snapshot()
+            # A vehicle not seen (NaN) starts the controller at its slot: the first tick takes it out of the
+            # formation by the safety policy, which decides what the others do.
+            self.law.reset(np.where(np.isfinite(positions), positions, target.desired()),
+                           np.where(np.isfinite(velocities), velocities, 0.0))
             self.loop.start(lambda t, dt, stalled: self._tick(t, dt, stalled))  # _tick looked up every tick
         async with state.messages.watching():  # the loop may die before it collects them
             await self._start_offboard()
@@ -218,6 +222,7 @@ class Fleet(FleetStatus):
         await self.each_or_raise("offboard start", lambda v: v.start_offboard(), self.settings.command_retries)
         await self.commands.confirm_mode(FlightMode.OFFBOARD, self.settings.offboard_confirm_s)
         state.in_offboard = True
+        self.recovery.release_out_of_formation()  # any taken out while offboard started
         self.log.event(now(), "offboard", "all vehicles in offboard", self.names)
 
     def _reset_for_flight(self) -> None:

@@ -106,6 +106,14 @@ class Recovery:
                 state.incident(t, "rejoin", [i], "vehicle re-admitted to the formation")
                 self.spawn(self._readmit(i))
 
+    def release_out_of_formation(self) -> None:
+        """Release every vehicle out of the formation whose release is not under way: one taken out while the
+        swarm was being put into offboard was put there with the others (its release found it not yet in)."""
+        for i in np.nonzero(~self.state.safety.active)[0]:
+            release = self._releases.get(int(i))
+            if (release is None or release.done()) and not self._grounded[i]:
+                self._releases[int(i)] = self.spawn(self._release(int(i)))
+
     async def _stop_where_it_is(self, i: int) -> None:
         """Zero velocity to vehicle ``i``, just taken out of the formation: the senders skip it from now on, and
         until it leaves offboard PX4 would fly (and MAVSDK resend) the formation's last command to it."""

@@ -44,7 +44,7 @@ from swarmctl.control.barrier import BarrierParams, SafetyLayer
 from swarmctl.control.law import FormationLaw, make_controller
 from swarmctl.control.planner import PlannerParams, TransitionPlan
 from swarmctl.errors import CommandRefused, ConfigError, SafetyAbort, SwarmError, describe_error
-from swarmctl.fleet import Fleet, FleetSettings, FormationTarget, secure_text
+from swarmctl.fleet import Fleet, FleetSettings, FormationTarget, VehicleResult, secure_text
 from swarmctl.mission.faults import FaultTimeline
 from swarmctl.mission.landing import descend_in_formation
 from swarmctl.mission.model import (
@@ -241,9 +241,11 @@ class MissionRun:
         positions, _ = fleet._snapshot()
         n = len(fleet.vehicles)
         leader = np.array([mission.leader[0], mission.leader[1], -step.altitude_m])
+        # A vehicle without a position (its estimate lost in the climb) is taken out of the formation by the
+        # safety policy at the first tick; until then its station is the leader's, a finite placeholder.
         target = FormationTarget(
             leader=leader, offsets=np.zeros((n, 3)), assignment=np.arange(n), altitude_m=step.altitude_m,
-            fixed_positions=positions,
+            fixed_positions=np.where(np.isfinite(positions), positions, leader),
         )
         await fleet.start_formation_control(target)
 
@@ -374,15 +376,20 @@ def safe_action(exc: BaseException, policy: SafetyPolicy) -> str:
 
 
 @contextlib.contextmanager
-def cancel_on_signals(task: asyncio.Task[Any], enabled: bool = True) -> Iterator[list[str]]:
-    """While inside, SIGINT and SIGTERM cancel ``task``; the list yielded names the first signal that did."""
+def cancel_on_signals(
+    task: asyncio.Task[Any], enabled: bool = True, on_repeat: Callable[[str], None] | None = None
+) -> Iterator[list[str]]:
+    """While inside, SIGINT and SIGTERM cancel ``task``; the list yielded names the first signal that did. A
+    signal after that (or after ``task`` ended: the swarm is being secured) is passed to ``on_repeat``."""
     loop = asyncio.get_running_loop()
     interrupted: list[str] = []
 
     def interrupt(name: str) -> None:
-        if not interrupted:
+        if not interrupted and not task.done():
             interrupted.append(name)
             task.cancel()
+        elif on_repeat is not None:
+            on_repeat(name)
 
     installed = []
     if enabled:
@@ -410,6 +417,27 @@ def exit_code(run: MissionRun, code: int) -> int:
     return code
 
 
+async def secure_through(run: MissionRun, action: str) -> list[VehicleResult]:
+    """``run.fleet.secure(action)`` seen through to the end, however often the caller is cancelled meanwhile (a
+    second Ctrl-C): stopped half-way, it would leave the vehicles not yet commanded in offboard with their stream
+    ending. A cancellation that came meanwhile is raised once the swarm is secured."""
+    securing = asyncio.create_task(run.fleet.secure(action, run.mission.land_timeout_s), name="secure")
+    cancelled = False
+    while not securing.done():
+        try:
+            await asyncio.shield(securing)
+        except asyncio.CancelledError:
+            if securing.cancelled():
+                raise
+            if not cancelled:
+                run.event("interrupt", f"cancelled again while securing: the {action} is seen through first")
+            cancelled = True
+    results = securing.result()
+    if cancelled:
+        raise asyncio.CancelledError
+    return results
+
+
 async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_action: str = "land") -> int:
     """Fly ``run`` to the end and return the exit code (0 completed, 1 aborted, 2 bad input, 3 vehicles collided
     and the mission did not expect it, 130/143 interrupted; see :func:`exit_code`).
@@ -420,15 +448,19 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
     """
     task = asyncio.create_task(run.run(), name="mission")
     code = 1
+
+    def repeated(name: str) -> None:
+        run.event("interrupt", f"{name} again: the swarm is being secured, which is seen through to the end")
+
     try:
-        with cancel_on_signals(task, handle_signals) as interrupted:
+        with cancel_on_signals(task, handle_signals, repeated) as interrupted:
             try:
                 await task
                 run.outcome = "completed"
                 code = 0
                 if run.fleet.airborne:
                     # A mission may end holding: the vehicles are told to hold, not left to offboard loss.
-                    results = await run.fleet.secure("hold", run.mission.land_timeout_s)
+                    results = await secure_through(run, "hold")
                     run.event("end", f"mission complete: {secure_text('hold', results, run.fleet.names)}")
             except asyncio.CancelledError:
                 if not interrupted:
@@ -437,7 +469,7 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 run.error = f"interrupted by {interrupted[0]}"
                 run.close_steps()
                 run.event("interrupt", f"{run.error}: {'landing' if interrupt_action == 'land' else 'holding'} every vehicle")
-                results = await run.fleet.secure(interrupt_action, run.mission.land_timeout_s)  # first; then tell
+                results = await secure_through(run, interrupt_action)  # first; then tell
                 run.event("abort", f"{run.error}: {secure_text(interrupt_action, results, run.fleet.names)}")
                 code = EXIT_CODES.get(interrupted[0], 130)
                 if interrupted[0] == "cancelled":
@@ -448,7 +480,7 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
                 action = safe_action(exc, run.fleet.safety.policy)
                 bad_input = isinstance(exc, ConfigError) and not run.fleet.airborne  # found at connect: nothing flew
                 run.close_steps()
-                results = await run.fleet.secure(action, run.mission.land_timeout_s)  # first; then tell
+                results = await secure_through(run, action)  # first; then tell
                 run.event("abort", f"aborted: {run.error}; {secure_text(action, results, run.fleet.names)}")
                 code = 2 if bad_input else 1
     finally:

@@ -237,7 +237,7 @@ class Executor:
 
     def _run(self, command: RunMission, line: int) -> Action:
         flight = self.flight
-        if flight.state in ("taking off", "landing"):
+        if flight.state in ("taking off", "landing", "holding"):
             flight.require_flying("run")
         try:
             mission = load_mission(command.path)

@@ -36,7 +36,8 @@ class Flight:
         self.write = write
         self.background = background
         self.state = "ground"
-        """ground, taking off, flying, landing, or held (the safety policy stopped the loop; vehicles hold)."""
+        """ground, taking off, flying, landing, holding (being secured in Hold after a fault), or held (the safety
+        policy stopped the loop; vehicles hold)."""
         self.formation: FormationStep | None = None
         self.failed: str | None = None
         """The last flight error (the swarm was landed because of it)."""
@@ -53,6 +54,8 @@ class Flight:
             raise CommandError(f"{name}: busy: the takeoff is still in progress (abort lands now)")
         if self.state == "landing":
             raise CommandError(f"{name}: busy: the swarm is landing")
+        if self.state == "holding":
+            raise CommandError(f"{name}: busy: every vehicle is being told to hold (abort lands now)")
         if self.state == "held" and name != "land":
             raise CommandError(f"{name}: the swarm was stopped and holds (formation loop off): land, abort or quit")
 

@@ -20,7 +20,14 @@ from swarmctl.clock import now
 from swarmctl.errors import SwarmError, describe_error
 from swarmctl.fleet import BackgroundTasks, secure_text
 from swarmctl.mission import FormationStep, Mission, Step, parse_mission
-from swarmctl.mission.replay import EXIT_CODES, MissionRun, cancel_on_signals, exit_code, safe_action
+from swarmctl.mission.replay import (
+    EXIT_CODES,
+    MissionRun,
+    cancel_on_signals,
+    exit_code,
+    safe_action,
+    secure_through,
+)
 from swarmctl.shell.commands import Command, CommandError, Quit, parse_command
 from swarmctl.shell.executor import Action, Executor
 from swarmctl.shell.flight import Flight
@@ -179,7 +186,9 @@ class Shell:
             self.write(f"{label}: error: {flight.failed}; {action} every vehicle")
             self.run.event("abort", f"aborted: {flight.failed}; {action} every vehicle")
             await self._cancel_others()
-            flight.state = "landing" if action == "land" else flight.state
+            # Flying commands are refused until the swarm is secured: one typed meanwhile would replace the
+            # station the vehicles still in offboard are held at.
+            flight.state = "landing" if action == "land" else "holding"
             results = await self.fleet.secure(action, self.run.mission.land_timeout_s)
             if any(not r.ok for r in results):
                 self.write(f"{label}: {secure_text(action, results, self.fleet.names)}")
@@ -286,7 +295,7 @@ async def run_session(
             await shell.close()
             code, action = _outcome(run, shell, mission, reason, interrupted, write)
             run.event("end", f"session ended ({reason}): {action} every vehicle")
-            results = await run.fleet.secure(action, run.mission.land_timeout_s)
+            results = await secure_through(run, action)
             if any(not r.ok for r in results):
                 write(secure_text(action, results, run.fleet.names))
         except _StartFailed as failed:
@@ -296,7 +305,7 @@ async def run_session(
             code = 1
         except asyncio.CancelledError:
             await shell.close()
-            await run.fleet.secure("land", run.mission.land_timeout_s)
+            await secure_through(run, "land")
             raise
         finally:
             await _wind_up(run, shell, serving, write)

@@ -157,3 +157,48 @@ def test_a_command_cancelled_while_waiting_for_the_mission_it_took_over_does_not
     cancelled, commands, done = run_sim(go())
     assert done and cancelled
     assert "move 10 0" not in commands
+
+
+def test_a_formation_typed_while_the_swarm_is_secured_in_hold_is_refused(run_sim):
+    # The safety policy holds every vehicle (uav3's telemetry froze); uav1 refuses HOLD, so securing keeps asking
+    # while the loop still holds uav1, in offboard, at its station. A formation typed meanwhile must not replace
+    # that station: it would fly uav1 to new slots.
+    import numpy as np
+
+    seen: dict[str, object] = {}
+
+    def securing(shell: Shell) -> bool:
+        if "injected" not in seen:
+            shell.fleet.vehicles[0].inject("refuse", command="hold")
+            shell.fleet.vehicles[2].inject("freeze_telemetry")
+            seen["injected"] = now()
+        if shell._securing and not shell.fleet.state.in_offboard:
+            seen["at_typing"] = shell.fleet.vehicles[0].telemetry.position_ned
+            seen["typed_at"] = now()
+            return True
+        return False
+
+    def two_seconds_later(shell: Shell) -> bool:
+        if now() < float(seen["typed_at"]) + 2.0:  # type: ignore[arg-type]
+            return False
+        seen["securing"] = shell._securing
+        target = shell.fleet.target
+        seen["station_kept"] = target is not None and target.fixed_positions is not None
+        seen["later"] = shell.fleet.vehicles[0].telemetry.position_ned
+        return True
+
+    async def go() -> list[str]:
+        mission = shell_mission(3)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            source = TypedSource([("takeoff", lambda s: True), ("formation row spacing 3", flying),
+                                  ("formation column spacing 3", securing), ("status", two_seconds_later)], idle_s=1.0)
+            out: list[str] = []
+            await run_session(run, source, out.append, handle_signals=False, on_shell=lambda s: setattr(source, "shell", s))
+            return out
+
+    out = run_sim(go())
+    assert seen.get("securing"), out  # the race was exercised: the secure was still under way
+    assert any("busy: every vehicle is being told to hold" in line for line in out), out
+    moved = float(np.linalg.norm(np.subtract(seen["later"], seen["at_typing"])))
+    assert seen["station_kept"] and moved < 0.5, moved
