@@ -416,18 +416,21 @@ async def _shell_flight(
     summary: dict[str, object],
 ) -> int:
     """Open the backend, the log and the web view (``--view``), then the session with its ``lines``."""
-    from swarmctl.shell import printer
+    from swarmctl.console import ConsoleWriter
     from swarmctl.view.server import start_view
 
-    write = printer()
-    async with _flight(args, backend, urls, base, write) as run:
-        view = await start_view(args, run, write)  # None without --view
-        try:
-            code = await _shell_session(run, view, write, mission, lines)
-            summary.update(run.summary())
-        finally:
-            if view is not None:
-                await view.close()
+    write = ConsoleWriter()  # to the sys.stdout of the moment: above the prompt inside patch_stdout
+    try:
+        async with _flight(args, backend, urls, base, write) as run:
+            view = await start_view(args, run, write)  # None without --view
+            try:
+                code = await _shell_session(run, view, write, mission, lines)
+                summary.update(run.summary())
+            finally:
+                if view is not None:
+                    await view.close()
+    finally:
+        write.close()
     return code
 
 

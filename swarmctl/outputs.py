@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
+from swarmctl.console import ConsoleWriter
 from swarmctl.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -30,24 +31,22 @@ __all__ = [
 
 class Progress:
     """Live progress on a terminal (one status line, rewritten at most 4 times a second of wall time) and one
-    line per event; without a terminal, only the event lines."""
+    line per event; without a terminal, only the event lines. Written from a thread of its own
+    (:class:`~swarmctl.console.ConsoleWriter`): a console that stops reading never holds up the flight."""
 
     def __init__(self, stream: TextIO, live: bool | None = None) -> None:
         self.stream = stream
         self.live = stream.isatty() if live is None else live
+        self._writer = ConsoleWriter(stream)
         self._last = 0.0
         self._shown = False
         self.run: MissionRun | None = None
 
     def event(self, text: str) -> None:
-        try:
-            self._clear()
-            print(text, file=self.stream, flush=True)
-        except OSError:  # a closed pipe (`| head`) must not stop the flight; the log has the events
-            self.live = False
+        self._writer.write(self._clear() + text)
 
     def tick(self, fleet: Fleet) -> None:
-        if not self.live or self.run is None:
+        if not self.live or self.run is None or self._writer.broken:
             return
         wall = time.monotonic()
         if wall - self._last < 0.25:
@@ -62,24 +61,18 @@ class Progress:
             f"t={now() - self.run.t0:7.1f}s  {self.run.current}  err={metres(fleet.formation_error_m)}  "
             f"min sep={metres(fleet.min_separation_m)}  ticks={fleet.stats.ticks}"
         )
-        try:
-            print("\r\x1b[2K" + line[:160], end="", file=self.stream, flush=True)
-        except OSError:
-            self.live = False
-            return
+        self._writer.write("\r\x1b[2K" + line[:160], end="", droppable=True)
         self._shown = True
 
-    def _clear(self) -> None:
-        if self._shown:
-            print("\r\x1b[2K", end="", file=self.stream)
-            self._shown = False
+    def _clear(self) -> str:
+        """What wipes the status line, if one is shown."""
+        shown, self._shown = self._shown, False
+        return "\r\x1b[2K" if shown else ""
 
     def close(self) -> None:
-        try:
-            self._clear()
-            self.stream.flush()
-        except OSError:
-            pass
+        """Wipe the status line and write what waits (the result line and the summary come after it)."""
+        self._writer.write(self._clear(), end="")
+        self._writer.close()
 
 
 def check_outputs(args: argparse.Namespace) -> None:

@@ -14,11 +14,11 @@ Layers, so that each can be tested alone:
 from swarmctl.shell import commands
 from swarmctl.shell.commands import *
 from swarmctl.shell.session import Shell, run_session, shell_mission
-from swarmctl.shell.sources import LineSource, ListSource, PromptSource, ScriptSource, history_path, printer
+from swarmctl.shell.sources import LineSource, ListSource, PromptSource, ScriptSource, history_path
 from swarmctl.shell.status import format_status, status_line
 
 __all__ = [
-    "LineSource", "ListSource", "PromptSource", "ScriptSource", "Shell", "format_status", "history_path", "printer",
+    "LineSource", "ListSource", "PromptSource", "ScriptSource", "Shell", "format_status", "history_path",
     "run_session", "shell_mission", "status_line",
 ]
 __all__ += commands.__all__

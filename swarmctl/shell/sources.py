@@ -1,6 +1,6 @@
 """Where the shell's command lines come from: a terminal (prompt_toolkit: completion, history, a live status bar),
-a pipe or a file (scripts, each line echoed with its number), or a list (tests and embedding); and where its
-messages go (:func:`printer`)."""
+a pipe or a file (scripts, each line echoed with its number), or a list (tests and embedding). Its messages go
+through a :class:`~swarmctl.console.ConsoleWriter`."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 from swarmctl.shell.commands import completions
 
-__all__ = ["InputInterrupted", "LineSource", "ListSource", "PromptSource", "ScriptSource", "history_path", "printer"]
+__all__ = ["InputInterrupted", "LineSource", "ListSource", "PromptSource", "ScriptSource", "history_path"]
 
 
 class InputInterrupted(Exception):
@@ -140,16 +140,3 @@ class PromptSource:
 def history_path() -> Path:
     """``$SWARMCTL_HISTORY``, or ``~/.swarmctl_history``."""
     return Path(os.environ.get("SWARMCTL_HISTORY") or Path.home() / ".swarmctl_history")
-
-
-
-
-def printer(stream: Any = None) -> Callable[[str], None]:
-    """Print one message a line to ``stream``; None: to whatever ``sys.stdout`` is at the time of printing, so
-    that inside prompt_toolkit's ``patch_stdout`` messages go above the prompt and the status bar, not over
-    them."""
-
-    def write(text: str) -> None:
-        print(text, file=sys.stdout if stream is None else stream, flush=True)
-
-    return write

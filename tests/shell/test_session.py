@@ -454,12 +454,13 @@ def test_messages_go_to_the_stdout_of_the_moment(monkeypatch, capsys):
     """prompt_toolkit's patch_stdout replaces sys.stdout while the prompt is open: messages must follow it."""
     import io
 
-    from swarmctl.shell.sources import printer as _printer
+    from swarmctl.console import ConsoleWriter
 
-    write = _printer()
+    write = ConsoleWriter()
     patched = io.StringIO()
     monkeypatch.setattr(sys, "stdout", patched)
     write("airborne: every vehicle holds")
+    write.close()
     assert patched.getvalue() == "airborne: every vehicle holds\n"
 
 
