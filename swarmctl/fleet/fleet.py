@@ -164,7 +164,8 @@ class Fleet(FleetStatus):
             await self.each(lambda v: v.disconnect(), bounded=False)
             raise
         finally:
-            await cancel_and_wait([reporter])
+            for exc in await cancel_and_wait([reporter]):
+                logger.warning("the connect progress lines stopped: %r", exc)
         self.log.event(now(), "connected", f"{len(self.vehicles)} vehicles ready", self.names)
 
     async def takeoff(self, altitude_m: float, timeout_s: float) -> None:

@@ -134,7 +134,7 @@ class FormationLoop:
         except asyncio.CancelledError:
             raise
         except Exception as exc:  # the watchdog: whatever killed the loop, stop the vehicles (and re-raise)
-            state.failure = exc
+            state.fail(exc, "control loop")  # unless a sender or a safety action failed first: that is the cause
             logger.exception("control loop failed")
             self._commands[:] = 0.0
             self._sample_times[:] = np.nan  # the zero velocity is computed from nothing

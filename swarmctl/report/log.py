@@ -14,6 +14,7 @@ flight keeps everything up to its last tick.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import logging
 import time
@@ -165,7 +166,11 @@ class FlightLog:
         if self.error is None:
             self.error = f"flight log stopped: {exc}"
             logger.warning("%s", self.error)
-        self._ticks = self._events = None
+        files, self._ticks, self._events = (self._ticks, self._events), None, None
+        for f in files:
+            if f is not None:
+                with contextlib.suppress(OSError):  # what it still holds is lost with the disk; its descriptor is not
+                    f.close()
 
     def close(self) -> None:
         for f in (self._ticks, self._events):
