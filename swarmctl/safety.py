@@ -254,9 +254,11 @@ class SafetyMonitor:
     def obstacle_positions(self, t: float, positions: np.ndarray) -> np.ndarray:
         """Where each vehicle is, as far as we know: a lost one is dead-reckoned from its last fresh sample.
 
-        Its last command goes on until PX4's offboard-loss failsafe stops it (COM_OF_LOSS_T, 1 s, and the
-        stop), so it is extrapolated with its last velocity for up to ``dead_reckoning_s``: the others then
-        keep clear of where it really is, not of where it was seen last.
+        It goes on at about its last velocity for a while: it is sent zero velocity when it is taken out, and
+        PX4's velocity loop takes about a second to stop it; one whose link is down flies its last command until
+        PX4's offboard-loss failsafe stops it (COM_OF_LOSS_T, 1 s, and the stop). So it is extrapolated with its
+        last velocity for up to ``dead_reckoning_s``: the others then keep clear of where it really is, not of
+        where it was seen last.
         """
         out = np.array(positions, dtype=float, copy=True)
         rows = ~self.active | ~np.isfinite(out).all(axis=1)
