@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from swarmctl import __version__
+from swarmctl.argv import MAX_SEED, ArgumentParser
 from swarmctl.backends import BACKENDS, open_backend
 from swarmctl.errors import ConfigError, SwarmError
 from swarmctl.outputs import (
@@ -37,7 +38,7 @@ if TYPE_CHECKING:
     from swarmctl.mission.replay import MissionRun
     from swarmctl.view.server import ViewServer
 
-    SubParsers = argparse._SubParsersAction[argparse.ArgumentParser]  # what add_subparsers returns
+    SubParsers = argparse._SubParsersAction[ArgumentParser]  # what add_subparsers returns
 
 __all__ = ["main"]
 
@@ -77,7 +78,7 @@ def _check_view(args: argparse.Namespace) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="swarmctl",
         description="Fly a swarm of PX4 quadrotors in formation (virtual leader-follower, ADRC, repulsion).",
     )
@@ -268,9 +269,6 @@ def _backend_choice(args: argparse.Namespace) -> tuple[str, list[str]]:
     return backend, urls
 
 
-MAX_SEED = 2**32 - 1
-
-
 def _check_vehicles(vehicles: int | None) -> None:
     from swarmctl.mission import MAX_VEHICLES
 
@@ -332,9 +330,11 @@ def _fly(args: argparse.Namespace) -> int:
     finally:
         progress.close()
         write_summary(args.summary, summary)
-    if not args.quiet:
-        with contextlib.suppress(OSError):  # stderr closed (`| head`): the summary file has it all
+    with contextlib.suppress(OSError):  # stderr closed (`| head`): the summary file has it all
+        if not args.quiet:
             print_result(summary, sys.stderr)
+        elif summary.get("error"):  # quiet hides the progress and the result, never why a flight failed
+            print(f"error: {summary['error']}", file=sys.stderr)
     if args.plot:
         plot_flight(args.log, mission, args.quiet)
     return code

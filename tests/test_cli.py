@@ -44,6 +44,12 @@ def swarmctl(*args: str) -> subprocess.CompletedProcess[str]:
         (["fly", MISSION, "--speed", "max", "--log", ""], "--log: the directory name is empty"),
         (["validate", MISSION, "--vehicles", "0"], "--vehicles 0"),
         (["fly", MISSION, "--connect", "udpin://0.0.0.0:99999"], "99999"),
+        (["fly", MISSION, "--seed", "abc"], "--seed: invalid int value"),
+        (["fly", MISSION, "--on-interrupt", "crash"], "--on-interrupt"),
+        (["fly", MISSION, "--bogus"], "unrecognized arguments: --bogus"),
+        (["fly"], "required: mission"),
+        (["sim", "--vehicles", "4", "--seed", "-1"], "--seed: -1 is out of range; allowed: an integer 0..4294967295"),
+        (["experiments", "--seed", "-1"], "--seed: -1 is out of range"),
     ],
 )
 def test_bad_command_lines_give_one_line_and_exit_2(args, fragment):
@@ -69,3 +75,20 @@ def test_subcommands_own_their_help():
         result = swarmctl(name, "--help")
         assert result.returncode == 0, result.stderr
         assert result.stdout.startswith("usage:") and "--help" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    "module, args, fragment",
+    [
+        ("swarmctl.study.soak", ["--faults", "-1"], "--faults: -1 is out of range; allowed: an integer >= 0"),
+        ("swarmctl.study.soak", ["--vehicles", "0"], "--vehicles: 0 is out of range; allowed: an integer 2..100"),
+        ("swarmctl.study.soak", ["--minutes", "nan"], "--minutes"),
+        ("swarmctl.study.random_missions", ["--seed", "-1"], "--seed: -1 is out of range"),
+        ("swarmctl.study.random_missions", ["--count", "0"], "--count: 0 is out of range"),
+    ],
+)
+def test_the_studies_bad_options_give_one_line_and_exit_2(module, args, fragment):
+    result = subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, capture_output=True, text=True,
+                            timeout=60, check=False)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and fragment in lines[0], result.stderr

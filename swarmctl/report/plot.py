@@ -35,6 +35,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from swarmctl.argv import ArgumentParser
 from swarmctl.errors import ConfigError
 from swarmctl.report.figures import (
     disturbance_figure,
@@ -136,7 +137,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.report.plot", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="python -m swarmctl.report.plot", description=__doc__.splitlines()[0])
     add_arguments(parser)
     args = parser.parse_args(argv)
     print(describe(plot_log(args.logdir, args.out, args.vehicle)))

@@ -58,8 +58,10 @@ class ScriptSource(_NumberedLines):
 
     async def _open(self) -> None:
         fd = self.stream.fileno()
-        if stat.S_ISREG(os.fstat(fd).st_mode):
-            self._regular = True  # a regular file never blocks (and the selector refuses it)
+        mode = os.fstat(fd).st_mode
+        if stat.S_ISREG(mode) or (stat.S_ISCHR(mode) and not os.isatty(fd)):
+            # A regular file, or a device such as /dev/null, never blocks (and the selector refuses both).
+            self._regular = True
             return
         loop = asyncio.get_running_loop()
         self._reader = asyncio.StreamReader()

@@ -29,12 +29,12 @@ its slot.
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from swarmctl.argv import ArgumentParser, seed
 from swarmctl.control.dynamics import PointMassDynamics, WindParams
 from swarmctl.control.formation import desired_positions, formation_offsets
 from swarmctl.control.law import CONTROLLER_KINDS, FormationLaw, default_params, make_controller
@@ -232,13 +232,13 @@ def format_table(results: list[ScenarioResult]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="python -m swarmctl.study.experiments",
         description="Run the paper's formation experiments in closed loop and print their metrics.",
     )
     parser.add_argument("--controller", choices=CONTROLLER_KINDS, default="adrc")
     parser.add_argument("--rate", type=float, default=20.0, help="control rate in Hz (default 20)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed, default=0)
     parser.add_argument(
         "--scenario", choices=SCENARIOS, action="append", help="run only this one (repeatable)"
     )

@@ -20,7 +20,6 @@ beside the project.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -38,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import resample_poly
 
+from swarmctl.argv import ArgumentParser
 from swarmctl.control.dynamics import (
     MODEL_FIELDS,
     PX4_SITL_ESTIMATOR,
@@ -834,7 +834,7 @@ def write_results_section(docs: Path, section: str) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.study.fidelity", description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(prog="python -m swarmctl.study.fidelity", description=__doc__.split("\n\n")[0])
     parser.add_argument("recording", nargs="?", type=Path, default=DEFAULT_RECORDING)
     parser.add_argument("--fit", action="store_true", help="fit the airframe and delay fields first")
     parser.add_argument("--missions", nargs="*", metavar="NAME", help="fly missions on every backend instead")

@@ -13,12 +13,12 @@ This module reads the wall clock (``time.perf_counter_ns``) and prints; the cont
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Callable
 
 import numpy as np
 
+from swarmctl.argv import ArgumentParser
 from swarmctl.control.adrc import AdrcController, AdrcParams
 from swarmctl.control.barrier import BarrierParams, SafetyLayer
 from swarmctl.control.formation import desired_positions, formation_offsets
@@ -78,7 +78,7 @@ def bench_size(n: int, repeats: int, rng: np.random.Generator) -> dict[str, tupl
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="python -m swarmctl.study.safety_bench", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--repeats", type=int, default=500, help="timed calls per figure (fewer for large N)")

@@ -11,7 +11,6 @@ every vehicle disarmed on the ground, holding or landing). A benchmark, not a CI
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import math
 import time
@@ -20,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from swarmctl import clock
+from swarmctl.argv import ArgumentParser, integer, positive_number, seed
 from swarmctl.mission import parse_mission
 from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
 from swarmctl.report import SeparationTracker
@@ -130,11 +130,11 @@ def run_soak(faults: int = 100, vehicles: int = 6, seed: int = 1, minutes: float
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.study.soak", description=__doc__.splitlines()[0])
-    parser.add_argument("--faults", type=int, default=100)
-    parser.add_argument("--vehicles", type=int, default=6)
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--minutes", type=float, default=12.0)
+    parser = ArgumentParser(prog="python -m swarmctl.study.soak", description=__doc__.splitlines()[0])
+    parser.add_argument("--faults", type=integer(0), default=100)
+    parser.add_argument("--vehicles", type=integer(2, 100), default=6)
+    parser.add_argument("--seed", type=seed, default=1)
+    parser.add_argument("--minutes", type=positive_number, default=12.0)
     args = parser.parse_args(argv)
     result = run_soak(args.faults, args.vehicles, args.seed, args.minutes)
     for key, value in result.items():

@@ -18,6 +18,7 @@ import time
 from typing import Any
 
 from swarmctl import clock
+from swarmctl.argv import ArgumentParser
 
 __all__ = ["main"]
 
@@ -112,7 +113,7 @@ async def _viewers(url: str, count: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m swarmctl.study.view_bench", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="python -m swarmctl.study.view_bench", description=__doc__.splitlines()[0])
     parser.add_argument("--vehicles", type=int, default=10)
     parser.add_argument("--rate", type=float, default=20.0, help="control loop rate, Hz (default 20)")
     parser.add_argument("--hold", type=float, default=10.0, help="seconds of each hold in the mission")

@@ -497,3 +497,14 @@ def test_avoidance_planned_is_refused_while_a_mission_with_a_tight_formation_run
         await shell.handle_line("quit --leave-flying", "error")
 
     with_shell(run_sim, body)
+
+
+def test_a_script_from_dev_null_is_an_empty_one(monkeypatch, capsys):
+    """cron, nohup and CI give /dev/null as stdin: the selector cannot watch it, and it never blocks."""
+    import os
+
+    with open(os.devnull) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        code = main(["shell", "--speed", "max"])
+    out = capsys.readouterr().out
+    assert code == 0 and "session ended (end of input)" in out, out

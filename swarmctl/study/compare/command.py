@@ -7,6 +7,7 @@ import json
 import os
 from pathlib import Path
 
+from swarmctl.argv import ArgumentParser
 from swarmctl.control.law import CONTROLLER_KINDS
 from swarmctl.errors import ConfigError
 from swarmctl.study.compare.flights import CONDITIONS, DEFAULT_MISSIONS, compare
@@ -38,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="python -m swarmctl.study.compare",
         description="Fly missions with ADRC, P and PID under wind, gusts and noise; print a markdown table.",
     )

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
+from swarmctl.argv import ArgumentParser, integer, seed
 from swarmctl.errors import ConfigError
 from swarmctl.study.random_missions.fly import MissionResult, fly_mavsdk, run_benchmark
 from swarmctl.study.random_missions.generate import (
@@ -64,11 +65,11 @@ def _load_results(paths: Sequence[str]) -> list[MissionResult]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="python -m swarmctl.study.random_missions", description=(__doc__ or "").splitlines()[0]
     )
-    parser.add_argument("--count", type=int, default=40, help="missions to fly, indices FIRST..FIRST+COUNT-1 (40)")
-    parser.add_argument("--first", type=int, default=0, help="index of the first mission (0): runs in chunks")
+    parser.add_argument("--count", type=integer(1), default=40, help="missions to fly, indices FIRST..FIRST+COUNT-1 (40)")
+    parser.add_argument("--first", type=integer(0), default=0, help="index of the first mission (0): runs in chunks")
     parser.add_argument(
         "--from", dest="saved", nargs="+", metavar="JSON",
         help="print the table of flights saved with --json (several chunks together) instead of flying",
@@ -76,18 +77,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--vehicles", type=_vehicles, default=(2, 50), metavar="LOW..HIGH", help="N per mission (2..50)"
     )
-    parser.add_argument("--seed", type=int, default=1, help="(1)")
+    parser.add_argument("--seed", type=seed, default=1, help="(1)")
     parser.add_argument(
-        "--jobs", type=int, default=min(2, os.cpu_count() or 1), help="flights in parallel (2)"
+        "--jobs", type=integer(1, 64), default=min(2, os.cpu_count() or 1), help="flights in parallel (2)"
     )
     parser.add_argument(
         "--configs", type=_configs, default=DEFAULT_CONFIGS, help="comma-separated: planned,paper (default), unplanned"
     )
     parser.add_argument("--json", metavar="FILE", help="write every flight's result as JSON")
-    parser.add_argument("--worst", type=int, default=0, metavar="K", help="list the K worst flights")
+    parser.add_argument("--worst", type=integer(0), default=0, metavar="K", help="list the K worst flights")
     parser.add_argument(
         "--only",
-        type=int,
+        type=integer(0),
         metavar="INDEX",
         help="fly only mission INDEX (with --mavsdk: of the MAVSDK sample)",
     )
@@ -95,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--write-mission", metavar="FILE", help="with --only: write its YAML (one file per config) and exit"
     )
     parser.add_argument(
-        "--mavsdk", type=int, default=0, metavar="K",
+        "--mavsdk", type=integer(0), default=0, metavar="K",
         help="also fly K missions of 4-10 vehicles over MAVSDK against `swarmctl sim`, in real time",
     )  # fmt: skip
     return parser

@@ -1,0 +1,55 @@
+"""The command lines' parser: :class:`ArgumentParser`, argparse with a bad command line said in one line."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import NoReturn
+
+__all__ = ["MAX_SEED", "ArgumentParser", "integer", "positive_number", "seed"]
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser whose error is one line, ``PROG: what is wrong (PROG --help says what is allowed)``, and
+    exit 2, instead of the usage block and then the error (its sub-commands' parsers are of this class too)."""
+
+    def error(self, message: str) -> NoReturn:
+        hint = "" if "allowed:" in message else f" ({self.prog} --help says what is allowed)"
+        self.exit(2, f"{self.prog}: {message}{hint}\n")
+
+
+
+MAX_SEED = 2**32 - 1
+"""The largest seed a command line takes (numpy's seed sequences take any, the missions' ``seed`` this range)."""
+
+
+def integer(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type``: an integer from ``low`` to ``high`` (None: no upper limit), else one line naming it."""
+    allowed = f"an integer {low}..{high}" if high is not None else f"an integer >= {low}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed: {allowed}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"{value} is out of range; allowed: {allowed}")
+        return value
+
+    return parse
+
+
+def positive_number(text: str) -> float:
+    """An argparse ``type``: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: a finite number > 0")
+    return value
+
+
+seed = integer(0, MAX_SEED)
+"""An argparse ``type`` for ``--seed``: an integer 0..MAX_SEED."""
