@@ -261,11 +261,13 @@ def _backend_choice(args: argparse.Namespace) -> tuple[str, list[str]]:
         from swarmctl.vehicles.mavsdk import parse_connection_url
 
         seen: dict[object, str] = {}
-        for url in urls:  # malformed or repeated URLs are refused before anything is opened
+        for url in urls:  # malformed or repeated URLs (a port listened on twice) are refused before anything opens
             endpoint = parse_connection_url(url)
-            if endpoint in seen:
-                raise ConfigError(f"--connect {url}: {endpoint} is also given as {seen[endpoint]!r}; one per vehicle")
-            seen[endpoint] = url
+            if endpoint.occupies in seen:
+                raise ConfigError(
+                    f"--connect {url}: {endpoint} is also given as {seen[endpoint.occupies]!r}; one per vehicle"
+                )
+            seen[endpoint.occupies] = url
     return backend, urls
 
 

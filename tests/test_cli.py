@@ -44,6 +44,8 @@ def swarmctl(*args: str) -> subprocess.CompletedProcess[str]:
         (["fly", MISSION, "--speed", "max", "--log", ""], "--log: the directory name is empty"),
         (["validate", MISSION, "--vehicles", "0"], "--vehicles 0"),
         (["fly", MISSION, "--connect", "udpin://0.0.0.0:99999"], "99999"),
+        (["fly", MISSION, "--connect", "udpin://0.0.0.0:14600", "--connect", "udpin://127.0.0.1:14600",
+          "--connect", "udpin://0.0.0.0:14601", "--connect", "udpin://0.0.0.0:14602"], "UDP port 14600 is also given"),
         (["fly", MISSION, "--seed", "abc"], "--seed: invalid int value"),
         (["fly", MISSION, "--on-interrupt", "crash"], "--on-interrupt"),
         (["fly", MISSION, "--bogus"], "unrecognized arguments: --bogus"),

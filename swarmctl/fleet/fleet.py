@@ -46,8 +46,9 @@ LAND_BRAKE_S = 0.5
 """Zero velocity this long before PX4 lands the swarm (see :meth:`Fleet.land`)."""
 LANDING_SILENCE_S = 5.0
 """A vehicle not heard this long is not waited for to touch down (it cannot be seen to)."""
-MODE_SEEN_S = 1.0
-"""How long securing waits for telemetry to show that a vehicle that obeyed has left offboard."""
+MODE_SEEN_S = 2.0
+"""How long securing waits for telemetry to show that a vehicle that obeyed has left offboard (PX4 says its mode
+in its heartbeat, once a second)."""
 HOLD_BEFORE_LAND_S = 10.0
 """How long securing asks a vehicle to hold before it lands one that keeps refusing (see :meth:`Fleet.secure`)."""
 

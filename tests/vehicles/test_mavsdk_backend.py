@@ -181,7 +181,8 @@ async def test_a_mission_origin_far_from_the_vehicles_is_refused() -> None:
     base = free_udp_port_block(1, host="0.0.0.0")
     wrong = GeoPoint(HOME[0], HOME[1], 0.0)  # "ground level" instead of metres above mean sea level
     async with SimSwarm(1, base_port=base, home=HOME) as _sim, MavsdkSwarm(px4_sitl_urls(1, base), origin=wrong) as swarm:
-        with pytest.raises(ConfigError, match="uav1 is 0 m away and 488.0 m above the mission origin"):
+        said = r"uav1: 0 m from the mission origin and 488.0 m above it \(origin.alt is metres above sea level\)"
+        with pytest.raises(ConfigError, match=said):
             await swarm.vehicles[0].connect(timeout_s=15.0)
 
 

@@ -114,7 +114,7 @@ def test_a_vehicle_connecting_before_the_first_one_is_checked_against_the_origin
     first._samples["position"] = _Sample(position(47.397742, 8.545594, 488.0), 1.0)
     second._samples["position"] = _Sample(position(48.5, 8.545594, 488.0), 1.0)  # about 120 km north
     swarm._vehicle_ready(second)  # uav2 is up first: no origin yet
-    with pytest.raises(ConfigError, match="uav2 is .* away"):
+    with pytest.raises(ConfigError, match="uav2: .* m from the mission origin"):
         swarm._vehicle_ready(first)
     assert swarm.origin == GeoPoint(47.397742, 8.545594, 488.0)
 

@@ -114,12 +114,14 @@ class MavsdkSwarm:
         if not urls:
             raise ConfigError("MavsdkSwarm needs at least one connection URL")
         endpoints: dict[ConnectionEndpoint, str] = {}
+        occupied: dict[tuple[str, str, int], str] = {}
         for url in urls:
             endpoint = parse_connection_url(url)
-            if endpoint in endpoints:
+            if endpoint.occupies in occupied:
                 raise ConfigError(
-                    f"connection URLs {endpoints[endpoint]!r} and {url!r} both use {endpoint}: one per vehicle"
+                    f"connection URLs {occupied[endpoint.occupies]!r} and {url!r} both use {endpoint}: one per vehicle"
                 )
+            occupied[endpoint.occupies] = url
             endpoints[endpoint] = url
         self._endpoints = list(endpoints)
 
@@ -267,10 +269,11 @@ class MavsdkSwarm:
             return
         north, east, down = (float(x) for x in geodetic_to_ned(here, self._origin))
         if abs(down) > MAX_ORIGIN_HEIGHT_M or math.hypot(north, east) > MAX_ORIGIN_DISTANCE_M:
+            # Short enough for the plural line's reason (120 characters), the hint on a wrong altitude included.
             raise ConfigError(
-                f"{vehicle.name} is {math.hypot(north, east):.0f} m away and {-down:.1f} m above the mission "
-                f"origin {self._origin}; allowed: within {MAX_ORIGIN_DISTANCE_M:g} m and "
-                f"{MAX_ORIGIN_HEIGHT_M:g} m of it (check origin.alt: it is metres above mean sea level)"
+                f"{vehicle.name}: {math.hypot(north, east):.0f} m from the mission origin and {-down:.1f} m above it "
+                f"(origin.alt is metres above sea level); allowed: within {MAX_ORIGIN_DISTANCE_M:g} m and "
+                f"{MAX_ORIGIN_HEIGHT_M:g} m"
             )
 
     # -- lifecycle ------------------------------------------------------------------------------------------

@@ -43,6 +43,13 @@ class ConnectionEndpoint:
     port: int
     """0 for serial."""
 
+    @property
+    def occupies(self) -> tuple[str, str, int]:
+        """What two connections of one ground station cannot share: a listener's port whatever its address (MAVSDK
+        binds with address reuse, so a second listener on the port would split its datagrams with the first),
+        else the endpoint itself."""
+        return (self.kind, "", self.port) if self.kind.endswith("listen") else (self.kind, self.host, self.port)
+
     def __str__(self) -> str:
         if self.kind == "serial":
             return f"serial device {self.host}"
