@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Callable
 from typing import NoReturn
 
-__all__ = ["MAX_SEED", "ArgumentParser", "integer", "positive_number", "seed"]
+__all__ = ["MAX_SEED", "ArgumentParser", "explained", "integer", "positive_number", "seed"]
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -15,8 +16,16 @@ class ArgumentParser(argparse.ArgumentParser):
     exit 2, instead of the usage block and then the error (its sub-commands' parsers are of this class too)."""
 
     def error(self, message: str) -> NoReturn:
-        hint = "" if "allowed:" in message else f" ({self.prog} --help says what is allowed)"
-        self.exit(2, f"{self.prog}: {message}{hint}\n")
+        self.exit(2, f"{self.prog}: {explained(message, self.prog)}\n")
+
+
+def explained(message: str, prog: str) -> str:
+    """argparse's ``message`` with what to do about it: where the allowed values are said, and how to give an
+    option a value that starts with '-' (argparse takes ``--wind -1,0,0`` for an option without its value)."""
+    option = re.match(r"argument (-[-\w]+)(?:/-[-\w]+)*: expected one argument", message)
+    if option:
+        return f"{message} (none given, or one that starts with '-': give that as {option.group(1)}=VALUE)"
+    return message if "allowed:" in message else f"{message} ({prog} --help says what is allowed)"
 
 
 

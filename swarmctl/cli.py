@@ -75,6 +75,8 @@ def _check_view(args: argparse.Namespace) -> None:
         from swarmctl.view.server import check_bind, parse_view_address
 
         check_bind(parse_view_address(args.view), args.view_public)
+    elif getattr(args, "view_public", False):
+        raise ConfigError("--view-public lets --view bind a public address: give --view ADDRESS too")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -319,7 +321,10 @@ def _fly(args: argparse.Namespace) -> int:
         mission = replace(mission, seed=args.seed)
     check_outputs(args)
     _check_view(args)
-    if not args.no_preflight and not preflight_report(mission, args.quiet):
+    if args.no_preflight:
+        if not args.quiet:
+            print("pre-flight: skipped (--no-preflight): the plan is not checked for conflicts", file=sys.stderr)
+    elif not preflight_report(mission, args.quiet):
         return 2
     if args.interactive or args.view is not None:  # the page's commands go through the shell's session
         return _run_shell(args, backend, urls, speed, mission)
@@ -409,7 +414,7 @@ def _shell_mission(args: argparse.Namespace, urls: list[str]) -> Mission:
     if not 1 <= vehicles <= 1000:
         raise ConfigError(f"--vehicles {vehicles}: allowed 1..1000")
     if available is not None and vehicles > available:
-        raise ConfigError(f"--vehicles {vehicles}: only {available} connections given; one per vehicle")
+        raise ConfigError(f"--vehicles {vehicles}: only {available} connection{'s' if available > 1 else ''} given; one per vehicle")
     return shell_mission(vehicles)
 
 

@@ -207,11 +207,12 @@ class SettingsSections:
                 speed = {"takeoff_s": PX4_TAKEOFF_SPEED_MPS, "land_s": PX4_LAND_SPEED_MPS}.get(key)
                 if speed is not None and values[key] < highest_m / speed:
                     verb = "climb to" if key == "takeoff_s" else "land from"
+                    least = math.ceil(highest_m / speed * 100.0) / 100.0  # the limit itself, rounded up to 0.01 s
                     self.r.fail(
                         entry.value,
                         f"timeouts.{key}: {values[key]:g} s is too short to {verb} {highest_m:g} m at PX4's "
-                        f"{speed:g} m/s ({highest_m / speed:.0f} s at least)",
-                        f"at least {math.ceil(highest_m / speed)} s, or leave it out (default here: "
+                        f"{speed:g} m/s",
+                        f"at least {least:g} s, or leave it out (default here: "
                         f"{takeoff_s if key == 'takeoff_s' else land_s:g} s)",
                     )
         return values["connect_s"], values["takeoff_s"], values["land_s"]

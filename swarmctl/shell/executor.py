@@ -13,6 +13,7 @@ import dataclasses
 from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any
 
+from swarmctl.clock import now
 from swarmctl.errors import ConfigError
 from swarmctl.mission import DEFAULT_SPACING_M, Step, load_mission
 from swarmctl.mission.model import AltitudeStep, FormationStep, HoldStep, LandStep, MoveStep, TakeoffStep
@@ -179,8 +180,8 @@ class Executor:
     async def _land_now(self) -> None:
         flight = self.flight
         flight.log_command("abort")
-        flight.run.event("abort", "abort: every vehicle lands now")
-        flight.write("abort: every vehicle lands now")
+        flight.fleet.log.event(now(), "abort", "abort: every vehicle lands now")
+        flight.write("abort: every vehicle lands now")  # once: an event the run showed too would say it twice
         await self.stop_others()
         flight.state = "landing"
         await self.fleet.secure("land", flight.run.mission.land_timeout_s)

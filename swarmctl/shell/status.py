@@ -69,18 +69,28 @@ def format_status(fleet: Fleet, formation: FormationStep | None, state: str, mis
     )
     flight_min = fleet.min_separation_m
     lines.append(
-        f"separation: now {min_separation(fleet.positions):.2f} m, flight minimum "
+        f"separation: now {_metres(min_separation(fleet.positions))}, flight minimum "
         f"{'n/a' if math.isinf(flight_min) else f'{flight_min:.2f} m'}; collisions {len(fleet.separation.events)}, "
         f"near misses {len(fleet.separation.near_miss_events)}"
     )
     stats = fleet.stats
     lines.append(
-        f"loop: {stats.ticks} ticks, {_loop_rate_hz(fleet):.1f} Hz (target {stats.rate_hz:g} Hz), "
+        f"loop: {stats.ticks} ticks, {_hertz(_loop_rate_hz(fleet))} (target {stats.rate_hz:g} Hz), "
         f"{stats.overruns} overruns, {stats.stalls} stalls; repulsion "
         f"{'on' if fleet.law.repulsion.enabled else 'off'} (gain {fleet.law.repulsion.gain:g}, "
         f"safe {fleet.law.repulsion.safe_distance_m:g} m); avoidance {fleet.avoidance}; tick log {'on' if fleet.log.enabled else 'off'}"
     )
     return "\n".join(lines)
+
+
+def _metres(value: float) -> str:
+    """A distance, or n/a while it is not known (no two vehicles seen)."""
+    return f"{value:.2f} m" if math.isfinite(value) else "n/a"
+
+
+def _hertz(value: float) -> str:
+    """A rate, or n/a before the loop has ticked."""
+    return f"{value:.1f} Hz" if math.isfinite(value) else "n/a"
 
 
 def status_line(fleet: Fleet, formation: FormationStep | None, state: str) -> str:
@@ -91,6 +101,6 @@ def status_line(fleet: Fleet, formation: FormationStep | None, state: str) -> st
     settled = fleet.settle.settled and state == "flying"
     return (
         f" {state} | formation {shape} | settled {'yes' if settled else 'no'} | "
-        f"min sep {min_separation(fleet.positions):.2f} m | loop {_loop_rate_hz(fleet):.1f} Hz, "
+        f"min sep {_metres(min_separation(fleet.positions))} | loop {_hertz(_loop_rate_hz(fleet))}, "
         f"{fleet.stats.ticks} ticks"
     )

@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from swarmctl import clock
-from swarmctl.argv import seed
+from swarmctl.argv import explained, seed
 from swarmctl.control.dynamics import MODEL_FIELDS, WindParams, model_option
 from swarmctl.errors import ConfigError
 from swarmctl.settings import parse_assignments
@@ -46,7 +46,7 @@ class _ArgumentError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise _ArgumentError(message)
+        raise _ArgumentError(explained(message, "swarmctl sim"))
 
 
 def _three_floats(text: str, flag: str) -> tuple[float, float, float]:

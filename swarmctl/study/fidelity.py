@@ -111,7 +111,8 @@ def load_recording(path: Path, first: str = _FIRST_PHASE, last: str = _LAST_PHAS
         ) from exc
     names = list(dict.fromkeys(phase.tolist()))
     if first not in names or last not in names:
-        raise ConfigError(f"{path}: the recording needs phases {first!r} to {last!r}; it has {', '.join(names)}")
+        raise ConfigError(f"{path}: the recording needs phases {first!r} to {last!r}; it has "
+                          f"{', '.join(names) if names else 'none (is it a recording of velocity steps?)'}")
     keep = np.zeros(len(phase), dtype=bool)
     keep[int(np.flatnonzero(phase == first)[0]) : int(np.flatnonzero(phase == last)[-1]) + 1] = True
     return Recording(t[keep], pos[keep], vel[keep], sp[keep], phase[keep])

@@ -374,7 +374,7 @@ def test_fly_interactive_flies_the_mission_and_takes_commands(tmp_path, monkeypa
 def test_shell_refuses_more_vehicles_than_connections(capsys):
     code = main(["shell", "--connect", "udpin://0.0.0.0:14540", "--vehicles", "3"])
     assert code == 2
-    assert "--vehicles 3: only 1 connections given" in capsys.readouterr().err
+    assert "--vehicles 3: only 1 connection given" in capsys.readouterr().err
 
 
 def test_status_table_has_a_row_per_vehicle_and_the_swarm_lines(run_sim):

@@ -68,6 +68,8 @@ def parse_connection_url(url: str) -> ConnectionEndpoint:
         "udpin://HOST:PORT (e.g. udpin://0.0.0.0:14540), udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, "
         "serial:///dev/ttyUSB0[:BAUD]"
     )
+    if url != url.strip() or any(c.isspace() for c in url):
+        raise ConfigError(f"connection URL {url!r} has a space in it; allowed: {allowed}")
     scheme, sep, rest = url.partition("://")
     if not sep:
         raise ConfigError(f"connection URL {url!r} has no scheme; allowed: {allowed}")
