@@ -8,7 +8,7 @@ import re
 from collections.abc import Callable
 from typing import NoReturn
 
-__all__ = ["MAX_SEED", "ArgumentParser", "explained", "integer", "positive_number", "seed"]
+__all__ = ["MAX_SEED", "ArgumentParser", "explained", "integer", "non_negative_number", "positive_number", "seed"]
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -51,13 +51,27 @@ def integer(low: int, high: int | None = None) -> Callable[[str], int]:
 
 def positive_number(text: str) -> float:
     """An argparse ``type``: a finite number > 0."""
+    value = _number(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: a finite number > 0")
+    return value
+
+
+def non_negative_number(text: str) -> float:
+    """An argparse ``type``: a finite number >= 0."""
+    value = _number(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed: a finite number >= 0")
+    return value
+
+
+def _number(text: str) -> float:
+    """``text`` as a finite number, else NaN (which every limit refuses)."""
     try:
         value = float(text)
     except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: allowed: a finite number > 0")
-    return value
+        return math.nan
+    return value if math.isfinite(value) else math.nan
 
 
 seed = integer(0, MAX_SEED)

@@ -88,7 +88,7 @@ def model_option(items: Sequence[str]) -> dict[str, float]:
     try:
         DynamicsParams().with_model(values)
     except ConfigError as exc:
-        raise ConfigError(f"--model: {exc}") from None
+        raise ConfigError(f"--model: {str(exc).removeprefix('DynamicsParams.')}") from None
     return values
 
 

@@ -206,7 +206,9 @@ class MissionParser:
         safety, near_miss_node = safety_section.parse(get("safety"))
         near_miss_m = safety_section.near_miss(near_miss_node, vehicles, collision_distance_m, spawn_spacing_m, steps)
         if safety.geofence is not None:
-            safety_section.check_fence(steps, safety.geofence)
+            from swarmctl.vehicles.spawn import spawn_positions
+
+            safety_section.check_fence(steps, safety.geofence, spawn_positions(vehicles, spawn_layout, spawn_spacing_m))
         faults = FaultsSection(r).parse(get("faults"), vehicles)
 
         return Mission(

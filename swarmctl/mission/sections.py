@@ -47,6 +47,8 @@ from swarmctl.safety import (
 )
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from swarmctl.control.repulsion import RepulsionParams
 
 
@@ -224,6 +226,7 @@ class SafetySection:
 
     def __init__(self, reader: Reader) -> None:
         self.r = reader
+        self._fence_node: yaml.Node | None = None
 
     def parse(self, node: yaml.Node | None) -> tuple[SafetyPolicy, yaml.Node | None]:
         """The safety policy, and the node of ``near_miss_m`` if given (resolved once the steps are known)."""
@@ -246,6 +249,7 @@ class SafetySection:
                 values[key] = r.choice(entry.value, path, choices[key], "an action")
             elif key == "geofence":
                 values[key] = self._geofence(entry.value)
+                self._fence_node = entry.value
             else:
                 values[key] = r.number(entry.value, path, Range(0.0, 60.0, low_open=key == "stale_s"))
         return self.r.build(lambda: SafetyPolicy(**values), node, "safety", "SafetyPolicy"), near_miss_node
@@ -304,9 +308,23 @@ class SafetySection:
             r.fail(node, "safety.geofence: give exactly one of radius_m or polygon", "{radius_m: m} or {polygon: ...}")
         return self.r.build(lambda: Geofence(**values), node, "safety.geofence", "Geofence")
 
-    def check_fence(self, steps: Sequence[Step], fence: Geofence) -> None:
-        """Steps that would fly the swarm out of its own geofence contradict it: refused at the step's line."""
+    def check_fence(self, steps: Sequence[Step], fence: Geofence, spawn: np.ndarray | None = None) -> None:
+        """A spawn outside the mission's own geofence, and steps that would fly the swarm out of it, contradict
+        it: refused at the fence's line or the step's. ``spawn``: the vehicles' ground positions (N, 3)."""
         import numpy as np
+
+        if spawn is not None and len(spawn) and self._fence_node is not None:
+            above = spawn + np.array([0.0, 0.0, -min(fence.ceiling_m, 1.0)])  # the fence's floor is the ground
+            outside = np.nonzero(~fence.inside(above))[0]
+            if len(outside):
+                k = int(outside[0])
+                self.r.fail(
+                    self._fence_node,
+                    f"safety.geofence: {len(outside)} of the {len(spawn)} spawn points lie outside it (vehicle "
+                    f"{k + 1} at [{spawn[k, 0] + 0.0:.1f}, {spawn[k, 1] + 0.0:.1f}] m from the origin); the fence would act "
+                    "on them from the takeoff",
+                    "a fence around every spawn point (see spawn: layout and spacing_m)",
+                )
 
         for index, step in enumerate(steps):
             path = f"steps[{index}].{step.kind}"

@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from swarmctl import clock
-from swarmctl.argv import explained, seed
+from swarmctl.argv import explained, non_negative_number, seed
 from swarmctl.control.dynamics import MODEL_FIELDS, WindParams, model_option
 from swarmctl.errors import ConfigError
 from swarmctl.settings import parse_assignments
@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="std of each vehicle's velocity-estimate drift, m/s (real PX4 SITL: 0.2)",
     )
     parser.add_argument("--seed", type=seed, default=0)
-    parser.add_argument("--boot-delay", type=float, default=1.5, help="seconds until ready to arm")
+    parser.add_argument("--boot-delay", type=non_negative_number, default=1.5, help="seconds until ready to arm")
     parser.add_argument(
         "--local-base-port",
         type=int,
