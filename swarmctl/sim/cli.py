@@ -96,9 +96,20 @@ _FAULT_ARITY = {
 }
 
 
+_FAULT_ALIASES = {"freeze_telemetry": "freeze", "nan_telemetry": "nan"}
+"""A mission's ``faults:`` names for the same faults."""
+FAULT_HELP = (
+    "inject a fault AT seconds after start into SYSID (repeatable): drop_link[,S], freeze[,S] (or "
+    "freeze_telemetry), freeze_repeat[,S], nan[,S] (or nan_telemetry), refuse,MAV_CMD[,TIMES], kill, "
+    "gust,VN,VE,VD,S; S: how long, in seconds (default: for good)"
+)
+
+
 def parse_fault(text: str, n: int) -> FaultSpec:
     """Parse ``AT,SYSID,KIND[,ARG...]``; raises ConfigError naming what is allowed."""
     parts = [part.strip() for part in text.split(",")]
+    if len(parts) >= 3:
+        parts[2] = _FAULT_ALIASES.get(parts[2], parts[2])
     kinds = ", ".join(_FAULT_ARITY)
     if len(parts) < 3 or parts[2] not in _FAULT_ARITY:
         raise ConfigError(f"--fault {text!r}: expected AT,SYSID,KIND[,ARG...] with KIND one of {kinds}")
@@ -153,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--model", action="append", default=[], metavar="NAME=VALUE",
         help=f"the PX4 model's airframe and link: {', '.join(MODEL_FIELDS)} (what the fidelity study's --fit fits)",
     )
-    parser.add_argument("--fault", action="append", default=[], metavar="AT,SYSID,KIND[,ARG...]")
+    parser.add_argument("--fault", action="append", default=[], metavar="AT,SYSID,KIND[,ARG...]", help=FAULT_HELP)
     parser.add_argument(
         "--sysids",
         default=None,

@@ -167,3 +167,13 @@ def test_a_part_that_cannot_start_stops_the_swarm_and_says_which() -> None:
     assert lines[-1] == ("swarmctl sim: the process simulating sysid 3..4 of 4 ended with code 2; stopping the "
                          "others")  # fmt: skip
     assert "Traceback" not in result.stderr
+
+
+def test_the_simulators_faults_take_the_missions_names_too() -> None:
+    from swarmctl.sim.cli import FAULT_HELP, parse_fault
+
+    assert parse_fault("5,2,freeze_telemetry,3", 4).kind == parse_fault("5,2,freeze,3", 4).kind == "freeze"
+    assert parse_fault("5,2,nan_telemetry", 4).kind == "nan"
+    with pytest.raises(ConfigError, match="KIND one of drop_link, freeze"):
+        parse_fault("5,2,freezing", 4)
+    assert "freeze_telemetry" in FAULT_HELP and "gust,VN,VE,VD,S" in FAULT_HELP

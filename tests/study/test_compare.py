@@ -135,3 +135,12 @@ def test_variant_replaces_only_controller_wind_and_noise():
         variant(mission, "lqr", TUNED_GAINS["p"], CONDITIONS["still"])
     with pytest.raises(ConfigError, match="condition"):
         compare([FIG09], ["hurricane"])
+
+
+def test_a_shipped_mission_is_taken_by_its_name_as_the_fidelity_study_takes_it(tmp_path, monkeypatch):
+    from swarmctl.study.compare.flights import load_mission
+
+    assert load_mission("fig09-row-keeping").name == "fig09-row-keeping"
+    monkeypatch.chdir(tmp_path)  # a file of that name in the current directory is the file, not the shipped one
+    (tmp_path / "fig09-row-keeping").write_text("name: mine\nvehicles: 2\nsteps: [takeoff, land]\n")
+    assert load_mission("fig09-row-keeping").name == "mine"

@@ -21,7 +21,8 @@ __all__ = ["add_arguments", "main", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``swarmctl compare`` (shared by ``python -m swarmctl.study.compare``)."""
-    parser.add_argument("--missions", nargs="+", default=list(DEFAULT_MISSIONS), metavar="MISSION")
+    parser.add_argument("--missions", nargs="+", default=list(DEFAULT_MISSIONS), metavar="MISSION",
+                        help="mission files, or shipped missions by name (fig09-row-keeping)")
     parser.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=list(CONDITIONS))
     parser.add_argument(
         "--controllers", nargs="+", default=list(CONTROLLER_KINDS), choices=list(CONTROLLER_KINDS)

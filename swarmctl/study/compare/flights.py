@@ -43,8 +43,14 @@ __all__ = [
 
 
 def load_mission(path: str | Path) -> Mission:
+    """A mission file, or a shipped mission by its name (``fig09-row-keeping``), as the fidelity study takes them."""
     from swarmctl.mission import load_mission as load
 
+    name = Path(path)
+    if not name.exists() and name.parent == Path(".") and name.suffix == "":
+        candidate = shipped(f"{name}.yaml")
+        if candidate.is_file():
+            return load(candidate)
     return load(path)
 
 
