@@ -373,7 +373,9 @@ class Fleet(FleetStatus):
         """Land the vehicles that would not hold while their link is up: left in offboard, each would lose its
         setpoint stream when the loop stops."""
         by_name = {v.name: v for v in self.vehicles}
-        refused = [by_name[r.name] for r in held if not r.ok and by_name[r.name].telemetry.connected]
+        up = [by_name[r.name] for r in held if not r.ok]
+        # one down and disarmed is not flying (PX4 may refuse its Hold): there is nothing to land
+        refused = [v for v in up if v.telemetry.connected and (v.telemetry.armed or not v.telemetry.landed)]
         if not refused:
             return
         names = [v.name for v in refused]
