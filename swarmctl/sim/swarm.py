@@ -316,9 +316,11 @@ class SimSwarm:
         if self._task is not None:
             raise RuntimeError("advance() is for a swarm whose real-time loop is not running")
         tick = 1.0 / self.config.physics_rate_hz
-        end = (self._manual_now or 0.0) + seconds
-        while (self._manual_now or 0.0) + tick <= end + 1e-9:
-            self._manual_now = (self._manual_now or 0.0) + tick
+        if self._manual_now is None:
+            self._manual_now = 0.0  # from now on its time is the advanced one, never the wall clock's
+        end = self._manual_now + seconds
+        while self._manual_now + tick <= end + 1e-9:
+            self._manual_now += tick
             self.step_to(self._manual_now)
 
     # ----------------------------------------------------------------- lifecycle

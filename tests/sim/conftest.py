@@ -35,6 +35,7 @@ class Offline:
     def __init__(self, n: int = 1, **options: Any) -> None:
         options.setdefault("boot_delay_s", 1.0)
         self.swarm = SimSwarm(n, base_port=14540, **options)
+        self.swarm.advance(0.0)  # its time starts at 0 however long building it took (a loaded machine)
         self.gcs = Gcs()
         self.sent: list[list[tuple[float, Any]]] = [[] for _ in range(n)]
         for k, vehicle in enumerate(self.swarm.vehicles):

@@ -81,7 +81,7 @@ def test_the_number_of_processes_follows_the_vehicles_and_the_cores(monkeypatch:
         (["--model", "MPC_XY_VEL_P_ACC=2"], ("--model: unknown model field 'MPC_XY_VEL_P_ACC' (allowed: drag_xy, "
                                             "drag_z, attitude_tau_s, thrust_tau_s, setpoint_delay_s)")),
         (["--model", "setpoint_delay_s=-0.1"],
-         "--model: DynamicsParams.setpoint_delay_s must be a finite number >= 0, got -0.1"),
+         "--model: setpoint_delay_s must be a finite number >= 0, got -0.1"),
     ],
 )
 def test_bad_parts_are_one_clear_error(argv: list[str], message: str) -> None:

@@ -234,7 +234,7 @@ def test_the_replay_flies_the_model_fields_it_is_given(capsys: pytest.CaptureFix
         (["--model", "drag_xy"], "--model 'drag_xy': expected NAME=VALUE with a finite number"),
         (["--model", "vel_p_xy=2"], ("--model: unknown model field 'vel_p_xy' (allowed: drag_xy, drag_z, "
                                     "attitude_tau_s, thrust_tau_s, setpoint_delay_s)")),
-        (["--model", "drag_z=-1"], "--model: DynamicsParams.drag_z must be a finite number >= 0, got -1.0"),
+        (["--model", "drag_z=-1"], "--model: drag_z must be a finite number >= 0, got -1.0"),
         (["--missions", "tour", "--model", "drag_xy=1"],
          "--model: only the replay and swarmctl sim fly it; leave mock out of --backends"),
     ],
