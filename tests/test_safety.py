@@ -731,8 +731,10 @@ def test_securing_lands_a_vehicle_that_will_not_hold(tmp_path, monkeypatch):
     modes = [v.state.mode for v in swarm.vehicles]
     assert modes[0] is FlightMode.HOLD and modes[2] is FlightMode.HOLD
     assert modes[1] is FlightMode.LAND or not swarm.vehicles[1].state.armed, modes
-    assert any(e["text"] == "uav2: would not hold, landing instead" for e in summary["events"])
-    assert not any("last seen in OFFBOARD" in e["text"] for e in summary["events"])
+    assert any(e["text"] == "would not hold: landing instead" and e["vehicles"] == ["uav2"] for e in summary["events"])
+    assert not any("still in OFFBOARD" in e["text"] for e in summary["events"])
+    end = next(e["text"] for e in summary["events"] if e["kind"] == "end")
+    assert end == "mission complete: hold sent to uav1, uav3; land for uav2", end
 
 
 def test_securing_ends_the_stream_of_a_vehicle_that_obeys_nothing_with_zero_velocity(tmp_path, monkeypatch):
@@ -743,7 +745,7 @@ def test_securing_ends_the_stream_of_a_vehicle_that_obeys_nothing_with_zero_velo
         faults: [{at_s: 1, vehicle: 2, kind: refuse, command: hold}, {at_s: 1, vehicle: 2, kind: refuse, command: land}]
         steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 3}}]
         """)
-    stuck = [e for e in summary["events"] if "last seen in OFFBOARD" in e["text"]]
+    stuck = [e for e in summary["events"] if "still in OFFBOARD" in e["text"]]
     assert stuck and stuck[0]["vehicles"] == ["uav2"] and stuck[0]["kind"] == "error"
     assert np.all(swarm.setpoint[1] == 0.0)  # what MAVSDK would go on resending: a hover in place
 
@@ -798,4 +800,71 @@ def test_a_second_cancellation_while_securing_does_not_leave_the_landing_half_co
     cancelled, states, events = run_sim(go())
     assert cancelled  # the caller's cancellation is still raised, after the swarm is secured
     assert all(st.mode is FlightMode.LAND or not st.armed for st in states), [st.mode for st in states]
-    assert any("cancelled again while securing" in e["text"] for e in events)
+    assert any("cancelled while securing: the land is seen through first" in e["text"] for e in events)
+
+
+def test_vehicles_that_accepted_the_land_go_on_landing_when_another_refuses_it(tmp_path, monkeypatch):
+    # With on_command_refused: hold, uav2's refusal makes the mission hold every vehicle: uav1 and uav3 had
+    # accepted the land already, and holding them in the air is no safer.
+    from swarmctl.mission import replay
+
+    async def no_descent(*args):  # PX4 lands from altitude (as after a hold in the shell, the loop stopped)
+        return None
+
+    monkeypatch.setattr(replay, "descend_in_formation", no_descent)
+    _code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: partial-land
+        vehicles: 3
+        altitude_m: 20
+        spawn: {layout: row, spacing_m: 3}
+        safety: {on_command_refused: hold}
+        faults: [{at_s: 1, vehicle: 2, kind: refuse, command: land}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 3}}, land]
+        """)
+    for v in (swarm.vehicles[0], swarm.vehicles[2]):
+        assert v.state.mode is FlightMode.LAND or not v.state.armed, [(v.name, v.state.mode) for v in swarm.vehicles]
+    secured = next(e["text"] for e in summary["events"] if e["kind"] == "secured")
+    assert "land for uav1, uav3" in secured, secured
+
+
+def test_the_hold_at_the_end_says_which_vehicle_is_landing_instead(tmp_path, monkeypatch):
+    _code, summary, _swarm = fly_text(tmp_path, monkeypatch, """\
+        name: fence-then-hold
+        vehicles: 4
+        altitude_m: 10
+        spawn: {layout: row, spacing_m: 3}
+        safety: {on_vehicle_lost: continue, geofence: {radius_m: 7, ceiling_m: 12, action: land}}
+        faults: [{at_s: 12, vehicle: 4, kind: gust, velocity: [0, 4, 0], duration_s: 3}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {until: settled, timeout_s: 30}},
+                {hold: {duration_s: 8}}]
+        """)
+    end = next(e["text"] for e in summary["events"] if e["kind"] == "end")
+    assert end == "mission complete: hold sent to uav1-uav3; land for uav4", end
+
+
+def test_a_lost_vehicle_that_obeyed_hold_is_not_said_to_be_stuck_in_offboard(tmp_path, monkeypatch, capsys):
+    # uav3's telemetry froze (its last mode OFFBOARD); it obeyed the hold. Only fresh telemetry says a mode.
+    _code, summary, swarm = fly_text(tmp_path, monkeypatch, """\
+        name: frozen-then-hold
+        vehicles: 3
+        spawn: {layout: row, spacing_m: 3}
+        safety: {on_vehicle_lost: hold}
+        faults: [{at_s: 12, vehicle: 3, kind: freeze_telemetry}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 20}}, land]
+        """)
+    assert swarm.vehicles[2].state.mode is FlightMode.HOLD
+    assert not [e for e in summary["events"] if "OFFBOARD" in e["text"]], summary["events"]
+
+
+def test_the_console_names_a_vehicle_once_in_the_securing_lines(tmp_path, capsys):
+    path = tmp_path / "m.yaml"
+    path.write_text(textwrap.dedent("""\
+        name: will-not-hold
+        vehicles: 3
+        spawn: {layout: row, spacing_m: 3}
+        faults: [{at_s: 1, vehicle: 2, kind: refuse, command: hold}]
+        steps: [takeoff, {formation: {shape: row, spacing_m: 3}}, {hold: {duration_s: 3}}]
+        """))
+    main(["fly", str(path), "--speed", "max", "--no-preflight"])
+    lines = [line for line in capsys.readouterr().err.splitlines() if "would not hold" in line]
+    assert lines and lines[0].endswith("] uav2: would not hold: landing instead"), lines

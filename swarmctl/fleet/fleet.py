@@ -177,7 +177,10 @@ class Fleet(FleetStatus):
     async def _take_off(self, altitude_m: float, timeout_s: float) -> None:
         retries = self.settings.command_retries
         self._airborne = True  # from the first arm command on: if one fails, the others may be armed already
-        self.state.landing[:] = False
+        state = self.state
+        state.landing[:] = False
+        # A new flight (the shell's next takeoff): the last one's failure or stop was handled when it happened.
+        state.failure, state.failure_source, state.abort = None, "control loop", None
         await self.each_or_raise("arm", lambda v: v.arm(), retries)
         self.log.event(now(), "armed", "all vehicles armed", self.names)
 
@@ -279,8 +282,8 @@ class Fleet(FleetStatus):
                     self.log.event(now(), "brake", f"zero velocity for {LAND_BRAKE_S:g} s before PX4 lands",
                                    self.names)
                     await asyncio.sleep(LAND_BRAKE_S)
-                await self.each_or_raise("land", lambda v: v.land(), self.settings.command_retries)
-                self.state.landing[:] = True
+                # Each is marked as it accepts: if another refuses, securing must not hold the landing ones.
+                await self.each_or_raise("land", self._land_one, self.settings.command_retries)
                 self.state.monitoring = True  # PX4 flies the landing: no more setpoints, but the log goes on
             finally:
                 self.state.braking = False  # a later takeoff flies formations again
@@ -291,6 +294,10 @@ class Fleet(FleetStatus):
         self._airborne = False
         but = f" but {names_text(unseen, self.names)} (not seen)" if unseen else ""
         self.log.event(now(), "landed", f"all vehicles landed{but}", self.names)
+
+    async def _land_one(self, vehicle: Vehicle) -> None:
+        await vehicle.land()
+        self.state.landing[self.vehicles.index(vehicle)] = True
 
     def _supersede_abort(self, why: str) -> None:
         """A stop the safety policy asked for while every vehicle was being landed or secured (a vehicle lost
@@ -315,8 +322,8 @@ class Fleet(FleetStatus):
             if not flying:
                 unseen = [self.names[i] for i in np.nonzero(tel.connected & ~heard & (tel.armed | ~tel.landed))[0]]
                 if unseen:
-                    self.log.event(t, "error", f"{names_text(unseen, self.names)}: telemetry silent, its landing "
-                                   "not seen (its last state is in the summary)", unseen)
+                    self.log.event(t, "error", "telemetry silent, its landing not seen (its last state is in the "
+                                   "summary)", unseen)
                 return unseen
             if now() >= deadline:
                 raise BackendError(f"{names_text(flying, self.names)} not landed after {timeout_s:g} s")
@@ -350,11 +357,16 @@ class Fleet(FleetStatus):
             self.log.event(now(), "secured", secure_text(action, results, self.names), self.names)
         else:
             # A vehicle that accepted a land already is left to land: holding it in the air is no safer.
-            asked = [v for v, landing in zip(self.vehicles, state.landing, strict=True) if not landing]
-            results = await self.commands.until_done(lambda v: v.hold(), "hold", min(deadline, now() + HOLD_BEFORE_LAND_S),
-                                                     asked)  # fmt: skip
+            landing = [v.name for v, down in zip(self.vehicles, state.landing, strict=True) if down]
+            asked = [v for v in self.vehicles if v.name not in landing]
+            held = await self.commands.until_done(lambda v: v.hold(), "hold", min(deadline, now() + HOLD_BEFORE_LAND_S),
+                                                  asked)  # fmt: skip
+            landed = await self._land_refusers(held, deadline)
+            # What each vehicle really does: held, landed instead, or landing already.
+            outcome = {r.name: r for r in held} | {r.name: r for r in landed}
+            outcome |= {name: VehicleResult(name, None, 0, "land") for name in landing}
+            results = [outcome[name] for name in self.names]
             self.log.event(now(), "secured", secure_text(action, results, self.names), self.names)
-            await self._land_refusers(results, deadline)
         await self._end_stream_at_rest()
         state.monitoring = True
         if action == "land":
@@ -369,20 +381,19 @@ class Fleet(FleetStatus):
         await self.stop_loop()
         return results
 
-    async def _land_refusers(self, held: Sequence[VehicleResult], deadline: float) -> None:
+    async def _land_refusers(self, held: Sequence[VehicleResult], deadline: float) -> list[VehicleResult]:
         """Land the vehicles that would not hold while their link is up: left in offboard, each would lose its
-        setpoint stream when the loop stops."""
+        setpoint stream when the loop stops. Returns the land's results (only for those asked)."""
         by_name = {v.name: v for v in self.vehicles}
         up = [by_name[r.name] for r in held if not r.ok]
         # one down and disarmed is not flying (PX4 may refuse its Hold): there is nothing to land
         refused = [v for v in up if v.telemetry.connected and (v.telemetry.armed or not v.telemetry.landed)]
         if not refused:
-            return
-        names = [v.name for v in refused]
-        self.log.event(now(), "error", f"{names_text(names, self.names)}: would not hold, landing instead", names)
+            return []
+        self.log.event(now(), "error", "would not hold: landing instead", [v.name for v in refused])
         results = await self.commands.until_done(lambda v: v.land(), "land", deadline, refused)
         self._landing(results)
-        self.log.event(now(), "secured", secure_text("land", results, names), names)
+        return results
 
     def _landing(self, results: Sequence[VehicleResult]) -> None:
         """Mark the vehicles that accepted a land command (see :attr:`FleetState.landing`)."""
@@ -396,20 +407,26 @@ class Fleet(FleetStatus):
         if not self.loop.tasks or self.state.monitoring:
             return
         deadline = now() + MODE_SEEN_S  # a command's answer comes before the telemetry that shows the new mode
-        while stuck := [v.name for v in self.vehicles
-                        if v.telemetry.connected and v.telemetry.flight_mode is FlightMode.OFFBOARD]:
+        while stuck := self._seen_in_offboard():
             if now() >= deadline:
                 break
             await asyncio.sleep(0.05)
         if not stuck:
             return
-        self.log.event(now(), "error", f"{names_text(stuck, self.names)}: last seen in OFFBOARD; its setpoints end "
-                       "with zero velocity, and PX4's offboard-loss failsafe takes it", stuck)
+        self.log.event(now(), "error", "still in OFFBOARD: its setpoints end with zero velocity, and PX4's "
+                       "offboard-loss failsafe takes it", stuck)
         self.state.braking = True
         try:
             await asyncio.sleep(3.0 / self.settings.rate_hz)
         finally:
             self.state.braking = False
+
+    def _seen_in_offboard(self) -> list[str]:
+        """The vehicles whose fresh telemetry shows OFFBOARD (a silent one's last mode says nothing of now: it was
+        reported lost, and its release sent it zero velocity)."""
+        tel = self.state.telemetry()
+        heard = tel.connected & (self.state.safety.silence(now(), tel.timestamp_s) <= self.state.safety.policy.stale_s)
+        return [self.names[i] for i in np.nonzero(heard & (tel.flight_mode == FlightMode.OFFBOARD))[0]]
 
     def _hold_positions(self) -> np.ndarray:
         positions, _ = self.state.snapshot()

@@ -252,14 +252,19 @@ def secure_text(action: str, results: Sequence[VehicleResult], order: Sequence[s
         return "no vehicle was flying"
     names = list(order) if order is not None else [r.name for r in results]
     failed = [r for r in results if not r.ok]
-    if not failed:
+    # a vehicle that was landed instead (it would not hold, or was landing already) is said as such
+    instead = [r for r in results if r.ok and r.command and r.command != action]
+    if not failed and not instead:
         return f"{action} every vehicle"
     parts = []
-    ok = [r.name for r in results if r.ok]
+    ok = [r.name for r in results if r.ok and r not in instead]
     if ok:
         parts.append(f"{action} sent to {names_text(ok, names)}")
-    failed = [VehicleResult(r.name, r.error, r.attempts, r.command or action) for r in failed]
-    tries = max(r.attempts for r in failed)
-    asked = f" (asked {tries} times)" if tries > 1 else ""
-    parts.append(f"{action} failed{asked} for {_failed_groups_text(failed, names)}")
+    for command in dict.fromkeys(r.command for r in instead):
+        parts.append(f"{command} for {names_text([r.name for r in instead if r.command == command], names)}")
+    if failed:
+        failed = [VehicleResult(r.name, r.error, r.attempts, r.command or action) for r in failed]
+        tries = max(r.attempts for r in failed)
+        asked = f" (asked {tries} times)" if tries > 1 else ""
+        parts.append(f"{action} failed{asked} for {_failed_groups_text(failed, names)}")
     return "; ".join(parts)

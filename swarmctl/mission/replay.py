@@ -427,10 +427,12 @@ async def secure_through(run: MissionRun, action: str) -> list[VehicleResult]:
         try:
             await asyncio.shield(securing)
         except asyncio.CancelledError:
-            if securing.cancelled():
+            if securing.cancelled():  # everything is being torn down (asyncio.run's second Ctrl-C): say so
+                run.event("error", f"securing ({action}) cancelled before it ended: a vehicle not yet commanded "
+                                   "is left to PX4's offboard-loss failsafe")
                 raise
             if not cancelled:
-                run.event("interrupt", f"cancelled again while securing: the {action} is seen through first")
+                run.event("interrupt", f"cancelled while securing: the {action} is seen through first")
             cancelled = True
     results = securing.result()
     if cancelled:
@@ -450,7 +452,7 @@ async def fly_mission(run: MissionRun, handle_signals: bool = True, interrupt_ac
     code = 1
 
     def repeated(name: str) -> None:
-        run.event("interrupt", f"{name} again: the swarm is being secured, which is seen through to the end")
+        run.event("interrupt", f"{name}: the swarm is being secured already, which is seen through to the end")
 
     try:
         with cancel_on_signals(task, handle_signals, repeated) as interrupted:

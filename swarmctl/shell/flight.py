@@ -55,7 +55,7 @@ class Flight:
         if self.state == "landing":
             raise CommandError(f"{name}: busy: the swarm is landing")
         if self.state == "holding":
-            raise CommandError(f"{name}: busy: every vehicle is being told to hold (abort lands now)")
+            raise CommandError(f"{name}: busy: every vehicle is being told to hold; land or abort once it holds")
         if self.state == "held" and name != "land":
             raise CommandError(f"{name}: the swarm was stopped and holds (formation loop off): land, abort or quit")
 

@@ -285,7 +285,12 @@ async def run_session(
         serving.cancel()
 
     shell.stop_input = stop_input
-    with cancel_on_signals(serving, handle_signals) as interrupted:
+
+    def repeated(name: str) -> None:
+        run.event("interrupt", f"{name}: the session is ending and the swarm is being secured, which is seen "
+                               "through to the end")
+
+    with cancel_on_signals(serving, handle_signals, repeated) as interrupted:
         code = 0
     shell.stop_input = stop_input
     with cancel_on_signals(serving, handle_signals) as interrupted:

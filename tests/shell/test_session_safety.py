@@ -202,3 +202,55 @@ def test_a_formation_typed_while_the_swarm_is_secured_in_hold_is_refused(run_sim
     assert any("busy: every vehicle is being told to hold" in line for line in out), out
     moved = float(np.linalg.norm(np.subtract(seen["later"], seen["at_typing"])))
     assert seen["station_kept"] and moved < 0.5, moved
+
+
+def test_a_second_takeoff_is_not_ended_by_the_first_flights_failure(run_sim):
+    out: list[str] = []
+    seen: dict[str, bool] = {}
+
+    def break_the_loop(shell: Shell) -> bool:
+        if "broken" not in seen:
+            seen["broken"] = True
+
+            def fault(fleet: object) -> None:
+                shell.fleet.on_tick = None
+                raise RuntimeError("observer fault")
+
+            shell.fleet.on_tick = fault
+        return shell.state == "ground" and shell.flight.all_landed()
+
+    async def go() -> None:
+        mission = shell_mission(3)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            source = TypedSource([("takeoff", lambda s: True), ("formation row spacing 3", flying),
+                                  ("takeoff", break_the_loop), ("status", flying)], idle_s=5.0)
+            await run_session(run, source, out.append, handle_signals=False, on_shell=lambda s: setattr(source, "shell", s))
+
+    run_sim(go())
+    assert len([line for line in out if "observer fault" in line]) == 1, out
+    assert any("swarm: flying" in line for line in out), out  # the second flight flew
+
+
+def test_abort_is_refused_while_the_swarm_is_secured_in_hold(run_sim):
+    # Two securings at once would fight over a vehicle: a hold asked again reaching one the abort lands.
+    out: list[str] = []
+
+    def holding(shell: Shell) -> bool:
+        if not getattr(holding, "done", False):
+            holding.done = True  # type: ignore[attr-defined]
+            shell.fleet.vehicles[0].inject("refuse", command="hold", times=2)
+            shell.fleet.vehicles[2].inject("freeze_telemetry")
+        return shell.state == "holding"
+
+    async def go() -> None:
+        mission = shell_mission(3)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            source = TypedSource([("takeoff", lambda s: True), ("formation row spacing 3", flying),
+                                  ("abort", holding)], idle_s=20.0)
+            await run_session(run, source, out.append, handle_signals=False, on_shell=lambda s: setattr(source, "shell", s))
+
+    run_sim(go())
+    assert any("abort: busy: every vehicle is being told to hold" in line for line in out), out
+    assert sum("secure" in line and "every vehicle" in line for line in out) <= 2, out
