@@ -66,14 +66,18 @@ class ConsoleWriter:
             dropped, self._dropped = self._dropped, 0
         if not dropped:
             return ""
-        return f"({dropped} console line{'s' if dropped > 1 else ''} not shown:{why} the flight log has them)\n"
+        return f"({dropped} console line{'s' if dropped > 1 else ''} not shown:{why} a --log has every event)\n"
 
     def _put(self, text: str) -> None:
         if not text or self.broken:
             return
+        stream = sys.stdout if self._stream is None else self._stream
         try:
-            stream = sys.stdout if self._stream is None else self._stream
-            stream.write(text)
+            try:
+                stream.write(text)
+            except UnicodeEncodeError:  # a console that cannot show every character (a name with "ö" on ASCII)
+                encoding = getattr(stream, "encoding", None) or "ascii"
+                stream.write(text.encode(encoding, "backslashreplace").decode(encoding))
             stream.flush()
         except (OSError, ValueError):  # closed: the flight must not stop for it, and the log has the events
             self.broken = True

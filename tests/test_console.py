@@ -52,7 +52,7 @@ def test_lines_that_find_the_queue_full_are_counted_and_said_once_the_console_re
     writer.close()
     assert console.getvalue().splitlines() == [
         "line 0",
-        "(3 console lines not shown: the console was not reading; the flight log has them)",
+        "(3 console lines not shown: the console was not reading; a --log has every event)",
         "line 1",
         "line 2",
     ]
@@ -79,3 +79,20 @@ def test_the_flights_progress_is_written_off_the_event_loops_thread() -> None:
     progress.close()
     assert "uav3: telemetry stale" in console.getvalue()
     assert console.writers == {"console"}
+
+
+def test_a_line_the_console_cannot_encode_is_shown_escaped_and_the_next_ones_still_are() -> None:
+    class Ascii(io.StringIO):
+        encoding = "ascii"
+
+        def write(self, text: str) -> int:
+            text.encode("ascii")  # what a console in the C locale does
+            return super().write(text)
+
+    console = Ascii()
+    writer = ConsoleWriter(console)
+    writer.write("--log /tmp/fl\u00fcge: written")
+    writer.write("step 2/4 row formation")
+    writer.close()
+    assert not writer.broken
+    assert console.getvalue() == "--log /tmp/fl\\xfcge: written\nstep 2/4 row formation\n"
