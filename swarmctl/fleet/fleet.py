@@ -34,7 +34,7 @@ from swarmctl.fleet.target import FormationTarget
 from swarmctl.report.log import FlightLog
 from swarmctl.safety import SafetyPolicy
 from swarmctl.tasks import cancel_and_wait
-from swarmctl.vehicles.base import FlightMode, Vehicle
+from swarmctl.vehicles.base import FlightMode, TelemetryArrays, Vehicle
 
 __all__ = ["CONNECT_PROGRESS_S", "HOLD_BEFORE_LAND_S", "LAND_BRAKE_S", "Fleet"]
 
@@ -317,7 +317,7 @@ class Fleet(FleetStatus):
             # landed): its last state stays in the summary.
             tel = self.state.telemetry()
             t = now()
-            heard = tel.connected & (self.state.safety.silence(t, tel.timestamp_s) <= LANDING_SILENCE_S)
+            heard = self._heard(t, tel, LANDING_SILENCE_S)
             flying = [self.names[i] for i in np.nonzero(heard & (tel.armed | ~tel.landed))[0]]
             if not flying:
                 unseen = [self.names[i] for i in np.nonzero(tel.connected & ~heard & (tel.armed | ~tel.landed))[0]]
@@ -425,8 +425,12 @@ class Fleet(FleetStatus):
         """The vehicles whose fresh telemetry shows OFFBOARD (a silent one's last mode says nothing of now: it was
         reported lost, and its release sent it zero velocity)."""
         tel = self.state.telemetry()
-        heard = tel.connected & (self.state.safety.silence(now(), tel.timestamp_s) <= self.state.safety.policy.stale_s)
+        heard = self._heard(now(), tel, self.state.safety.policy.stale_s)
         return [self.names[i] for i in np.nonzero(heard & (tel.flight_mode == FlightMode.OFFBOARD))[0]]
+
+    def _heard(self, t: float, tel: TelemetryArrays, within_s: float) -> np.ndarray:
+        """The vehicles on their link and heard within ``within_s`` at ``t`` (the time we were deaf not counted)."""
+        return np.asarray(tel.connected & (self.state.safety.silence(t, tel.timestamp_s) <= within_s))
 
     def _hold_positions(self) -> np.ndarray:
         positions, _ = self.state.snapshot()

@@ -175,10 +175,7 @@ class Executor:
     # -- waiting and stopping ----------------------------------------------------------------------------
 
     def _abort(self, command: Abort, line: int) -> Action:
-        if self.flight.state == "holding":
-            # Two securings at once would fight over the vehicles (a hold retry reaching one being landed).
-            raise CommandError("abort: busy: every vehicle is being told to hold (one that will not is landed); "
-                               "land or abort once it holds")
+        self.flight.require_not_holding("abort")
         return self._land_now()
 
     async def _land_now(self) -> None:

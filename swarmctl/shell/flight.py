@@ -54,10 +54,16 @@ class Flight:
             raise CommandError(f"{name}: busy: the takeoff is still in progress (abort lands now)")
         if self.state == "landing":
             raise CommandError(f"{name}: busy: the swarm is landing")
-        if self.state == "holding":
-            raise CommandError(f"{name}: busy: every vehicle is being told to hold; land or abort once it holds")
+        self.require_not_holding(name)
         if self.state == "held" and name != "land":
             raise CommandError(f"{name}: the swarm was stopped and holds (formation loop off): land, abort or quit")
+
+    def require_not_holding(self, name: str) -> None:
+        """Refuse ``name`` while the swarm is being secured in hold: it would fight that securing over the
+        vehicles still in offboard (a new station, or a second securing)."""
+        if self.state == "holding":
+            raise CommandError(f"{name}: busy: every vehicle is being told to hold (one that will not is landed); "
+                               "land or abort once it holds")
 
     def require_formation(self, name: str) -> FormationStep:
         self.require_flying(name)
