@@ -108,8 +108,9 @@ def validate_command(
 ) -> int:
     """``swarmctl validate``: print ``<file>: ok (...)`` and return 0, or print the one-line error and return 2.
 
-    ``then``, when given, is called with the valid mission after the ok line, and its exit code is returned
-    (the CLI's pre-flight prediction)."""
+    ``then``, when given, is called with the valid mission after the first line, and its exit code is returned
+    (the CLI's pre-flight prediction). That line then says "syntax and limits ok": the plan may still be
+    refused."""
     try:
         mission = load_mission(path, vehicles_available=vehicles_available)
     except MissionError as exc:
@@ -117,7 +118,8 @@ def validate_command(
         return exc.exit_code
     for warning in mission.warnings:
         print(warning, file=sys.stderr)
-    print(f"{path}: ok ({mission.name}, {mission.vehicles} vehicles, {len(mission.steps)} steps)")
+    checked = "ok" if then is None else "syntax and limits ok"
+    print(f"{path}: {checked} ({mission.name}, {mission.vehicles} vehicles, {len(mission.steps)} steps)")
     return 0 if then is None else then(mission)
 
 

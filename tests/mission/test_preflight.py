@@ -108,8 +108,8 @@ def test_validate_refuses_the_conflicting_mission_with_one_line_and_exit_2(confl
     assert line.startswith(f"{conflict_path}: step 5 (formation column): uav1 and uav2 predicted 0.")
     assert "closer than collision_distance_m 1" in line and "expect_collisions: true" in line
     assert "Traceback" not in err
-    # stdout: the ok line, a line per step, the verdict
-    assert out.splitlines()[0].startswith(f"{conflict_path}: ok (wedge-to-column-conflict, 4 vehicles, 8 steps)")
+    # stdout: the syntax line (not "ok": the plan is refused), a line per step, the verdict
+    assert out.splitlines()[0].startswith(f"{conflict_path}: syntax and limits ok (wedge-to-column-conflict, 4 vehicles, 8 steps)")
     assert sum(1 for s in out.splitlines() if s.startswith("  step ")) == 8
     assert "  step 5 formation column: closest 0." in out and "conflict: step 5" in out
 
@@ -127,7 +127,7 @@ def test_validate_of_fig09_passes_with_a_line_per_step(capsys):
     out, err = capsys.readouterr()
     assert code == 0, err
     lines = out.splitlines()
-    assert lines[0].startswith(f"{FIG09}: ok (fig09-row-keeping, 4 vehicles, 5 steps)")
+    assert lines[0].startswith(f"{FIG09}: syntax and limits ok (fig09-row-keeping, 4 vehicles, 5 steps)")
     steps = load_mission(FIG09).steps
     assert len(lines) == 1 + len(steps) + 1
     for k, line in enumerate(lines[1:-1]):
