@@ -172,6 +172,17 @@ def collisions_text(summary: dict[str, Any]) -> str:
     return f"collisions {collisions}{why}; near misses {summary.get('near_misses', 0)}"
 
 
+def landed_text(summary: dict[str, Any]) -> str:
+    """``yes``, ``NO``, ``yes (uav4 never heard)``, or ``n/a (no vehicle heard)`` when nothing connected."""
+    from swarmctl.fleet.plural import names_text
+
+    if summary["all_landed"] is None:
+        return "n/a (no vehicle heard)"
+    text = "yes" if summary["all_landed"] else "NO"
+    never = summary.get("never_heard") or []
+    return f"{text} ({names_text(never, never)} never heard)" if never else text  # in fleet order
+
+
 def print_result(summary: dict[str, Any], stream: TextIO) -> None:
     if not summary:
         return
@@ -182,7 +193,7 @@ def print_result(summary: dict[str, Any], stream: TextIO) -> None:
         f"{summary['mission']}: {summary['outcome']} in {summary['duration_s']:.1f} s; "
         f"formations settled {settled}/{len(steps)}; min separation "
         f"{'n/a' if sep is None else f'{sep:.2f} m'}; {collisions_text(summary)}; "
-        f"all landed {'yes' if summary['all_landed'] else 'NO'}; loop {summary['loop']['ticks']} ticks, "
+        f"all landed {landed_text(summary)}; loop {summary['loop']['ticks']} ticks, "
         f"{summary['loop']['overruns']} overruns",
         file=stream,
     )

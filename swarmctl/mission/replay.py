@@ -312,6 +312,9 @@ class MissionRun:
         fleet = self.fleet
         tel = self.final_telemetry or [v.telemetry for v in fleet.vehicles]
         min_sep = fleet.min_separation_m
+        # a vehicle never heard (a connect that failed) has no landed state to judge: it is named instead
+        heard = [t for t in tel if math.isfinite(t.timestamp_s)]
+        never_heard = [v.name for v, t in zip(fleet.vehicles, tel) if not math.isfinite(t.timestamp_s)]
         return {
             "mission": self.mission.name,
             "source": self.mission.source,
@@ -341,7 +344,8 @@ class MissionRun:
             "faults_injected": self.faults_injected,
             "commands": fleet.command_records,
             "steps": [m.as_dict() for m in self.steps],
-            "all_landed": all(t.landed and not t.armed for t in tel),
+            "all_landed": all(t.landed and not t.armed for t in heard) if heard else None,
+            "never_heard": never_heard,
             "final": {
                 v.name: {"mode": t.flight_mode.value, "armed": t.armed, "landed": t.landed}
                 for v, t in zip(fleet.vehicles, tel)

@@ -102,6 +102,8 @@ def test_vehicle_that_never_comes_up_aborts_before_takeoff(tmp_path, monkeypatch
     assert "uav3" in summary["error"]
     assert all(not v["armed"] for v in summary["final"].values())
     assert summary["loop"]["ticks"] == 0  # nothing took off
+    # the three heard are on the ground; the one never heard is named, not taken for one left flying
+    assert summary["all_landed"] is True and summary["never_heard"] == ["uav3"]
 
 
 def test_offboard_refused_leaves_every_vehicle_landed(tmp_path, monkeypatch):
@@ -423,3 +425,19 @@ def test_a_moving_formation_keeps_its_slots_with_the_defaults_and_trails_them_wi
     # Both come to rest on the last waypoint (the leader braked into the 90-degree corner and at the end).
     assert after["rms_error_m"] < 0.05
     assert summary["collisions"] == 0
+
+
+@pytest.mark.parametrize(
+    "all_landed, never_heard, expected",
+    [
+        (True, [], "yes"),
+        (False, [], "NO"),
+        (True, ["uav3"], "yes (uav3 never heard)"),
+        (False, ["uav1", "uav2", "uav3"], "NO (uav1-uav3 never heard)"),
+        (None, ["uav1", "uav2"], "n/a (no vehicle heard)"),
+    ],
+)
+def test_the_result_line_says_landed_only_of_the_vehicles_heard(all_landed, never_heard, expected):
+    from swarmctl.outputs import landed_text
+
+    assert landed_text({"all_landed": all_landed, "never_heard": never_heard}) == expected
