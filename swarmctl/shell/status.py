@@ -23,16 +23,22 @@ def _loop_rate_hz(fleet: Fleet) -> float:
     return 1.0 / float(np.mean(periods)) if periods else math.nan
 
 
-def _formation_text(formation: FormationStep | None, target: FormationTarget | None) -> str:
+def _shape_text(formation: FormationStep) -> str:
+    what = "custom" if formation.shape == "custom" else f"{formation.shape} {formation.spacing_m:g} m"
+    return f"{what}, heading {formation.heading_deg:g} deg, {formation.assignment}"
+
+
+def _formation_text(formation: FormationStep | None, target: FormationTarget | None, state: str) -> str:
+    """What the swarm flies now; after a landing or while keeping station (takeoff, land, pause), the last
+    formation is named as such rather than as the one flown."""
+    last = "no formation yet" if formation is None else f"last {_shape_text(formation)}"
+    if state == "ground":
+        return f"none ({last})" if formation is not None else "none"
     if target is None:
         return "none"
     if formation is None or target.fixed_positions is not None:
-        return "station keeping (no formation yet)"
-    if formation.shape == "custom":
-        what = "custom"
-    else:
-        what = f"{formation.shape} {formation.spacing_m:g} m"
-    return f"{what}, heading {formation.heading_deg:g} deg, {formation.assignment}"
+        return f"station keeping ({last})"
+    return _shape_text(formation)
 
 
 def format_status(fleet: Fleet, formation: FormationStep | None, state: str, mission: str | None = None) -> str:
@@ -60,10 +66,12 @@ def format_status(fleet: Fleet, formation: FormationStep | None, state: str, mis
              for row in rows]
     target = fleet.target
     settled = fleet.settle.settled and state == "flying" and not (target is not None and target.moving)
-    leader = "" if target is None else f", leader ({target.leader[0]:.1f}, {target.leader[1]:.1f})"
-    moving = " moving" if target is not None and target.moving else ""
+    leader = moving = ""
+    if target is not None and target.fixed_positions is None and state != "ground":  # a formation is flown
+        leader = f", leader ({target.leader[0]:.1f}, {target.leader[1]:.1f})"
+        moving = " moving" if target.moving else ""
     lines.append(
-        f"swarm: {state}; formation {_formation_text(formation, target)}{leader}{moving}; "
+        f"swarm: {state}; formation {_formation_text(formation, target, state)}{leader}{moving}; "
         f"settled {'yes' if settled else 'no'}"
         + (f"; mission {mission}" if mission else "")
     )
@@ -96,7 +104,7 @@ def _hertz(value: float) -> str:
 def status_line(fleet: Fleet, formation: FormationStep | None, state: str) -> str:
     """The one-line live status (the terminal's bottom bar)."""
     target = fleet.target
-    shape = "none" if target is None else ("hold" if formation is None or target.fixed_positions is not None
+    shape = "none" if target is None or state == "ground" else ("hold" if formation is None or target.fixed_positions is not None
                                            else formation.shape)
     settled = fleet.settle.settled and state == "flying"
     return (

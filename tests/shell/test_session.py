@@ -377,6 +377,16 @@ def test_shell_refuses_more_vehicles_than_connections(capsys):
     assert "--vehicles 3: only 1 connection given" in capsys.readouterr().err
 
 
+def test_status_names_a_formation_only_while_one_is_flown(run_sim):
+    _code, out, _run = session(run_sim, ["status", "takeoff", "status", "formation row", "wait settled", "status",
+                                         "land", "status"])
+    swarm = [line for line in "\n".join(out).splitlines() if line.startswith("swarm: ")]
+    assert swarm[0] == "swarm: ground; formation none; settled no"
+    assert swarm[1] == "swarm: flying; formation station keeping (no formation yet); settled no"  # no leader yet
+    assert swarm[2].startswith("swarm: flying; formation row 3 m, heading 0 deg, optimal, leader (0.0, 0.0);")
+    assert swarm[3] == "swarm: ground; formation none; settled no"  # landed: no formation, no leader
+
+
 def test_status_table_has_a_row_per_vehicle_and_the_swarm_lines(run_sim):
     _code, out, _run = session(run_sim, ["takeoff", "formation wedge", "wait settled", "status", "land"])
     out = "\n".join(out).splitlines()
