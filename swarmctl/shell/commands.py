@@ -116,6 +116,8 @@ class Status(Command):
 
 class RunMission(Command):
     path: str
+    wait: bool = True
+    """From a script, the command lasts as long as the mission; False (``--no-wait``): only until it starts."""
 
 
 class Pause(Command):
@@ -184,7 +186,10 @@ COMMANDS: dict[str, CommandSpec] = {
         CommandSpec("land", "land", "land every vehicle and wait for touchdown"),
         CommandSpec("abort", "abort", "every vehicle lands now (no confirmation); stops any mission"),
         CommandSpec("status", "status", "per vehicle: mode, armed, position, slot error, battery, link age"),
-        CommandSpec("run", "run MISSION", "fly a mission file's steps (its takeoff is skipped when flying)"),
+        CommandSpec(
+            "run", "run MISSION [--no-wait]",
+            "fly a mission file's steps (its takeoff is skipped when flying); a script goes on at once with --no-wait",
+        ),
         CommandSpec("pause", "pause", "the running mission stops after its current step; the formation holds"),
         CommandSpec("resume", "resume", "the paused mission goes on"),
         CommandSpec(
@@ -371,6 +376,16 @@ def _parse_help(args: list[str]) -> Help:
     return Help(topic)
 
 
+def _parse_run(args: list[str]) -> RunMission:
+    words = [a for a in args if a != "--no-wait"]
+    if len(words) == 1 and words[0].startswith("--"):
+        raise _fail("run", f"unknown option {words[0]!r}{_suggest(words[0], ('--no-wait',))}")
+    path = _one("run", words, "MISSION (a mission file)")
+    if len(args) - len(words) > 1:
+        raise _fail("run", "--no-wait is given once")
+    return RunMission(path, wait=len(words) == len(args))
+
+
 def _parse_quit(args: list[str]) -> Quit:
     if not args:
         return Quit()
@@ -397,7 +412,7 @@ _PARSERS: dict[str, Callable[[list[str]], Command]] = {
     "altitude": _parse_altitude,
     "repulsion": _parse_repulsion,
     "avoidance": _parse_avoidance,
-    "run": lambda args: RunMission(_one("run", args, "MISSION (a mission file)")),
+    "run": _parse_run,
     "wait": _parse_wait,
     "sleep": _parse_sleep,
     "log": lambda args: Log(_on_off("log", args)),
@@ -473,6 +488,8 @@ def completions(text: str) -> list[str]:
             options = ("speed",)
         elif name == "wait" and len(before) == 2:
             options = ("timeout",)
+        elif name == "run" and len(before) == 2:
+            options = ("--no-wait",)
         elif len(before) == 1:
             options = _WORD_ARGUMENTS.get(name, ())
         else:

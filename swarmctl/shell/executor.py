@@ -237,7 +237,7 @@ class Executor:
             self.flight.log_command(f"hold at ({stop[0]:.2f}, {stop[1]:.2f})")
             self.flight.write(f"holding: the leader stops at ({stop[0]:.1f}, {stop[1]:.1f})")
 
-    def _run(self, command: RunMission, line: int) -> Action:
+    def _run(self, command: RunMission, line: int) -> Action | None:
         flight = self.flight
         if flight.state in ("taking off", "landing", "holding"):
             flight.require_flying("run")
@@ -258,6 +258,8 @@ class Executor:
         self.missions.start(mission, record=True, after=previous)
         task = self.missions.task
         assert task is not None
+        if not command.wait:
+            return None  # a script goes on at once: pause, resume and wait mission act on it
         return self.missions.wait_end(task)
 
     def _formation(self, command: Formation | Spacing | Heading, line: int) -> Action:

@@ -323,6 +323,20 @@ def test_pause_stops_the_mission_after_its_step_and_resume_goes_on(run_sim):
     assert run.summary()["all_landed"] is True
 
 
+def test_a_script_pauses_a_mission_it_runs_without_waiting(run_sim):
+    code, out, run = session(run_sim, ["takeoff", f"run {FIG12} --no-wait", "sleep 2", "pause",
+                                       "wait mission timeout 10", "status", "resume", "wait mission timeout 120"])
+    assert code == 0
+    text = "\n".join(out)
+    # the script went on while the mission flew: the pause reached it mid-flight, and it ended after resume
+    assert "pausing mission fig12-wedge-to-column-repulsion after step" in text
+    assert "still flying after 10 s" in text and "paused" in text.split("swarm:6> status")[1]
+    assert text.index("swarm:7> resume") < text.index("mission fig12-wedge-to-column-repulsion: completed (8 steps)")
+    formations = [s for s in run.summary()["steps"] if s["kind"] == "formation"]
+    assert [s["formation"] for s in formations] == ["wedge", "column"]
+    assert run.summary()["all_landed"] is True
+
+
 def test_a_flying_command_takes_over_from_the_mission(run_sim):
     async def body(shell: Shell, out: list[str]) -> None:
         await shell.handle_line(f"run {FIG12}", "error")
