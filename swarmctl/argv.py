@@ -5,10 +5,15 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import sys
 from collections.abc import Callable
 from typing import NoReturn
 
-__all__ = ["MAX_SEED", "ArgumentParser", "explained", "integer", "non_negative_number", "positive_number", "seed"]
+from swarmctl.errors import SwarmError
+
+__all__ = [
+    "MAX_SEED", "ArgumentParser", "explained", "integer", "non_negative_number", "positive_number", "run_main", "seed",
+]
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -76,3 +81,14 @@ def _number(text: str) -> float:
 
 seed = integer(0, MAX_SEED)
 """An argparse ``type`` for ``--seed``: an integer 0..MAX_SEED."""
+
+
+def run_main(main: Callable[[], int], prog: str) -> NoReturn:
+    """A ``python -m`` entry point: ``main``'s exit code, or an error swarmctl reports (a bad option value found
+    after parsing, a mission refused) as one line ``PROG: ...`` with its exit code, not a traceback."""
+    try:
+        code = main()
+    except SwarmError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        code = exc.exit_code
+    raise SystemExit(code)

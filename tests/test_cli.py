@@ -97,3 +97,24 @@ def test_the_studies_bad_options_give_one_line_and_exit_2(module, args, fragment
                             timeout=60, check=False)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and fragment in lines[0], result.stderr
+
+
+@pytest.mark.parametrize(
+    "module, args, fragment",
+    [
+        ("swarmctl.study.view_bench", ["--vehicles", "0"], "--vehicles: 0 is out of range"),
+        ("swarmctl.study.safety_bench", ["--repeats", "0"], "--repeats: 0 is out of range"),
+        ("swarmctl.study.experiments", ["--rate", "nan"], "--rate: 'nan': allowed: a finite number > 0"),
+        ("swarmctl.study.compare", ["--jobs", "0"], "--jobs: 0 is out of range"),
+        ("swarmctl.study.soak", ["--minutes", "0"], "--minutes: '0'"),
+        ("swarmctl.study.random_missions", ["--count", "0"], "--count: 0 is out of range"),
+        # found wrong after parsing: said by the entry point as one line, not as a traceback
+        ("swarmctl.report.plot", ["/nonexistent"], "/nonexistent: no ticks.csv"),
+    ],
+)
+def test_the_studies_refuse_bad_options_in_one_line(module, args, fragment):
+    result = subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, capture_output=True, text=True,
+                            timeout=60, check=False)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2, result.stderr
+    assert len(lines) == 1 and lines[0].startswith(f"python -m {module}: ") and fragment in lines[0], result.stderr

@@ -35,7 +35,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarmctl.argv import ArgumentParser
+from swarmctl.argv import ArgumentParser, run_main
 from swarmctl.errors import ConfigError
 from swarmctl.report.figures import (
     disturbance_figure,
@@ -137,7 +137,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = ArgumentParser(prog="python -m swarmctl.report.plot", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(
+        prog="python -m swarmctl.report.plot", description="Draw the paper's kinds of figure from a flight log."
+    )
     add_arguments(parser)
     args = parser.parse_args(argv)
     print(describe(plot_log(args.logdir, args.out, args.vehicle)))
@@ -145,5 +147,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run_main(main, "python -m swarmctl.report.plot")
 

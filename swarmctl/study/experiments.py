@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarmctl.argv import ArgumentParser, seed
+from swarmctl.argv import ArgumentParser, positive_number, run_main, seed
 from swarmctl.control.dynamics import PointMassDynamics, WindParams
 from swarmctl.control.formation import desired_positions, formation_offsets
 from swarmctl.control.law import CONTROLLER_KINDS, FormationLaw, default_params, make_controller
@@ -236,9 +236,9 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m swarmctl.study.experiments",
         description="Run the paper's formation experiments in closed loop and print their metrics.",
     )
-    parser.add_argument("--controller", choices=CONTROLLER_KINDS, default="adrc")
-    parser.add_argument("--rate", type=float, default=20.0, help="control rate in Hz (default 20)")
-    parser.add_argument("--seed", type=seed, default=0)
+    parser.add_argument("--controller", choices=CONTROLLER_KINDS, default="adrc", help="(default adrc)")
+    parser.add_argument("--rate", type=positive_number, default=20.0, help="control rate in Hz (default 20)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the wind, gusts and noise (default 0)")
     parser.add_argument(
         "--scenario", choices=SCENARIOS, action="append", help="run only this one (repeatable)"
     )
@@ -257,4 +257,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run_main(main, "python -m swarmctl.study.experiments")

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import resample_poly
 
-from swarmctl.argv import ArgumentParser
+from swarmctl.argv import ArgumentParser, run_main
 from swarmctl.control.dynamics import (
     MODEL_FIELDS,
     PX4_SITL_ESTIMATOR,
@@ -932,4 +932,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_main(main, "python -m swarmctl.study.fidelity")

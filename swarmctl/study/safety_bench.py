@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarmctl.argv import ArgumentParser
+from swarmctl.argv import ArgumentParser, integer, run_main
 from swarmctl.control.adrc import AdrcController, AdrcParams
 from swarmctl.control.barrier import BarrierParams, SafetyLayer
 from swarmctl.control.formation import desired_positions, formation_offsets
@@ -79,10 +79,12 @@ def bench_size(n: int, repeats: int, rng: np.random.Generator) -> dict[str, tupl
 
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(
-        prog="python -m swarmctl.study.safety_bench", description=__doc__.splitlines()[0]
+        prog="python -m swarmctl.study.safety_bench",
+        description="Time one control tick: the formation law, the repulsion (both pair searches) and the safety layer."
     )
-    parser.add_argument("--repeats", type=int, default=500, help="timed calls per figure (fewer for large N)")
-    parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
+    parser.add_argument("--repeats", type=integer(1), default=500, help="timed calls per figure (fewer for large N)")
+    parser.add_argument("--sizes", type=integer(2, 100_000), nargs="+", default=list(SIZES), metavar="N",
+                        help=f"swarm sizes (default {' '.join(map(str, SIZES))})")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(0)
     print(f"one control tick, microseconds p50 / p99 (KD-tree from N >= {KDTREE_MIN_VEHICLES})")
@@ -106,4 +108,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run_main(main, "python -m swarmctl.study.safety_bench")

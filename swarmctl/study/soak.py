@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from swarmctl import clock
-from swarmctl.argv import ArgumentParser, integer, positive_number, seed
+from swarmctl.argv import ArgumentParser, integer, positive_number, run_main, seed
 from swarmctl.mission import parse_mission
 from swarmctl.mission.replay import MissionRun, build_fleet, fly_mission
 from swarmctl.report import SeparationTracker
@@ -131,10 +131,11 @@ def run_soak(faults: int = 100, vehicles: int = 6, seed: int = 1, minutes: float
 
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="python -m swarmctl.study.soak", description=__doc__.splitlines()[0])
-    parser.add_argument("--faults", type=integer(0), default=100)
-    parser.add_argument("--vehicles", type=integer(2, 100), default=6)
-    parser.add_argument("--seed", type=seed, default=1)
-    parser.add_argument("--minutes", type=positive_number, default=12.0)
+    parser.add_argument("--faults", type=integer(0), default=100, help="faults injected over the flight (default 100)")
+    parser.add_argument("--vehicles", type=integer(2, 100), default=6, help="vehicles in the swarm (default 6)")
+    parser.add_argument("--seed", type=seed, default=1, help="the faults' and the flight's seed (default 1)")
+    parser.add_argument("--minutes", type=positive_number, default=12.0,
+                        help="minutes of the mission flown (default 12)")
     args = parser.parse_args(argv)
     result = run_soak(args.faults, args.vehicles, args.seed, args.minutes)
     for key, value in result.items():
@@ -143,4 +144,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run_main(main, "python -m swarmctl.study.soak")

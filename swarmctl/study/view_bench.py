@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 from swarmctl import clock
-from swarmctl.argv import ArgumentParser
+from swarmctl.argv import ArgumentParser, integer, positive_number, run_main
 
 __all__ = ["main"]
 
@@ -113,13 +113,17 @@ async def _viewers(url: str, count: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = ArgumentParser(prog="python -m swarmctl.study.view_bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--vehicles", type=int, default=10)
-    parser.add_argument("--rate", type=float, default=20.0, help="control loop rate, Hz (default 20)")
-    parser.add_argument("--hold", type=float, default=10.0, help="seconds of each hold in the mission")
-    parser.add_argument("--viewers", type=int, default=3, help="viewers in the second flight (one stops reading)")
-    parser.add_argument("--view-rate", type=float, default=5.0, help="frames a second pushed to each viewer")
-    parser.add_argument("--repeat", type=int, default=1, help="fly each case this many times, alternating")
+    parser = ArgumentParser(
+        prog="python -m swarmctl.study.view_bench",
+        description="Does the web view cost the control loop anything? The same mock mission flown without and with viewers.",
+    )
+    parser.add_argument("--vehicles", type=integer(1, 1000), default=10, help="vehicles in the mission (default 10)")
+    parser.add_argument("--rate", type=positive_number, default=20.0, help="control loop rate, Hz (default 20)")
+    parser.add_argument("--hold", type=positive_number, default=10.0, help="seconds of each hold in the mission")
+    parser.add_argument("--viewers", type=integer(1, 50), default=3,
+                        help="viewers in the second flight (one stops reading)")
+    parser.add_argument("--view-rate", type=positive_number, default=5.0, help="frames a second pushed to each viewer")
+    parser.add_argument("--repeat", type=integer(1), default=1, help="fly each case this many times, alternating")
     parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     parser.add_argument("--viewers-of", metavar="URL", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -127,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         asyncio.run(_viewers(args.viewers_of, args.viewers))
         return 0
     rows = []
-    for viewers in (0, args.viewers) * max(args.repeat, 1):
+    for viewers in (0, args.viewers) * args.repeat:
         rows.append(clock.run(_fly(args.vehicles, args.rate, args.hold, viewers, args.view_rate), 1.0))
     print(f"mock swarm, N = {args.vehicles}, {args.rate:g} Hz, real time; view pushes {args.view_rate:g} frames/s")
     print(f"{'viewers':>8} {'ticks':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'overruns':>8} {'stalls':>6}"
@@ -152,4 +156,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run_main(main, "python -m swarmctl.study.view_bench")

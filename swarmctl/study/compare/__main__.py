@@ -1,5 +1,6 @@
 """``python -m swarmctl.study.compare``."""
 
+from swarmctl.argv import run_main
 from swarmctl.study.compare.command import main
 
-raise SystemExit(main())
+run_main(main, "python -m swarmctl.study.compare")

@@ -7,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from swarmctl.argv import ArgumentParser
+from swarmctl.argv import ArgumentParser, integer
 from swarmctl.control.law import CONTROLLER_KINDS
 from swarmctl.errors import ConfigError
 from swarmctl.study.compare.flights import CONDITIONS, DEFAULT_MISSIONS, compare
@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", metavar="DIR", help="write the comparison figures and every flight's log here"
     )
-    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="flights in parallel")
+    parser.add_argument("--jobs", type=integer(1, 64), default=min(2, os.cpu_count() or 1), help="flights in parallel")
     parser.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     parser.add_argument(
         "--tune", action="store_true", help="rerun the gain search for P and PID and print it"

@@ -1,5 +1,6 @@
 """``python -m swarmctl.study.random_missions``."""
 
+from swarmctl.argv import run_main
 from swarmctl.study.random_missions.command import main
 
-raise SystemExit(main())
+run_main(main, "python -m swarmctl.study.random_missions")

@@ -66,7 +66,8 @@ def _load_results(paths: Sequence[str]) -> list[MissionResult]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
-        prog="python -m swarmctl.study.random_missions", description=(__doc__ or "").splitlines()[0]
+        prog="python -m swarmctl.study.random_missions",
+        description="Fly many random missions (formations, moves, altitudes) on the mock and print how close they came.",
     )
     parser.add_argument("--count", type=integer(1), default=40, help="missions to fly, indices FIRST..FIRST+COUNT-1 (40)")
     parser.add_argument("--first", type=integer(0), default=0, help="index of the first mission (0): runs in chunks")
