@@ -302,6 +302,8 @@ class SafetySection:
                 values[key] = r.number(entry.value, path, ALTITUDE)
             elif key == "radius_m":
                 values[key] = r.number(entry.value, path, Range(0.0, MAX_DISTANCE_M, low_open=True))
+            elif key == "return_speed_mps":  # sent to PX4 as it is: no faster than any other horizontal command
+                values[key] = r.number(entry.value, path, Range(0.0, MAX_SPEED_MPS, low_open=True))
             else:
                 values[key] = r.number(entry.value, path, Range(0.0, 60.0, low_open=True))
         if ("radius_m" in values) == ("polygon" in values):
