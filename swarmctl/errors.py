@@ -40,6 +40,10 @@ class ConnectError(BackendError):
     """A vehicle did not come up (no heartbeat, not ready) within its timeout."""
 
 
+class NotWaitedFor(ConnectError):
+    """A vehicle no longer waited for because another has failed already: nothing flies without every one."""
+
+
 class CommandRefused(BackendError):
     """A vehicle refused a command (arm, takeoff, offboard start, ...)."""
 

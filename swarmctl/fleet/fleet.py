@@ -22,7 +22,7 @@ import numpy as np
 from swarmctl.clock import now
 from swarmctl.control.law import FormationLaw
 from swarmctl.control.planner import PlannerParams, TransitionPlan
-from swarmctl.errors import BackendError, CommandTimeout, SwarmError, describe_error
+from swarmctl.errors import BackendError, CommandTimeout, NotWaitedFor, SwarmError, describe_error
 from swarmctl.fleet.avoidance import Avoidance
 from swarmctl.fleet.commands import FleetCommands
 from swarmctl.fleet.loop import FormationLoop
@@ -146,10 +146,29 @@ class Fleet(FleetStatus):
         While some are still missing, ``on_connect_progress(connected, waiting)`` (names) is called every
         ``CONNECT_PROGRESS_S`` seconds."""
         connected: list[str] = []
+        # Nothing flies unless every vehicle comes up: once one has failed, the others are not waited for.
+        first_failure: asyncio.Future[str] = asyncio.get_running_loop().create_future()
+
+        async def connect_one(v: Vehicle) -> None:
+            try:
+                await v.connect(timeout_s)
+            except Exception:
+                if not first_failure.done():
+                    first_failure.set_result(v.name)
+                raise
+            connected.append(v.name)
 
         async def one(v: Vehicle) -> None:
-            await v.connect(timeout_s)
-            connected.append(v.name)
+            connecting = asyncio.ensure_future(connect_one(v))
+            try:
+                either: set[asyncio.Future[Any]] = {connecting, first_failure}
+                await asyncio.wait(either, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                if not connecting.done():
+                    await cancel_and_wait([connecting])
+            if connecting.cancelled():
+                raise NotWaitedFor(f"not waited for once {first_failure.result()} had failed", v.name)
+            connecting.result()
 
         async def report() -> None:
             while True:

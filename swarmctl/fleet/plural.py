@@ -18,7 +18,7 @@ import asyncio
 from collections.abc import Awaitable, Callable, Iterable, Sequence
 from dataclasses import dataclass
 
-from swarmctl.errors import BackendError, CommandRefused, NoAnswer, describe_error
+from swarmctl.errors import BackendError, CommandRefused, NoAnswer, NotWaitedFor, describe_error
 from swarmctl.tasks import cancel_and_wait
 from swarmctl.vehicles.base import Vehicle
 
@@ -189,12 +189,16 @@ def _size(part: str, position: dict[str, int]) -> int:
 
 
 def _groups(results: Iterable[VehicleResult]) -> list[tuple[str, list[str]]]:
-    """Failed results grouped by reason, the largest group first (then in order of first appearance)."""
+    """Failed results grouped by reason, the largest group first (then in order of first appearance); vehicles
+    only not waited for (:class:`~swarmctl.errors.NotWaitedFor`) come after the failures that were the cause."""
     by_reason: dict[str, list[str]] = {}
+    consequences = set()
     for r in results:
         if not r.ok:
             by_reason.setdefault(r.reason(), []).append(r.name)
-    return sorted(by_reason.items(), key=lambda item: -len(item[1]))
+            if isinstance(r.error, NotWaitedFor):
+                consequences.add(r.reason())
+    return sorted(by_reason.items(), key=lambda item: (item[0] in consequences, -len(item[1])))
 
 
 def _everyone(group: Sequence[str], order: Sequence[str]) -> str | None:

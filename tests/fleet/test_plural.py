@@ -220,6 +220,43 @@ def test_only_the_vehicles_that_failed_are_asked_again() -> None:
     assert len(retries) == 2 and retries[0]["vehicles"] == ["uav2", "uav5"]
 
 
+class SlowToConnect(Fake):
+    """Its connect waits out its whole timeout, unless it is stopped (``stopped`` then says so); ``broken``: it
+    fails at once instead, as a device that is not there does."""
+
+    broken = False
+    stopped = False
+
+    async def connect(self, timeout_s: float) -> None:
+        if self.broken:
+            await asyncio.sleep(0.2)
+            raise ConnectError("cannot open serial device /dev/ttyUSB9: CONNECTION_ERROR", self.name)
+        try:
+            await asyncio.sleep(timeout_s)
+        except asyncio.CancelledError:
+            self.stopped = True
+            raise
+        raise ConnectError(f"not ready within {timeout_s:g} s: waited for a heartbeat", self.name)
+
+
+def test_once_one_vehicle_cannot_connect_the_others_are_not_waited_for() -> None:
+    fakes = [SlowToConnect(n, Probe(), connected=False) for n in NAMES[:6]]
+    fakes[3].broken = True
+
+    async def go() -> tuple[float, str]:
+        fleet = fleet_of(fakes)
+        with pytest.raises(ConnectError) as caught:
+            await fleet.connect(30.0)
+        return clock.now(), str(caught.value)
+
+    t, text = clock.run(go(), float("inf"))
+    assert t < 1.0  # not the 30 s the others would have waited
+    assert all(f.stopped for k, f in enumerate(fakes) if k != 3)
+    # the cause first, then the vehicles it cut short
+    assert text == ("connect failed for uav4: cannot open serial device /dev/ttyUSB9: CONNECTION_ERROR; "
+                    "uav1-uav3, uav5, uav6: not waited for once uav4 had failed")
+
+
 def test_no_answer_on_a_dead_link_or_a_failure_for_good_is_not_asked_again() -> None:
     probe = Probe()
     fakes = [Fake(n, probe, concurrency=10) for n in NAMES[:4]]

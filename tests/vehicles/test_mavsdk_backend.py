@@ -397,6 +397,15 @@ async def test_duplicate_url_and_port_in_use_are_config_errors() -> None:
         assert first.vehicles[0].telemetry.connected
 
 
+async def test_a_serial_device_that_is_missing_or_not_a_port_is_said_at_once(tmp_path) -> None:
+    missing = f"serial://{tmp_path}/ttyUSB9:57600"
+    async with MavsdkSwarm([missing, "serial:///dev/null:57600"]) as swarm:
+        with pytest.raises(ConfigError, match=f"uav1: {missing}: no such device {tmp_path}/ttyUSB9; allowed: "):
+            await swarm.vehicles[0].connect(timeout_s=15.0)
+        with pytest.raises(ConnectError, match="uav2: cannot open serial device /dev/null: CONNECTION_ERROR"):
+            await asyncio.wait_for(swarm.vehicles[1].connect(timeout_s=15.0), 5.0)  # at once, not at the timeout
+
+
 async def test_position_and_velocity_come_in_one_message_and_stall_together() -> None:
     # Both from GLOBAL_POSITION_INT: a stalled LOCAL_POSITION_NED changes nothing, a stalled GLOBAL_POSITION_INT
     # leaves the whole state stale (no position with a velocity from elsewhere, or the other way round).

@@ -16,6 +16,7 @@ import asyncio
 import functools
 import logging
 import math
+import os
 from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -181,9 +182,20 @@ class MavsdkVehicle:
                         f"{self._name}: cannot listen on {self._url}: UDP port {endpoint.port} is already in use"
                         f"{local_port_hint(endpoint.port, self._swarm._endpoints)}"
                     )
+                if endpoint.kind == "serial" and not os.path.exists(endpoint.host):
+                    raise ConfigError(
+                        f"{self._name}: {self._url}: no such device {endpoint.host}; allowed: a connected serial "
+                        "port (e.g. /dev/ttyUSB0)"
+                    )
                 try:
                     self._handle = await core.add_any_connection(self._url)
                 except MavsdkError as exc:
+                    if endpoint.kind == "serial":  # MAVSDK says only CONNECTION_ERROR (its log says why)
+                        raise ConnectError(
+                            f"cannot open serial device {endpoint.host}: {str(exc).rpartition(': ')[2]} (not a "
+                            "serial port, a bad baud rate, or no permission)",
+                            self._name, self._url,
+                        ) from exc
                     raise map_mavsdk_error(exc, self._name, f"connection {self._url}") from exc
                 wanted = (
                     f"sysid {self._expected_sysid}" if self._expected_sysid is not None else "any autopilot"
