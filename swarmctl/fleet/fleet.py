@@ -164,9 +164,9 @@ class Fleet(FleetStatus):
                 either: set[asyncio.Future[Any]] = {connecting, first_failure}
                 await asyncio.wait(either, return_when=asyncio.FIRST_COMPLETED)
             finally:
-                if not connecting.done():
-                    await cancel_and_wait([connecting])
-            if connecting.cancelled():
+                stopped_here = not connecting.done()
+                await cancel_and_wait([connecting])  # also reads a failure that came with our own cancellation
+            if stopped_here and connecting.cancelled():
                 raise NotWaitedFor(f"not waited for once {first_failure.result()} had failed", v.name)
             connecting.result()
 

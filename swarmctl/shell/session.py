@@ -119,7 +119,7 @@ class Shell:
         if action is None:
             return
         if self.background:
-            self.spawn(self._guarded(action, label))
+            self.spawn(self._guarded(action, label, inline=False))
         else:
             await self._guarded(action, label)
 
@@ -133,7 +133,7 @@ class Shell:
             self.write(f"{label}: {exc}")
             return str(exc)
         if action is not None:
-            self.spawn(self._guarded(action, label))
+            self.spawn(self._guarded(action, label, inline=False))
         return None
 
     # -- tasks and failures ---------------------------------------------------------------------------------
@@ -144,23 +144,26 @@ class Shell:
 
     def _launch(self, coro: Coroutine[Any, Any, None], label: str, name: str) -> asyncio.Task[None]:
         """The mission's task: guarded as a command is, watched as a command is, stopped by ``close``."""
-        task = asyncio.create_task(self._guarded(coro, label), name=name)
+        task = asyncio.create_task(self._guarded(coro, label, inline=False), name=name)
         task.add_done_callback(self._tasks.done)  # watched, not owned: close() stops it with the mission
         return task
 
     def _task_failed(self, task: asyncio.Task[None], exc: BaseException) -> None:
         # even securing failed: end the session (it lands every vehicle on its way out)
         self.write(f"error: {describe_error(exc)}")
-        self._end(exc)
+        self._end(exc, inline=False)
 
-    def _end(self, exc: BaseException) -> None:
+    def _end(self, exc: BaseException, inline: bool) -> None:
+        """End the session at ``exc``: at once, unless it came from the line a script is carrying out (that line
+        returns, and the script reads no more); a task of its own (a terminal's command, any mission) stops the
+        input, whatever line a script is at."""
         if self.fatal is None:
             self.fatal = exc
             self.flight.failed = self.flight.failed or describe_error(exc)
-        if self.background and self.stop_input is not None:
+        if (self.background or not inline) and self.stop_input is not None:
             self.stop_input()
 
-    async def _guarded(self, action: Coroutine[Any, Any, None], label: str) -> None:
+    async def _guarded(self, action: Coroutine[Any, Any, None], label: str, *, inline: bool = True) -> None:
         try:
             await action
         except CommandError as exc:
@@ -171,7 +174,7 @@ class Shell:
             try:
                 await self._flight_error(exc, label)
             finally:
-                self._end(exc)
+                self._end(exc, inline)
 
     async def _flight_error(self, exc: BaseException, label: str) -> None:
         """A backend, loop or safety failure while flying: report it and secure every vehicle as ``fly`` does
@@ -292,11 +295,11 @@ async def run_session(
 
     with cancel_on_signals(serving, handle_signals, repeated) as interrupted:
         code = 0
-    shell.stop_input = stop_input
-    with cancel_on_signals(serving, handle_signals) as interrupted:
-        code = 0
         try:
             reason = await _input_ended(serving, shell, interrupted)
+            missions = shell.missions
+            if missions.running:  # a mission a script ran with --no-wait, or one a terminal left flying
+                run.event("command", f"mission {missions.name} stopped at step {missions.step} ({reason})")
             await shell.close()
             code, action = _outcome(run, shell, mission, reason, interrupted, write)
             run.event("end", f"session ended ({reason}): {action} every vehicle")

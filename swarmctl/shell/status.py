@@ -28,14 +28,17 @@ def _shape_text(formation: FormationStep) -> str:
     return f"{what}, heading {formation.heading_deg:g} deg, {formation.assignment}"
 
 
+_LOOP_FLIES = ("taking off", "flying", "landing")
+"""The shell's states in which the formation loop flies the swarm (not: on the ground, or after a landing that
+failed, being secured in Hold or held there)."""
+
+
 def _formation_text(formation: FormationStep | None, target: FormationTarget | None, state: str) -> str:
-    """What the swarm flies now; after a landing or while keeping station (takeoff, land, pause), the last
+    """What the swarm flies now; while keeping station (takeoff, land) or when nothing is flown, the last
     formation is named as such rather than as the one flown."""
     last = "no formation yet" if formation is None else f"last {_shape_text(formation)}"
-    if state == "ground":
+    if state not in _LOOP_FLIES or target is None:
         return f"none ({last})" if formation is not None else "none"
-    if target is None:
-        return "none"
     if formation is None or target.fixed_positions is not None:
         return f"station keeping ({last})"
     return _shape_text(formation)
@@ -67,7 +70,7 @@ def format_status(fleet: Fleet, formation: FormationStep | None, state: str, mis
     target = fleet.target
     settled = fleet.settle.settled and state == "flying" and not (target is not None and target.moving)
     leader = moving = ""
-    if target is not None and target.fixed_positions is None and state != "ground":  # a formation is flown
+    if target is not None and target.fixed_positions is None and state in _LOOP_FLIES:  # a formation is flown
         leader = f", leader ({target.leader[0]:.1f}, {target.leader[1]:.1f})"
         moving = " moving" if target.moving else ""
     lines.append(
@@ -104,7 +107,7 @@ def _hertz(value: float) -> str:
 def status_line(fleet: Fleet, formation: FormationStep | None, state: str) -> str:
     """The one-line live status (the terminal's bottom bar)."""
     target = fleet.target
-    shape = "none" if target is None or state == "ground" else ("hold" if formation is None or target.fixed_positions is not None
+    shape = "none" if target is None or state not in _LOOP_FLIES else ("hold" if formation is None or target.fixed_positions is not None
                                            else formation.shape)
     settled = fleet.settle.settled and state == "flying"
     return (

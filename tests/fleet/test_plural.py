@@ -257,6 +257,22 @@ def test_once_one_vehicle_cannot_connect_the_others_are_not_waited_for() -> None
                     "uav1-uav3, uav5, uav6: not waited for once uav4 had failed")
 
 
+def test_a_connect_cancelled_from_outside_stops_every_vehicle_and_is_no_vehicle_failure() -> None:
+    fakes = [SlowToConnect(n, Probe(), connected=False) for n in NAMES[:4]]
+
+    async def go() -> None:
+        fleet = fleet_of(fakes)
+        connecting = asyncio.ensure_future(fleet.connect(30.0))
+        await asyncio.sleep(1.0)
+        connecting.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await connecting
+        assert fleet.command_records == []  # nothing recorded as a vehicle's failure
+
+    clock.run(go(), float("inf"))
+    assert all(f.stopped for f in fakes)
+
+
 def test_no_answer_on_a_dead_link_or_a_failure_for_good_is_not_asked_again() -> None:
     probe = Probe()
     fakes = [Fake(n, probe, concurrency=10) for n in NAMES[:4]]

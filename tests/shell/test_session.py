@@ -337,6 +337,13 @@ def test_a_script_pauses_a_mission_it_runs_without_waiting(run_sim):
     assert run.summary()["all_landed"] is True
 
 
+def test_the_end_of_a_script_says_it_stopped_the_mission_it_ran_without_waiting(run_sim):
+    code, _out, run = session(run_sim, ["takeoff", f"run {FIG12} --no-wait", "sleep 3"])
+    assert code == 0 and run.summary()["all_landed"] is True
+    stopped = [e["text"] for e in run.fleet.log.events if "stopped at step" in e["text"]]
+    assert stopped == ["mission fig12-wedge-to-column-repulsion stopped at step 3/8 (end of input)"], stopped
+
+
 def test_a_flying_command_takes_over_from_the_mission(run_sim):
     async def body(shell: Shell, out: list[str]) -> None:
         await shell.handle_line(f"run {FIG12}", "error")
@@ -399,6 +406,30 @@ def test_status_names_a_formation_only_while_one_is_flown(run_sim):
     assert swarm[1] == "swarm: flying; formation station keeping (no formation yet); settled no"  # no leader yet
     assert swarm[2].startswith("swarm: flying; formation row 3 m, heading 0 deg, optimal, leader (0.0, 0.0);")
     assert swarm[3] == "swarm: ground; formation none; settled no"  # landed: no formation, no leader
+
+
+@pytest.mark.parametrize(
+    "state, fixed, expected",
+    [
+        ("flying", False, "wedge 3 m, heading 0 deg, optimal"),
+        ("flying", True, "station keeping (last wedge 3 m, heading 0 deg, optimal)"),
+        ("landing", True, "station keeping (last wedge 3 m, heading 0 deg, optimal)"),
+        # nothing flown: a landing that failed with vehicles still up, being secured in Hold, held there
+        ("ground expected, but 2 of 4 vehicles still airborne (PX4 flies them, LAND)", False,
+         "none (last wedge 3 m, heading 0 deg, optimal)"),
+        ("holding", False, "none (last wedge 3 m, heading 0 deg, optimal)"),
+        ("held", True, "none (last wedge 3 m, heading 0 deg, optimal)"),
+    ],
+)
+def test_status_names_the_formation_only_in_the_states_the_loop_flies_it(state, fixed, expected):
+    from types import SimpleNamespace
+
+    from swarmctl.mission import FormationStep
+    from swarmctl.shell.status import _formation_text
+
+    wedge = FormationStep(0, "wedge", 3.0, 0.0, "optimal", None)
+    target = SimpleNamespace(fixed_positions=np.zeros((4, 3)) if fixed else None)
+    assert _formation_text(wedge, target, state) == expected  # type: ignore[arg-type]
 
 
 def test_status_table_has_a_row_per_vehicle_and_the_swarm_lines(run_sim):

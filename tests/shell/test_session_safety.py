@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import signal
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -102,6 +103,36 @@ def test_an_unexpected_error_in_a_command_lands_every_vehicle_and_exits_1(
         assert not holder["source"].idle  # the session ended at the error, not when the operator went away
 
 
+def test_an_unexpected_error_in_a_mission_a_script_runs_without_waiting_ends_the_session_at_once(
+    run_sim, monkeypatch
+):
+    original = MissionRun.execute
+
+    async def execute(self, step):
+        if step.kind == "formation" and step.shape == "column":
+            raise RuntimeError("wiring fault")
+        return await original(self, step)
+
+    monkeypatch.setattr(MissionRun, "execute", execute)
+    out: list[str] = []
+    fig12 = Path(__file__).resolve().parents[2] / "missions" / "fig12-wedge-to-column-repulsion.yaml"
+
+    async def go() -> tuple[int, float, MissionRun]:
+        mission = shell_mission(4)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            lines = ["takeoff", f"run {fig12} --no-wait", "sleep 300", "formation row"]
+            code = await run_session(run, ListSource(lines), out.append, handle_signals=False)
+            return code, now(), run
+
+    code, ended, run = run_sim(go())
+    assert code == 1, out
+    assert ended < 100.0, f"the session ended at {ended:.0f} s: the script's sleep 300 was waited out"
+    assert any("RuntimeError: wiring fault" in line for line in out), out
+    assert not any("formation row" in line for line in out)  # no line read after the error
+    assert run.summary()["all_landed"] is True
+
+
 def test_ctrl_c_while_connecting_ends_the_session_at_once(run_sim):
     out: list[str] = []
 
@@ -120,6 +151,27 @@ def test_ctrl_c_while_connecting_ends_the_session_at_once(run_sim):
     assert code == 130, out
     assert elapsed < 3.0, f"the session ended {elapsed:.1f} s after Ctrl-C at 1 s"
     assert any("interrupted by SIGINT" in line for line in out), out
+
+
+def test_a_second_ctrl_c_while_the_shell_secures_the_swarm_is_said_and_the_landing_goes_on(run_sim):
+    out: list[str] = []
+
+    async def go() -> tuple[int, MissionRun]:
+        mission = shell_mission(3)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            loop = asyncio.get_running_loop()
+            loop.call_later(10.0, signal.raise_signal, signal.SIGINT)  # flying: the session ends, the swarm lands
+            loop.call_later(11.0, signal.raise_signal, signal.SIGINT)  # while it lands
+            code = await run_session(run, ListSource(["takeoff", "formation row", "sleep 60"]), out.append,
+                                     handle_signals=True)
+            return code, run
+
+    code, run = run_sim(go())
+    assert code == 130, out
+    texts = [e["text"] for e in run.fleet.log.events if e["kind"] == "interrupt"]
+    assert any(t.startswith("SIGINT: the session is ending and the swarm is being secured") for t in texts), texts
+    assert run.summary()["all_landed"] is True
 
 
 def test_a_command_cancelled_while_waiting_for_the_mission_it_took_over_does_not_go_on(run_sim):

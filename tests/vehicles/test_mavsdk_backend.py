@@ -406,6 +406,20 @@ async def test_a_serial_device_that_is_missing_or_not_a_port_is_said_at_once(tmp
             await asyncio.wait_for(swarm.vehicles[1].connect(timeout_s=15.0), 5.0)  # at once, not at the timeout
 
 
+async def test_after_a_disconnect_the_vehicle_keeps_what_it_last_said_with_its_link_down() -> None:
+    # As the mock does: the summary's final state of a vehicle disconnected after another's failed connect is
+    # what it said last, not "never heard".
+    async with one_connected_vehicle() as (_px4, vehicle):
+        loop = asyncio.get_running_loop()
+        await wait_until(lambda: loop.time() - vehicle.telemetry.timestamp_s < 0.5, 5.0, "fresh telemetry")
+        before = vehicle.telemetry
+        await vehicle.disconnect()
+        after = vehicle.telemetry
+        assert not after.connected and after.timestamp_s == before.timestamp_s
+        assert after.position_ned == pytest.approx(before.position_ned, abs=0.05)
+        assert after.landed and not after.armed
+
+
 async def test_position_and_velocity_come_in_one_message_and_stall_together() -> None:
     # Both from GLOBAL_POSITION_INT: a stalled LOCAL_POSITION_NED changes nothing, a stalled GLOBAL_POSITION_INT
     # leaves the whole state stale (no position with a velocity from elsewhere, or the other way round).

@@ -13,6 +13,8 @@ during the end of the climb and then left the vehicle in HOLD.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import dataclasses
 import functools
 import logging
 import math
@@ -65,6 +67,9 @@ class MavsdkVehicle:
         self._sysid: int | None = None
         self._handle: Any = None
         self._system: System | None = None
+        self._last_seen = EMPTY_TELEMETRY
+        """What the vehicle last said before its connection was removed (the summary's final state of a vehicle
+        disconnected after a failed connect), with ``connected`` False."""
         self._telemetry_plugin: TelemetryAsync | None = None
         self._action: ActionAsync | None = None
         self._offboard: OffboardAsync | None = None
@@ -111,7 +116,7 @@ class MavsdkVehicle:
 
     def _snapshot(self, project: bool = True) -> Telemetry:
         if self._system is None:
-            return EMPTY_TELEMETRY
+            return self._last_seen
         return self._streams.snapshot(project)
 
     def _geodetic(self) -> tuple[float, float, float]:
@@ -188,7 +193,7 @@ class MavsdkVehicle:
                         "port (e.g. /dev/ttyUSB0)"
                     )
                 try:
-                    self._handle = await core.add_any_connection(self._url)
+                    self._handle = await self._add_connection(core)
                 except MavsdkError as exc:
                     if endpoint.kind == "serial":  # MAVSDK says only CONNECTION_ERROR (its log says why)
                         raise ConnectError(
@@ -253,7 +258,21 @@ class MavsdkVehicle:
                 return autopilots[sysid]
             await asyncio.sleep(self._swarm.timeouts.poll_s)
 
+    async def _add_connection(self, core: Mavsdk) -> Any:
+        """The core's new connection for our URL. MAVSDK opens it on a thread, which a cancellation does not
+        stop: the handle is still taken when it comes, so that the teardown after the cancellation removes it
+        (else the port or device stays open until the core goes)."""
+        adding = asyncio.ensure_future(core.add_any_connection(self._url))
+        try:
+            return await asyncio.shield(adding)
+        except asyncio.CancelledError:
+            with contextlib.suppress(Exception):
+                self._handle = await adding
+            raise
+
     async def _teardown(self) -> None:
+        if self._system is not None:
+            self._last_seen = dataclasses.replace(self._snapshot(), connected=False)
         await self._streams.stop()
         handle, self._handle = self._handle, None
         core = self._swarm._core
