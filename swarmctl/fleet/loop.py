@@ -114,6 +114,7 @@ class FormationLoop:
         state = self.state
         period = 1.0 / state.settings.rate_hz
         ticker = Ticker(period)
+        missed_seen = 0  # the ticker's count of missed deadlines at the last tick (each flight has its own ticker)
         last_tick = math.inf  # no previous tick: the first one cannot be late
         try:
             while True:
@@ -126,10 +127,10 @@ class FormationLoop:
                     # Nothing ran here, nor did the telemetry pumps: the vehicles were not silent, we were deaf.
                     state.safety.note_blind(last_tick + period, t)
                 last_tick = t
-                state.stats.overruns = ticker.overruns
+                missed, missed_seen = ticker.overruns - missed_seen, ticker.overruns
                 started, started_cpu = time.perf_counter(), time.thread_time()
                 tick(t, period, stalled)
-                state.stats.record(t, time.perf_counter() - started, time.thread_time() - started_cpu, now())
+                state.stats.record(t, time.perf_counter() - started, time.thread_time() - started_cpu, now(), missed)
                 self._streaming.set()
         except asyncio.CancelledError:
             raise

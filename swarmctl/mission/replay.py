@@ -257,6 +257,10 @@ class MissionRun:
                 self.event("settled", f"settled ({self.mission.settle_tolerance_m:g} m)")
             else:
                 self.event("unsettled", f"not settled within {timeout:g} s; going on")
+                # This step is over unsettled; its formation step goes on being measured through what follows.
+                this = self.steps[-1]
+                if this.kind == "hold" and this in self._open:
+                    self._open.remove(this)
         else:
             assert step.duration_s is not None  # a hold has a duration or waits until settled
             await fleet.sleep(step.duration_s)

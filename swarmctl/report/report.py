@@ -196,6 +196,8 @@ class StepMetrics:
     _tracker: SettleTracker = field(init=False)
     _sq_sum: float = 0.0
     _count: int = 0
+    _measured: bool = False
+    """Whether any vehicle was judged in this step (else its errors are unknown, not zero)."""
     _approach: np.ndarray | None = None
     _desired: np.ndarray | None = None
     _desired_seen: np.ndarray | None = None
@@ -219,9 +221,16 @@ class StepMetrics:
             self._desired = desired.copy()
         self._desired_seen = desired
         assert self._approach is not None
+        unset = np.isnan(self._approach[:, 0])
+        if unset.any():  # not seen when the target changed: its approach is taken from where it is first seen
+            first = unset & np.isfinite(delta).all(axis=1)
+            if first.any():
+                errors = np.linalg.norm(delta[first], axis=1)
+                self._approach[first] = delta[first] / np.where(errors > self.tolerance_m, errors, np.inf)[:, None]
         largest, past, sq_sum, count, inside = _slot_errors(delta, self._approach, self.tolerance_m)
         if count == 0:
             return
+        self._measured = True
         self.max_error_m = max(self.max_error_m, largest)
         self.overshoot_m = max(self.overshoot_m, past)  # past > 0 once a vehicle is beyond its slot
         self._tracker.update_inside(t, inside)
@@ -244,8 +253,8 @@ class StepMetrics:
             "t_settled_s": None if self.t_settled_s is None else round(self.t_settled_s, 3),
             "settle_time_s": None if self.t_settled_s is None else round(self.t_settled_s - self.t_start_s, 3),
             "rms_error_m": None if self.rms_error_m is None else round(self.rms_error_m, 4),
-            "max_error_m": round(self.max_error_m, 4) if self.measure else None,
-            "overshoot_m": round(self.overshoot_m, 4) if self.measure else None,
+            "max_error_m": round(self.max_error_m, 4) if self.measure and self._measured else None,
+            "overshoot_m": round(self.overshoot_m, 4) if self.measure and self._measured else None,
         }
 
 
@@ -254,9 +263,8 @@ class SeparationTracker:
     """Minimum pairwise distance, collisions (a pair closer than ``collision_distance_m``) and near misses (a
     pair closer than ``near_miss_m``, ``collision_distance_m + NEAR_MISS_MARGIN_M`` unless given).
 
-    Both are episodes, one event each: a collision lasts while the pair stays closer than the collision distance;
-    a near miss begins below ``near_miss_m`` and lasts until the pair is ``hysteresis_m`` beyond it (or no longer
-    seen). A near miss that comes within the collision distance is a collision, not a near miss as well: its
+    Both are episodes, one event each: a collision begins below the collision distance, a near miss below
+    ``near_miss_m``, and each lasts until the pair is ``hysteresis_m`` beyond its distance (or no longer seen). A near miss that comes within the collision distance is a collision, not a near miss as well: its
     near-miss event is withdrawn (the console line said so when it began, which was true then)."""
 
     collision_distance_m: float
@@ -323,7 +331,8 @@ class SeparationTracker:
         keys = (i.astype(np.int64) * n + j).tolist()
         was_close = np.array([key in self._close for key in keys], dtype=bool)
         was_near = np.array([key in self._near for key in keys], dtype=bool)
-        close = d < self.collision_distance_m
+        # Both end only once the pair is hysteresis_m beyond: a pair jittering about the distance is one episode.
+        close = (d < self.collision_distance_m) | (was_close & (d < self.collision_distance_m + self.hysteresis_m))
         near = (d < self.near_miss_m) | (was_near & (d < self.near_miss_m + self.hysteresis_m)) | close
         began = close & ~was_close
         began_near = near & ~was_near
@@ -396,15 +405,16 @@ class LatencyHistogram:
 
 @dataclass
 class LoopStats:
-    """The control loop's figures. ``overruns`` counts the ticks that did not keep the period: deadlines that
-    passed before the loop got to them (the ticker's count, set by the fleet), or, where more, ticks whose own
-    compute took longer than the period (in simulated time no deadline is ever missed, yet such a tick could
-    not keep the rate in real time)."""
+    """The control loop's figures. ``overruns`` counts the ticks that did not keep the period: deadlines passed
+    before the loop got to them, or their own compute took longer than the period (in simulated time no deadline
+    is ever missed, yet such a tick could not keep the rate in real time)."""
 
     rate_hz: float
     ticks: int = 0
+    overruns: int = 0
+    """Ticks that did not keep the period: deadlines were missed before them, or their compute exceeded it."""
     late: int = 0
-    """Deadlines missed, as the ticker counts them."""
+    """Deadlines missed, as the loop's ticker counts them (over every flight of a session)."""
     slow: int = 0
     """Ticks whose own compute (CPU time where known) exceeded the period."""
     stalls: int = 0
@@ -423,22 +433,17 @@ class LoopStats:
     _last: tuple[float, float] | None = None
     """The previous tick's start and end."""
 
-    @property
-    def overruns(self) -> int:
-        return max(self.late, self.slow)
-
-    @overruns.setter
-    def overruns(self, value: int) -> None:
-        self.late = value
-
     def restart(self) -> None:
         """A new flight: the gap to its first tick is not a loop period."""
         self._last = None
 
-    def record(self, t: float, compute_s: float, cpu_s: float | None = None, ended: float | None = None) -> None:
+    def record(
+        self, t: float, compute_s: float, cpu_s: float | None = None, ended: float | None = None, missed: int = 0
+    ) -> None:
         """One tick that started at ``t`` and ended at ``ended`` (default: ``t + compute_s``): its compute time
-        (wall) and, if known, the CPU time it used; a tick is slow when its CPU time (else its compute time)
-        exceeds the period. CPU time, since a tick descheduled by a busy machine did not itself take long."""
+        (wall), if known the CPU time it used, and the deadlines ``missed`` before it; a tick is slow when its CPU
+        time (else its compute time) exceeds the period. CPU time, since a tick descheduled by a busy machine did
+        not itself take long."""
         ended = t + compute_s if ended is None else ended
         if self._last is not None:
             self.periods_s.append(t - self._last[0])
@@ -447,8 +452,10 @@ class LoopStats:
         self.compute_s.append(compute_s)
         if cpu_s is not None:
             self.cpu_s.append(cpu_s)
-        if (compute_s if cpu_s is None else cpu_s) > 1.0 / self.rate_hz:
-            self.slow += 1
+        slow = (compute_s if cpu_s is None else cpu_s) > 1.0 / self.rate_hz
+        self.slow += slow
+        self.late += missed
+        self.overruns += slow or missed > 0
         self.ticks += 1
 
     def record_latency(self, latency_s: np.ndarray) -> None:

@@ -441,3 +441,15 @@ def test_the_result_line_says_landed_only_of_the_vehicles_heard(all_landed, neve
     from swarmctl.outputs import landed_text
 
     assert landed_text({"all_landed": all_landed, "never_heard": never_heard}) == expected
+
+
+def test_a_hold_until_settled_that_times_out_is_reported_unsettled(tmp_path):
+    text = (ROOT / "missions" / "fig09-row-keeping.yaml").read_text()
+    short = tmp_path / "short.yaml"
+    short.write_text(text.replace("timeout_s: 30}", "timeout_s: 0.5}"))
+    assert "timeout_s: 0.5}" in short.read_text()
+    code, summary = fly(tmp_path, short, NO_PREFLIGHT)
+    assert code == 0
+    formation, hold = summary["steps"][1], summary["steps"][2]
+    assert hold["kind"] == "hold" and hold["t_settled_s"] is None  # as its line said: not settled within 0.5 s
+    assert formation["t_settled_s"] is not None  # the formation itself settled later, as measured through it

@@ -15,8 +15,10 @@ def test_a_tick_whose_compute_exceeds_the_period_is_an_overrun_even_in_simulated
         stats.record(k * 0.05, compute)  # simulated time: every tick on its deadline
     assert stats.overruns == 2
     assert stats.as_dict()["overruns"] == 2
-    stats.overruns = 5  # the ticker saw more missed deadlines (real time): its count stands
-    assert stats.overruns == 5
+    stats.record(0.35, 0.01, missed=2)  # real time: two deadlines passed before this (fast) tick
+    stats.record(0.40, 0.06, missed=1)  # late and slow: one tick that did not keep the period
+    assert (stats.overruns, stats.late, stats.slow) == (4, 3, 3)
+
 
 
 def test_a_collision_reports_its_closest_distance_not_its_first_sample() -> None:
@@ -63,6 +65,14 @@ def test_a_pair_hovering_at_the_near_miss_distance_is_one_near_miss() -> None:
     _fly_pair(tracker, [1.6, 1.45])
     assert len(tracker.near_miss_events) == 2
     assert tracker.hysteresis_m == 0.1
+
+
+def test_a_pair_jittering_about_the_collision_distance_is_one_collision() -> None:
+    tracker = SeparationTracker(collision_distance_m=1.0, names=["a", "b"], near_miss_m=1.5)
+    _fly_pair(tracker, [3.0, *[0.99, 1.01, 0.97, 1.08] * 5, 1.09])
+    assert [(e["t_s"], e["distance_m"]) for e in tracker.events] == [(1.0, 0.97)]  # not one per dip below 1 m
+    _fly_pair(tracker, [1.11, 0.95])  # past the hysteresis it was over: the next is a new collision
+    assert len(tracker.events) == 2
 
 
 def test_a_near_miss_that_collides_is_a_collision_only() -> None:
@@ -161,6 +171,26 @@ def test_a_step_measures_a_target_changed_in_place() -> None:
     metrics.update(0.1, np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), desired)
     metrics.update(0.2, np.array([[-5.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), desired)
     assert metrics.overshoot_m == pytest.approx(1.0)  # 1 m past -4 along the new approach (north to south)
+
+
+def test_a_vehicle_not_seen_when_the_target_changed_has_its_overshoot_measured_from_where_it_is_first_seen():
+    metrics = StepMetrics("1:formation", "formation", "row", 0.0, tolerance_m=0.3, dwell_s=1.0)
+    desired = np.zeros((2, 3))
+    desired.flags.writeable = False
+    metrics.update(0.0, np.array([[-2.0, 0.0, 0.0], [np.nan, np.nan, np.nan]]), desired)  # uav2 not seen yet
+    metrics.update(0.1, np.array([[-1.0, 0.0, 0.0], [0.0, -2.0, 0.0]]), desired)  # seen: 2 m west of its slot
+    metrics.update(0.2, np.array([[-0.5, 0.0, 0.0], [0.0, 0.8, 0.0]]), desired)  # 0.8 m past it, to the east
+    assert metrics.overshoot_m == pytest.approx(0.8)
+    assert metrics.max_error_m == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("positions", [None, np.full((2, 3), np.nan)], ids=["no tick", "nobody seen"])
+def test_a_step_in_which_nobody_was_judged_has_unknown_errors_not_zero(positions) -> None:
+    metrics = StepMetrics("2:altitude", "altitude", "row", 0.0, tolerance_m=0.3, dwell_s=1.0)
+    if positions is not None:
+        metrics.update(0.0, positions, np.zeros((2, 3)))
+    figures = metrics.as_dict()
+    assert figures["max_error_m"] is None and figures["overshoot_m"] is None and figures["rms_error_m"] is None
 
 
 def test_the_compiled_latency_count_is_its_python_source() -> None:

@@ -269,6 +269,25 @@ def test_quit_lands_first(run_sim):
     assert not any(line.startswith("swarm:3>") for line in out)  # nothing is read after quit
 
 
+def test_the_overruns_of_every_flight_of_a_session_are_counted(run_sim, monkeypatch):
+    from swarmctl.clock import Ticker
+    from swarmctl.fleet import loop
+
+    class MissingEveryTenth(Ticker):  # as a loaded machine would: each flight's ticker counts from 0
+        async def tick(self) -> float:
+            deadline = await super().tick()
+            if self.ticks % 10 == 0:
+                self.overruns += 1
+            return deadline
+
+    monkeypatch.setattr(loop, "Ticker", MissingEveryTenth)
+    flight = ["takeoff", "formation row", "sleep 5", "land"]
+    _code, _out, run = session(run_sim, [*flight, *flight])
+    stats = run.fleet.stats
+    assert stats.late == stats.overruns > 0 and stats.overruns >= stats.ticks // 10 - 2  # both flights' count
+    assert run.summary()["loop"]["overruns"] == stats.overruns
+
+
 def test_a_second_takeoff_after_landing_flies_again(run_sim):
     code, _out, run = session(run_sim, ["takeoff", "land", "takeoff", "formation row", "wait settled", "land"])
     assert code == 0
