@@ -27,11 +27,13 @@ PIDs (with each process's start time, so a reused PID is never signalled) are re
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -44,6 +46,11 @@ API_BASE_PORT = 14540
 MAX_INSTANCES = 10
 """... but only for K <= 9: PX4's px4-rc.mavlink sends every instance from 10 on to 14549, so one port per
 vehicle (what swarmctl needs) exists for at most 10 instances."""
+
+LOCAL_PORT_OFFSET = 40
+"""PX4 instance K binds its own end of the API link on 14540+K+40: bound means PX4 is up, taken before PX4 starts
+means something else (another PX4, `swarmctl sim`) holds it and PX4 could not serve the vehicle."""
+READY_TIMEOUT_S = 60.0
 
 STATE_FILE = "px4_sitl_state.json"
 INSTANCE_MARKER = ".swarmctl-px4-sitl"
@@ -129,8 +136,18 @@ def parse_params(items: Sequence[str]) -> dict[str, str]:
     for item in items:
         name, sep, value = item.partition("=")
         name = name.strip().upper()
-        if not sep or not name or not value.strip() or not name.replace("_", "").isalnum():
+        if not sep or not name or not value.strip() or not name.replace("_", "").isalnum() or not name.isascii():
             raise LauncherError(f"--param must be NAME=VALUE with a PX4 parameter name, got {item!r}")
+        if len(name) > 16:
+            raise LauncherError(f"--param {item!r}: PX4 parameter names have at most 16 characters")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not math.isfinite(number):
+            raise LauncherError(f"--param {item!r}: the value must be a finite number")
+        if name == "MAV_SYS_ID":
+            raise LauncherError("--param MAV_SYS_ID: each instance K has sysid K+1 (what --px4 N expects); not settable")
         params[name] = value.strip()
     return params
 
@@ -284,12 +301,18 @@ def load_state(run_dir: Path) -> RunState | None:
     except FileNotFoundError:
         return None
     except (OSError, ValueError) as exc:
-        raise LauncherError(f"cannot read the state file {path}: {exc}") from None
-    return RunState(
-        px4_dir=raw["px4_dir"],
-        gazebo=bool(raw.get("gazebo", False)),
-        instances=[InstanceState(**item) for item in raw["instances"]],
-    )
+        raise LauncherError(f"cannot read the state file {path}: {exc}; {_STALE_HINT}") from None
+    try:
+        return RunState(
+            px4_dir=raw["px4_dir"],
+            gazebo=bool(raw.get("gazebo", False)),
+            instances=[InstanceState(**item) for item in raw["instances"]],
+        )
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise LauncherError(f"the state file {path} is not one this launcher wrote ({exc!r}); {_STALE_HINT}") from None
+
+
+_STALE_HINT = "check no PX4 of that run is left (pgrep -a px4), then delete the file"
 
 
 def save_state(run_dir: Path, state: RunState) -> None:
@@ -311,8 +334,12 @@ def _prepare_workdir(cwd: Path) -> None:
     )
 
 
-def start(plans: Sequence[InstancePlan], run_dir: Path, px4_dir: Path, gazebo: bool = False) -> RunState:
-    """Start every planned instance and record it; refuses while a previous run is still alive."""
+def start(
+    plans: Sequence[InstancePlan], run_dir: Path, px4_dir: Path, gazebo: bool = False,
+    ready_timeout_s: float = READY_TIMEOUT_S,
+) -> RunState:
+    """Start every planned instance, record it, and wait until each is up; refuses while a previous run is still
+    alive, or when a port PX4 needs is taken."""
     previous = load_state(run_dir)
     if previous is not None and any(_alive(i) for i in previous.instances):
         raise LauncherError(
@@ -323,6 +350,13 @@ def start(plans: Sequence[InstancePlan], run_dir: Path, px4_dir: Path, gazebo: b
         raise LauncherError(f"no PX4 SITL binary at {binary}: build it first (cd {px4_dir} && make px4_sitl)")
     if not etc_dir.is_dir():
         raise LauncherError(f"no {etc_dir}: the PX4 SITL build is incomplete (cd {px4_dir} && make px4_sitl)")
+    for plan in plans:
+        local = plan.api_port + LOCAL_PORT_OFFSET
+        if _udp_port_taken(local):
+            raise LauncherError(
+                f"UDP port {local} is taken (another PX4 SITL, or `swarmctl sim`): PX4 instance {plan.index} binds "
+                f"it for its API link and would not serve sysid {plan.sysid}; stop that first"
+            )
     run_dir.mkdir(parents=True, exist_ok=True)
     state = RunState(px4_dir=str(px4_dir), gazebo=gazebo)
     try:
@@ -355,10 +389,72 @@ def start(plans: Sequence[InstancePlan], run_dir: Path, px4_dir: Path, gazebo: b
                 )
             )
             save_state(run_dir, state)
+        wait_ready(state, ready_timeout_s)
+    except OSError as exc:  # a build that cannot run, a working directory that cannot be made
+        stop(run_dir, timeout_s=5.0)
+        raise LauncherError(f"cannot start PX4: {exc}") from None
     except BaseException:
         stop(run_dir, timeout_s=5.0)
         raise
     return state
+
+
+def _udp_port_taken(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.bind(("0.0.0.0", port))
+        except OSError:
+            return True
+    return False
+
+
+def _udp_ports_bound() -> set[int] | None:
+    """The UDP ports some socket is bound to, from /proc/net/udp (no probe bind: one could take the port from a
+    PX4 binding it at that moment); None where that is not readable (not Linux)."""
+    ports: set[int] = set()
+    try:
+        for table in ("/proc/net/udp", "/proc/net/udp6"):
+            with contextlib.suppress(FileNotFoundError):
+                for line in Path(table).read_text().splitlines()[1:]:
+                    local = line.split()[1]
+                    ports.add(int(local.rsplit(":", 1)[1], 16))
+    except (OSError, ValueError, IndexError):
+        return None
+    return ports
+
+
+def _last_line(log: str) -> str:
+    try:
+        lines = [line.strip() for line in Path(log).read_text(errors="replace").splitlines() if line.strip()]
+    except OSError:
+        return "no log"
+    errors = [line for line in lines if "ERROR" in line]
+    return (errors or lines or ["an empty log"])[-1][-200:]
+
+
+def wait_ready(state: RunState, timeout_s: float) -> None:
+    """Return once every instance is up (its process alive and its end of the API link bound); LauncherError
+    naming the instance and its log's last error if one ended, or the ones not up within ``timeout_s``."""
+    pending = list(state.instances)
+    deadline = time.monotonic() + timeout_s
+    while pending:
+        for instance in list(pending):
+            if not _alive(instance):
+                raise LauncherError(
+                    f"PX4 instance {instance.index} ended while starting: {_last_line(instance.log)} "
+                    f"(log {instance.log})"
+                )
+            bound = _udp_ports_bound()
+            if bound is None or instance.api_port + LOCAL_PORT_OFFSET in bound:
+                pending.remove(instance)  # where ports cannot be read, alive is all that can be checked
+        if not pending:
+            return
+        if time.monotonic() > deadline:
+            names = ", ".join(str(i.index) for i in pending)
+            raise LauncherError(
+                f"PX4 instance(s) {names} not up within {timeout_s:g} s (no API link bound); see {pending[0].log}"
+            )
+        time.sleep(0.1)
 
 
 def _signal_group(instance: InstanceState, sig: signal.Signals) -> None:
@@ -451,6 +547,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     start_cmd.add_argument("--gazebo", action="store_true", help="Gazebo gz_x500 instead of headless SIH")
     start_cmd.add_argument(
+        "--ready-timeout", type=float, default=READY_TIMEOUT_S,
+        help=f"seconds each instance has to come up (default {READY_TIMEOUT_S:g})",
+    )
+    start_cmd.add_argument(
         "--run-dir", type=Path, default=default_run_dir, help="state file and instance directories"
     )
 
@@ -482,7 +582,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 params=parse_params(args.param),
                 gazebo=args.gazebo,
             )
-            state = start(plans, run_dir, px4_dir, gazebo=args.gazebo)
+            if not (math.isfinite(args.ready_timeout) and args.ready_timeout > 0):
+                raise LauncherError(f"--ready-timeout {args.ready_timeout}: allowed: a number of seconds > 0")
+            state = start(plans, run_dir, px4_dir, gazebo=args.gazebo, ready_timeout_s=args.ready_timeout)
             for plan, instance in zip(plans, state.instances):
                 print(
                     f"instance {plan.index}: pid {instance.pid}  sysid {plan.sysid}  udpin://0.0.0.0:{plan.api_port}  "
@@ -492,6 +594,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"fly them with: swarmctl fly MISSION --px4 {len(plans)}   (stop: {sys.argv[0]} stop --run-dir {run_dir})"
             )
         elif args.command == "stop":
+            if not (math.isfinite(args.timeout) and args.timeout >= 0):
+                raise LauncherError(f"--timeout {args.timeout}: allowed: a number of seconds >= 0")
             results = stop(run_dir, timeout_s=args.timeout)
             if not results:
                 print(f"nothing recorded in {run_dir}")
@@ -506,9 +610,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                     f"instance {instance.index}: pid {instance.pid} {'running' if alive else 'not running'}  "
                     f"sysid {instance.sysid}  udpin://0.0.0.0:{instance.api_port}  log {instance.log}"
                 )
+            if any(not alive for _, alive in rows):
+                return 1  # a recorded instance is gone: its vehicle will not answer
     except LauncherError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted (what was started is stopped)", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -212,10 +212,16 @@ def _processes(text: str, vehicles: int) -> int:
     return processes
 
 
+LAUNCHER_PARAMS = {"COM_OBL_RC_ACT": 5.0}
+"""What ``sitl/px4_sitl.py`` sets on every PX4 instance and this simulator models (an offboard loss holds, as
+PX4 with no RC does not Return then), so that `swarmctl sim` stands in for the launcher's instances; the
+launcher's other defaults are about RC and the GCS link, which the simulator has not (its NAV_DLL_ACT is 0)."""
+
+
 def _config(args: argparse.Namespace) -> tuple[SimConfig, list[FaultSpec], int]:
     home = _three_floats(args.home, "--home")
     wind_mean = _three_floats(args.wind, "--wind")
-    params = parse_assignments(args.param, "--param")
+    params = {**LAUNCHER_PARAMS, **parse_assignments(args.param, "--param")}
     model = model_option(args.model)  # refused here, before a vehicle starts
     try:
         wind = WindParams(mean=wind_mean, gust_std=args.gust_std)

@@ -59,6 +59,18 @@ def _configure(*argv: str) -> tuple[SimConfig, list[object], int]:
     return config, list(faults), processes
 
 
+def test_the_simulator_holds_on_offboard_loss_like_the_launchers_px4_unless_told_otherwise() -> None:
+    from swarmctl.sim.autopilot.failsafes import offboard_loss_action
+    from swarmctl.sim.px4 import PARAM_SPECS, Px4Mode
+
+    def default_params() -> dict[str, float]:
+        return {spec.name: spec.default for spec in PARAM_SPECS}
+
+    assert offboard_loss_action({**default_params(), **_configure("--vehicles", "4")[0].params}) is Px4Mode.HOLD
+    own = _configure("--vehicles", "4", "--param", "COM_OBL_RC_ACT=0")[0].params
+    assert offboard_loss_action({**default_params(), **own}) is Px4Mode.RETURN_TO_LAUNCH  # PX4's own default
+
+
 def test_the_number_of_processes_follows_the_vehicles_and_the_cores(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
     assert _configure("--vehicles", "50")[2] == 1

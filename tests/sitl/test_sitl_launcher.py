@@ -29,13 +29,21 @@ def _load_launcher() -> ModuleType:
 px4_sitl = _load_launcher()
 
 FAKE_PX4 = f"""#!{sys.executable}
-# Stands in for PX4: records how it was started, then waits to be stopped.
-import json, os, signal, sys, time
+# Stands in for PX4: records how it was started, binds its end of the API link as PX4 does (14580+K), then
+# waits to be stopped. FAKE_PX4_FAIL: it says an error and ends instead; FAKE_PX4_SILENT: it never binds.
+import json, os, signal, socket, sys, time
 if os.environ.get("FAKE_PX4_IGNORE_TERM"):
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
 with open("fake_px4.json", "w") as f:
     json.dump({{"argv": sys.argv, "cwd": os.getcwd(),
                "env": {{k: v for k, v in os.environ.items() if k.startswith("PX4_")}}}}, f)
+if os.environ.get("FAKE_PX4_FAIL"):
+    print("INFO  [px4] startup script: /bin/sh etc/init.d-posix/rcS 0")
+    print("ERROR [px4] PX4 server already running for instance 0")
+    sys.exit(1)
+link = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+if not os.environ.get("FAKE_PX4_SILENT"):
+    link.bind(("0.0.0.0", 14580 + int(sys.argv[sys.argv.index("-i") + 1])))
 while True:
     time.sleep(0.05)
 """
@@ -104,8 +112,12 @@ def test_user_params_override_defaults_and_are_validated(tmp_path: Path) -> None
     plans = px4_sitl.plan_instances(1, Path("/p"), tmp_path, params=params)
     assert plans[0].env["PX4_PARAM_COM_OBL_RC_ACT"] == "1"
     assert plans[0].env["PX4_PARAM_MPC_XY_VEL_MAX"] == "5.0"
-    for bad in ("NOVALUE", "=3", "BAD NAME=1"):
+    for bad in ("NOVALUE", "=3", "BAD NAME=1", "ÄÖ=1"):
         with pytest.raises(px4_sitl.LauncherError, match="NAME=VALUE"):
+            px4_sitl.parse_params([bad])
+    for bad, said in (("COM_X=a b", "a finite number"), ("COM_X=nan", "a finite number"),
+                      ("A_NAME_LONGER_THAN_16=1", "at most 16"), ("MAV_SYS_ID=7", "sysid K\\+1")):
+        with pytest.raises(px4_sitl.LauncherError, match=said):
             px4_sitl.parse_params([bad])
 
 
@@ -277,3 +289,71 @@ def test_mission_layout_places_instances_around_home(tmp_path: Path) -> None:
     assert [p.offset_ne_m for p in plans] == [(0.0, -4.5), (0.0, -1.5), (0.0, 1.5), (0.0, 4.5)]
     with pytest.raises(px4_sitl.LauncherError, match="--layout"):
         px4_sitl.mission_offsets(4, "ring", 3.0)
+
+
+def _start_cli(px4_dir: Path, run_dir: Path, *extra: str) -> int:
+    return px4_sitl.main(["start", "-n", "2", "--px4-dir", str(px4_dir), "--run-dir", str(run_dir), *extra])
+
+
+def test_start_fails_when_px4_ends_while_starting_and_quotes_its_error(
+    px4_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("FAKE_PX4_FAIL", "1")
+    assert _start_cli(px4_dir, tmp_path / "run") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ended while starting: ERROR [px4] PX4 server already running" in err[0], err
+    assert px4_sitl.status(tmp_path / "run") == []  # nothing left recorded, nothing left running
+
+
+def test_start_fails_when_px4_never_binds_its_api_link(
+    px4_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("FAKE_PX4_SILENT", "1")
+    assert _start_cli(px4_dir, tmp_path / "run", "--ready-timeout", "1") == 2
+    assert "instance(s) 0, 1 not up within 1 s" in capsys.readouterr().err
+    assert px4_sitl.status(tmp_path / "run") == []
+
+
+def test_start_refuses_while_another_holds_the_port_px4_needs(
+    px4_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:  # e.g. `swarmctl sim` on PX4's ports
+        other.bind(("0.0.0.0", 14581))
+        assert _start_cli(px4_dir, tmp_path / "run") == 2
+    assert "UDP port 14581 is taken" in capsys.readouterr().err
+    assert not (tmp_path / "run" / "instance_0").exists()  # refused before anything started
+
+
+def test_status_exits_1_when_a_recorded_instance_is_gone(
+    px4_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run_dir = tmp_path / "run"
+    assert _start_cli(px4_dir, run_dir) == 0
+    state = px4_sitl.load_state(run_dir)
+    os.kill(state.instances[1].pid, 9)
+    deadline = time.monotonic() + 5.0
+    while px4_sitl._alive(state.instances[1]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert px4_sitl.main(["status", "--run-dir", str(run_dir)]) == 1
+    assert "instance 1: pid" in capsys.readouterr().out
+    px4_sitl.stop(run_dir, timeout_s=5.0)
+
+
+@pytest.mark.parametrize("text", ["{}", "[]", '{"px4_dir": "/p", "instances": [{"index": 0}]}'])
+def test_a_state_file_not_written_here_is_one_line_with_what_to_do(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str
+) -> None:
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / px4_sitl.STATE_FILE).write_text(text)
+    assert px4_sitl.main(["status", "--run-dir", str(run_dir)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "then delete the file" in err[0], err
+
+
+@pytest.mark.parametrize("value", ["nan", "-5"])
+def test_stop_timeout_must_be_a_number_of_seconds(tmp_path: Path, capsys: pytest.CaptureFixture[str], value) -> None:
+    assert px4_sitl.main(["stop", "--run-dir", str(tmp_path), "--timeout", value]) == 2
+    assert "--timeout" in capsys.readouterr().err
