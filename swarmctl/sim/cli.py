@@ -123,7 +123,23 @@ def parse_fault(text: str, n: int) -> FaultSpec:
         raise ConfigError(f"--fault {text!r}: {parts[2]} takes {low} to {high} arguments")
     if not 1 <= sysid <= n:
         raise ConfigError(f"--fault {text!r}: SYSID must be 1..{n}")
-    return FaultSpec(at_s, sysid, parts[2], args)
+    kind = parts[2]
+    # The limits of a mission's faults: a fault that never ends, or never comes, is refused, not flown.
+    if not 0.0 <= at_s <= MAX_FAULT_S:
+        raise ConfigError(f"--fault {text!r}: AT must be 0..{MAX_FAULT_S:g} seconds after start")
+    if kind == "refuse":
+        command, times = args[0], args[1] if len(args) > 1 else 1.0
+        if not (command.is_integer() and 0 <= command <= 65535 and times.is_integer() and 1 <= times <= 1000):
+            raise ConfigError(f"--fault {text!r}: refuse takes a MAV_CMD number 0..65535 and TIMES 1..1000")
+    elif kind == "gust":
+        if not all(math.isfinite(v) and abs(v) <= 30.0 for v in args[:3]) or not 0.0 < args[3] <= MAX_FAULT_S:
+            raise ConfigError(f"--fault {text!r}: gust takes VN,VE,VD each within +-30 m/s and S > 0 and <= {MAX_FAULT_S:g}")
+    elif args and not 0.0 < args[0] <= MAX_FAULT_S:
+        raise ConfigError(f"--fault {text!r}: S (how long) must be > 0 and <= {MAX_FAULT_S:g} seconds")
+    return FaultSpec(at_s, sysid, kind, args)
+
+
+MAX_FAULT_S = 3600.0
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -189,3 +190,22 @@ def test_the_simulators_faults_take_the_missions_names_too() -> None:
     with pytest.raises(ConfigError, match="KIND one of drop_link, freeze"):
         parse_fault("5,2,freezing", 4)
     assert "freeze_telemetry" in FAULT_HELP and "gust,VN,VE,VD,S" in FAULT_HELP
+
+
+@pytest.mark.parametrize(
+    ("text", "said"),
+    [
+        ("-1,1,kill", "AT must be 0..3600"),
+        ("inf,1,kill", "AT must be 0..3600"),
+        ("1,1,drop_link,-5", "S (how long) must be > 0"),
+        ("1,1,drop_link,nan", "S (how long) must be > 0"),
+        ("1,1,gust,1,1,1,nan", "gust takes VN,VE,VD"),
+        ("1,1,gust,40,0,0,2", "gust takes VN,VE,VD"),
+        ("1,1,refuse,400.5,-3", "refuse takes a MAV_CMD number"),
+    ],
+)
+def test_a_fault_that_would_never_come_or_never_end_is_refused(text: str, said: str) -> None:
+    from swarmctl.sim.cli import parse_fault
+
+    with pytest.raises(ConfigError, match=re.escape(said)):
+        parse_fault(text, 4)
