@@ -322,11 +322,23 @@ def save_state(run_dir: Path, state: RunState) -> None:
     tmp.replace(path)  # atomic: a crash never leaves half a state file
 
 
+PREVIOUS_LOGS = "previous-run"
+"""``<run-dir>/previous-run/instance_K``: the last run's ``px4.log`` and ULogs, kept when the instance starts again."""
+
+
 def _prepare_workdir(cwd: Path) -> None:
-    # A fresh directory per start: PX4 SITL reloads parameters saved there by an earlier run.
+    # A fresh directory per start: PX4 SITL reloads parameters saved there by an earlier run. Its logs (what a
+    # failure is diagnosed from) are kept aside, the last run's only.
     if cwd.exists():
         if not (cwd / INSTANCE_MARKER).exists():
             raise LauncherError(f"{cwd} exists and was not made by this launcher; choose another --run-dir")
+        kept = cwd.parent / PREVIOUS_LOGS / cwd.name
+        if kept.exists():
+            shutil.rmtree(kept)
+        kept.mkdir(parents=True)
+        for name in ("log", "px4.log"):
+            if (cwd / name).exists():
+                shutil.move(str(cwd / name), str(kept / name))
         shutil.rmtree(cwd)
     cwd.mkdir(parents=True)
     (cwd / INSTANCE_MARKER).write_text(
@@ -457,6 +469,23 @@ def wait_ready(state: RunState, timeout_s: float) -> None:
         time.sleep(0.1)
 
 
+def _orphaned_group(instance: InstanceState) -> bool:
+    """The instance's process is gone but its process group is not (its pid is no process's now, so the group
+    of that id can only be what it started: Linux does not reuse a pid while a group of that id lives)."""
+    try:
+        os.kill(instance.pid, 0)
+        return False  # the pid is some process's (ours was checked dead): not ours to signal
+    except ProcessLookupError:
+        pass
+    except PermissionError:
+        return False
+    try:
+        os.killpg(instance.pid, 0)
+    except (ProcessLookupError, PermissionError):
+        return False
+    return True
+
+
 def _signal_group(instance: InstanceState, sig: signal.Signals) -> None:
     try:
         os.killpg(instance.pid, sig)
@@ -480,6 +509,9 @@ def stop(run_dir: Path, timeout_s: float = 10.0) -> list[tuple[int, str]]:
         if _alive(instance):
             _signal_group(instance, signal.SIGTERM)
             running.append(instance)
+        elif _orphaned_group(instance):  # PX4 ended, what it started (Gazebo's server) did not
+            _signal_group(instance, signal.SIGKILL)
+            outcome[instance.index] = "not running (what it left running killed)"
         else:
             outcome[instance.index] = "not running"
     deadline = time.monotonic() + timeout_s

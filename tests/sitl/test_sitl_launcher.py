@@ -44,6 +44,14 @@ if os.environ.get("FAKE_PX4_FAIL"):
 link = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 if not os.environ.get("FAKE_PX4_SILENT"):
     link.bind(("0.0.0.0", 14580 + int(sys.argv[sys.argv.index("-i") + 1])))
+print("INFO  [px4] startup done", flush=True)
+if os.environ.get("FAKE_PX4_ORPHAN"):  # starts a child (as instance 0 starts Gazebo's server), then ends
+    import subprocess
+    child = subprocess.Popen(["sleep", "60"])
+    with open("child.pid", "w") as f:
+        f.write(str(child.pid))
+    time.sleep(0.5)
+    os._exit(0)
 while True:
     time.sleep(0.05)
 """
@@ -357,3 +365,44 @@ def test_a_state_file_not_written_here_is_one_line_with_what_to_do(
 def test_stop_timeout_must_be_a_number_of_seconds(tmp_path: Path, capsys: pytest.CaptureFixture[str], value) -> None:
     assert px4_sitl.main(["stop", "--run-dir", str(tmp_path), "--timeout", value]) == 2
     assert "--timeout" in capsys.readouterr().err
+
+
+def test_a_restart_keeps_the_last_runs_logs(px4_dir: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    for _ in range(2):
+        assert _start_cli(px4_dir, run_dir) == 0
+        assert px4_sitl.main(["stop", "--run-dir", str(run_dir)]) == 0
+    kept = run_dir / px4_sitl.PREVIOUS_LOGS / "instance_1" / "px4.log"
+    assert "startup done" in kept.read_text()  # the first run's, moved aside before the second started
+    assert (run_dir / "instance_1" / "px4.log").exists()
+
+
+def test_stop_kills_what_an_ended_px4_left_running(
+    px4_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("FAKE_PX4_ORPHAN", "1")
+    run_dir = tmp_path / "run"
+    assert px4_sitl.main(["start", "-n", "1", "--px4-dir", str(px4_dir), "--run-dir", str(run_dir)]) == 0
+    state = px4_sitl.load_state(run_dir)
+    child_pid_file = run_dir / "instance_0" / "child.pid"
+    deadline = time.monotonic() + 10.0
+    while (px4_sitl._alive(state.instances[0]) or not child_pid_file.exists()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    child = int(child_pid_file.read_text())
+    os.kill(child, 0)  # still there after its parent ended
+    capsys.readouterr()
+    assert px4_sitl.main(["stop", "--run-dir", str(run_dir)]) == 0
+    assert capsys.readouterr().out.strip() == "instance 0: not running (what it left running killed)"
+    deadline = time.monotonic() + 5.0
+    while _running(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _running(child), "the child PX4 left running was not stopped"
+
+
+def _running(pid: int) -> bool:
+    """Alive and not a zombie (a killed orphan may wait for an init that does not reap it)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+    return state != "Z"
