@@ -18,6 +18,7 @@ from collections.abc import Callable, Coroutine, Sequence
 from typing import Any
 
 import numpy as np
+from scipy.spatial.distance import pdist
 
 from swarmctl.clock import now
 from swarmctl.control.law import FormationLaw
@@ -200,6 +201,7 @@ class Fleet(FleetStatus):
         state.landing[:] = False
         # A new flight (the shell's next takeoff): the last one's failure or stop was handled when it happened.
         state.failure, state.failure_source, state.abort = None, "control loop", None
+        self._refuse_standing_too_close()
         await self.each_or_raise("arm", lambda v: v.arm(), retries)
         self.log.event(now(), "armed", "all vehicles armed", self.names)
 
@@ -217,6 +219,24 @@ class Fleet(FleetStatus):
         # The climbs are waits, not commands: all together (a backend bounds its own requests, see each()).
         await self.each_or_raise("takeoff", climb, retries, bounded=False)
         self.log.event(now(), "takeoff", f"all vehicles holding at {altitude_m:g} m", self.names)
+
+    def _refuse_standing_too_close(self) -> None:
+        """Nothing is armed while two vehicles stand closer than the collision distance: the climb is straight up,
+        and the formation loop (which watches separation) starts only at the top. Real vehicles stand where they
+        were put, which no mission check can see."""
+        positions, _ = self._snapshot()
+        seen = np.nonzero(np.isfinite(positions).all(axis=1))[0]
+        if len(seen) < 2:
+            return
+        distances = pdist(positions[seen])
+        k = int(np.argmin(distances))
+        limit = self.state.separation.collision_distance_m
+        if distances[k] < limit:
+            i, j = (seen[int(side[k])] for side in np.triu_indices(len(seen), 1))
+            raise SwarmError(
+                f"{self.names[i]} and {self.names[j]} stand {distances[k]:.2f} m apart, closer than "
+                f"collision_distance_m {limit:g}: not taking off; place them farther apart"
+            )
 
     async def start_formation_control(self, target: FormationTarget) -> None:
         """Start the loop (setpoints streaming), then switch every vehicle to offboard, confirmed."""

@@ -453,3 +453,19 @@ def test_a_hold_until_settled_that_times_out_is_reported_unsettled(tmp_path):
     formation, hold = summary["steps"][1], summary["steps"][2]
     assert hold["kind"] == "hold" and hold["t_settled_s"] is None  # as its line said: not settled within 0.5 s
     assert formation["t_settled_s"] is not None  # the formation itself settled later, as measured through it
+
+
+def test_vehicles_standing_closer_than_the_collision_distance_are_not_armed(tmp_path, monkeypatch):
+    from swarmctl.vehicles import mock
+
+    def too_close(mission, settings=None):
+        spawn = mock.spawn_positions(mission.vehicles, mission.spawn_layout, mission.spawn_spacing_m)
+        spawn[2] = spawn[1] + np.array([0.6, 0.0, 0.0])  # as real vehicles may be put down: no check sees it
+        return mock.MockSwarm(mission.vehicles, spawn=spawn, seed=mission.seed)
+
+    monkeypatch.setattr(mock, "mock_swarm_for", too_close)
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", NO_PREFLIGHT)
+    assert code == 1
+    assert summary["error"] == ("uav2 and uav3 stand 0.60 m apart, closer than collision_distance_m 1: not taking "
+                                "off; place them farther apart")
+    assert not any(v["armed"] for v in summary["final"].values())
