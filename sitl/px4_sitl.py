@@ -3,6 +3,7 @@
 
     python sitl/px4_sitl.py start --vehicles 4 --px4-dir ~/PX4-Autopilot [--home LAT,LON,ALT] [--spacing 10]
                                   [--layout grid|row|column] [--param NAME=VALUE ...] [--gazebo] [--run-dir DIR]
+                                  [--ready-timeout 60]
     python sitl/px4_sitl.py status [--run-dir DIR]
     python sitl/px4_sitl.py stop   [--run-dir DIR] [--timeout 10]
 
@@ -303,13 +304,19 @@ def load_state(run_dir: Path) -> RunState | None:
     except (OSError, ValueError) as exc:
         raise LauncherError(f"cannot read the state file {path}: {exc}; {_STALE_HINT}") from None
     try:
-        return RunState(
+        state = RunState(
             px4_dir=raw["px4_dir"],
             gazebo=bool(raw.get("gazebo", False)),
             instances=[InstanceState(**item) for item in raw["instances"]],
         )
+        for instance in state.instances:  # a pid that is no child of ours would be signalled (0: our own group)
+            if not (type(instance.pid) is int and instance.pid > 1 and type(instance.index) is int
+                    and isinstance(instance.cwd, str) and isinstance(instance.log, str)
+                    and (instance.start_ticks is None or type(instance.start_ticks) is int)):
+                raise TypeError(f"instance {instance.index!r}: a field of the wrong kind")
     except (KeyError, TypeError, AttributeError) as exc:
         raise LauncherError(f"the state file {path} is not one this launcher wrote ({exc!r}); {_STALE_HINT}") from None
+    return state
 
 
 _STALE_HINT = "check no PX4 of that run is left (pgrep -a px4), then delete the file"
@@ -460,6 +467,12 @@ def wait_ready(state: RunState, timeout_s: float) -> None:
             if bound is None or instance.api_port + LOCAL_PORT_OFFSET in bound:
                 pending.remove(instance)  # where ports cannot be read, alive is all that can be checked
         if not pending:
+            ended = [i for i in state.instances if not _alive(i)]  # one that bound its port and then died
+            if ended:
+                raise LauncherError(
+                    f"PX4 instance {ended[0].index} ended while starting: {_last_line(ended[0].log)} "
+                    f"(log {ended[0].log})"
+                )
             return
         if time.monotonic() > deadline:
             names = ", ".join(str(i.index) for i in pending)
@@ -469,21 +482,30 @@ def wait_ready(state: RunState, timeout_s: float) -> None:
         time.sleep(0.1)
 
 
-def _orphaned_group(instance: InstanceState) -> bool:
-    """The instance's process is gone but its process group is not (its pid is no process's now, so the group
-    of that id can only be what it started: Linux does not reuse a pid while a group of that id lives)."""
+def _left_running(instance: InstanceState) -> list[int]:
+    """What an ended instance left running: the processes of its group (and session, as start_new_session made
+    them) whose working directory is still the instance's own. That last test is what makes them ours: a pid
+    reused by another program may lead a group and a session of that id too."""
     try:
         os.kill(instance.pid, 0)
-        return False  # the pid is some process's (ours was checked dead): not ours to signal
+        return []  # the pid is some process's (ours was checked dead): not ours to look behind
     except ProcessLookupError:
         pass
     except PermissionError:
-        return False
-    try:
-        os.killpg(instance.pid, 0)
-    except (ProcessLookupError, PermissionError):
-        return False
-    return True
+        return []
+    ours = []
+    home = Path(instance.cwd).resolve()
+    for stat_file in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat_file.read_text().rsplit(")", 1)[1].split()
+            pgrp, session = int(fields[2]), int(fields[3])
+            if pgrp == instance.pid and session == instance.pid:
+                cwd = Path(os.readlink(stat_file.parent / "cwd")).resolve()
+                if cwd == home or home in cwd.parents:
+                    ours.append(int(stat_file.parent.name))
+        except (OSError, ValueError, IndexError):
+            continue  # gone meanwhile, or not ours to read
+    return ours
 
 
 def _signal_group(instance: InstanceState, sig: signal.Signals) -> None:
@@ -509,8 +531,10 @@ def stop(run_dir: Path, timeout_s: float = 10.0) -> list[tuple[int, str]]:
         if _alive(instance):
             _signal_group(instance, signal.SIGTERM)
             running.append(instance)
-        elif _orphaned_group(instance):  # PX4 ended, what it started (Gazebo's server) did not
-            _signal_group(instance, signal.SIGKILL)
+        elif left := _left_running(instance):  # PX4 ended, what it started (Gazebo's server) did not
+            for pid in left:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.kill(pid, signal.SIGKILL)
             outcome[instance.index] = "not running (what it left running killed)"
         else:
             outcome[instance.index] = "not running"

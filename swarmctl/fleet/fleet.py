@@ -196,12 +196,12 @@ class Fleet(FleetStatus):
 
     async def _take_off(self, altitude_m: float, timeout_s: float) -> None:
         retries = self.settings.command_retries
+        self._refuse_standing_too_close()  # before anything is armed: nothing to secure then
         self._airborne = True  # from the first arm command on: if one fails, the others may be armed already
         state = self.state
         state.landing[:] = False
         # A new flight (the shell's next takeoff): the last one's failure or stop was handled when it happened.
         state.failure, state.failure_source, state.abort = None, "control loop", None
-        self._refuse_standing_too_close()
         await self.each_or_raise("arm", lambda v: v.arm(), retries)
         self.log.event(now(), "armed", "all vehicles armed", self.names)
 
@@ -228,7 +228,8 @@ class Fleet(FleetStatus):
         seen = np.nonzero(np.isfinite(positions).all(axis=1))[0]
         if len(seen) < 2:
             return
-        distances = pdist(positions[seen])
+        # Apart on the ground, horizontally: a vertical estimate error is no closeness of two standing vehicles.
+        distances = pdist(positions[seen, :2])
         k = int(np.argmin(distances))
         limit = self.state.separation.collision_distance_m
         if distances[k] < limit:

@@ -120,6 +120,8 @@ class MissionRun:
     exit_code: int | None = None
     """Set by :func:`exit_code` when the flight (or session) has ended."""
     _open: list[StepMetrics] = field(default_factory=list)
+    _step_metrics: list[tuple[Step, StepMetrics]] = field(default_factory=list)
+    """Each step begun, with its metrics (kept by the step object itself: two holds alike are two steps)."""
 
     def __post_init__(self) -> None:
         self.fleet.observers.append(self._observe)
@@ -164,9 +166,14 @@ class MissionRun:
         )
         self.steps.append(metrics)
         self._open.append(metrics)
+        self._step_metrics.append((step, metrics))
         self.fleet.step_index = index + 1
         self.current = f"step {index + 1}/{len(self.mission.steps)} {step.describe()}"
         self.event("step", self.current)
+
+    def _metrics_of(self, step: Step) -> StepMetrics | None:
+        """The metrics ``begin_step`` opened for this very step (the shell may have begun others since)."""
+        return next((m for s, m in reversed(self._step_metrics) if s is step), None)
 
     def _formation_name(self) -> str | None:
         target = self.fleet.target
@@ -258,8 +265,8 @@ class MissionRun:
             else:
                 self.event("unsettled", f"not settled within {timeout:g} s; going on")
                 # This step is over unsettled; its formation step goes on being measured through what follows.
-                this = self.steps[-1]
-                if this.kind == "hold" and this in self._open:
+                this = self._metrics_of(step)
+                if this is not None and this in self._open:
                     self._open.remove(this)
         else:
             assert step.duration_s is not None  # a hold has a duration or waits until settled

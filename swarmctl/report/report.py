@@ -4,7 +4,7 @@
   ``dwell`` seconds; the time reported is when that window began), the RMS slot error after settling, the
   maximum slot error, and the overshoot (how far any vehicle went past its slot along its approach direction);
 - for the flight: minimum separation while airborne; collisions: each time a pair comes closer than the
-  collision distance counts once (until that pair is apart again); near misses: each time a pair comes closer
+  collision distance counts once (until that pair is 0.1 m beyond it again); near misses: each time a pair comes closer
   than the near-miss distance without colliding counts once (until it is a little farther apart again). From
   ``KDTREE_MIN_VEHICLES`` on, the pairs are found with a KD-tree rather than from all N (N - 1) / 2 of them;
 - for the loop: period and compute-time percentiles, ticks and overruns.
@@ -432,10 +432,12 @@ class LoopStats:
     backend, one value per vehicle and new sample."""
     _last: tuple[float, float] | None = None
     """The previous tick's start and end."""
+    _last_slow: bool = False
 
     def restart(self) -> None:
         """A new flight: the gap to its first tick is not a loop period."""
         self._last = None
+        self._last_slow = False
 
     def record(
         self, t: float, compute_s: float, cpu_s: float | None = None, ended: float | None = None, missed: int = 0
@@ -455,7 +457,9 @@ class LoopStats:
         slow = (compute_s if cpu_s is None else cpu_s) > 1.0 / self.rate_hz
         self.slow += slow
         self.late += missed
-        self.overruns += slow or missed > 0
+        # A slow tick makes the next one late: that lateness is the slow tick's overrun, counted once.
+        self.overruns += slow or (missed > 0 and not self._last_slow)
+        self._last_slow = slow
         self.ticks += 1
 
     def record_latency(self, latency_s: np.ndarray) -> None:

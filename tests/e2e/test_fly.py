@@ -469,3 +469,4 @@ def test_vehicles_standing_closer_than_the_collision_distance_are_not_armed(tmp_
     assert summary["error"] == ("uav2 and uav3 stand 0.60 m apart, closer than collision_distance_m 1: not taking "
                                 "off; place them farther apart")
     assert not any(v["armed"] for v in summary["final"].values())
+    assert not any(e["kind"] in ("secure", "secured") for e in summary["events"]), summary["events"]  # nothing sent

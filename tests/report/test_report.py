@@ -15,9 +15,12 @@ def test_a_tick_whose_compute_exceeds_the_period_is_an_overrun_even_in_simulated
         stats.record(k * 0.05, compute)  # simulated time: every tick on its deadline
     assert stats.overruns == 2
     assert stats.as_dict()["overruns"] == 2
+    stats.record(0.30, 0.01)  # on time again after the slow one
     stats.record(0.35, 0.01, missed=2)  # real time: two deadlines passed before this (fast) tick
     stats.record(0.40, 0.06, missed=1)  # late and slow: one tick that did not keep the period
     assert (stats.overruns, stats.late, stats.slow) == (4, 3, 3)
+    stats.record(0.50, 0.01, missed=1)  # late because the tick before was slow: that tick's overrun, once
+    assert (stats.overruns, stats.late) == (4, 4)
 
 
 

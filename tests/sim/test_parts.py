@@ -201,7 +201,9 @@ def test_the_simulators_faults_take_the_missions_names_too() -> None:
         ("1,1,drop_link,nan", "S (how long) must be > 0"),
         ("1,1,gust,1,1,1,nan", "gust takes VN,VE,VD"),
         ("1,1,gust,40,0,0,2", "gust takes VN,VE,VD"),
-        ("1,1,refuse,400.5,-3", "refuse takes a MAV_CMD number"),
+        ("1,1,refuse,400.5", "refuse takes a MAV_CMD number"),
+        ("1,1,refuse,400,0", "refuse takes a MAV_CMD number"),
+        ("1,1,refuse,400,1001", "refuse takes a MAV_CMD number"),
     ],
 )
 def test_a_fault_that_would_never_come_or_never_end_is_refused(text: str, said: str) -> None:
@@ -209,3 +211,11 @@ def test_a_fault_that_would_never_come_or_never_end_is_refused(text: str, said: 
 
     with pytest.raises(ConfigError, match=re.escape(said)):
         parse_fault(text, 4)
+
+
+def test_a_fault_at_its_limits_is_taken() -> None:
+    from swarmctl.sim.cli import parse_fault
+
+    assert parse_fault("3600,4,drop_link,3600", 4).args == (3600.0,)
+    assert parse_fault("0,1,gust,-30,30,0,3600", 4).args == (-30.0, 30.0, 0.0, 3600.0)
+    assert parse_fault("1,1,refuse,400,1000", 4).args == (400.0, 1000.0)

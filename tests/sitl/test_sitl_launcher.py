@@ -349,7 +349,12 @@ def test_status_exits_1_when_a_recorded_instance_is_gone(
     px4_sitl.stop(run_dir, timeout_s=5.0)
 
 
-@pytest.mark.parametrize("text", ["{}", "[]", '{"px4_dir": "/p", "instances": [{"index": 0}]}'])
+_PID_0 = ('{"px4_dir": "/p", "instances": [{"index": 0, "pid": 0, "start_ticks": null, "sysid": 1, '
+          '"api_port": 14540, "home": [0, 0, 0], "cwd": "/x", "log": "/x/px4.log"}]}')  # 0 would be our own group
+
+
+@pytest.mark.parametrize("text", ["{}", "[]", '{"px4_dir": "/p", "instances": [{"index": 0}]}', _PID_0,
+                                  _PID_0.replace('"pid": 0', '"pid": "123"')])
 def test_a_state_file_not_written_here_is_one_line_with_what_to_do(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str
 ) -> None:
