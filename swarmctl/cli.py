@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import functools
 import logging
+import os
 import sys
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
@@ -233,6 +234,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("swarmctl: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # What reads our output went away (`| head`): nothing more to say, and Python's own flush at exit must
+        # not fail on the closed pipe either. 141: as a program ended by SIGPIPE.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     parser.error(f"unknown command {args.command!r}")
     return 2
 

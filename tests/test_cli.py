@@ -118,3 +118,14 @@ def test_the_studies_refuse_bad_options_in_one_line(module, args, fragment):
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2, result.stderr
     assert len(lines) == 1 and lines[0].startswith(f"python -m {module}: ") and fragment in lines[0], result.stderr
+
+
+def test_output_cut_short_by_its_reader_is_no_traceback():
+    tour = str(ROOT / "missions" / "tour.yaml")
+    process = subprocess.Popen([sys.executable, "-m", "swarmctl", "validate", MISSION, tour], cwd=ROOT,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert process.stdout is not None and process.stderr is not None
+    process.stdout.close()  # as `| head -0` does: gone before the first line (the import alone takes longer)
+    err = process.stderr.read()
+    assert process.wait(timeout=60) == 141, err
+    assert err == ""
