@@ -457,22 +457,15 @@ def wait_ready(state: RunState, timeout_s: float) -> None:
     pending = list(state.instances)
     deadline = time.monotonic() + timeout_s
     while pending:
-        for instance in list(pending):
+        for instance in state.instances:  # all of them: also one that bound its port and then died
             if not _alive(instance):
                 raise LauncherError(
                     f"PX4 instance {instance.index} ended while starting: {_last_line(instance.log)} "
                     f"(log {instance.log})"
                 )
-            bound = _udp_ports_bound()
-            if bound is None or instance.api_port + LOCAL_PORT_OFFSET in bound:
-                pending.remove(instance)  # where ports cannot be read, alive is all that can be checked
+        bound = _udp_ports_bound()  # where ports cannot be read (None), alive is all that can be checked
+        pending = [i for i in pending if bound is not None and i.api_port + LOCAL_PORT_OFFSET not in bound]
         if not pending:
-            ended = [i for i in state.instances if not _alive(i)]  # one that bound its port and then died
-            if ended:
-                raise LauncherError(
-                    f"PX4 instance {ended[0].index} ended while starting: {_last_line(ended[0].log)} "
-                    f"(log {ended[0].log})"
-                )
             return
         if time.monotonic() > deadline:
             names = ", ".join(str(i.index) for i in pending)

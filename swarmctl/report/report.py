@@ -178,6 +178,11 @@ class SettleTracker:
         self.settled = t - self.inside_since >= self.dwell_s - 1e-9
 
 
+def _approach(delta: np.ndarray, errors: np.ndarray, tolerance: float) -> np.ndarray:
+    """Unit vectors from where each vehicle is to its slot; zero for one already within ``tolerance``."""
+    return delta / np.where(errors > tolerance, errors, np.inf)[:, None]
+
+
 @dataclass
 class StepMetrics:
     """Metrics of one mission step, fed every tick from its start until the next step that moves the target."""
@@ -216,8 +221,7 @@ class StepMetrics:
             errors = np.linalg.norm(delta, axis=1)
             if not np.isfinite(errors).any():
                 return  # nobody seen: the approach is taken once somebody is
-            norms = np.where(errors > self.tolerance_m, errors, np.inf)
-            self._approach = delta / norms[:, None]
+            self._approach = _approach(delta, errors, self.tolerance_m)
             self._desired = desired.copy()
         self._desired_seen = desired
         assert self._approach is not None
@@ -225,8 +229,7 @@ class StepMetrics:
         if unset.any():  # not seen when the target changed: its approach is taken from where it is first seen
             first = unset & np.isfinite(delta).all(axis=1)
             if first.any():
-                errors = np.linalg.norm(delta[first], axis=1)
-                self._approach[first] = delta[first] / np.where(errors > self.tolerance_m, errors, np.inf)[:, None]
+                self._approach[first] = _approach(delta[first], np.linalg.norm(delta[first], axis=1), self.tolerance_m)
         largest, past, sq_sum, count, inside = _slot_errors(delta, self._approach, self.tolerance_m)
         if count == 0:
             return
