@@ -427,19 +427,43 @@ def _udp_port_taken(port: int) -> bool:
     return False
 
 
-def _udp_ports_bound() -> set[int] | None:
-    """The UDP ports some socket is bound to, from /proc/net/udp (no probe bind: one could take the port from a
-    PX4 binding it at that moment); None where that is not readable (not Linux)."""
-    ports: set[int] = set()
+def _udp_sockets() -> dict[int, set[int]] | None:
+    """The bound UDP ports and the inodes of the sockets bound to each, from /proc/net/udp (no probe bind: one
+    could take the port from a PX4 binding it at that moment); None where that is not readable (not Linux)."""
+    sockets: dict[int, set[int]] = {}
     try:
         for table in ("/proc/net/udp", "/proc/net/udp6"):
             with contextlib.suppress(FileNotFoundError):
                 for line in Path(table).read_text().splitlines()[1:]:
-                    local = line.split()[1]
-                    ports.add(int(local.rsplit(":", 1)[1], 16))
+                    fields = line.split()
+                    sockets.setdefault(int(fields[1].rsplit(":", 1)[1], 16), set()).add(int(fields[9]))
     except (OSError, ValueError, IndexError):
         return None
-    return ports
+    return sockets
+
+
+def _socket_inodes(pid: int) -> set[int] | None:
+    """The inodes of the sockets process ``pid`` has open; None where its descriptors cannot be read."""
+    inodes: set[int] = set()
+    try:
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            with contextlib.suppress(OSError):  # a descriptor closed while we read
+                target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                if target.startswith("socket:["):
+                    inodes.add(int(target[8:-1]))
+    except (OSError, ValueError):
+        return None
+    return inodes
+
+
+def _bound_by(instance: InstanceState, sockets: dict[int, set[int]]) -> bool:
+    """The instance's end of its API link is bound, by the instance itself where its descriptors can be read (so
+    another program holding the port, started at the same moment, is not taken for it)."""
+    port = sockets.get(instance.api_port + LOCAL_PORT_OFFSET)
+    if not port:
+        return False
+    own = _socket_inodes(instance.pid)
+    return own is None or bool(port & own)
 
 
 def _last_line(log: str) -> str:
@@ -463,8 +487,8 @@ def wait_ready(state: RunState, timeout_s: float) -> None:
                     f"PX4 instance {instance.index} ended while starting: {_last_line(instance.log)} "
                     f"(log {instance.log})"
                 )
-        bound = _udp_ports_bound()  # where ports cannot be read (None), alive is all that can be checked
-        pending = [i for i in pending if bound is not None and i.api_port + LOCAL_PORT_OFFSET not in bound]
+        sockets = _udp_sockets()  # where ports cannot be read (None), alive is all that can be checked
+        pending = [i for i in pending if sockets is not None and not _bound_by(i, sockets)]
         if not pending:
             return
         if time.monotonic() > deadline:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.distance import pdist
 
-from swarmctl.clock import now
+from swarmctl.clock import Ticker, now
 from swarmctl.control.law import FormationLaw
 from swarmctl.control.planner import PlannerParams, TransitionPlan
 from swarmctl.errors import BackendError, CommandTimeout, NotWaitedFor, SwarmError, describe_error
@@ -190,9 +190,29 @@ class Fleet(FleetStatus):
         self.log.event(now(), "connected", f"{len(self.vehicles)} vehicles ready", self.names)
 
     async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
-        """Arm and take off together; returns when every vehicle holds at the altitude."""
+        """Arm and take off together; returns when every vehicle holds at the altitude. The climb is PX4's, and
+        its separation is watched as formation flight's is (from here on, one record for the whole flight)."""
+        self.state.separation.restart()  # a new flight: no pair is close yet
         async with self.state.messages.watching():  # the loop does not run yet: PX4's messages are watched here
-            await self._take_off(altitude_m, timeout_s)
+            watch = asyncio.create_task(self._watch_climb(), name="climb-watch")
+            try:
+                await self._take_off(altitude_m, timeout_s)
+            finally:
+                failed = await cancel_and_wait([watch])
+                for exc in failed:  # said even when the takeoff failed too (its own error goes on up)
+                    logger.error("the climb's separation watch failed: %r", exc)
+        if failed:
+            raise SwarmError(f"the climb's separation watch failed: {describe_error(failed[0])}") from failed[0]
+        self.check()  # a breach in the climb under on_separation: hold stops the mission here
+
+    async def _watch_climb(self) -> None:
+        """Every period, the separation of the vehicles in the air (the loop's rate, on their telemetry)."""
+        ticker = Ticker(1.0 / self.settings.rate_hz)
+        while True:
+            await ticker.tick()
+            tel = self.state.telemetry()
+            self.loop.watch_separation(now(), np.where(tel.landed[:, None], np.nan, tel.position_ned),
+                                       " while climbing", stop_after="after the climb")
 
     async def _take_off(self, altitude_m: float, timeout_s: float) -> None:
         retries = self.settings.command_retries
@@ -221,9 +241,9 @@ class Fleet(FleetStatus):
         self.log.event(now(), "takeoff", f"all vehicles holding at {altitude_m:g} m", self.names)
 
     def _refuse_standing_too_close(self) -> None:
-        """Nothing is armed while two vehicles stand closer than the collision distance: the climb is straight up,
-        and the formation loop (which watches separation) starts only at the top. Real vehicles stand where they
-        were put, which no mission check can see."""
+        """Nothing is armed while two vehicles stand closer than the collision distance: the climb is straight up
+        and PX4's (watched, but nothing is commanded until the formation loop starts at the top). Real vehicles
+        stand where they were put, which no mission check can see."""
         positions, _ = self._snapshot()
         seen = np.nonzero(np.isfinite(positions).all(axis=1))[0]
         if len(seen) < 2:
@@ -277,8 +297,7 @@ class Fleet(FleetStatus):
         state.abort = None
         state.failure = None
         state.failure_source = "control loop"
-        self.loop.reset()
-        state.separation.restart()
+        self.loop.reset()  # the separation record goes on from the climb (restarted at the takeoff)
         self.recovery.reset()
 
     async def wait_settled(self, timeout_s: float) -> bool:

@@ -288,6 +288,22 @@ class FormationLoop:
             dist = float(np.linalg.norm(positions[i] - positions[j]))
             state.log.event(t, "near_miss", f"{a} and {b} {dist:.2f} m apart{where}", [a, b])
 
+    def watch_separation(self, t: float, seen: np.ndarray, where: str, stop_after: str | None = None) -> None:
+        """Separation while PX4 flies the vehicles (the climb, the landing): collisions and near misses of the
+        positions ``seen`` (NaN: not watched) are logged and counted, as in formation flight. Nothing is
+        commanded then; with ``stop_after`` (the climb), a breach under ``on_separation: hold`` stops the
+        mission once PX4 has flown that part, holding every vehicle."""
+        state = self.state
+        hold = stop_after is not None and state.safety.policy.on_separation == "hold"
+        for pair in state.separation.update(t - state.t0, seen):
+            a, b = state.names[pair[0]], state.names[pair[1]]
+            dist = float(np.linalg.norm(seen[pair[0]] - seen[pair[1]]))
+            state.log.event(t, "collision", f"{a} and {b} {dist:.2f} m apart{where}", [a, b])
+            state.incident(t, "separation_breach", list(pair), f"hold every vehicle {stop_after}" if hold else "logged")
+            if hold and state.abort is None:
+                state.abort = SafetyAbort(f"{a} and {b} came {dist:.2f} m apart{where}: holding every vehicle", "hold")
+        self._report_near_misses(t, seen, where)
+
     def _monitor_tick(self, t: float, tel: TelemetryArrays) -> None:
         """Every vehicle has left offboard (landing or holding): keep logging and watching, command nothing."""
         state = self.state
@@ -299,13 +315,7 @@ class FormationLoop:
         airborne = ~tel.landed
         self.recovery.watch_links(t, tel)
         known = state.safety.obstacle_positions(t, positions)  # the same estimates as in formation flight
-        seen = np.where(airborne[:, None], known, np.nan)
-        for pair in state.separation.update(t - state.t0, seen):
-            a, b = state.names[pair[0]], state.names[pair[1]]
-            dist = float(np.linalg.norm(seen[pair[0]] - seen[pair[1]]))
-            state.log.event(t, "collision", f"{a} and {b} {dist:.2f} m apart while leaving the formation", [a, b])
-            state.incident(t, "separation_breach", list(pair), "logged")
-        self._report_near_misses(t, seen, " while leaving the formation")
+        self.watch_separation(t, np.where(airborne[:, None], known, np.nan), " while leaving the formation")
         state.log.tick(t, state.step_index, positions, velocities, none, zeros, none, zeros)
         self._on_tick()
 

@@ -470,3 +470,59 @@ def test_vehicles_standing_closer_than_the_collision_distance_are_not_armed(tmp_
                                 "off; place them farther apart")
     assert not any(v["armed"] for v in summary["final"].values())
     assert not any(e["kind"] in ("secure", "secured") for e in summary["events"]), summary["events"]  # nothing sent
+
+
+def _spawn_uav3_beside_uav2(monkeypatch, east_m: float) -> None:
+    """uav3 put down ``east_m`` from uav2 (farther than the collision distance: allowed to take off)."""
+    from swarmctl.vehicles import mock
+
+    def beside(mission, settings=None):
+        spawn = mock.spawn_positions(mission.vehicles, mission.spawn_layout, mission.spawn_spacing_m)
+        spawn[2] = spawn[1] + np.array([0.0, east_m, 0.0])
+        return mock.MockSwarm(mission.vehicles, spawn=spawn, seed=mission.seed)
+
+    monkeypatch.setattr(mock, "mock_swarm_for", beside)
+
+
+def test_the_climb_is_watched_for_separation_as_one_record_with_the_formation_flight(tmp_path, monkeypatch):
+    _spawn_uav3_beside_uav2(monkeypatch, 1.2)  # within the near-miss distance (1.5 m) all the way up
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", NO_PREFLIGHT)
+    assert code == 0 and summary["collisions"] == 0
+    near = [e for e in summary["events"] if e["kind"] == "near_miss"]
+    takeoff = next(e["t_s"] for e in summary["events"] if e["kind"] == "takeoff")
+    # One episode from the climb into the formation flight, not one more when the formation loop starts.
+    assert len(near) == 1 and near[0]["vehicles"] == ["uav2", "uav3"], near
+    assert near[0]["t_s"] < takeoff and near[0]["text"].endswith("while climbing")
+    assert summary["min_separation_m"] == pytest.approx(1.2, abs=0.05)
+
+
+def _climb_pushed_together(tmp_path: Path, safety: str = "") -> Path:
+    text = (ROOT / "missions" / "fig09-row-keeping.yaml").read_text()
+    mission = tmp_path / "pushed.yaml"
+    # Two seconds into the mission (the climb takes five), a gust pushes uav3 west into uav2.
+    mission.write_text(text + "faults:\n  - {at_s: 2, vehicle: 3, kind: gust, velocity: [0, -2, 0], duration_s: 1}\n"
+                       + safety)
+    return mission
+
+
+def test_a_collision_in_the_climb_is_counted_and_fails_the_flight(tmp_path, monkeypatch):
+    _spawn_uav3_beside_uav2(monkeypatch, 1.2)
+    code, summary = fly(tmp_path, _climb_pushed_together(tmp_path), NO_PREFLIGHT)
+    assert code == 3 and summary["outcome"] == "completed"  # logged, as in formation flight: the mission goes on
+    takeoff = next(e["t_s"] for e in summary["events"] if e["kind"] == "takeoff")
+    collisions = [e for e in summary["events"] if e["kind"] == "collision"]
+    assert summary["collisions"] == 1 and len(collisions) == 1 and collisions[0]["t_s"] < takeoff
+    assert collisions[0]["text"].startswith("uav2 and uav3 ") and collisions[0]["text"].endswith("while climbing")
+    assert summary["min_separation_m"] < 1.0
+    assert [i["action"] for i in summary["incidents"] if i["kind"] == "separation_breach"] == ["logged"]
+
+
+def test_a_collision_in_the_climb_under_on_separation_hold_holds_every_vehicle_at_the_top(tmp_path, monkeypatch):
+    _spawn_uav3_beside_uav2(monkeypatch, 1.2)
+    code, summary = fly(tmp_path, _climb_pushed_together(tmp_path, "safety: {on_separation: hold}\n"), NO_PREFLIGHT)
+    assert code == 3 and summary["outcome"] == "aborted"
+    assert summary["error"].startswith("uav2 and uav3 came ") and "apart while climbing: holding" in summary["error"]
+    assert [i["action"] for i in summary["incidents"] if i["kind"] == "separation_breach"] == [
+        "hold every vehicle after the climb"]
+    assert not any(e["kind"] == "offboard" for e in summary["events"])  # no formation was flown
+    assert {v["mode"] for v in summary["final"].values()} == {"HOLD"}

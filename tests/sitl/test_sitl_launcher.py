@@ -322,6 +322,46 @@ def test_start_fails_when_px4_never_binds_its_api_link(
     assert px4_sitl.status(tmp_path / "run") == []
 
 
+def test_a_port_bound_by_another_program_is_not_taken_for_px4_up(
+    px4_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import socket
+
+    # Another program binds PX4's ports once the launcher has found them free (two started at the same moment).
+    monkeypatch.setattr(px4_sitl, "_udp_port_taken", lambda port: False)
+    monkeypatch.setenv("FAKE_PX4_SILENT", "1")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
+        a.bind(("0.0.0.0", 14580))
+        b.bind(("0.0.0.0", 14581))
+        assert _start_cli(px4_dir, tmp_path / "run", "--ready-timeout", "1") == 2
+    assert "instance(s) 0, 1 not up within 1 s" in capsys.readouterr().err
+    assert px4_sitl.status(tmp_path / "run") == []
+
+
+def test_a_port_is_bound_by_the_process_that_holds_its_socket(tmp_path: Path) -> None:
+    import socket
+    import subprocess
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as link:
+        link.bind(("127.0.0.1", 0))
+        port = link.getsockname()[1]
+        sockets = px4_sitl._udp_sockets()
+        assert sockets is not None and port in sockets
+
+        def instance(pid: int) -> object:
+            return px4_sitl.InstanceState(0, pid, None, 1, port - px4_sitl.LOCAL_PORT_OFFSET, [0.0, 0.0, 0.0],
+                                          str(tmp_path), "px4.log")
+
+        assert px4_sitl._bound_by(instance(os.getpid()), sockets)
+        other = subprocess.Popen(["sleep", "30"])
+        try:
+            assert not px4_sitl._bound_by(instance(other.pid), sockets)  # alive, but not its socket
+        finally:
+            other.kill()
+            other.wait()
+    assert not px4_sitl._bound_by(instance(os.getpid()), px4_sitl._udp_sockets() or {})  # closed: unbound
+
+
 def test_start_refuses_while_another_holds_the_port_px4_needs(
     px4_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
