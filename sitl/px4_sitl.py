@@ -557,7 +557,8 @@ def stop(run_dir: Path, timeout_s: float = 10.0) -> list[tuple[int, str]]:
             outcome[instance.index] = "not running"
     deadline = time.monotonic() + timeout_s
     while running and time.monotonic() < deadline:
-        still_running = [i for i in running if _alive(i)]
+        # Done once PX4 and what it started (Gazebo's server, in its group) have ended: one slow to obey is killed.
+        still_running = [i for i in running if _alive(i) or _left_running(i)]
         for instance in running:
             if instance not in still_running:
                 outcome[instance.index] = "terminated"

@@ -29,8 +29,8 @@ def _load_launcher() -> ModuleType:
 px4_sitl = _load_launcher()
 
 FAKE_PX4 = f"""#!{sys.executable}
-# Stands in for PX4: records how it was started, binds its end of the API link as PX4 does (14580+K), then
-# waits to be stopped. FAKE_PX4_FAIL: it says an error and ends instead; FAKE_PX4_SILENT: it never binds.
+# Stands in for PX4: records how it was started, binds its end of the API link as PX4 does (base+40+K, the base
+# 14540 as PX4's or FAKE_PX4_API_BASE's), then waits to be stopped. FAKE_PX4_FAIL: it says an error and ends instead; FAKE_PX4_SILENT: it never binds.
 import json, os, signal, socket, sys, time
 if os.environ.get("FAKE_PX4_IGNORE_TERM"):
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -43,7 +43,8 @@ if os.environ.get("FAKE_PX4_FAIL"):
     sys.exit(1)
 link = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 if not os.environ.get("FAKE_PX4_SILENT"):
-    link.bind(("0.0.0.0", 14580 + int(sys.argv[sys.argv.index("-i") + 1])))
+    base = int(os.environ.get("FAKE_PX4_API_BASE", "14540"))
+    link.bind(("0.0.0.0", base + 40 + int(sys.argv[sys.argv.index("-i") + 1])))
 print("INFO  [px4] startup done", flush=True)
 if os.environ.get("FAKE_PX4_ORPHAN"):  # starts a child (as instance 0 starts Gazebo's server), then ends
     import subprocess
@@ -52,13 +53,33 @@ if os.environ.get("FAKE_PX4_ORPHAN"):  # starts a child (as instance 0 starts Ga
         f.write(str(child.pid))
     time.sleep(0.5)
     os._exit(0)
+if os.environ.get("FAKE_PX4_STUBBORN_CHILD"):  # a child that ignores SIGTERM (a Gazebo server slow to obey)
+    import subprocess
+    subprocess.Popen([sys.executable, "-c", "import os, signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                      "open('child.pid', 'w').write(str(os.getpid())); time.sleep(60)"])
 while True:
     time.sleep(0.05)
 """
 
 
+def _free_api_base() -> int:
+    """An API base port whose 10 API ports and PX4's own ends of them (+40) are all free: the fake PX4s do not
+    take the real PX4 SITL's ports, so these tests pass while PX4 SITL or `swarmctl sim` runs beside them."""
+    bound = px4_sitl._udp_sockets() or {}
+    for base in range(24540, 60000, 100):
+        ports = [base + k for k in range(px4_sitl.MAX_INSTANCES)]
+        if not any(p in bound or p + px4_sitl.LOCAL_PORT_OFFSET in bound for p in ports):
+            return base
+    raise AssertionError("no free range of UDP ports for the fake PX4s")
+
+
+API_BASE = _free_api_base()
+
+
 @pytest.fixture()
-def px4_dir(tmp_path: Path) -> Path:
+def px4_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setattr(px4_sitl, "API_BASE_PORT", API_BASE)
+    monkeypatch.setenv("FAKE_PX4_API_BASE", str(API_BASE))
     build = tmp_path / "PX4-Autopilot" / "build" / "px4_sitl_default"
     (build / "bin").mkdir(parents=True)
     (build / "etc").mkdir()
@@ -266,7 +287,7 @@ def test_cli_start_status_stop(px4_dir: Path, tmp_path: Path, capsys: pytest.Cap
         == 0
     )
     out = capsys.readouterr().out
-    assert "sysid 1  udpin://0.0.0.0:14540" in out and "sysid 2  udpin://0.0.0.0:14541" in out
+    assert f"sysid 1  udpin://0.0.0.0:{API_BASE}" in out and f"sysid 2  udpin://0.0.0.0:{API_BASE + 1}" in out
     _wait_for(run_dir / "instance_1" / "fake_px4.json")
     assert px4_sitl.main(["status", "--run-dir", str(run_dir)]) == 0
     assert capsys.readouterr().out.count("running") == 2
@@ -331,8 +352,8 @@ def test_a_port_bound_by_another_program_is_not_taken_for_px4_up(
     monkeypatch.setattr(px4_sitl, "_udp_port_taken", lambda port: False)
     monkeypatch.setenv("FAKE_PX4_SILENT", "1")
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
-        a.bind(("0.0.0.0", 14580))
-        b.bind(("0.0.0.0", 14581))
+        a.bind(("0.0.0.0", API_BASE + 40))
+        b.bind(("0.0.0.0", API_BASE + 41))
         assert _start_cli(px4_dir, tmp_path / "run", "--ready-timeout", "1") == 2
     assert "instance(s) 0, 1 not up within 1 s" in capsys.readouterr().err
     assert px4_sitl.status(tmp_path / "run") == []
@@ -368,9 +389,9 @@ def test_start_refuses_while_another_holds_the_port_px4_needs(
     import socket
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:  # e.g. `swarmctl sim` on PX4's ports
-        other.bind(("0.0.0.0", 14581))
+        other.bind(("0.0.0.0", API_BASE + 41))
         assert _start_cli(px4_dir, tmp_path / "run") == 2
-    assert "UDP port 14581 is taken" in capsys.readouterr().err
+    assert f"UDP port {API_BASE + 41} is taken" in capsys.readouterr().err
     assert not (tmp_path / "run" / "instance_0").exists()  # refused before anything started
 
 
@@ -442,6 +463,27 @@ def test_stop_kills_what_an_ended_px4_left_running(
     while _running(child) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _running(child), "the child PX4 left running was not stopped"
+
+
+def test_stop_kills_what_a_terminated_px4_left_running(
+    px4_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("FAKE_PX4_STUBBORN_CHILD", "1")
+    run_dir = tmp_path / "run"
+    assert px4_sitl.main(["start", "-n", "1", "--px4-dir", str(px4_dir), "--run-dir", str(run_dir)]) == 0
+    child_pid_file = run_dir / "instance_0" / "child.pid"
+    deadline = time.monotonic() + 10.0
+    while not (child_pid_file.exists() and child_pid_file.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    child = int(child_pid_file.read_text())  # written once it ignores SIGTERM
+    capsys.readouterr()
+    assert px4_sitl.main(["stop", "--run-dir", str(run_dir), "--timeout", "1"]) == 0
+    # PX4 itself obeyed SIGTERM at once; the child that ignored it is what had to be killed.
+    assert capsys.readouterr().out.strip() == "instance 0: killed"
+    deadline = time.monotonic() + 5.0
+    while _running(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _running(child), "the child left running after its PX4 terminated was not stopped"
 
 
 def _running(pid: int) -> bool:
