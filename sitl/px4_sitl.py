@@ -273,6 +273,13 @@ def _start_ticks(pid: int) -> int | None:
     return int(fields[19])
 
 
+def _zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except (OSError, IndexError):
+        return False
+
+
 def _alive(instance: InstanceState) -> bool:
     try:
         os.kill(instance.pid, 0)
@@ -289,10 +296,7 @@ def _alive(instance: InstanceState) -> bool:
             return False
     except ChildProcessError:
         pass
-    try:
-        return Path(f"/proc/{instance.pid}/stat").read_text().split(") ", 1)[1][0] != "Z"
-    except (OSError, IndexError):
-        return True
+    return not _zombie(instance.pid)
 
 
 def load_state(run_dir: Path) -> RunState | None:
@@ -505,7 +509,9 @@ def _left_running(instance: InstanceState) -> list[int]:
     reused by another program may lead a group and a session of that id too."""
     try:
         os.kill(instance.pid, 0)
-        return []  # the pid is some process's (ours was checked dead): not ours to look behind
+        # Some process has the pid: ours only as a zombie (ended, its parent not yet reaping it) of our start time.
+        if not _zombie(instance.pid) or _start_ticks(instance.pid) != instance.start_ticks:
+            return []
     except ProcessLookupError:
         pass
     except PermissionError:

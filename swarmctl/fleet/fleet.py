@@ -23,7 +23,14 @@ from scipy.spatial.distance import pdist
 from swarmctl.clock import Ticker, now
 from swarmctl.control.law import FormationLaw
 from swarmctl.control.planner import PlannerParams, TransitionPlan
-from swarmctl.errors import BackendError, CommandTimeout, NotWaitedFor, SwarmError, describe_error
+from swarmctl.errors import (
+    BackendError,
+    CommandTimeout,
+    NotWaitedFor,
+    SecuredMeanwhile,
+    SwarmError,
+    describe_error,
+)
 from swarmctl.fleet.avoidance import Avoidance
 from swarmctl.fleet.commands import FleetCommands
 from swarmctl.fleet.loop import FormationLoop
@@ -90,6 +97,8 @@ class Fleet(FleetStatus):
         self.loop = FormationLoop(state, self.recovery, self._ticked)
         self.observers = self.loop.observers
         self._airborne = False
+        self._secured = 0
+        """How many times the swarm has been secured (a takeoff that saw it change flies no further)."""
 
     def mark_start(self, t0: float) -> None:
         """Times in the log, the events and the collision records are counted from ``t0`` (mission start)."""
@@ -192,27 +201,42 @@ class Fleet(FleetStatus):
     async def takeoff(self, altitude_m: float, timeout_s: float) -> None:
         """Arm and take off together; returns when every vehicle holds at the altitude. The climb is PX4's, and
         its separation is watched as formation flight's is (from here on, one record for the whole flight)."""
-        self.state.separation.restart()  # a new flight: no pair is close yet
-        async with self.state.messages.watching():  # the loop does not run yet: PX4's messages are watched here
+        state = self.state
+        state.separation.restart()  # a new flight: no pair is close yet
+        state.climb_abort = None
+        secured = self._secured
+        async with state.messages.watching():  # the loop does not run yet: PX4's messages are watched here
             watch = asyncio.create_task(self._watch_climb(), name="climb-watch")
+            watch.add_done_callback(self._climb_watch_done)
             try:
                 await self._take_off(altitude_m, timeout_s)
             finally:
-                failed = await cancel_and_wait([watch])
-                for exc in failed:  # said even when the takeoff failed too (its own error goes on up)
-                    logger.error("the climb's separation watch failed: %r", exc)
-        if failed:
-            raise SwarmError(f"the climb's separation watch failed: {describe_error(failed[0])}") from failed[0]
-        self.check()  # a breach in the climb under on_separation: hold stops the mission here
+                await cancel_and_wait([watch])
+        if self._secured != secured:
+            # The shell's watch acted on a fault while PX4 climbed (PX4 counts a Hold as the takeoff's end).
+            raise SecuredMeanwhile("the swarm was secured while it climbed: nothing more is flown")
+        if state.climb_abort is not None:
+            raise state.climb_abort  # a breach in the climb under on_separation: hold, acted on at the top
+        self.check()  # the climb's watch failed (its error is the flight's)
+
+    def _climb_watch_done(self, task: asyncio.Task[None]) -> None:
+        """A climb watch that died is the flight's failure (said at once; the takeoff raises it at the top)."""
+        if task.cancelled() or task.exception() is None:
+            return
+        exc = task.exception()
+        assert exc is not None
+        if self.state.fail(exc, "climb watch"):
+            logger.error("the climb's separation watch failed: %r", exc)
+            self.log.event(now(), "error", f"climb watch failed: {describe_error(exc)}")
 
     async def _watch_climb(self) -> None:
-        """Every period, the separation of the vehicles in the air (the loop's rate, on their telemetry)."""
+        """Every period, the separation of every vehicle (the loop's rate, on their telemetry): those still on the
+        ground too, which stood apart (checked before arming) and which a climbing neighbour may drift into."""
         ticker = Ticker(1.0 / self.settings.rate_hz)
         while True:
             await ticker.tick()
-            tel = self.state.telemetry()
-            self.loop.watch_separation(now(), np.where(tel.landed[:, None], np.nan, tel.position_ned),
-                                       " while climbing", stop_after="after the climb")
+            positions = self.state.telemetry().position_ned
+            self.loop.watch_separation(now(), positions, " while climbing", stop_after="after the climb")
 
     async def _take_off(self, altitude_m: float, timeout_s: float) -> None:
         retries = self.settings.command_retries
@@ -398,6 +422,7 @@ class Fleet(FleetStatus):
 
     async def _secure(self, action: str, timeout_s: float) -> list[VehicleResult]:
         state = self.state
+        self._secured += 1  # a takeoff under way (the shell's script) must not fly on after this
         state.abort = None  # being handled here
         state.in_offboard = False
         if not self.airborne:

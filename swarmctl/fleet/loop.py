@@ -292,7 +292,7 @@ class FormationLoop:
         """Separation while PX4 flies the vehicles (the climb, the landing): collisions and near misses of the
         positions ``seen`` (NaN: not watched) are logged and counted, as in formation flight. Nothing is
         commanded then; with ``stop_after`` (the climb), a breach under ``on_separation: hold`` stops the
-        mission once PX4 has flown that part, holding every vehicle."""
+        mission once PX4 has flown that part (``climb_abort``, raised by the takeoff), holding every vehicle."""
         state = self.state
         hold = stop_after is not None and state.safety.policy.on_separation == "hold"
         for pair in state.separation.update(t - state.t0, seen):
@@ -300,8 +300,9 @@ class FormationLoop:
             dist = float(np.linalg.norm(seen[pair[0]] - seen[pair[1]]))
             state.log.event(t, "collision", f"{a} and {b} {dist:.2f} m apart{where}", [a, b])
             state.incident(t, "separation_breach", list(pair), f"hold every vehicle {stop_after}" if hold else "logged")
-            if hold and state.abort is None:
-                state.abort = SafetyAbort(f"{a} and {b} came {dist:.2f} m apart{where}: holding every vehicle", "hold")
+            if hold and state.climb_abort is None:
+                state.climb_abort = SafetyAbort(f"{a} and {b} came {dist:.2f} m apart{where}: holding every vehicle",
+                                                "hold")
         self._report_near_misses(t, seen, where)
 
     def _monitor_tick(self, t: float, tel: TelemetryArrays) -> None:

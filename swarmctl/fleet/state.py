@@ -118,6 +118,9 @@ class FleetState:
         """Vehicles that accepted a land command in this flight: PX4 flies each down, and nothing holds it again."""
         self.abort: SafetyAbort | None = None
         """The safety policy stopped the mission (waits raise it, see :meth:`check`)."""
+        self.climb_abort: SafetyAbort | None = None
+        """A separation breach in PX4's climb stopped the mission: raised by the takeoff once the climb is over
+        (PX4 flies it; nothing acts on it sooner)."""
         self.failure: BaseException | None = None
         self.failure_source = "control loop"
         self._yaw_deg = 0.0 if settings.yaw_deg is None else yaw_towards(0.0, settings.yaw_deg, 360.0)

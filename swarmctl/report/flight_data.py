@@ -309,8 +309,8 @@ def collision_markers(data: FlightData, collision_distance_m: float) -> list[Col
             continue
         distance = np.linalg.norm(data.position[:, a] - data.position[:, b], axis=1)
         start = int(np.searchsorted(data.t, event.t_s - 1e-6))
-        if start >= len(data.t):
-            continue
+        if start >= len(data.t) or (start == 0 and event.t_s < data.t[0] - 1e-6):
+            continue  # before the first tick (in PX4's climb): no positions were logged to draw it at
         # The encounter lasts from the event until the pair is apart again.
         apart = np.flatnonzero(~(distance[start:] < collision_distance_m))
         stop = start + (int(apart[0]) if apart.size else len(distance) - start)

@@ -17,7 +17,7 @@ from collections.abc import Callable, Coroutine
 from typing import Any
 
 from swarmctl.clock import now
-from swarmctl.errors import SwarmError, describe_error
+from swarmctl.errors import SecuredMeanwhile, SwarmError, describe_error
 from swarmctl.fleet import BackgroundTasks, secure_text
 from swarmctl.mission import FormationStep, Mission, Step, parse_mission
 from swarmctl.mission.replay import (
@@ -179,6 +179,9 @@ class Shell:
     async def _flight_error(self, exc: BaseException, label: str) -> None:
         """A backend, loop or safety failure while flying: report it and secure every vehicle as ``fly`` does
         (land, or hold when the safety policy says so)."""
+        if isinstance(exc, SecuredMeanwhile):  # the watch secures (or secured) the swarm: that is the answer
+            self.write(f"{label}: {exc}")
+            return
         if self._securing:
             return
         self._securing = True

@@ -506,8 +506,10 @@ def _climb_pushed_together(tmp_path: Path, safety: str = "") -> Path:
 
 
 def test_a_collision_in_the_climb_is_counted_and_fails_the_flight(tmp_path, monkeypatch):
+    from swarmctl.report.flight_data import collision_markers, read_log
+
     _spawn_uav3_beside_uav2(monkeypatch, 1.2)
-    code, summary = fly(tmp_path, _climb_pushed_together(tmp_path), NO_PREFLIGHT)
+    code, summary = fly(tmp_path, _climb_pushed_together(tmp_path), NO_PREFLIGHT, "--log", str(tmp_path / "log"))
     assert code == 3 and summary["outcome"] == "completed"  # logged, as in formation flight: the mission goes on
     takeoff = next(e["t_s"] for e in summary["events"] if e["kind"] == "takeoff")
     collisions = [e for e in summary["events"] if e["kind"] == "collision"]
@@ -515,6 +517,9 @@ def test_a_collision_in_the_climb_is_counted_and_fails_the_flight(tmp_path, monk
     assert collisions[0]["text"].startswith("uav2 and uav3 ") and collisions[0]["text"].endswith("while climbing")
     assert summary["min_separation_m"] < 1.0
     assert [i["action"] for i in summary["incidents"] if i["kind"] == "separation_breach"] == ["logged"]
+    # The plots draw no marker for it: no positions were logged in the climb (the formation loop starts at the top).
+    data = read_log(tmp_path / "log")
+    assert data.t[0] > collisions[0]["t_s"] and collision_markers(data, 1.0) == []
 
 
 def test_a_collision_in_the_climb_under_on_separation_hold_holds_every_vehicle_at_the_top(tmp_path, monkeypatch):
@@ -524,5 +529,7 @@ def test_a_collision_in_the_climb_under_on_separation_hold_holds_every_vehicle_a
     assert summary["error"].startswith("uav2 and uav3 came ") and "apart while climbing: holding" in summary["error"]
     assert [i["action"] for i in summary["incidents"] if i["kind"] == "separation_breach"] == [
         "hold every vehicle after the climb"]
-    assert not any(e["kind"] == "offboard" for e in summary["events"])  # no formation was flown
+    kinds = [e["kind"] for e in summary["events"]]
+    assert kinds.index("takeoff") < kinds.index("secure"), kinds  # at the top: PX4's climb was done first
+    assert "offboard" not in kinds  # no formation was flown
     assert {v["mode"] for v in summary["final"].values()} == {"HOLD"}

@@ -306,3 +306,87 @@ def test_abort_is_refused_while_the_swarm_is_secured_in_hold(run_sim):
     run_sim(go())
     assert any("abort: busy: every vehicle is being told to hold" in line for line in out), out
     assert sum("secure" in line and "every vehicle" in line for line in out) <= 2, out
+
+
+@pytest.mark.parametrize("interactive", [True, False])
+def test_a_collision_in_the_climb_under_on_separation_hold_holds_every_vehicle_at_the_top(run_sim, interactive):
+    """PX4 flies the climb: the breach is acted on at the top (not mid-climb by the shell's watch), every vehicle
+    holds, and no formation is flown, in a terminal (the takeoff in the background) and in a script (inline)."""
+    import dataclasses
+
+    import numpy as np
+
+    from swarmctl.safety import SafetyPolicy
+    from swarmctl.vehicles.mock import MockSwarm, spawn_positions
+
+    out: list[str] = []
+    holder: dict = {}
+
+    async def go() -> int:
+        mission = shell_mission(3)
+        mission = dataclasses.replace(mission, safety=SafetyPolicy(on_separation="hold"))
+        spawn = spawn_positions(3, mission.spawn_layout, mission.spawn_spacing_m)
+        spawn[2] = spawn[1] + np.array([0.0, 1.2, 0.0])  # apart enough to take off, close enough to be pushed
+        async with MockSwarm(3, spawn=spawn, seed=1) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+
+            async def push() -> None:  # into uav2, two seconds into the climb
+                while not swarm.vehicles[2].telemetry.armed:
+                    await asyncio.sleep(0.05)
+                await asyncio.sleep(2.0)
+                swarm.vehicles[2].inject("gust", velocity=(0.0, -2.0, 0.0), duration_s=1.0)
+
+            pusher = asyncio.create_task(push())
+            lines = ["takeoff", "formation row"]
+            if interactive:  # the operator types takeoff, then nothing for 60 s (then Ctrl-D)
+                source = TypedSource([(lines[0], lambda s: True)], idle_s=60.0)
+                code = await run_session(run, source, out.append, handle_signals=False,
+                                         on_shell=lambda s: setattr(source, "shell", s))
+            else:
+                code = await run_session(run, ListSource(lines), out.append, handle_signals=False)
+            pusher.cancel()
+            holder["run"] = run
+            return code
+
+    run_sim(go())
+    text = "\n".join(out)
+    events = [(e["kind"], e["text"]) for e in holder["run"].fleet.log.events]
+    kinds = [k for k, _ in events]
+    assert "collision" in kinds and "while climbing" in dict(events)["collision"], events
+    # At the top: the takeoff was done before anything was secured, and nothing went into offboard after it.
+    assert kinds.index("takeoff") < kinds.index("secure"), events
+    assert "offboard" not in kinds, events
+    assert "apart while climbing: holding every vehicle; hold every vehicle" in text, text
+    assert "airborne:" not in text and "every vehicle holds at" not in text, text
+
+
+def test_a_script_takeoff_during_which_the_watch_secured_the_swarm_flies_no_further(run_sim, monkeypatch):
+    """The shell's watch secures the swarm (hold) while a script's takeoff waits inline; PX4 counts the Hold as the
+    takeoff's end, and the takeoff must not go on into offboard with a loop the securing has stopped."""
+    from swarmctl.errors import SafetyAbort
+    from swarmctl.fleet.fleet import Fleet
+
+    async def stop_in_the_climb(self) -> None:
+        await asyncio.sleep(2.0)
+        self.state.abort = SafetyAbort("stopped in the climb", "hold")  # as a fault the safety policy holds for
+        await asyncio.sleep(3600.0)
+
+    monkeypatch.setattr(Fleet, "_watch_climb", stop_in_the_climb)
+    out: list[str] = []
+    holder: dict = {}
+
+    async def go() -> int:
+        mission = shell_mission(3)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            code = await run_session(run, ListSource(["takeoff", "status"]), out.append, handle_signals=False)
+            holder.update(run=run, modes={v.telemetry.flight_mode for v in swarm.vehicles})
+            return code
+
+    run_sim(go())
+    text = "\n".join(out)
+    kinds = [e["kind"] for e in holder["run"].fleet.log.events]
+    assert "secured" in kinds and "offboard" not in kinds, kinds
+    assert "the swarm was secured while it climbed: nothing more is flown" in text, text
+    assert "airborne:" not in text, text
+    assert holder["modes"] == {FlightMode.HOLD}

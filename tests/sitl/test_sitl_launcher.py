@@ -486,6 +486,46 @@ def test_stop_kills_what_a_terminated_px4_left_running(
     assert not _running(child), "the child left running after its PX4 terminated was not stopped"
 
 
+def test_what_a_px4_left_running_is_found_while_it_is_a_zombie_nobody_reaps(tmp_path: Path) -> None:
+    """PX4 started by a process that lives on and does not reap it (another terminal's launcher, an init that
+    does not reap): ended, it stays a zombie, and what it left in its group and folder is still ours."""
+    import subprocess
+
+    script = f"""
+import os, signal, subprocess, sys, time
+px4 = os.fork()
+if px4 == 0:  # "PX4": its own session, a child that ignores SIGTERM in its folder, then it ends
+    os.setsid()
+    os.chdir({str(tmp_path)!r})
+    subprocess.Popen([sys.executable, "-c", "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                      "open('child.pid', 'w').write(str(__import__('os').getpid())); time.sleep(60)"])
+    while not os.path.exists("child.pid") or not open("child.pid").read():
+        time.sleep(0.01)
+    os._exit(0)
+print(px4, flush=True)
+time.sleep(60)  # never reaps it
+"""
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert parent.stdout is not None
+        px4 = int(parent.stdout.readline())
+        deadline = time.monotonic() + 10.0
+        while not px4_sitl._zombie(px4) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert px4_sitl._zombie(px4)
+        child = int((tmp_path / "child.pid").read_text())
+        instance = px4_sitl.InstanceState(0, px4, px4_sitl._start_ticks(px4), 1, 14540, [0.0, 0.0, 0.0],
+                                          str(tmp_path), str(tmp_path / "px4.log"))
+        assert not px4_sitl._alive(instance)
+        assert px4_sitl._left_running(instance) == [child]
+        stranger = px4_sitl.InstanceState(0, px4, 1, 1, 14540, [0.0, 0.0, 0.0], str(tmp_path), "px4.log")
+        assert px4_sitl._left_running(stranger) == []  # another start time: the pid is not the one we started
+        os.kill(child, 9)
+    finally:
+        parent.kill()
+        parent.wait()
+
+
 def _running(pid: int) -> bool:
     """Alive and not a zombie (a killed orphan may wait for an init that does not reap it)."""
     try:
