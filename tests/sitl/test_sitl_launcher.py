@@ -446,11 +446,9 @@ def test_a_restart_keeps_the_last_runs_logs(px4_dir: Path, tmp_path: Path) -> No
 def test_stop_kills_what_an_ended_px4_left_running(
     px4_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setenv("FAKE_PX4_ORPHAN", "1")
     run_dir = tmp_path / "run"
-    assert px4_sitl.main(["start", "-n", "1", "--px4-dir", str(px4_dir), "--run-dir", str(run_dir)]) == 0
+    child_pid_file = _start_one(px4_dir, run_dir, monkeypatch, "FAKE_PX4_ORPHAN")
     state = px4_sitl.load_state(run_dir)
-    child_pid_file = run_dir / "instance_0" / "child.pid"
     deadline = time.monotonic() + 10.0
     while (px4_sitl._alive(state.instances[0]) or not child_pid_file.exists()) and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -459,19 +457,14 @@ def test_stop_kills_what_an_ended_px4_left_running(
     capsys.readouterr()
     assert px4_sitl.main(["stop", "--run-dir", str(run_dir)]) == 0
     assert capsys.readouterr().out.strip() == "instance 0: not running (what it left running killed)"
-    deadline = time.monotonic() + 5.0
-    while _running(child) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not _running(child), "the child PX4 left running was not stopped"
+    _assert_ends(child, "the child PX4 left running was not stopped")
 
 
 def test_stop_kills_what_a_terminated_px4_left_running(
     px4_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setenv("FAKE_PX4_STUBBORN_CHILD", "1")
     run_dir = tmp_path / "run"
-    assert px4_sitl.main(["start", "-n", "1", "--px4-dir", str(px4_dir), "--run-dir", str(run_dir)]) == 0
-    child_pid_file = run_dir / "instance_0" / "child.pid"
+    child_pid_file = _start_one(px4_dir, run_dir, monkeypatch, "FAKE_PX4_STUBBORN_CHILD")
     deadline = time.monotonic() + 10.0
     while not (child_pid_file.exists() and child_pid_file.read_text()) and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -480,10 +473,7 @@ def test_stop_kills_what_a_terminated_px4_left_running(
     assert px4_sitl.main(["stop", "--run-dir", str(run_dir), "--timeout", "1"]) == 0
     # PX4 itself obeyed SIGTERM at once; the child that ignored it is what had to be killed.
     assert capsys.readouterr().out.strip() == "instance 0: killed"
-    deadline = time.monotonic() + 5.0
-    while _running(child) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not _running(child), "the child left running after its PX4 terminated was not stopped"
+    _assert_ends(child, "the child left running after its PX4 terminated was not stopped")
 
 
 def test_what_a_px4_left_running_is_found_while_it_is_a_zombie_nobody_reaps(tmp_path: Path) -> None:
@@ -524,6 +514,20 @@ time.sleep(60)  # never reaps it
     finally:
         parent.kill()
         parent.wait()
+
+
+def _start_one(px4_dir: Path, run_dir: Path, monkeypatch: pytest.MonkeyPatch, fake: str) -> Path:
+    """One fake PX4 started with ``fake`` set; the file its child's pid is written to."""
+    monkeypatch.setenv(fake, "1")
+    assert px4_sitl.main(["start", "-n", "1", "--px4-dir", str(px4_dir), "--run-dir", str(run_dir)]) == 0
+    return run_dir / "instance_0" / "child.pid"
+
+
+def _assert_ends(pid: int, message: str, timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while _running(pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _running(pid), message
 
 
 def _running(pid: int) -> bool:
