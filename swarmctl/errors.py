@@ -66,11 +66,6 @@ class SafetyAbort(SwarmError):
         self.action = action
 
 
-class SecuredMeanwhile(SwarmError):
-    """A wait ended because the swarm was secured while it ran (the shell's watch acted on a fault): that
-    securing is the answer to the fault, and nothing more is flown or secured again."""
-
-
 def describe_error(exc: BaseException) -> str:
     """A one-line reason for ``exc`` that is never empty: its message, else its type (``TimeoutError``)."""
     text = str(exc).strip()

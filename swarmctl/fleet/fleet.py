@@ -27,7 +27,6 @@ from swarmctl.errors import (
     BackendError,
     CommandTimeout,
     NotWaitedFor,
-    SecuredMeanwhile,
     SwarmError,
     describe_error,
 )
@@ -97,8 +96,6 @@ class Fleet(FleetStatus):
         self.loop = FormationLoop(state, self.recovery, self._ticked)
         self.observers = self.loop.observers
         self._airborne = False
-        self._secured = 0
-        """How many times the swarm has been secured (a takeoff that saw it change flies no further)."""
 
     def mark_start(self, t0: float) -> None:
         """Times in the log, the events and the collision records are counted from ``t0`` (mission start)."""
@@ -204,7 +201,6 @@ class Fleet(FleetStatus):
         state = self.state
         state.separation.restart()  # a new flight: no pair is close yet
         state.climb_abort = None
-        secured = self._secured
         async with state.messages.watching():  # the loop does not run yet: PX4's messages are watched here
             watch = asyncio.create_task(self._watch_climb(), name="climb-watch")
             watch.add_done_callback(self._climb_watch_done)
@@ -212,9 +208,6 @@ class Fleet(FleetStatus):
                 await self._take_off(altitude_m, timeout_s)
             finally:
                 await cancel_and_wait([watch])
-        if self._secured != secured:
-            # The shell's watch acted on a fault while PX4 climbed (PX4 counts a Hold as the takeoff's end).
-            raise SecuredMeanwhile("the swarm was secured while it climbed: nothing more is flown")
         if state.climb_abort is not None:
             raise state.climb_abort  # a breach in the climb under on_separation: hold, acted on at the top
         self.check()  # the climb's watch failed (its error is the flight's)
@@ -422,7 +415,6 @@ class Fleet(FleetStatus):
 
     async def _secure(self, action: str, timeout_s: float) -> list[VehicleResult]:
         state = self.state
-        self._secured += 1  # a takeoff under way (the shell's script) must not fly on after this
         state.abort = None  # being handled here
         state.in_offboard = False
         if not self.airborne:

@@ -302,6 +302,7 @@ def collision_markers(data: FlightData, collision_distance_m: float) -> list[Col
     else:
         events = collisions_from_ticks(data, collision_distance_m)
     index = {name: k for k, name in enumerate(data.names)}
+    period = float(np.median(np.diff(data.t))) if len(data.t) > 1 else 0.0
     markers = []
     for event in events:
         a, b = (index.get(v) for v in event.vehicles)
@@ -309,8 +310,10 @@ def collision_markers(data: FlightData, collision_distance_m: float) -> list[Col
             continue
         distance = np.linalg.norm(data.position[:, a] - data.position[:, b], axis=1)
         start = int(np.searchsorted(data.t, event.t_s - 1e-6))
-        if start >= len(data.t) or (start == 0 and event.t_s < data.t[0] - 1e-6):
-            continue  # before the first tick (in PX4's climb): no positions were logged to draw it at
+        # In PX4's climb no ticks are logged: a collision there (this flight's first tick, or a shell session's
+        # next flight's, comes well after it) has no positions to be drawn at.
+        if start >= len(data.t) or data.t[start] - event.t_s > 2.0 * period:
+            continue
         # The encounter lasts from the event until the pair is apart again.
         apart = np.flatnonzero(~(distance[start:] < collision_distance_m))
         stop = start + (int(apart[0]) if apart.size else len(distance) - start)

@@ -17,7 +17,7 @@ from collections.abc import Callable, Coroutine
 from typing import Any
 
 from swarmctl.clock import now
-from swarmctl.errors import SecuredMeanwhile, SwarmError, describe_error
+from swarmctl.errors import SwarmError, describe_error
 from swarmctl.fleet import BackgroundTasks, secure_text
 from swarmctl.mission import FormationStep, Mission, Step, parse_mission
 from swarmctl.mission.replay import (
@@ -66,6 +66,9 @@ class Shell:
         """Set by the session: stops reading lines (a fatal error in a command running in the background)."""
         self._tasks = BackgroundTasks(self._task_failed)
         self._securing = False
+        self._secured = asyncio.Event()
+        """Set while no securing is under way (a script reads its next line only then)."""
+        self._secured.set()
 
     # -- the flight, as the session and the web view read it ------------------------------------------------
 
@@ -120,8 +123,17 @@ class Shell:
             return
         if self.background:
             self.spawn(self._guarded(action, label, inline=False))
-        else:
-            await self._guarded(action, label)
+            return
+        # A script's command runs in a task of its own, awaited here: securing the swarm for a fault stops it, as
+        # it stops a terminal's. Awaited inline it could not be stopped, and a takeoff then flew on.
+        task = self.spawn(self._guarded(action, label))
+        try:
+            await asyncio.wait([task])
+            if task.cancelled():  # by the securing of the swarm: the next line waits for it to be done
+                await self._secured.wait()
+        except asyncio.CancelledError:  # the session itself is stopped (Ctrl-C, a fatal error): the command too
+            await cancel_and_wait([task])
+            raise
 
     def run_line(self, line: str, label: str) -> str | None:
         """Carry out a line from elsewhere (the web view) as a typed one: the same parsing, checks and steps; a
@@ -179,12 +191,10 @@ class Shell:
     async def _flight_error(self, exc: BaseException, label: str) -> None:
         """A backend, loop or safety failure while flying: report it and secure every vehicle as ``fly`` does
         (land, or hold when the safety policy says so)."""
-        if isinstance(exc, SecuredMeanwhile):  # the watch secures (or secured) the swarm: that is the answer
-            self.write(f"{label}: {exc}")
-            return
         if self._securing:
             return
         self._securing = True
+        self._secured.clear()
         flight = self.flight
         try:
             action = safe_action(exc, self.fleet.safety.policy)
@@ -204,6 +214,7 @@ class Shell:
                 self.write("every vehicle holds (the formation loop is stopped): land, abort or quit")
         finally:
             self._securing = False
+            self._secured.set()
 
     async def watch(self) -> None:
         """Act on a failure the fleet detects while no command is waiting on it (the operator is typing)."""

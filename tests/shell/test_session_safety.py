@@ -361,8 +361,9 @@ def test_a_collision_in_the_climb_under_on_separation_hold_holds_every_vehicle_a
 
 
 def test_a_script_takeoff_during_which_the_watch_secured_the_swarm_flies_no_further(run_sim, monkeypatch):
-    """The shell's watch secures the swarm (hold) while a script's takeoff waits inline; PX4 counts the Hold as the
-    takeoff's end, and the takeoff must not go on into offboard with a loop the securing has stopped."""
+    """The shell's watch secures the swarm (hold) while a script's takeoff waits: the takeoff is stopped, as a
+    terminal's is, and does not go on into offboard with a loop the securing has stopped (the mock counts the Hold
+    as its takeoff's end), nor is the swarm secured twice."""
     from swarmctl.errors import SafetyAbort
     from swarmctl.fleet.fleet import Fleet
 
@@ -380,13 +381,49 @@ def test_a_script_takeoff_during_which_the_watch_secured_the_swarm_flies_no_furt
         async with mock_swarm_for(mission) as swarm:
             run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
             code = await run_session(run, ListSource(["takeoff", "status"]), out.append, handle_signals=False)
-            holder.update(run=run, modes={v.telemetry.flight_mode for v in swarm.vehicles})
+            holder.update(run=run)
             return code
 
     run_sim(go())
     text = "\n".join(out)
-    kinds = [e["kind"] for e in holder["run"].fleet.log.events]
-    assert "secured" in kinds and "offboard" not in kinds, kinds
-    assert "the swarm was secured while it climbed: nothing more is flown" in text, text
-    assert "airborne:" not in text, text
-    assert holder["modes"] == {FlightMode.HOLD}
+    events = holder["run"].fleet.log.events
+    kinds = [e["kind"] for e in events]
+    assert "offboard" not in kinds, kinds
+    # Secured once for the fault (hold), then landed by the end of the script, as any session ends.
+    assert [e["text"] for e in events if e["kind"] == "secure"] == ["hold every vehicle", "land every vehicle"]
+    assert kinds.index("end") < len(kinds) - 1 - kinds[::-1].index("secure"), kinds
+    assert "airborne:" not in text and "takeoff:" not in text, text  # stopped, not failed on its own
+    assert "safety: error: stopped in the climb; hold every vehicle" in text, text
+
+
+def test_a_script_waiting_for_a_mission_the_watch_stops_reads_on_and_ends_with_its_own_code(run_sim):
+    """A fault the shell's watch acts on while a script waits for a mission it runs: the mission and the wait
+    are stopped, the swarm held, and the session ends by its script, not with the wait's cancellation."""
+    from swarmctl.errors import SafetyAbort
+
+    out: list[str] = []
+    fig09 = Path(__file__).resolve().parents[2] / "missions" / "fig09-row-keeping.yaml"
+
+    async def go() -> tuple[int, MissionRun]:
+        mission = shell_mission(4)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+
+            async def fault() -> None:
+                while run.fleet.state.target is None or not run.fleet.state.in_offboard:
+                    await asyncio.sleep(0.1)
+                await asyncio.sleep(5.0)
+                run.fleet.state.abort = SafetyAbort("stopped by the test", "hold")
+
+            faulting = asyncio.create_task(fault())
+            code = await run_session(run, ListSource(["takeoff", f"run {fig09}", "status"]), out.append,
+                                     handle_signals=False)
+            faulting.cancel()
+            return code, run
+
+    code, run = run_sim(go())
+    text = "\n".join(out)
+    assert isinstance(code, int), code
+    assert "safety: error: stopped by the test; hold every vehicle" in text, text
+    assert "swarm:3> status" in text and "swarm: held" in text, text  # the script read on once it was held
+    assert run.summary()["all_landed"] is True  # and its end landed the swarm
