@@ -183,9 +183,13 @@ class Executor:
         flight.log_command("abort")
         flight.fleet.log.event(now(), "abort", "abort: every vehicle lands now")
         flight.write("abort: every vehicle lands now")  # once: an event the run showed too would say it twice
-        await self.stop_others()
-        flight.state = "landing"
-        await self.fleet.secure("land", flight.run.mission.land_timeout_s)
+        flight.state = "landing"  # no flying command is taken from here on, nor while the others are stopped
+        flight.secured.clear()
+        try:
+            await self.stop_others()
+            await self.fleet.secure("land", flight.run.mission.land_timeout_s)
+        finally:
+            flight.secured.set()
         flight.state = "ground"
         flight.formation = None
         flight.write("landed" if all(v.telemetry.landed for v in self.fleet.vehicles) else "landing (not all down)")

@@ -4,6 +4,7 @@ anything is sent, and the carrying out of one step through the mission replay (o
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 from collections.abc import Callable, Sequence
 
@@ -41,6 +42,9 @@ class Flight:
         self.formation: FormationStep | None = None
         self.failed: str | None = None
         """The last flight error (the swarm was landed because of it)."""
+        self.secured = asyncio.Event()
+        """Set while the swarm is not being secured (a fault, abort): a script reads its next line only then."""
+        self.secured.set()
 
     def log_command(self, text: str) -> None:
         self.fleet.log.event(now(), "command", text)

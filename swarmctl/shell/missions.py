@@ -106,8 +106,11 @@ class MissionControl:
         try:
             await asyncio.shield(task)
         except asyncio.CancelledError:
-            task.cancel()
-            raise
+            if not task.done():
+                # This command was stopped (a securing, the session's end): whoever stopped it stops the mission,
+                # which may be securing the swarm itself just now, for its own fault: not to be cut short here.
+                raise
+            # The mission was stopped (taken over by a flying command, or by a securing): the wait is over.
 
     async def wait(self, timeout_s: float) -> None:
         task = self.task

@@ -66,9 +66,6 @@ class Shell:
         """Set by the session: stops reading lines (a fatal error in a command running in the background)."""
         self._tasks = BackgroundTasks(self._task_failed)
         self._securing = False
-        self._secured = asyncio.Event()
-        """Set while no securing is under way (a script reads its next line only then)."""
-        self._secured.set()
 
     # -- the flight, as the session and the web view read it ------------------------------------------------
 
@@ -129,8 +126,7 @@ class Shell:
         task = self.spawn(self._guarded(action, label))
         try:
             await asyncio.wait([task])
-            if task.cancelled():  # by the securing of the swarm: the next line waits for it to be done
-                await self._secured.wait()
+            await self.flight.secured.wait()  # a securing under way (it may have stopped the command) ends first
         except asyncio.CancelledError:  # the session itself is stopped (Ctrl-C, a fatal error): the command too
             await cancel_and_wait([task])
             raise
@@ -194,7 +190,7 @@ class Shell:
         if self._securing:
             return
         self._securing = True
-        self._secured.clear()
+        self.flight.secured.clear()
         flight = self.flight
         try:
             action = safe_action(exc, self.fleet.safety.policy)
@@ -214,7 +210,7 @@ class Shell:
                 self.write("every vehicle holds (the formation loop is stopped): land, abort or quit")
         finally:
             self._securing = False
-            self._secured.set()
+            self.flight.secured.set()
 
     async def watch(self) -> None:
         """Act on a failure the fleet detects while no command is waiting on it (the operator is typing)."""

@@ -427,3 +427,73 @@ def test_a_script_waiting_for_a_mission_the_watch_stops_reads_on_and_ends_with_i
     assert "safety: error: stopped by the test; hold every vehicle" in text, text
     assert "swarm:3> status" in text and "swarm: held" in text, text  # the script read on once it was held
     assert run.summary()["all_landed"] is True  # and its end landed the swarm
+
+
+def test_a_mission_a_script_waits_for_that_fails_on_its_own_is_secured_at_once(run_sim, monkeypatch):
+    """The mission's own failure secures the swarm (it lands) before the script reads on: stopping the script's
+    waiting `run` must not cut short the securing the mission does."""
+    from swarmctl.errors import SwarmError
+
+    original = MissionRun.execute
+
+    async def execute(self, step):
+        if step.kind == "hold":
+            await asyncio.sleep(2.0)  # failing after an await: the waiting command has started
+            raise SwarmError("boom in the mission")
+        return await original(self, step)
+
+    monkeypatch.setattr(MissionRun, "execute", execute)
+    out: list[str] = []
+    fig09 = Path(__file__).resolve().parents[2] / "missions" / "fig09-row-keeping.yaml"
+
+    async def go() -> MissionRun:
+        mission = shell_mission(4)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            await run_session(run, ListSource(["takeoff", f"run {fig09}", "status"]), out.append,
+                              handle_signals=False)
+            return run
+
+    run = run_sim(go())
+    text = "\n".join(out)
+    assert "boom in the mission; land every vehicle" in text, text
+    status = text.index("swarm:3> status")
+    assert "swarm: ground" in text[status:], text  # landed by the mission's fault before the next line
+    events = run.fleet.log.events
+    ends = [k for k, e in enumerate(events) if e["kind"] == "end"]
+    secured = [k for k, e in enumerate(events) if e["kind"] == "secured" and e["text"] == "land every vehicle"]
+    assert secured and ends and secured[0] < ends[0], [(e["kind"], e["text"]) for e in events]
+
+
+def test_a_script_reads_no_flying_command_while_an_abort_from_the_page_lands_the_swarm(run_sim, tmp_path):
+    """`abort` from the web view while a script waits: the script's next line comes while the swarm lands and is
+    refused (read from a file, the line is there at once)."""
+    from swarmctl.shell.sources import ScriptSource
+
+    out: list[str] = []
+    script = tmp_path / "script.txt"
+    script.write_text("takeoff\nformation row\nsleep 30\nformation column\n")
+
+    async def go() -> MissionRun:
+        mission = shell_mission(4)
+        async with mock_swarm_for(mission) as swarm:
+            run = MissionRun(mission, build_fleet(mission, swarm.vehicles), "mock")
+            holder: dict = {}
+
+            async def page() -> None:
+                while "shell" not in holder or not run.fleet.settle.settled:
+                    await asyncio.sleep(0.1)
+                holder["shell"].run_line("abort", "view")
+
+            pressing = asyncio.create_task(page())
+            with script.open() as stream:
+                await run_session(run, ScriptSource(stream), out.append, handle_signals=False,
+                                  on_shell=lambda s: holder.setdefault("shell", s))
+            pressing.cancel()
+            return run
+
+    run = run_sim(go())
+    text = "\n".join(out)
+    assert "abort: every vehicle lands now" in text, text
+    assert "line 4: formation: busy: the swarm is landing" in text or "line 4: formation: not flying" in text, text
+    assert not any(e["kind"] == "step" and "column" in e["text"] for e in run.fleet.log.events)
