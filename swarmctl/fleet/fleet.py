@@ -23,13 +23,7 @@ from scipy.spatial.distance import pdist
 from swarmctl.clock import Ticker, now
 from swarmctl.control.law import FormationLaw
 from swarmctl.control.planner import PlannerParams, TransitionPlan
-from swarmctl.errors import (
-    BackendError,
-    CommandTimeout,
-    NotWaitedFor,
-    SwarmError,
-    describe_error,
-)
+from swarmctl.errors import BackendError, CommandTimeout, NotWaitedFor, SwarmError, describe_error
 from swarmctl.fleet.avoidance import Avoidance
 from swarmctl.fleet.commands import FleetCommands
 from swarmctl.fleet.loop import FormationLoop
@@ -202,8 +196,8 @@ class Fleet(FleetStatus):
         state.separation.restart()  # a new flight: no pair is close yet
         state.climb_abort = None
         async with state.messages.watching():  # the loop does not run yet: PX4's messages are watched here
-            watch = asyncio.create_task(self._watch_climb(), name="climb-watch")
-            watch.add_done_callback(self._climb_watch_done)
+            watch = asyncio.create_task(self._watch_climb(), name="climb watch")
+            watch.add_done_callback(self.loop.task_done)  # one that dies fails the flight at once
             try:
                 await self._take_off(altitude_m, timeout_s)
             finally:
@@ -211,16 +205,6 @@ class Fleet(FleetStatus):
         if state.climb_abort is not None:
             raise state.climb_abort  # a breach in the climb under on_separation: hold, acted on at the top
         self.check()  # the climb's watch failed (its error is the flight's)
-
-    def _climb_watch_done(self, task: asyncio.Task[None]) -> None:
-        """A climb watch that died is the flight's failure (said at once; the takeoff raises it at the top)."""
-        if task.cancelled() or task.exception() is None:
-            return
-        exc = task.exception()
-        assert exc is not None
-        if self.state.fail(exc, "climb watch"):
-            logger.error("the climb's separation watch failed: %r", exc)
-            self.log.event(now(), "error", f"climb watch failed: {describe_error(exc)}")
 
     async def _watch_climb(self) -> None:
         """Every period, the separation of every vehicle (the loop's rate, on their telemetry): those still on the

@@ -81,7 +81,7 @@ class FormationLoop:
                 for k, v in enumerate(self.state.vehicles)
             ]
         for task in self.tasks:
-            task.add_done_callback(self._task_done)
+            task.add_done_callback(self.task_done)
 
     async def wait_streaming(self, timeout_s: float) -> bool:
         """Wait until a few setpoints have gone out, the loop or a sender died, or ``timeout_s``; True if
@@ -98,8 +98,9 @@ class FormationLoop:
         tasks, self.tasks = self.tasks, []
         return tasks
 
-    def _task_done(self, task: asyncio.Task[None]) -> None:
-        """The supervisor of the loop and the senders: one that dies (not cancelled) fails the flight."""
+    def task_done(self, task: asyncio.Task[None]) -> None:
+        """The supervisor of the loop, the senders and the climb's watch: one that dies (not cancelled) fails the
+        flight, and any but the loop (which reports its own end) is said at once, by its task's name."""
         if task.cancelled():
             return
         exc = task.exception()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import json
 import os
@@ -533,3 +534,21 @@ def test_a_collision_in_the_climb_under_on_separation_hold_holds_every_vehicle_a
     assert kinds.index("takeoff") < kinds.index("secure"), kinds  # at the top: PX4's climb was done first
     assert "offboard" not in kinds  # no formation was flown
     assert {v["mode"] for v in summary["final"].values()} == {"HOLD"}
+
+
+def test_a_climb_watch_that_dies_fails_the_flight_and_says_so_at_once(tmp_path, monkeypatch):
+    from swarmctl.fleet.fleet import Fleet
+
+    async def dies(self) -> None:
+        await asyncio.sleep(1.0)
+        raise RuntimeError("watch wiring fault")
+
+    monkeypatch.setattr(Fleet, "_watch_climb", dies)
+    code, summary = fly(tmp_path, ROOT / "missions" / "fig09-row-keeping.yaml", NO_PREFLIGHT)
+    assert code == 1 and summary["outcome"] == "aborted"
+    assert summary["error"] == "climb watch failed: RuntimeError: watch wiring fault", summary["error"]
+    errors = [e for e in summary["events"] if e["kind"] == "error"]
+    takeoff = next(e["t_s"] for e in summary["events"] if e["kind"] == "takeoff")
+    # Said when it died (a second into the climb), not only when the takeoff raised it at the top.
+    assert errors[0]["text"] == "climb watch failed: RuntimeError: watch wiring fault" and errors[0]["t_s"] < takeoff
+    assert not any(e["kind"] == "offboard" for e in summary["events"])
